@@ -1,0 +1,81 @@
+"""Input checks shared by the core: finite numbers, shapes, SO(3).
+
+Every public core function validates what it is given and raises
+``ValueError`` naming the argument and the problem (DESIGN.md section 6:
+bad input gets a clear error and changes nothing). Hot-path functions may
+skip these checks when they document that they do.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = [
+    'as_finite_array',
+    'as_finite_scalar',
+    'check_rotation',
+]
+
+
+def as_finite_array(value, name: str, shape: Sequence[int | None] | None = None,
+                    *, dtype=float) -> np.ndarray:
+    """Return ``value`` as a float array, checking it is finite and of ``shape``.
+
+    ``shape`` entries of ``None`` match any length on that axis.
+
+    >>> as_finite_array([1, 2, 3], 'p', (3,))
+    array([1., 2., 3.])
+    >>> as_finite_array([1, float('nan')], 'p')
+    Traceback (most recent call last):
+    ...
+    ValueError: p contains NaN or Inf: [ 1. nan]
+    """
+    try:
+        arr = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{name} is not numeric: {value!r}') from exc
+    if shape is not None:
+        if arr.ndim != len(shape) or any(
+                want is not None and got != want for got, want in zip(arr.shape, shape)):
+            want_s = '(' + ', '.join('N' if s is None else str(s) for s in shape) + ')'
+            raise ValueError(f'{name} must have shape {want_s}, got {arr.shape}')
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f'{name} contains NaN or Inf: {arr}')
+    return arr
+
+
+def as_finite_scalar(value, name: str) -> float:
+    """Return ``value`` as a finite float.
+
+    >>> as_finite_scalar(2, 't')
+    2.0
+    """
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{name} is not a number: {value!r}') from exc
+    if not math.isfinite(x):
+        raise ValueError(f'{name} must be finite, got {x}')
+    return x
+
+
+def check_rotation(value, name: str = 'R', *, tol: float = 1e-6) -> np.ndarray:
+    """Return ``value`` as a 3x3 array, checking it is in SO(3) within ``tol``.
+
+    >>> check_rotation(np.eye(3)).shape
+    (3, 3)
+    >>> check_rotation(2 * np.eye(3))
+    Traceback (most recent call last):
+    ...
+    ValueError: R is not a rotation: |R^T R - I| = 3 (tol 1e-06)
+    """
+    R = as_finite_array(value, name, (3, 3))
+    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    if err > tol:
+        raise ValueError(f'{name} is not a rotation: |R^T R - I| = {err:.3g} (tol {tol:g})')
+    det = float(np.linalg.det(R))
+    if det < 0:
+        raise ValueError(f'{name} is a reflection, not a rotation: det = {det:.3g}')
+    return R
