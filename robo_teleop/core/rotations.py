@@ -55,9 +55,54 @@ SINGULAR_TOL = 1e-12
 #: axis (1, 0, 0): the axis of a (near-)identity rotation is undefined.
 ZERO_ANGLE_TOL = 1e-12
 
+#: An axis shorter than this has no direction to normalise.
+ZERO_AXIS_TOL = 1e-12
+
 _X_AXIS = (1.0, 0.0, 0.0)
 _FRAMES = ('current', 'fixed')
 _ZYZ_BRANCHES = ('positive', 'negative')
+
+
+def _as_floats(value, name: str, n: int) -> list[float]:
+    """``value`` (n,) as a list of Python floats, validated like ``as_finite_array``.
+
+    The hot-path twin of ``as_finite_array(value, name, (n,))`` (several times
+    cheaper on small arrays); anything it does not accept is handed to that
+    helper, which raises the usual message.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is not None and arr.shape == (n,):
+        vals = arr.tolist()
+        # A non-finite entry makes the sum non-finite.
+        if math.isfinite(sum(vals)):
+            return vals
+    return as_finite_array(value, name, (n,)).tolist()
+
+
+def _as_rotation(R, name: str = 'R', *, tol: float = 1e-6) -> np.ndarray:
+    """``R`` as a (3, 3) array in SO(3), validated like ``check_rotation``.
+
+    The hot-path twin of ``check_rotation`` (plain float arithmetic instead of
+    small-array numpy calls, several times cheaper); anything it does not
+    accept is handed to ``check_rotation``, which raises the usual message.
+    """
+    try:
+        M = np.asarray(R, dtype=float)
+    except (TypeError, ValueError):
+        M = None
+    if M is not None and M.shape == (3, 3):
+        (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+        if math.isfinite(a + b + c + d + e + f + g + h + i):
+            err = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
+                      abs(c * c + f * f + i * i - 1.0), abs(a * b + d * e + g * h),
+                      abs(a * c + d * f + g * i), abs(b * c + e * f + h * i))
+            det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+            if err <= tol and det > 0.0:
+                return M
+    return check_rotation(R, name, tol=tol)
 
 
 def _wrap(angle: float) -> float:
@@ -109,7 +154,7 @@ def is_rotation(R, *, tol: float = 1e-9) -> bool:
     False
     """
     try:
-        check_rotation(R, 'R', tol=tol)
+        _as_rotation(R, 'R', tol=tol)
     except ValueError:
         return False
     return True
@@ -155,7 +200,7 @@ def compose_rotations(*rotations, frame: str = 'current') -> np.ndarray:
         raise ValueError(f"frame must be 'current' or 'fixed', got {frame!r}")
     result = np.eye(3)
     for i, R in enumerate(rotations):
-        R = check_rotation(R, f'rotations[{i}]')
+        R = _as_rotation(R, f'rotations[{i}]')
         result = result @ R if frame == 'current' else R @ result
     return result
 
@@ -166,7 +211,7 @@ def skew(w) -> np.ndarray:
     >>> skew([1.0, 2.0, 3.0]) @ [4.0, 5.0, 6.0]
     array([-3.,  6., -3.])
     """
-    wx, wy, wz = as_finite_array(w, 'w', (3,))
+    wx, wy, wz = _as_floats(w, 'w', 3)
     return np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
 
 
@@ -208,9 +253,7 @@ def zyz_to_rot(phi: float, theta: float, psi: float) -> np.ndarray:
 
 
 def _zyz(R: np.ndarray, negative: bool) -> tuple[float, float, float]:
-    r11, r12, r13 = R[0]
-    r21, r22, r23 = R[1]
-    r33 = R[2, 2]
+    (r11, r12, r13), (r21, r22, r23), (_, _, r33) = R.tolist()
     # Same as the ERRATA's sqrt(1 - r33^2) for a rotation, but without the
     # cancellation that loses theta when r33 is close to +-1.
     s_theta = math.hypot(r13, r23)
@@ -257,7 +300,7 @@ def rot_to_zyz(R, *, branch: str = 'positive') -> tuple[float, float, float]:
     """
     if branch not in _ZYZ_BRANCHES:
         raise ValueError(f"branch must be 'positive' or 'negative', got {branch!r}")
-    return _zyz(check_rotation(R), branch == 'negative')
+    return _zyz(_as_rotation(R), branch == 'negative')
 
 
 def rot_to_zyz_all(R) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -269,7 +312,7 @@ def rot_to_zyz_all(R) -> tuple[tuple[float, float, float], tuple[float, float, f
     >>> [round(a, 12) for a in neg]
     [-3.041592653590, -0.2, -2.841592653590]
     """
-    R = check_rotation(R)
+    R = _as_rotation(R)
     return _zyz(R, False), _zyz(R, True)
 
 
@@ -311,10 +354,7 @@ def rot_to_rpy(R) -> tuple[float, float, float]:
     >>> [round(a, 12) for a in rot_to_rpy(rpy_to_rot(0.1, np.pi / 2, 0.3))]
     [0.0, 1.570796326795, 0.2]
     """
-    R = check_rotation(R)
-    r11, r12, r13 = R[0]
-    r21, r22, r23 = R[1]
-    r31, r32, r33 = R[2]
+    (r11, r12, r13), (r21, r22, r23), (r31, _, _) = _as_rotation(R).tolist()
     c_pitch = math.hypot(r11, r21)
     pitch = math.atan2(-r31, c_pitch)
     # (1 + s_p) (sin, cos)(yaw - roll) and (1 - s_p) (sin, cos)(yaw + roll):
@@ -338,14 +378,18 @@ def axis_angle_to_rot(axis, theta: float) -> np.ndarray:
     >>> bool(np.allclose(axis_angle_to_rot([0, 0, 2], 0.5), rot_z(0.5)))
     True
     """
-    k = as_finite_array(axis, 'axis', (3,))
+    kx, ky, kz = _as_floats(axis, 'axis', 3)
     theta = as_finite_scalar(theta, 'theta')
-    norm = math.sqrt(float(k @ k))
-    if norm < 1e-12:
+    norm = math.sqrt(kx * kx + ky * ky + kz * kz)
+    if norm < ZERO_AXIS_TOL:
         if theta == 0.0:
             return np.eye(3)
-        raise ValueError(f'axis must be non-zero for theta = {theta}, got {k}')
-    kx, ky, kz = k / norm
+        raise ValueError(f'axis must be non-zero for theta = {theta}, got {[kx, ky, kz]}')
+    return _rodrigues(kx / norm, ky / norm, kz / norm, theta)
+
+
+def _rodrigues(kx: float, ky: float, kz: float, theta: float) -> np.ndarray:
+    """The ERRATA axis/angle matrix for a unit axis."""
     c, s = math.cos(theta), math.sin(theta)
     v = 1.0 - c
     return np.array([
@@ -394,7 +438,7 @@ def rot_to_axis_angle(R) -> tuple[np.ndarray, float]:
     >>> rot_to_axis_angle(np.eye(3))
     (array([1., 0., 0.]), 0.0)
     """
-    R = check_rotation(R)
+    R = _as_rotation(R)
     theta, sin_k, cos_t = _angle_and_sin_axis(R)
     if theta < ZERO_ANGLE_TOL:
         return np.array(_X_AXIS), 0.0
@@ -412,7 +456,7 @@ def rot_to_rotvec(R) -> np.ndarray:
     >>> rot_to_rotvec(rot_x(0.25))
     array([0.25, 0.  , 0.  ])
     """
-    R = check_rotation(R)
+    R = _as_rotation(R)
     theta, sin_k, cos_t = _angle_and_sin_axis(R)
     if cos_t >= 0.0:
         sin_t = math.sin(theta)
@@ -426,11 +470,12 @@ def rotvec_to_rot(rotvec) -> np.ndarray:
     >>> bool(np.allclose(rotvec_to_rot([0.0, 0.0, 0.5]), rot_z(0.5)))
     True
     """
-    r = as_finite_array(rotvec, 'rotvec', (3,))
-    theta = math.sqrt(float(r @ r))
+    r = _as_floats(rotvec, 'rotvec', 3)
+    theta = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
     if theta == 0.0:
         return np.eye(3)
-    return axis_angle_to_rot(r / theta, theta)
+    # No zero-axis check here: any non-zero vector, however short, has a direction.
+    return _rodrigues(r[0] / theta, r[1] / theta, r[2] / theta, theta)
 
 
 def rotation_error(R_des, R) -> np.ndarray:
@@ -443,8 +488,8 @@ def rotation_error(R_des, R) -> np.ndarray:
     >>> rotation_error(rot_z(0.3), rot_z(0.1)).round(12)
     array([0. , 0. , 0.2])
     """
-    R_des = check_rotation(R_des, 'R_des')
-    R = check_rotation(R, 'R')
+    R_des = _as_rotation(R_des, 'R_des')
+    R = _as_rotation(R, 'R')
     return rot_to_rotvec(R_des @ R.T)
 
 
@@ -454,6 +499,6 @@ def rotation_distance(R1, R2) -> float:
     >>> round(rotation_distance(rot_x(0.1), rot_x(0.4)), 12)
     0.3
     """
-    R1 = check_rotation(R1, 'R1')
-    R2 = check_rotation(R2, 'R2')
+    R1 = _as_rotation(R1, 'R1')
+    R2 = _as_rotation(R2, 'R2')
     return _angle_and_sin_axis(R1.T @ R2)[0]
