@@ -1,0 +1,1 @@
+"""One module per node: a Node subclass and main(); ROS plumbing only."""

@@ -1,0 +1,1 @@
+"""ROS plumbing shared by the nodes: QoS, parameters, status, conversions, spinning."""

@@ -1,0 +1,117 @@
+"""What every robo_teleop node shares: declared parameters, status, rejections.
+
+A node subclasses :class:`TeleopNode`, lists its :class:`Param` rows in
+``PARAMETERS``, overrides :meth:`status_values` (key -> value shown on
+``/teleop/status``) and calls :meth:`reject` for every bad input it refuses
+(DESIGN.md section 6: a clear error, logged once per burst, counted on the
+status topic, nothing changed).
+"""
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from robo_teleop.ros.params import Param, check_parameter, declare_parameters
+from robo_teleop.ros.qos import RELIABLE_QOS
+
+STATUS_TOPIC = 'teleop/status'
+STATUS_PERIOD_S = 0.1   # 10 Hz, DESIGN.md section 2
+BURST_S = 1.0           # a rejection burst is logged once per this interval
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+class StartupError(RuntimeError):
+    """A node cannot start (bad config, bad parameter): the message says why."""
+
+
+class TeleopNode(Node):
+    """Base of every node in the graph (not a node of its own)."""
+
+    PARAMETERS: Sequence[Param] = ()
+
+    def __init__(self, node_name: str, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        self._param_specs = {p.name: p for p in self.PARAMETERS}
+        self.rejections: Counter[str] = Counter()
+        self._last_logged: dict[str, float] = {}
+        self._suppressed: Counter[str] = Counter()
+        self._last_reason = ''
+        # Registered before declaring, so --params-file values are checked too.
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        declare_parameters(self, self.PARAMETERS)
+        self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, RELIABLE_QOS)
+        self._status_timer = self.create_timer(STATUS_PERIOD_S, self._publish_status)
+
+    # -- parameters ---------------------------------------------------------
+    def param(self, name: str):
+        """The current value of a declared parameter."""
+        return self.get_parameter(name).value
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            spec = self._param_specs.get(p.name)
+            reason = check_parameter(spec, p) if spec else None
+            if reason is None and spec is not None:
+                reason = self.validate_parameter(p.name, p.value)
+            if reason:
+                self.reject('parameter', reason)
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def validate_parameter(self, name: str, value) -> str | None:
+        """Node-specific check of a new parameter value; the reason it is refused, or None."""
+        return None
+
+    # -- bad input ----------------------------------------------------------
+    def reject(self, source: str, reason: str) -> None:
+        """Count and report one refused input; log the first of each burst."""
+        self.rejections[source] += 1
+        self._last_reason = f'{source}: {reason}'
+        now = time.monotonic()
+        if now - self._last_logged.get(source, -1e9) >= BURST_S:
+            more = self._suppressed.pop(source, 0)
+            tail = f' ({more} more since the last report)' if more else ''
+            self.get_logger().warning(f'rejected {source}: {reason}{tail}')
+            self._last_logged[source] = now
+        else:
+            self._suppressed[source] += 1
+
+    # -- status -------------------------------------------------------------
+    def status_values(self) -> dict[str, object]:
+        """Key/values for /teleop/status; nodes extend this."""
+        return {}
+
+    def status_level(self) -> tuple[int, str]:
+        """(level, message) for /teleop/status; nodes override when they hold or fault."""
+        return OK, 'running'
+
+    def _publish_status(self) -> None:
+        level, message = self.status_level()
+        values = {**self.status_values(),
+                  'rejected_total': sum(self.rejections.values())}
+        values.update({f'rejected.{k}': v for k, v in self.rejections.items()})
+        if self._last_reason:
+            values['last_rejection'] = self._last_reason
+        status = DiagnosticStatus(
+            level=level, name=self.get_fully_qualified_name(), message=message,
+            hardware_id='robo_teleop',
+            values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
+
+    def on_shutdown(self) -> None:
+        """Called once before destroy_node: hold, zero forces, close files."""
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)

@@ -1,0 +1,69 @@
+"""Test session set-up: a private ROS domain, localhost-only DDS, ROS fixtures.
+
+The environment is set at import time, before anything initialises rclpy, so
+in-process nodes and every subprocess this session starts share the domain.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from ros_harness import (  # noqa: E402
+    NodeProcess,
+    Spinner,
+    claim_domain_id,
+    init_context,
+)
+
+os.environ['ROS_DOMAIN_ID'] = str(claim_domain_id())
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_STATIC_PEERS', None)
+# Child processes' output should arrive line by line, and tests must not need a display.
+os.environ['PYTHONUNBUFFERED'] = '1'
+os.environ['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
+os.environ.pop('DISPLAY', None)
+
+
+@pytest.fixture
+def ros_context():
+    """A private rclpy Context for in-process nodes, shut down after the test."""
+    context = init_context()
+    yield context
+    context.try_shutdown()
+
+
+@pytest.fixture
+def spin(ros_context):
+    """Start spinning nodes in the background: ``spin(node_a, node_b)``."""
+    spinners: list[Spinner] = []
+
+    def start(*nodes):
+        spinner = Spinner(ros_context)
+        spinner.add(*nodes)
+        spinners.append(spinner.start())
+        return spinner
+
+    yield start
+    for spinner in spinners:
+        spinner.stop()
+
+
+@pytest.fixture
+def node_process():
+    """Start node executables as subprocesses; each must stop cleanly on SIGINT."""
+    started: list[NodeProcess] = []
+
+    def start(executable: str, *args: str, env: dict | None = None) -> NodeProcess:
+        proc = NodeProcess(executable, *args, env=env)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        if proc.alive():
+            proc.stop_cleanly()

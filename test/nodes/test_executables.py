@@ -1,0 +1,54 @@
+"""Every executable of DESIGN.md section 2 is a real node that starts and stops cleanly."""
+from __future__ import annotations
+
+import signal
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from ros_harness import Collector, wait_until
+
+from robo_teleop.ros.qos import RELIABLE_QOS
+
+EXECUTABLES = ('master_device', 'slave_sim', 'kinematics', 'trajectory_generator',
+               'bilateral_controller', 'recorder')
+
+
+def _wait_for_status_from(collector: Collector, node_name: str, timeout: float) -> None:
+    def seen():
+        return any(s.name == f'/{node_name}' for m in collector.messages for s in m.status)
+    assert wait_until(seen, timeout), f'no /teleop/status from /{node_name} in {timeout} s'
+
+
+@pytest.mark.parametrize('executable', EXECUTABLES)
+def test_executable_starts_reports_status_and_stops_on_sigint(
+        executable, ros_context, spin, node_process):
+    probe = Node('probe', context=ros_context)
+    status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+    spin(probe)
+    proc = node_process(executable)
+    _wait_for_status_from(status, executable, timeout=20.0)
+    assert executable in probe.get_node_names()
+    proc.stop_cleanly(signal.SIGINT)
+
+
+def test_sigterm_also_stops_cleanly(ros_context, spin, node_process):
+    probe = Node('probe', context=ros_context)
+    status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+    spin(probe)
+    proc = node_process('kinematics')
+    _wait_for_status_from(status, 'kinematics', timeout=20.0)
+    proc.stop_cleanly(signal.SIGTERM)
+
+
+def test_out_of_range_parameter_refuses_to_start(node_process):
+    proc = node_process('bilateral_controller', '--ros-args', '-p', 'rate_hz:=1e6')
+    assert proc.proc.wait(timeout=20) == 1
+    assert 'cannot start' in proc.output and 'rate_hz' in proc.output
+    assert 'Traceback' not in proc.output
+
+
+def test_unknown_choice_refuses_to_start(node_process):
+    proc = node_process('bilateral_controller', '--ros-args', '-p', 'mode:=warp')
+    assert proc.proc.wait(timeout=20) == 1
+    assert "mode must be one of ['position', 'rate', 'trajectory', 'hold']" in proc.output

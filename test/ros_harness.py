@@ -1,0 +1,190 @@
+"""Helpers for node tests: real rclpy nodes over real DDS, no mocks.
+
+- :func:`claim_domain_id` gives this test session a ROS_DOMAIN_ID of its own.
+- :class:`Spinner` spins nodes of a private Context in a background thread.
+- :class:`Collector` gathers messages of one topic and waits for N of them.
+- :class:`NodeProcess` runs a node executable as a subprocess and stops it
+  with SIGINT, checking exit code 0 and no traceback.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+ROOT = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+DOMAIN_RANGE = range(1, 101)   # 0 is everybody's default; Fast DDS allows up to 232
+_domain_lock = None
+
+
+def claim_domain_id() -> int:
+    """Lock a domain id no other test session on this machine holds, for this process."""
+    global _domain_lock
+    start = os.getpid() % len(DOMAIN_RANGE)
+    for i in range(len(DOMAIN_RANGE)):
+        domain = DOMAIN_RANGE[(start + i) % len(DOMAIN_RANGE)]
+        f = open(Path(tempfile.gettempdir()) / f'robo_teleop_domain_{domain}.lock', 'w')
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.close()
+            continue
+        _domain_lock = f   # held until the process exits
+        return domain
+    raise RuntimeError('every ROS domain id in the test range is taken')
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, period: float = 0.02) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout`` seconds pass."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period)
+    return predicate()
+
+
+class Spinner:
+    """Spin the nodes of one Context in a background thread (EventsExecutor)."""
+
+    def __init__(self, context: Context) -> None:
+        self.context = context
+        self._executor = EventsExecutor(context=context)
+        self._nodes: list[Node] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.errors: list[BaseException] = []
+
+    def add(self, *nodes: Node) -> None:
+        if self._thread is not None:
+            raise RuntimeError('add nodes before start()')
+        for node in nodes:
+            self._executor.add_node(node)
+            self._nodes.append(node)
+
+    def start(self) -> Spinner:
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set() and self.context.ok():
+                self._executor.spin_once(timeout_sec=0.05)
+        except BaseException as exc:   # surfaced by stop()
+            self.errors.append(exc)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self._executor.shutdown()
+        for node in self._nodes:
+            node.destroy_node()
+        if self.errors:
+            raise self.errors[0]
+
+
+class Collector:
+    """Subscribe to one topic on ``node`` and keep every message (with receive times)."""
+
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile | int = 10) -> None:
+        self.messages: list = []
+        self.times: list[float] = []
+        self._lock = threading.Lock()
+        self.subscription = node.create_subscription(msg_type, topic, self._on_msg, qos)
+
+    def _on_msg(self, msg) -> None:
+        with self._lock:
+            self.messages.append(msg)
+            self.times.append(time.monotonic())
+
+    def __len__(self) -> int:
+        return len(self.messages)
+
+    def wait_for(self, n: int, timeout: float) -> list:
+        """Wait for ``n`` messages in all; fail the test with what arrived if they do not."""
+        if not wait_until(lambda: len(self.messages) >= n, timeout):
+            raise AssertionError(
+                f'{self.subscription.topic_name}: {len(self.messages)} of {n} messages '
+                f'in {timeout} s')
+        with self._lock:
+            return list(self.messages)
+
+    def clear(self) -> None:
+        with self._lock:
+            self.messages.clear()
+            self.times.clear()
+
+
+def topic_names(node: Node) -> set[str]:
+    return {name for name, _ in node.get_topic_names_and_types()}
+
+
+def wait_for_topics(node: Node, topics: Iterable[str], timeout: float) -> None:
+    wanted = set(topics)
+    if not wait_until(lambda: wanted <= topic_names(node), timeout, period=0.1):
+        missing = wanted - topic_names(node)
+        raise AssertionError(f'topics not visible after {timeout} s: {sorted(missing)}')
+
+
+class NodeProcess:
+    """A node executable of the venv in its own process, output kept in a file."""
+
+    def __init__(self, executable: str, *args: str, env: dict | None = None) -> None:
+        self.executable = executable
+        self._log = tempfile.NamedTemporaryFile(
+            'w+', prefix=f'{executable}-', suffix='.log', delete=False)
+        exe = VENV_BIN / executable
+        cmd = [str(exe)] if exe.exists() else [executable]
+        self.proc = subprocess.Popen(
+            [*cmd, *args], stdout=self._log, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})}, cwd=ROOT)
+
+    @property
+    def output(self) -> str:
+        return Path(self._log.name).read_text(errors='replace')
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
+        """Signal the process and wait; the exit code (kills it if it does not stop)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                raise AssertionError(
+                    f'{self.executable} ignored {signal.Signals(sig).name} for {timeout} s:\n'
+                    + self.output) from None
+        return self.proc.returncode
+
+    def stop_cleanly(self, sig: int = signal.SIGINT) -> None:
+        """Stop it and assert what a user expects of Ctrl-C: exit 0, no traceback."""
+        code = self.stop(sig)
+        out = self.output
+        assert code == 0, f'{self.executable} exited {code}:\n{out}'
+        assert 'Traceback' not in out, f'{self.executable} printed a traceback:\n{out}'
+
+
+def init_context() -> Context:
+    context = Context()
+    rclpy.init(context=context)
+    return context
