@@ -1,0 +1,168 @@
+"""Every message <-> numpy conversion of the graph, in one place.
+
+ROS messages carry quaternions as (x, y, z, w); robo_teleop.core uses
+(w, x, y, z). The reordering happens here and nowhere else. Readers of
+messages validate what they read (finite values, names, sizes, unit
+quaternions) and raise ``ValueError`` with a clear reason; the node turns
+that into a rejection (DESIGN.md section 6).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose, Twist, Wrench
+from sensor_msgs.msg import JointState
+
+from robo_teleop.core.quaternions import quat_to_rot, rot_to_quat
+
+UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit is refused
+
+__all__ = [
+    'arrays_to_pose', 'arrays_to_twist', 'arrays_to_wrench', 'joint_state_to_arrays',
+    'make_joint_state', 'pose_to_arrays', 'pose_to_transform', 'sec_to_stamp',
+    'stamp_to_sec', 'transform_to_pose', 'twist_to_arrays', 'wrench_to_arrays',
+]
+
+
+# -- time ---------------------------------------------------------------------
+def stamp_to_sec(stamp: Time) -> float:
+    """builtin_interfaces/Time -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def sec_to_stamp(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time."""
+    sec = math.floor(t)
+    return Time(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+# -- joint states -------------------------------------------------------------
+def joint_state_to_arrays(msg: JointState, names: Sequence[str], *,
+                          require: Sequence[str] = ('position',)
+                          ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """(position, velocity, effort) of ``names``, in that order, matched by name.
+
+    A field left empty in the message comes back as None unless it is in
+    ``require``. Raises ValueError for unknown or missing names, fields whose
+    length differs from ``msg.name``, or NaN/Inf.
+    """
+    got = list(msg.name)
+    if len(set(got)) != len(got):
+        raise ValueError(f'duplicate joint names {got}')
+    try:
+        index = [got.index(n) for n in names]
+    except ValueError:
+        missing = [n for n in names if n not in got]
+        raise ValueError(f'joint names {got} lack {missing}') from None
+    out = []
+    for field in ('position', 'velocity', 'effort'):
+        values = getattr(msg, field)
+        if len(values) == 0:
+            if field in require:
+                raise ValueError(f'{field} is empty')
+            out.append(None)
+            continue
+        if len(values) != len(got):
+            raise ValueError(f'{field} has {len(values)} values for {len(got)} names')
+        arr = np.asarray(values, dtype=float)[index]
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f'{field} contains NaN or Inf: {arr}')
+        out.append(arr)
+    return out[0], out[1], out[2]
+
+
+def make_joint_state(names: Sequence[str], position=None, velocity=None, effort=None, *,
+                     stamp: Time | None = None, frame_id: str = '') -> JointState:
+    """A JointState with the given arrays (None leaves a field empty)."""
+    msg = JointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.name = list(names)
+    if position is not None:
+        msg.position = np.asarray(position, dtype=float).tolist()
+    if velocity is not None:
+        msg.velocity = np.asarray(velocity, dtype=float).tolist()
+    if effort is not None:
+        msg.effort = np.asarray(effort, dtype=float).tolist()
+    return msg
+
+
+# -- poses ----------------------------------------------------------------------
+def pose_to_arrays(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """geometry_msgs/Pose -> (position (3,) m, quaternion (4,) w-x-y-z, normalised)."""
+    p, o = pose.position, pose.orientation
+    position = np.array([p.x, p.y, p.z])
+    quat = np.array([o.w, o.x, o.y, o.z])
+    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quat))):
+        raise ValueError(f'pose contains NaN or Inf: position {position}, orientation {quat}')
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > UNIT_QUAT_TOL:
+        raise ValueError(f'orientation is not a unit quaternion: norm {norm:.6g}')
+    return position, quat / norm
+
+
+def arrays_to_pose(position, quat_wxyz) -> Pose:
+    """(position (3,), quaternion w-x-y-z) -> geometry_msgs/Pose."""
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    pose.orientation.w, pose.orientation.x = w, x
+    pose.orientation.y, pose.orientation.z = y, z
+    return pose
+
+
+def pose_to_transform(pose: Pose) -> np.ndarray:
+    """geometry_msgs/Pose -> homogeneous transform (4, 4)."""
+    position, quat = pose_to_arrays(pose)
+    T = np.eye(4)
+    T[:3, :3] = quat_to_rot(quat, order='wxyz')
+    T[:3, 3] = position
+    return T
+
+
+def transform_to_pose(T: np.ndarray) -> Pose:
+    """Homogeneous transform (4, 4) -> geometry_msgs/Pose."""
+    return arrays_to_pose(T[:3, 3], rot_to_quat(T[:3, :3], order='wxyz'))
+
+
+# -- twists and wrenches ----------------------------------------------------------
+def _xyz(v) -> np.ndarray:
+    return np.array([v.x, v.y, v.z])
+
+
+def _set_xyz(target, values) -> None:
+    target.x, target.y, target.z = (float(v) for v in values)
+
+
+def twist_to_arrays(twist: Twist) -> tuple[np.ndarray, np.ndarray]:
+    """geometry_msgs/Twist -> (linear (3,) m/s, angular (3,) rad/s); refuses NaN/Inf."""
+    v, w = _xyz(twist.linear), _xyz(twist.angular)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+        raise ValueError(f'twist contains NaN or Inf: linear {v}, angular {w}')
+    return v, w
+
+
+def arrays_to_twist(linear, angular) -> Twist:
+    twist = Twist()
+    _set_xyz(twist.linear, linear)
+    _set_xyz(twist.angular, angular)
+    return twist
+
+
+def wrench_to_arrays(wrench: Wrench) -> tuple[np.ndarray, np.ndarray]:
+    """geometry_msgs/Wrench -> (force (3,) N, torque (3,) N m); refuses NaN/Inf."""
+    f, n = _xyz(wrench.force), _xyz(wrench.torque)
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(n))):
+        raise ValueError(f'wrench contains NaN or Inf: force {f}, torque {n}')
+    return f, n
+
+
+def arrays_to_wrench(force, torque) -> Wrench:
+    wrench = Wrench()
+    _set_xyz(wrench.force, force)
+    _set_xyz(wrench.torque, torque)
+    return wrench
