@@ -327,42 +327,69 @@ def _trapezoid(kind: str, q0: float, qf: float, t0: float, tf: float,
     return Profile(kind, q0, qf, breaks, coeffs, params)
 
 
-def lspb_profile(q0: float, qf: float, t0: float, tf: float, *, V: float) -> Profile:
-    """Linear segment with parabolic blends, rest to rest, cruise speed ``V`` > 0.
+def lspb_profile(q0: float, qf: float, t0: float, tf: float, *,
+                 V: float | None = None, acceleration: float | None = None) -> Profile:
+    """Linear segment with parabolic blends, rest to rest, given the cruise speed ``V``.
 
-    The blend time is ``tb = T - |qf - q0| / V`` and the blend acceleration
-    ``V / tb``. Feasible only for ``|qf - q0| / T < V <= 2 |qf - q0| / T``
-    (ERRATA; the direction comes from ``qf - q0``); at the upper bound
-    ``tb = T / 2`` and it is bang-bang.
+    Spong's form: ``V`` > 0 gives the blend time ``tb = T - |qf - q0| / V`` and
+    the blend acceleration ``V / tb``. Feasible only for
+    ``|qf - q0| / T < V <= 2 |qf - q0| / T`` (ERRATA; the direction comes from
+    ``qf - q0``); at the upper bound ``tb = T / 2`` and it is bang-bang.
+
+    Siciliano's form: the blend ``acceleration`` > 0 instead of ``V`` gives
+    ``tb = T/2 - sqrt(T^2 a - 4 |qf - q0|) / (2 sqrt(a))``, feasible for
+    ``a >= 4 |qf - q0| / T^2`` (the same upper bound on V). Give exactly one.
 
     >>> p = lspb_profile(0.0, 1.0, 0.0, 2.0, V=0.75)
     >>> round(p.params['blend_time'], 6), round(p.params['acceleration'], 6)
     (0.666667, 1.125)
     >>> p.sample(1.0)
     (0.5, 0.75, 0.0)
+    >>> round(lspb_profile(0.0, 1.0, 0.0, 2.0, acceleration=1.125).params['V'], 12)
+    0.75
     """
     q0, qf = as_finite_scalar(q0, 'q0'), as_finite_scalar(qf, 'qf')
     t0, tf, T = _check_times(t0, tf)
-    V = as_finite_scalar(V, 'V')
-    if V <= 0:
-        raise ValueError(f'V is a speed and must be > 0 (the direction comes from qf - q0), '
-                         f'got {V:g}')
+    if (V is None) == (acceleration is None):
+        raise ValueError('lspb needs exactly one of V (cruise speed) and acceleration (blend)')
     dq = abs(qf - q0)
-    if dq == 0.0:
-        raise ValueError('lspb needs qf != q0: for a zero move the feasible interval of V, '
-                         '(0, 0], is empty; use the linear profile to hold')
-    lo, hi = dq / T, 2 * dq / T
-    interval = f'(|qf - q0|/T, 2 |qf - q0|/T] = ({lo:g}, {hi:g}] for T = {T:g}'
-    if V <= lo:
-        raise ValueError(f'V = {V:g} is too small for an LSPB: it must lie in {interval}; '
-                         'the linear segment alone cannot cover the distance')
     # A tolerance of a few ulps lets callers pass the bang-bang bound they computed.
-    if V > hi * (1 + 4 * np.finfo(float).eps):
-        raise ValueError(f'V = {V:g} is too large for an LSPB: it must lie in {interval}; '
-                         'no blend fits (the upper bound is bang-bang)')
-    tb = min(T - dq / V, 0.5 * T)
-    params = {'V': V, 'blend_time': tb, 'acceleration': V / tb}
-    return _trapezoid('lspb', q0, qf, t0, tf, tb, V, V / tb, params)
+    ulps = 1 + 4 * np.finfo(float).eps
+    if acceleration is not None:
+        a = _positive(acceleration, 'acceleration')
+        if dq == 0.0:
+            raise ValueError('lspb needs qf != q0: a zero move has no blend; use the linear '
+                             'profile to hold')
+        a_min = 4 * dq / T**2
+        if a < a_min / ulps:
+            raise ValueError(f'acceleration = {a:g} is too small for an LSPB: it must be >= '
+                             f'4 |qf - q0| / T^2 = {a_min:g} for T = {T:g} (bang-bang at '
+                             'equality)')
+        # tb = (T - sqrt(T^2 - 4 dq / a)) / 2, written without the cancellation.
+        root = math.sqrt(max(T * T - 4 * dq / a, 0.0))
+        tb = min(2 * dq / a / (T + root), 0.5 * T)
+        V = a * tb
+    else:
+        V = as_finite_scalar(V, 'V')
+        if V <= 0:
+            raise ValueError('V is a speed and must be > 0 (the direction comes from qf - q0), '
+                             f'got {V:g}')
+        if dq == 0.0:
+            raise ValueError('lspb needs qf != q0: for a zero move the feasible interval of V, '
+                             '(0, 0], is empty; use the linear profile to hold')
+        lo, hi = dq / T, 2 * dq / T
+        interval = f'(|qf - q0|/T, 2 |qf - q0|/T] = ({lo:g}, {hi:g}] for T = {T:g}'
+        if V <= lo:
+            raise ValueError(f'V = {V:g} is too small for an LSPB: it must lie in {interval}; '
+                             'at that speed even a linear segment without blends cannot '
+                             'cover the distance')
+        if V > hi * ulps:
+            raise ValueError(f'V = {V:g} is too large for an LSPB: it must lie in {interval}; '
+                             'no blend fits (the upper bound is bang-bang)')
+        tb = min(T - dq / V, 0.5 * T)
+        a = V / tb
+    params = {'V': V, 'blend_time': tb, 'acceleration': a}
+    return _trapezoid('lspb', q0, qf, t0, tf, tb, V, a, params)
 
 
 def min_time_profile(q0: float, qf: float, t0: float = 0.0, *,
@@ -411,8 +438,9 @@ def make_profile(profile: str, q0: float, qf: float, t0: float = 0.0,
     """Build a profile by name: one of :data:`PROFILES`.
 
     ``kw`` are the profile's own keywords: ``v0, vf`` (cubic), ``v0, vf, a0,
-    af`` (quintic), ``V`` (lspb), ``v_max, a_max`` (min_time). ``tf`` is
-    required, except for ``'min_time'``, which computes it (pass ``tf=None``).
+    af`` (quintic), ``V`` or ``acceleration`` (lspb), ``v_max, a_max``
+    (min_time). ``tf`` is required, except for ``'min_time'``, which computes
+    it (pass ``tf=None``).
 
     >>> make_profile('quintic', 0.0, 1.0, 0.0, 2.0, vf=0.1)
     Profile('quintic', q0=0, qf=1, t0=0, tf=2)

@@ -194,9 +194,10 @@ def test_lspb_cruises_at_V_with_blend_acceleration_V_over_tb(q0, dq, t0, T, frac
     _, qd, qdd = p.sample(t)
     sign = math.copysign(1.0, dq)
     assert np.max(np.abs(qd)) <= V * (1 + 1e-12)
-    cruise = (t > t0 + tb) & (t < t0 + T - tb)
+    np.testing.assert_allclose(p.breaks[1:-1] - t0, [tb, T - tb], rtol=1e-9, atol=1e-12 * T)
+    cruise = (t > p.breaks[1]) & (t < p.breaks[-2])
     np.testing.assert_allclose(qd[cruise], sign * V, rtol=1e-12)
-    blends = (t < t0 + tb) | (t > t0 + T - tb)
+    blends = (t < p.breaks[1]) | (t > p.breaks[-2])
     np.testing.assert_allclose(np.abs(qdd[blends]), V / tb, rtol=1e-9)
     assert np.all(qdd[cruise] == 0.0)
     # Continuous position and velocity across the blend ends.
@@ -237,6 +238,33 @@ def test_lspb_rejects_V_outside_the_feasible_interval(V, match):
         lspb_profile(0.0, 2.0, 0.0, 2.0, V=V)
     with pytest.raises(ValueError, match=match):
         lspb_profile(2.0, 0.0, 0.0, 2.0, V=V)  # signs handled: same interval downwards
+
+
+@given(positions, moves, start_times, durations, st.floats(1.0, 20.0))
+def test_lspb_from_the_blend_acceleration(q0, dq, t0, T, factor):
+    a = factor * 4 * abs(dq) / T**2  # factor 1 is the bang-bang bound
+    p = lspb_profile(q0, q0 + dq, t0, t0 + T, acceleration=a)
+    tb = p.params['blend_time']
+    # The blends (each covering a tb^2 / 2) plus the cruise at a tb cover |dq|.
+    assert a * tb**2 + a * tb * (T - 2 * tb) == pytest.approx(abs(dq), rel=1e-9)
+    assert p.params['V'] == pytest.approx(a * tb, rel=1e-12)
+    assert abs(p.sample(t0 + 0.5 * tb)[2]) == pytest.approx(a, rel=1e-12)
+    assert p.sample(t0 + T)[0] == pytest.approx(q0 + dq, abs=1e-12 * (1 + abs(q0) + abs(dq)))
+    # The same motion from Spong's V form.
+    same = lspb_profile(q0, q0 + dq, t0, t0 + T, V=p.params['V'])
+    assert same.params['blend_time'] == pytest.approx(tb, rel=1e-6, abs=1e-9 * T)
+
+
+def test_lspb_acceleration_form_rejects_bad_requests():
+    with pytest.raises(ValueError, match=r'acceleration = 1 is too small.*>= 4 \|qf - q0\| / '
+                                         r'T\^2 = 2 for T = 2'):
+        lspb_profile(0.0, 2.0, 0.0, 2.0, acceleration=1.0)
+    with pytest.raises(ValueError, match=r'acceleration must be > 0'):
+        lspb_profile(0.0, 2.0, 0.0, 2.0, acceleration=-1.0)
+    with pytest.raises(ValueError, match=r'exactly one of V .* and acceleration'):
+        lspb_profile(0.0, 2.0, 0.0, 2.0, V=1.5, acceleration=3.0)
+    with pytest.raises(ValueError, match=r'exactly one of V'):
+        lspb_profile(0.0, 2.0, 0.0, 2.0)
 
 
 def test_lspb_rejects_a_zero_move():
