@@ -31,7 +31,7 @@ def rotation_derivative(omega, R) -> np.ndarray:
            [ 2.,  0.,  0.],
            [ 0.,  0.,  0.]])
     """
-    return skew(omega) @ _as_rotation(R, 'R')
+    return skew(_as_floats(omega, 'omega', 3)) @ _as_rotation(R, 'R')
 
 
 def angular_velocity(R_dot, R) -> np.ndarray:
