@@ -286,7 +286,11 @@ def rot_to_zyz(R, *, branch: str = 'positive') -> tuple[float, float, float]:
     ``branch='positive'``: theta in [0, pi], ``phi = atan2(r23, r13)``,
     ``theta = atan2(+sqrt(1 - r33^2), r33)``, ``psi = atan2(r32, -r31)``.
     ``branch='negative'``: theta in [-pi, 0], ``phi = atan2(-r23, -r13)``,
-    ``psi = atan2(-r32, r31)``. phi and psi are in [-pi, pi].
+    ``psi = atan2(-r32, r31)`` (the ERRATA formulas). phi and psi are in
+    [-pi, pi]. psi is evaluated as ``(phi + psi) - phi`` or ``phi - (phi -
+    psi)`` with the sum/difference read off the upper 2x2 block: the same
+    angle, but R rebuilt from the result stays accurate to rounding near the
+    singularity, where phi on its own is noise.
 
     Singular case ``sin(theta) <= SINGULAR_TOL`` (r33 = +-1): only
     ``phi + psi`` (theta = 0) or ``phi - psi`` (theta = +-pi) is defined; by
