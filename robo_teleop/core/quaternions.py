@@ -230,15 +230,21 @@ def axis_angle_to_quat(axis, theta: float, *, order: str = 'wxyz') -> np.ndarray
 def quat_to_axis_angle(q, *, order: str = 'wxyz') -> tuple[np.ndarray, float]:
     """Axis (3,) and angle theta in [0, pi] (rad) of a unit quaternion.
 
-    ``q`` and ``-q`` give the same answer (the sign with w >= 0 is used).
+    ``q`` and ``-q`` give the same answer: the sign with w >= 0 is used, and
+    at w == 0 (theta = pi, where k and -k are one rotation) the sign that makes
+    the largest component of k positive, as :func:`rot_to_axis_angle` does.
     theta = 0: the axis is undefined and (1, 0, 0) is returned by convention.
 
     >>> k, theta = quat_to_axis_angle([0.0, 0.0, -1.0, 0.0])
     >>> k, round(theta, 12)
-    (array([ 0., -1.,  0.]), 3.14159265359)
+    (array([0., 1., 0.]), 3.14159265359)
     """
     w, x, y, z = _wxyz(q, 'q', order)
-    if w < 0.0:
+    if w == 0.0:
+        lead = max((x, y, z), key=abs)
+        if lead < 0.0:
+            x, y, z = -x, -y, -z
+    elif w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
     # atan2 rather than acos(w): accurate near theta = 0 as well.

@@ -220,6 +220,8 @@ def test_axis_angle_to_quat_matches_matrix_and_pybullet(k, theta):
 
 
 @given(quaternions())
+@example(np.array([0.0, 0.0, 0.0, 1.0]))
+@example(np.array([0.0, -0.6, 0.0, 0.8]))
 def test_quat_to_axis_angle_round_trip_and_agrees_with_matrix(q):
     k, theta = quat_to_axis_angle(q)
     assert 0.0 <= theta <= PI
@@ -231,6 +233,8 @@ def test_quat_to_axis_angle_round_trip_and_agrees_with_matrix(q):
     k2, theta2 = quat_to_axis_angle(-q)  # antipodal: same axis and angle
     assert theta2 == theta
     np.testing.assert_array_equal(k2, k)
+    if q[0] == 0.0:  # half turn: the sign convention shared with rot_to_axis_angle
+        assert k[np.argmax(np.abs(k))] > 0
 
 
 def test_quat_to_axis_angle_identity_and_half_turn():
