@@ -261,6 +261,9 @@ def synchronized_profiles(q0, qf, *, profile: str = 'quintic', v_max, a_max=None
     if T == 0.0:
         raise ValueError('q0 equals qf on every joint: nothing to move (t0 = tf is rejected)')
     tf = t0 + T
+    # Rounding in t0 + T must not shorten the motion below what the limits need.
+    while tf - t0 < T:
+        tf = math.nextafter(tf, math.inf)
     profiles = []
     for j in range(n):
         if q0[j] == qf[j]:
