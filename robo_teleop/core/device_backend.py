@@ -1,0 +1,288 @@
+"""What the master_device driver talks to: a hardware backend, simulated or real.
+
+The driver sees only what the hardware gives: raw encoder counter registers,
+potentiometer ADC codes, and amplifier command voltages going out. A
+:class:`DeviceBackend` is that interface; :class:`SimulatedTouchBackend`
+implements it over the device model (dynamics, capstans, motors, amplifiers,
+encoders, pots) plus the operator's hand force, so a driver for a real
+device can replace it without touching the node.
+
+:class:`TouchDriver` is the driver's side of the conversions, shared by the
+node and the tests: registers and codes -> joint angles and velocities
+(unwrapping, calibration, low-pass at the measured dt), pose and twist, and
+force feedback ``F -> tau = J^T F -> motor current -> amplifier volts``,
+saturated so that the force at the handle never exceeds ``peak_force``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from robo_teleop.core.encoder import (
+    QuadratureCounter,
+    calibrate_zero_counts,
+    counts_to_angle,
+    unwrap_counts,
+)
+from robo_teleop.core.filters import LowPassFilter
+from robo_teleop.core.haptic_device import (
+    DeviceDynamics,
+    TouchParameters,
+    handle_jacobian,
+    handle_pose,
+)
+from robo_teleop.core.validation import as_finite_array, as_finite_scalar
+
+__all__ = ['DeviceBackend', 'SimulatedTouchBackend', 'TouchDriver']
+
+
+@runtime_checkable
+class DeviceBackend(Protocol):
+    """The hardware a master_device driver needs: three encoders, three pots, three amps."""
+
+    def read_encoder_counts(self) -> np.ndarray:
+        """Raw counter registers (3,) (int64, in ``[0, 2**counter_bits)``), one per motor."""
+
+    def read_pot_adc(self) -> np.ndarray:
+        """ADC codes (3,) (int64) of the gimbal potentiometers."""
+
+    def write_amplifier_commands(self, volts) -> None:
+        """Set the amplifiers' command voltages (3,) (V); held until the next write."""
+
+    def step(self, t: float) -> None:
+        """Bring the hardware to time ``t`` (s): a simulation integrates up to it."""
+
+
+class SimulatedTouchBackend:
+    """The modelled Touch as a :class:`DeviceBackend`, plus the hand pushing on the handle.
+
+    Starts at rest at ``q0`` (default: home, as if taken out of the inkwell)
+    with the counter registers at ``initial_raw`` (default 0: counters
+    reset at power-on). The first :meth:`step` only sets the clock; each
+    later one integrates the measured interval in steps of at most
+    ``1 / rate_hz``: amplifier -> motor current (exact RL step) -> torque
+    through the capstan -> device dynamics; then the encoder counters track
+    the motor shafts. Pots are sampled (with noise from ``rng``) when read.
+
+    >>> from robo_teleop.device_config import load_device_config
+    >>> params = load_device_config()
+    >>> dev = SimulatedTouchBackend(params, rng=np.random.default_rng(0))
+    >>> dev.apply_hand_force([0.0, 1.0, 0.0])
+    >>> for k in range(101):
+    ...     dev.step(k * 1e-3)
+    >>> bool(dev.handle_pose()[1, 3] > 0.0)      # pushed along +y, it moved along +y
+    True
+    """
+
+    def __init__(self, params: TouchParameters, *, q0=None, initial_raw=None,
+                 rng: np.random.Generator | None = None) -> None:
+        self.params = params
+        self.dynamics = DeviceDynamics(params, q0)
+        self.rng = rng if rng is not None else np.random.default_rng()
+        raw = np.zeros(3, dtype=np.int64) if initial_raw is None else np.asarray(initial_raw)
+        motor_angles = self._motor_angles()
+        self.counters = [QuadratureCounter(cycles_per_rev=params.cycles_per_rev,
+                                           counter_bits=params.counter_bits,
+                                           angle=float(motor_angles[i]),
+                                           initial_raw=int(raw[i]))
+                         for i in range(3)]
+        self.currents = np.zeros(3)
+        self._volts = np.zeros(3)
+        self._hand_force = np.zeros(3)
+        self._hand_torque = np.zeros(3)
+        self._t: float | None = None
+
+    # -- the DeviceBackend interface ------------------------------------------------------
+    def read_encoder_counts(self) -> np.ndarray:
+        return np.array([c.raw for c in self.counters], dtype=np.int64)
+
+    def read_pot_adc(self) -> np.ndarray:
+        q = self.dynamics.q
+        return np.array([pot.read(float(q[3 + i]), self.rng)
+                         for i, pot in enumerate(self.params.potentiometers)], dtype=np.int64)
+
+    def write_amplifier_commands(self, volts) -> None:
+        self._volts = as_finite_array(volts, 'volts', (3,)).copy()
+
+    def step(self, t: float) -> None:
+        t = as_finite_scalar(t, 't')
+        if self._t is None:
+            self._t = t
+            return
+        dt = t - self._t
+        if dt < 0.0:
+            raise ValueError(f't must not go backwards: got {t} after {self._t}')
+        if dt == 0.0:
+            return
+        p = self.params
+        gain = p.motor_direction * p.ratio
+        n = max(1, math.ceil(dt * p.rate_hz - 1e-9))
+        h = dt / n
+        for _ in range(n):
+            omega_motor = gain * self.dynamics.qd[:3]
+            self.currents = np.asarray(
+                p.amplifier.drive(p.motor, self.currents, self._volts, omega_motor, h))
+            tau = gain * p.transmission_efficiency * p.motor.k_t * self.currents
+            self.dynamics.step(h, motor_torques=tau, hand_force=self._hand_force,
+                               hand_torque=self._hand_torque)
+        for counter, angle in zip(self.counters, self._motor_angles()):
+            counter.track(float(angle))
+        self._t = t
+
+    # -- the physical world around the device ---------------------------------------------
+    def apply_hand_force(self, force, torque=None) -> None:
+        """Set the force (3,) (N) and torque (3,) (N m) the hand applies at the handle,
+        in ``master_base``; held until the next call."""
+        self._hand_force = as_finite_array(force, 'force', (3,)).copy()
+        self._hand_torque = (np.zeros(3) if torque is None
+                             else as_finite_array(torque, 'torque', (3,)).copy())
+
+    @property
+    def joint_positions(self) -> np.ndarray:
+        """True joint angles (6,) (rad): the model's state, not a measurement."""
+        return self.dynamics.q.copy()
+
+    @property
+    def joint_velocities(self) -> np.ndarray:
+        """True joint rates (6,) (rad/s)."""
+        return self.dynamics.qd.copy()
+
+    def handle_pose(self) -> np.ndarray:
+        """True pose (4, 4) of the handle in ``master_base`` (for the hand model and tests)."""
+        return self.dynamics.handle_pose()
+
+    def handle_twist(self) -> np.ndarray:
+        """True twist ``[v; w]`` (6,) of the handle."""
+        return self.dynamics.handle_twist()
+
+    def _motor_angles(self) -> np.ndarray:
+        p = self.params
+        return p.motor_direction * p.ratio * self.dynamics.q[:3]
+
+
+class TouchDriver:
+    """Hardware readings -> joint state, pose, twist; handle force -> amplifier volts.
+
+    Call :meth:`calibrate` once with the registers read at a known pose
+    (default home: the Touch's inkwell), then :meth:`update` every cycle with
+    the registers, the ADC codes and the time they were read.
+
+    >>> from robo_teleop.device_config import load_device_config
+    >>> params = load_device_config()
+    >>> drv = TouchDriver(params)
+    >>> drv.calibrate([65000, 12, 300])
+    >>> q, qd = drv.update([65000, 12, 300], [2048, 2048, 2048], t=0.0)
+    >>> np.degrees(q).round(1) + 0.0
+    array([  0.,  45., -90.,   0.,   0.,   0.])
+    """
+
+    def __init__(self, params: TouchParameters) -> None:
+        self.params = params
+        self._gain = params.motor_direction * params.ratio   # motor angle per joint angle
+        self._zero: np.ndarray | None = None
+        self._raw: np.ndarray | None = None
+        self._counts: np.ndarray | None = None
+        self._last: tuple[np.ndarray, float] | None = None
+        self._velocity = LowPassFilter(params.velocity_cutoff_hz)
+
+    @property
+    def calibrated(self) -> bool:
+        return self._zero is not None
+
+    def calibrate(self, raw_counts, q_pose=None) -> None:
+        """Take the registers ``raw_counts`` (3,) as read at the actuated pose ``q_pose``
+        (3,) (rad; default home). Restarts the continuous counts and velocity filter."""
+        raw = self._check_raw(raw_counts)
+        q_pose = (np.array(self.params.geometry.home) if q_pose is None
+                  else as_finite_array(q_pose, 'q_pose', (3,)))
+        self._raw = raw
+        self._counts = raw.astype(float)
+        self._zero = np.asarray(calibrate_zero_counts(
+            self._counts, self._gain * q_pose, cycles_per_rev=self.params.cycles_per_rev))
+        self._last = None
+        self._velocity.reset()
+
+    def update(self, raw_counts, pot_adc, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles (6,) (rad) and low-passed rates (6,) (rad/s) from one reading at ``t`` (s).
+
+        Encoders give joints 1-3 (unwrapped counts -> motor angle -> capstan),
+        pots give the gimbal joints 4-6. Velocities are differences over the
+        measured interval, low-passed at ``velocity_cutoff_hz``; zero on the
+        first update after calibration.
+        """
+        if self._zero is None:
+            raise ValueError('TouchDriver.update before calibrate: the encoders are relative')
+        raw = self._check_raw(raw_counts)
+        adc = np.asarray(as_finite_array(pot_adc, 'pot_adc', (3,)))
+        t = as_finite_scalar(t, 't')
+        if self._last is not None and t <= self._last[1]:
+            raise ValueError(f't must increase: got {t} after {self._last[1]}')
+        self._counts = self._counts + unwrap_counts(self._raw, raw, self.params.counter_bits)
+        self._raw = raw
+        motor = counts_to_angle(self._counts, cycles_per_rev=self.params.cycles_per_rev,
+                                zero_counts=self._zero)
+        q = np.empty(6)
+        q[:3] = motor / self._gain
+        for i, pot in enumerate(self.params.potentiometers):
+            q[3 + i] = pot.to_angle(int(adc[i]))
+        if self._last is None:
+            qd = self._velocity.update(np.zeros(6), 1.0)
+        else:
+            q_prev, t_prev = self._last
+            qd = self._velocity.update((q - q_prev) / (t - t_prev), t - t_prev)
+        self._last = (q, t)
+        return q, qd
+
+    def handle_pose(self, q) -> np.ndarray:
+        """Pose (4, 4) of ``master_handle`` in ``master_base`` for joints ``q`` (6,)."""
+        return handle_pose(q, self.params.geometry)
+
+    def handle_twist(self, q, qd) -> np.ndarray:
+        """Twist ``[v; w]`` (6,) (m/s, rad/s) of the handle: ``J(q) qd``."""
+        return handle_jacobian(q, self.params.geometry) @ as_finite_array(qd, 'qd', (6,))
+
+    def force_to_currents(self, q, force) -> np.ndarray:
+        """Motor currents (3,) (A) that make ``force`` (3,) (N) at the handle, saturated.
+
+        ``|F|`` is clipped to ``peak_force``; then ``tau = J_v^T F``, the
+        capstan (``tau_m = tau / (eta N)``, with the motor direction) and
+        ``i = tau_m / k_t``. If a current would exceed the amplifier limit all
+        three are scaled down together: the force keeps its direction and
+        only loses magnitude, so it never exceeds the peak.
+        """
+        p = self.params
+        J = handle_jacobian(q, p.geometry)[:3, :3]
+        F = as_finite_array(force, 'force', (3,))
+        norm = float(np.linalg.norm(F))
+        if norm > p.peak_force:
+            F = F * (p.peak_force / norm)
+        tau_motor = (J.T @ F) / (self._gain * p.transmission_efficiency)
+        i = tau_motor / p.motor.k_t
+        worst = float(np.max(np.abs(i))) / p.amplifier.current_limit
+        return i / worst if worst > 1.0 else i
+
+    def force_to_amplifier_commands(self, q, force) -> np.ndarray:
+        """Amplifier command voltages (3,) (V) for ``force`` (3,) (N) at joints ``q`` (6,)."""
+        return self.force_to_currents(q, force) * self.params.amplifier.r_sense
+
+    def currents_to_force(self, q, currents) -> np.ndarray:
+        """Handle force (3,) (N) that motor ``currents`` (3,) (A) make statically at ``q`` (6,):
+        ``F = J_v^-T tau`` (the inverse of :meth:`force_to_currents` below saturation)."""
+        p = self.params
+        J = handle_jacobian(q, p.geometry)[:3, :3]
+        tau = (as_finite_array(currents, 'currents', (3,)) * p.motor.k_t * self._gain
+               * p.transmission_efficiency)
+        return np.linalg.solve(J.T, tau)
+
+    def _check_raw(self, raw_counts) -> np.ndarray:
+        raw = np.asarray(raw_counts)
+        if raw.shape != (3,):
+            raise ValueError(f'raw_counts must have shape (3,), got {raw.shape}')
+        if raw.dtype.kind not in 'iu':
+            raise ValueError(f'raw_counts must be integer registers, got {raw_counts!r}')
+        top = 1 << self.params.counter_bits
+        if np.any(raw < 0) or np.any(raw >= top):
+            raise ValueError(f'raw_counts must be in [0, {top}), got {raw.tolist()}')
+        return raw.astype(np.int64)
