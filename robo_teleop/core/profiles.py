@@ -353,15 +353,17 @@ def lspb_profile(q0: float, qf: float, t0: float, tf: float, *,
     if (V is None) == (acceleration is None):
         raise ValueError('lspb needs exactly one of V (cruise speed) and acceleration (blend)')
     dq = abs(qf - q0)
-    # A tolerance of a few ulps lets callers pass the bang-bang bound they computed.
-    ulps = 1 + 4 * np.finfo(float).eps
+    # A few ulps of slack, also on qf - q0, let callers pass the bang-bang bound
+    # they computed from their own rounding of the distance.
+    rel = 4 * np.finfo(float).eps
+    dq_slack = rel * max(abs(q0), abs(qf))
     if acceleration is not None:
         a = _positive(acceleration, 'acceleration')
         if dq == 0.0:
             raise ValueError('lspb needs qf != q0: a zero move has no blend; use the linear '
                              'profile to hold')
         a_min = 4 * dq / T**2
-        if a < a_min / ulps:
+        if a * (1 + rel) < 4 * (dq - dq_slack) / T**2:
             raise ValueError(f'acceleration = {a:g} is too small for an LSPB: it must be >= '
                              f'4 |qf - q0| / T^2 = {a_min:g} for T = {T:g} (bang-bang at '
                              'equality)')
@@ -383,7 +385,7 @@ def lspb_profile(q0: float, qf: float, t0: float, tf: float, *,
             raise ValueError(f'V = {V:g} is too small for an LSPB: it must lie in {interval}; '
                              'at that speed even a linear segment without blends cannot '
                              'cover the distance')
-        if V > hi * ulps:
+        if V > 2 * (dq + dq_slack) / T * (1 + rel):
             raise ValueError(f'V = {V:g} is too large for an LSPB: it must lie in {interval}; '
                              'no blend fits (the upper bound is bang-bang)')
         tb = min(T - dq / V, 0.5 * T)

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from robo_teleop.core.profiles import (
@@ -241,6 +241,7 @@ def test_lspb_rejects_V_outside_the_feasible_interval(V, match):
 
 
 @given(positions, moves, start_times, durations, st.floats(1.0, 20.0))
+@example(1.0, 0.01, 0.0, 6.125, 1.0)  # qf - q0 rounds above dq: still the bang-bang bound
 def test_lspb_from_the_blend_acceleration(q0, dq, t0, T, factor):
     a = factor * 4 * abs(dq) / T**2  # factor 1 is the bang-bang bound
     p = lspb_profile(q0, q0 + dq, t0, t0 + T, acceleration=a)
