@@ -1,5 +1,10 @@
-# recorder parameters. The launch script sets `output` from --out.
+# recorder parameters (all read-only: fixed for a run). The launch script sets `output` from --out.
 recorder:
   ros__parameters:
-    output: ''                 # bag folder; empty: do not record
-    topics: [all]              # 'all': every topic of the graph
+    output: ''                 # bag folder (rosbag2 layout); empty: do not record, just count
+    topics: [all]              # 'all': every topic with a publisher, polled; or a list of names
+    exclude_regex: ''          # e.g. '/visualization/.*' to leave markers out
+    compression: none          # MCAP chunk compression: none (rosbag2's default), lz4, zstd
+    chunk_size: 786432         # bytes per MCAP chunk (rosbag2's default); a SIGKILL loses at most one
+    queue_depth: 100           # keep-last depth of each subscription
+    discovery_period: 0.5      # s between looks at the graph (and flushes of completed chunks)

@@ -1,23 +1,312 @@
-"""Records every topic of the graph, raw CDR, into a rosbag2 MCAP folder."""
+"""Records every topic of the graph, raw CDR, into a rosbag2 MCAP folder.
+
+What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
+
+- every ``discovery_period`` it looks at the graph and subscribes to each new
+  topic that has a publisher (``topics: [all]``, or the listed names), minus
+  hidden topics (a name part starting with ``_``) and ``exclude_regex``.
+  ``/rosout`` and ``/parameter_events`` are recorded like any topic: they are
+  low-rate and ``/rosout`` says what went wrong in a run.
+- QoS follows the publishers (rosbag2's ``adapt_request_to_offers``): reliable
+  only if every publisher is reliable, transient local only if every
+  publisher is; so best-effort 1 kHz streams are subscribed best effort and
+  ``/robot_description`` gets its latched message. If a weaker publisher joins
+  later, the subscription is remade with the weaker QoS.
+- ``raw=True`` subscriptions: the CDR bytes are written as the wire carried
+  them, never re-serialized (DESIGN.md section 5: Fast CDR 2's padding after an
+  empty trailing sequence is real traffic).
+- log_time is the receive time on the node's clock (sim time when
+  ``use_sim_time``), as rosbag2 does. rosbag2 takes publish_time from the
+  middleware's source timestamp; the EventsExecutor of this wheel cannot pass
+  MessageInfo to a callback (measured: SystemError), so publish_time is the
+  receive time too.
+- counts per topic messages received and written; ``dropped`` = received but
+  not written (a failed write), ``dds_lost`` = samples the middleware reports
+  lost (QoS message-lost event). Samples a full subscription queue overwrites
+  are not reported by DDS; ``queue_depth`` keeps that unlikely.
+- SIGINT/SIGTERM close the bag: last chunk, summary, footer, metadata.yaml.
+  A SIGKILL leaves the completed chunks (flushed every discovery period)
+  without footer and metadata.yaml: ``robo_teleop.bag.recover_bag`` repairs it.
+"""
 from __future__ import annotations
 
-from robo_teleop.ros.base_node import TeleopNode
+import importlib
+import re
+import time
+from dataclasses import dataclass
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.expand_topic_name import expand_topic_name
+from rclpy.logging import get_logger
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from robo_teleop.bag import COMPRESSIONS, DEFAULT_CHUNK_SIZE, BagWriter, qos_to_dict
+from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'recorder'
+ALL_TOPICS = 'all'
+
+
+@dataclass
+class RecordedTopic:
+    """One topic being recorded, and its counters."""
+
+    name: str
+    type_name: str
+    channel: int | None = None
+    subscription: object = None
+    reliable: bool = True
+    transient_local: bool = False
+    publishers: int = 0
+    received: int = 0
+    written: int = 0
+    bytes: int = 0
+    dds_lost: int = 0
+
+
+def adapted_qos(publisher_qos: list, depth: int) -> QoSProfile:
+    """The subscription QoS that matches every publisher (rosbag2's adapt_request_to_offers)."""
+    reliable = bool(publisher_qos) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in publisher_qos)
+    transient = bool(publisher_qos) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in publisher_qos)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                    else DurabilityPolicy.VOLATILE))
+
+
+def is_hidden(topic: str) -> bool:
+    return any(part.startswith('_') for part in topic.split('/'))
+
+
+def message_class(type_name: str):
+    """The Python message class of 'pkg/msg/Type'; ValueError if it is not installed."""
+    try:
+        package, namespace, name = type_name.split('/')
+        return getattr(importlib.import_module(f'{package}.{namespace}'), name)
+    except (ValueError, ImportError, AttributeError):
+        raise ValueError(f'message type {type_name!r} is not installed') from None
 
 
 class Recorder(TeleopNode):
     """Records every topic of the graph, raw CDR, into a rosbag2 MCAP folder."""
 
     PARAMETERS = (
-        Param('output', '', 'bag folder to write (empty: do not record)'),
-        Param('topics', ['all'], "topics to record ('all': every topic of the graph)"),
+        Param('output', '', 'bag folder to write (empty: do not record, just count)',
+              read_only=True),
+        Param('topics', [ALL_TOPICS], "topics to record ('all': every topic of the graph)",
+              read_only=True),
+        Param('exclude_regex', '', 'topics whose whole name matches this are not recorded',
+              read_only=True),
+        Param('compression', 'none', 'MCAP chunk compression', choices=COMPRESSIONS,
+              read_only=True),
+        Param('chunk_size', DEFAULT_CHUNK_SIZE, 'MCAP chunk size', 'B',
+              range=(4096, 64 * 2**20), read_only=True),
+        Param('queue_depth', 100, 'subscription queue per topic (keep last)', 'messages',
+              range=(1, 10000), read_only=True),
+        Param('discovery_period', 0.5, 'how often the graph is polled for new topics', 's',
+              range=(0.05, 10.0), read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
+        self._wanted = self._wanted_topics(self.param('topics'))
+        try:
+            self._exclude = re.compile(self.param('exclude_regex')) \
+                if self.param('exclude_regex') else None
+        except re.error as exc:
+            raise StartupError(f'exclude_regex is not a valid regex: {exc}') from None
+        self._depth = self.param('queue_depth')
+        self.topics: dict[str, RecordedTopic] = {}
+        self._refused: set[str] = set()
+        self._write_error = ''
+        self._closed = False
+        self._bag: BagWriter | None = None
+        output = self.param('output')
+        if output:
+            try:
+                self._bag = BagWriter(output, chunk_size=self.param('chunk_size'),
+                                      compression=self.param('compression'))
+            except ValueError as exc:
+                raise StartupError(f'output: {exc}') from None
+        clock = self.get_clock()
+        self._now_ns = (lambda: clock.now().nanoseconds) \
+            if self.get_parameter('use_sim_time').value else time.time_ns
+        self._discovery_timer = self.create_timer(self.param('discovery_period'), self._discover)
+        where = self._bag.folder if self._bag else '(nowhere: counting only)'
+        self.get_logger().info(f'recording to {where}')
+        self._discover()
+
+    def _wanted_topics(self, topics: list) -> set[str] | None:
+        if not isinstance(topics, list) or not all(isinstance(t, str) and t for t in topics):
+            raise StartupError(f"topics must be ['all'] or a list of topic names, got {topics!r}")
+        if ALL_TOPICS in topics:
+            if len(topics) > 1:
+                raise StartupError(f"topics: 'all' cannot be combined with names, got {topics}")
+            return None
+        try:
+            return {expand_topic_name(t, self.get_name(), self.get_namespace()) for t in topics}
+        except Exception as exc:   # rclpy raises its own validation errors
+            raise StartupError(f'topics: {exc}') from None
+
+    # -- discovery ------------------------------------------------------------------------
+    def _selected(self, topic: str) -> bool:
+        if self._wanted is not None:
+            return topic in self._wanted
+        if is_hidden(topic):
+            return False
+        return not (self._exclude and self._exclude.fullmatch(topic))
+
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        for name, types in self.get_topic_names_and_types():
+            recorded = self.topics.get(name)
+            if recorded is not None:
+                self._follow_publishers(recorded)
+            elif name not in self._refused and self._selected(name):
+                self._start(name, types)
+        if self._bag is not None and not self._write_error:
+            self._bag.flush()
+
+    def _refuse(self, topic: str, reason: str) -> None:
+        self._refused.add(topic)
+        self.reject('topic', f'{topic} not recorded: {reason}')
+
+    def _start(self, name: str, types: list[str]) -> None:
+        if len(types) != 1:
+            self._refuse(name, f'it has several types {types}')
+            return
+        infos = self.get_publishers_info_by_topic(name)
+        if not infos:
+            return    # no publisher yet, so no QoS to match: look again next period
+        type_name = types[0]
+        try:
+            msg_type = message_class(type_name)
+            recorded = RecordedTopic(name, type_name, publishers=len(infos))
+            if self._bag is not None:
+                recorded.channel = self._bag.add_topic(
+                    name, type_name,
+                    offered_qos_profiles=[qos_to_dict(i.qos_profile) for i in infos],
+                    type_hash=str(infos[0].topic_type_hash))
+        except ValueError as exc:
+            self._refuse(name, str(exc))
+            return
+        self.topics[name] = recorded
+        self._subscribe(recorded, msg_type, [i.qos_profile for i in infos])
+
+    def _subscribe(self, recorded: RecordedTopic, msg_type, publisher_qos: list) -> None:
+        qos = adapted_qos(publisher_qos, self._depth)
+        recorded.reliable = qos.reliability == ReliabilityPolicy.RELIABLE
+        recorded.transient_local = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+
+        def on_lost(info) -> None:
+            recorded.dds_lost += info.total_count_change
+
+        recorded.subscription = self.create_subscription(
+            msg_type, recorded.name, self._callback(recorded), qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
+
+    def _follow_publishers(self, recorded: RecordedTopic) -> None:
+        """Weaken the subscription's QoS if a publisher that needs it has joined."""
+        count = self.count_publishers(recorded.name)
+        if count == recorded.publishers:
+            return
+        recorded.publishers = count
+        qos = [i.qos_profile for i in self.get_publishers_info_by_topic(recorded.name)]
+        wanted = adapted_qos(qos, self._depth)
+        if ((wanted.reliability == ReliabilityPolicy.BEST_EFFORT and recorded.reliable)
+                or (wanted.durability == DurabilityPolicy.VOLATILE
+                    and recorded.transient_local)):
+            self.get_logger().info(
+                f'{recorded.name}: a publisher offers weaker QoS, resubscribing '
+                f'{wanted.reliability.name.lower()} {wanted.durability.name.lower()}')
+            self.destroy_subscription(recorded.subscription)
+            self._subscribe(recorded, message_class(recorded.type_name), qos)
+
+    # -- the hot path -----------------------------------------------------------------------
+    def _callback(self, recorded: RecordedTopic):
+        bag, now_ns, channel = self._bag, self._now_ns, recorded.channel
+
+        def on_message(data: bytes) -> None:
+            recorded.received += 1
+            recorded.bytes += len(data)
+            if bag is None or self._write_error or self._closed:
+                return
+            try:
+                bag.write(channel, data, now_ns())
+            except Exception as exc:   # disk full, I/O error: say it once, count the rest
+                self._write_error = f'{type(exc).__name__}: {exc}'
+                self.get_logger().error(
+                    f'writing {bag.path} failed, recording stopped: {self._write_error}')
+                return
+            recorded.written += 1
+
+        if bag is None:
+            def count_only(data: bytes) -> None:
+                recorded.received += 1
+                recorded.bytes += len(data)
+            return count_only
+        return on_message
+
+    # -- status -----------------------------------------------------------------------------
+    def totals(self) -> dict[str, int]:
+        """received, written, dropped (received, not written) and dds_lost over all topics."""
+        received = sum(t.received for t in self.topics.values())
+        written = sum(t.written for t in self.topics.values())
+        return {'received': received, 'written': written,
+                'dropped': received - written if self._bag is not None else 0,
+                'dds_lost': sum(t.dds_lost for t in self.topics.values())}
+
+    def status_values(self) -> dict[str, object]:
+        values: dict[str, object] = {
+            'bag': str(self._bag.folder) if self._bag else '',
+            'topics': len(self.topics), **self.totals(),
+            'bag_bytes': self._bag.bytes_written if self._bag and not self._bag.closed else 0,
+        }
+        for t in self.topics.values():
+            values[f'received.{t.name}'] = t.received
+            if self._bag is not None and t.received != t.written:
+                values[f'dropped.{t.name}'] = t.received - t.written
+        if self._write_error:
+            values['write_error'] = self._write_error
+        return values
+
+    def status_level(self) -> tuple[int, str]:
+        if self._write_error:
+            return ERROR, f'writing the bag failed: {self._write_error}'
+        totals = self.totals()
+        if totals['dropped'] or totals['dds_lost']:
+            return WARN, (f"{totals['dropped']} messages dropped, "
+                          f"{totals['dds_lost']} lost by DDS")
+        verb = 'recording' if self._bag else 'counting'
+        return OK, f'{verb} {len(self.topics)} topics'
+
+    def on_shutdown(self) -> None:
+        """Close the bag: last chunk, summary, footer, metadata.yaml."""
+        if self._closed:
+            return
+        self._closed = True
+        totals = self.totals()
+        # The context is shut down by now: a logger that is not the node's does not try /rosout.
+        log = get_logger(f'{self.get_name()}.bag')
+        if self._bag is None:
+            log.info(f"counted {totals['received']} messages on "
+                                   f'{len(self.topics)} topics (not recording)')
+            return
+        try:
+            self._bag.close()
+        except Exception as exc:
+            log.error(f'closing {self._bag.path} failed: {exc}')
+            return
+        level = log.warning if totals['dropped'] else log.info
+        level(f"bag {self._bag.folder} closed: {totals['written']} of {totals['received']} "
+              f"messages on {len(self.topics)} topics written, {totals['dropped']} dropped, "
+              f"{totals['dds_lost']} lost by DDS")
 
 
 def main(args=None) -> int:
