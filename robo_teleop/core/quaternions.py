@@ -232,7 +232,8 @@ def quat_to_axis_angle(q, *, order: str = 'wxyz') -> tuple[np.ndarray, float]:
 
     ``q`` and ``-q`` give the same answer: the sign with w >= 0 is used, and
     at w == 0 (theta = pi, where k and -k are one rotation) the sign that makes
-    the largest component of k positive, as :func:`rot_to_axis_angle` does.
+    the largest component of k (the first, on a tie) positive, as
+    :func:`rot_to_axis_angle` does.
     theta = 0: the axis is undefined and (1, 0, 0) is returned by convention.
 
     >>> k, theta = quat_to_axis_angle([0.0, 0.0, -1.0, 0.0])

@@ -48,7 +48,7 @@ __all__ = [
 #: treated as singular. The inverses stay accurate right up to it (they recover
 #: the well-defined sum/difference angle from the 2x2 block), so it only decides
 #: where the documented convention (phi = 0, roll = 0) takes over; the matrix
-#: rebuilt from the returned angles is then off by at most this much.
+#: rebuilt from the returned angles is then off by at most about twice this much.
 SINGULAR_TOL = 1e-12
 
 #: Rotation angles below this are returned as exactly 0 with the conventional
@@ -419,11 +419,14 @@ def _axis_near_pi(R: np.ndarray, sin_k: np.ndarray, cos_t: float) -> np.ndarray:
     i = int(np.argmax(np.diag(M)))
     k = M[:, i] / math.sqrt(M[i, i])
     k /= math.sqrt(float(k @ k))
-    # The sign of k is fixed by sin(theta) k; at theta = pi exactly both signs
-    # are the same rotation and k[i] > 0 is kept.
-    if float(k @ sin_k) < 0:
-        k = -k
-    return k
+    # The sign of k is fixed by sin(theta) k, unless that is rounding noise:
+    # within ZERO_ANGLE_TOL of a half turn k and -k are the same rotation, and
+    # the largest component of k (the first, on a tie) is made positive.
+    if math.sqrt(float(sin_k @ sin_k)) > ZERO_ANGLE_TOL:
+        flip = float(k @ sin_k) < 0.0
+    else:
+        flip = k[int(np.argmax(np.abs(k)))] < 0.0
+    return -k if flip else k
 
 
 def rot_to_axis_angle(R) -> tuple[np.ndarray, float]:
@@ -432,9 +435,9 @@ def rot_to_axis_angle(R) -> tuple[np.ndarray, float]:
     Three branches (ERRATA): theta < ``ZERO_ANGLE_TOL``: the axis is
     undefined, ``((1, 0, 0), 0.0)`` is returned by convention; theta below
     pi/2: ``k = vee(R - R^T) / (2 sin(theta))``; theta near pi: ``k`` from the
-    diagonal of the symmetric part (at theta = pi exactly, ``k`` and ``-k``
-    are the same rotation; the one with its largest component positive is
-    returned).
+    diagonal of the symmetric part. Within ``ZERO_ANGLE_TOL`` of pi, ``k``
+    and ``-k`` are the same rotation: the one whose largest component (the
+    first, on a tie) is positive is returned.
 
     >>> k, theta = rot_to_axis_angle(rot_y(0.5))
     >>> k, round(theta, 12)

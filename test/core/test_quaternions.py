@@ -222,6 +222,8 @@ def test_axis_angle_to_quat_matches_matrix_and_pybullet(k, theta):
 @given(quaternions())
 @example(np.array([0.0, 0.0, 0.0, 1.0]))
 @example(np.array([0.0, -0.6, 0.0, 0.8]))
+@example(np.array([0.0, 0.0, -0.6, -0.8]))
+@example(np.array([0.0, -1.0, 1.0, 0.0]) / math.sqrt(2.0))
 def test_quat_to_axis_angle_round_trip_and_agrees_with_matrix(q):
     k, theta = quat_to_axis_angle(q)
     assert 0.0 <= theta <= PI
@@ -235,6 +237,7 @@ def test_quat_to_axis_angle_round_trip_and_agrees_with_matrix(q):
     np.testing.assert_array_equal(k2, k)
     if q[0] == 0.0:  # half turn: the sign convention shared with rot_to_axis_angle
         assert k[np.argmax(np.abs(k))] > 0
+        np.testing.assert_allclose(k, k_m, atol=1e-12)
 
 
 def test_quat_to_axis_angle_identity_and_half_turn():
