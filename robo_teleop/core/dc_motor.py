@@ -213,8 +213,19 @@ class CurrentAmplifier:
         """
         i = as_finite_array(current, 'current')
         w = as_finite_array(omega, 'omega')
+        v = as_finite_array(v_command, 'v_command')
         dt = _positive(dt, 'dt')
-        i_cmd = np.asarray(self.command_current(v_command), dtype=float)
+        shape = np.broadcast_shapes(i.shape, w.shape, v.shape)
+        i, w, v = (np.broadcast_to(x, shape).astype(float) for x in (i, w, v))
+        return _out(self.drive_unchecked(motor, i, v, w, dt))
+
+    def drive_unchecked(self, motor: DCMotor, current: np.ndarray, v_command: np.ndarray,
+                        omega: np.ndarray, dt: float) -> np.ndarray:
+        """:meth:`drive` for the hot path: no validation; float arrays of one shape, ``dt > 0``."""
+        i = current
+        limit = self.current_limit
+        i_cmd = np.clip(v_command / self.r_sense, -limit, limit)
+        w = omega
         r, k = motor.resistance, self.loop_gain
         feed_forward = r * i_cmd + motor.k_v * w
         v_start = feed_forward + k * (i_cmd - i)
@@ -224,12 +235,14 @@ class CurrentAmplifier:
         saturated = np.abs(v_start) > self.supply_voltage
         if np.any(saturated):
             v_sat = np.clip(v_start, -self.supply_voltage, self.supply_voltage)
-            i_open = np.asarray(motor.current_step(i, v_sat, w, dt), dtype=float)
+            i_ss = (v_sat - motor.k_v * w) / r
+            open_decay = math.exp(-r * dt / motor.inductance) if motor.inductance > 0.0 else 0.0
+            i_open = i_ss + (i - i_ss) * open_decay
             # The loop takes over again when the current reaches the command.
             overshoot = (i_open - i_cmd) * (i - i_cmd) < 0.0
             i_open = np.where(overshoot, i_cmd, i_open)
             i_linear = np.where(saturated, i_open, i_linear)
-        return _out(np.asarray(i_linear))
+        return i_linear
 
     def output_voltage(self, motor: DCMotor, current, v_command, omega):
         """Terminal voltage (V) the amplifier applies now, inside the supply."""

@@ -23,8 +23,6 @@ import numpy as np
 from robo_teleop.core.encoder import (
     QuadratureCounter,
     calibrate_zero_counts,
-    counts_to_angle,
-    unwrap_counts,
 )
 from robo_teleop.core.filters import LowPassFilter
 from robo_teleop.core.haptic_device import (
@@ -32,10 +30,19 @@ from robo_teleop.core.haptic_device import (
     TouchParameters,
     handle_jacobian,
     handle_pose,
+    positional_jacobian,
 )
 from robo_teleop.core.validation import as_finite_array, as_finite_scalar
 
 __all__ = ['DeviceBackend', 'SimulatedTouchBackend', 'TouchDriver']
+
+
+def _check_vector(value, name: str, n: int) -> np.ndarray:
+    # Cheap path for the 1 kHz loop: a float array of the right shape needs only a finiteness test.
+    if isinstance(value, np.ndarray) and value.shape == (n,) and value.dtype == np.float64 \
+            and math.isfinite(value.sum()):
+        return value
+    return as_finite_array(value, name, (n,))
 
 
 @runtime_checkable
@@ -88,6 +95,9 @@ class SimulatedTouchBackend:
                                            angle=float(motor_angles[i]),
                                            initial_raw=int(raw[i]))
                          for i in range(3)]
+        self._gain = params.motor_direction * params.ratio     # motor angle per joint angle
+        self._torque_per_amp = self._gain * params.transmission_efficiency * params.motor.k_t
+        self._pot_noise = np.array([pot.noise_std for pot in params.potentiometers])
         self.currents = np.zeros(3)
         self._volts = np.zeros(3)
         self._hand_force = np.zeros(3)
@@ -100,7 +110,8 @@ class SimulatedTouchBackend:
 
     def read_pot_adc(self) -> np.ndarray:
         q = self.dynamics.q
-        return np.array([pot.read(float(q[3 + i]), self.rng)
+        noise = self.rng.standard_normal(3) * self._pot_noise
+        return np.array([pot.read_unchecked(float(q[3 + i]), float(noise[i]))
                          for i, pot in enumerate(self.params.potentiometers)], dtype=np.int64)
 
     def write_amplifier_commands(self, volts) -> None:
@@ -117,16 +128,15 @@ class SimulatedTouchBackend:
         if dt == 0.0:
             return
         p = self.params
-        gain = p.motor_direction * p.ratio
         n = max(1, math.ceil(dt * p.rate_hz - 1e-9))
         h = dt / n
+        wrench = np.concatenate([self._hand_force, self._hand_torque])
         for _ in range(n):
-            omega_motor = gain * self.dynamics.qd[:3]
-            self.currents = np.asarray(
-                p.amplifier.drive(p.motor, self.currents, self._volts, omega_motor, h))
-            tau = gain * p.transmission_efficiency * p.motor.k_t * self.currents
-            self.dynamics.step(h, motor_torques=tau, hand_force=self._hand_force,
-                               hand_torque=self._hand_torque)
+            omega_motor = self._gain * self.dynamics.qd[:3]
+            self.currents = p.amplifier.drive_unchecked(p.motor, self.currents, self._volts,
+                                                        omega_motor, h)
+            tau = self._torque_per_amp * self.currents
+            self.dynamics.step_unchecked(h, tau, wrench)
         for counter, angle in zip(self.counters, self._motor_angles()):
             counter.track(float(angle))
         self._t = t
@@ -158,8 +168,7 @@ class SimulatedTouchBackend:
         return self.dynamics.handle_twist()
 
     def _motor_angles(self) -> np.ndarray:
-        p = self.params
-        return p.motor_direction * p.ratio * self.dynamics.q[:3]
+        return self.params.motor_direction * self.params.ratio * self.dynamics.q[:3]
 
 
 class TouchDriver:
@@ -186,6 +195,7 @@ class TouchDriver:
         self._counts: np.ndarray | None = None
         self._last: tuple[np.ndarray, float] | None = None
         self._velocity = LowPassFilter(params.velocity_cutoff_hz)
+        self._rad_per_count = 2.0 * math.pi / (4.0 * params.cycles_per_rev)
 
     @property
     def calibrated(self) -> bool:
@@ -215,20 +225,22 @@ class TouchDriver:
         if self._zero is None:
             raise ValueError('TouchDriver.update before calibrate: the encoders are relative')
         raw = self._check_raw(raw_counts)
-        adc = np.asarray(as_finite_array(pot_adc, 'pot_adc', (3,)))
+        adc = self._check_adc(pot_adc)
         t = as_finite_scalar(t, 't')
         if self._last is not None and t <= self._last[1]:
             raise ValueError(f't must increase: got {t} after {self._last[1]}')
-        self._counts = self._counts + unwrap_counts(self._raw, raw, self.params.counter_bits)
+        # unwrap_counts, inlined for the 1 kHz loop: the shortest way round the register
+        modulus = 1 << self.params.counter_bits
+        half = modulus >> 1
+        self._counts = self._counts + ((raw - self._raw + half) % modulus - half)
         self._raw = raw
-        motor = counts_to_angle(self._counts, cycles_per_rev=self.params.cycles_per_rev,
-                                zero_counts=self._zero)
         q = np.empty(6)
-        q[:3] = motor / self._gain
+        q[:3] = (self._counts - self._zero) * self._rad_per_count / self._gain
         for i, pot in enumerate(self.params.potentiometers):
-            q[3 + i] = pot.to_angle(int(adc[i]))
+            q[3 + i] = pot.to_angle_unchecked(int(adc[i]))
         if self._last is None:
-            qd = self._velocity.update(np.zeros(6), 1.0)
+            qd = np.zeros(6)
+            self._velocity.reset(qd)
         else:
             q_prev, t_prev = self._last
             qd = self._velocity.update((q - q_prev) / (t - t_prev), t - t_prev)
@@ -241,7 +253,7 @@ class TouchDriver:
 
     def handle_twist(self, q, qd) -> np.ndarray:
         """Twist ``[v; w]`` (6,) (m/s, rad/s) of the handle: ``J(q) qd``."""
-        return handle_jacobian(q, self.params.geometry) @ as_finite_array(qd, 'qd', (6,))
+        return handle_jacobian(q, self.params.geometry) @ _check_vector(qd, 'qd', 6)
 
     def force_to_currents(self, q, force) -> np.ndarray:
         """Motor currents (3,) (A) that make ``force`` (3,) (N) at the handle, saturated.
@@ -253,8 +265,8 @@ class TouchDriver:
         only loses magnitude, so it never exceeds the peak.
         """
         p = self.params
-        J = handle_jacobian(q, p.geometry)[:3, :3]
-        F = as_finite_array(force, 'force', (3,))
+        J = positional_jacobian(_check_vector(q, 'q', 6)[:3], p.geometry)
+        F = _check_vector(force, 'force', 3)
         norm = float(np.linalg.norm(F))
         if norm > p.peak_force:
             F = F * (p.peak_force / norm)
@@ -271,7 +283,7 @@ class TouchDriver:
         """Handle force (3,) (N) that motor ``currents`` (3,) (A) make statically at ``q`` (6,):
         ``F = J_v^-T tau`` (the inverse of :meth:`force_to_currents` below saturation)."""
         p = self.params
-        J = handle_jacobian(q, p.geometry)[:3, :3]
+        J = positional_jacobian(_check_vector(q, 'q', 6)[:3], p.geometry)
         tau = (as_finite_array(currents, 'currents', (3,)) * p.motor.k_t * self._gain
                * p.transmission_efficiency)
         return np.linalg.solve(J.T, tau)
@@ -283,6 +295,17 @@ class TouchDriver:
         if raw.dtype.kind not in 'iu':
             raise ValueError(f'raw_counts must be integer registers, got {raw_counts!r}')
         top = 1 << self.params.counter_bits
-        if np.any(raw < 0) or np.any(raw >= top):
+        if not (0 <= raw.min() and raw.max() < top):
             raise ValueError(f'raw_counts must be in [0, {top}), got {raw.tolist()}')
         return raw.astype(np.int64)
+
+    def _check_adc(self, pot_adc) -> np.ndarray:
+        adc = np.asarray(pot_adc)
+        if adc.shape != (3,):
+            raise ValueError(f'pot_adc must have shape (3,), got {adc.shape}')
+        if adc.dtype.kind not in 'iu':
+            raise ValueError(f'pot_adc must be integer ADC codes, got {pot_adc!r}')
+        for i, pot in enumerate(self.params.potentiometers):
+            if not 0 <= adc[i] < (1 << pot.bits):
+                raise ValueError(f'pot_adc[{i}] must be in [0, {1 << pot.bits}), got {adc[i]}')
+        return adc

@@ -209,6 +209,7 @@ class QuadratureCounter:
         self.cycles_per_rev = float(_check_cycles(cycles_per_rev))
         self.counter_bits = _check_bits(counter_bits)
         self._modulus = 1 << self.counter_bits
+        self._counts_per_rad = 4.0 * self.cycles_per_rev / (2.0 * math.pi)
         initial_raw = int(_as_integers(initial_raw, 'initial_raw'))
         if not 0 <= initial_raw < self._modulus:
             raise ValueError(f'initial_raw must be in [0, {self._modulus}), got {initial_raw}')
@@ -227,8 +228,7 @@ class QuadratureCounter:
 
     def track(self, angle: float) -> None:
         """Move the shaft to ``angle`` (rad), decoding each edge crossed on the way."""
-        index = angle_to_counts(as_finite_scalar(angle, 'angle'),
-                                cycles_per_rev=self.cycles_per_rev)
+        index = math.floor(as_finite_scalar(angle, 'angle') * self._counts_per_rad)
         step = 1 if index > self._index else -1
         update = self.decoder.update
         for k in range(self._index + step, index + step, step):

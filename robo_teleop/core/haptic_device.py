@@ -137,6 +137,10 @@ def _positional_jacobian(q1: float, q2: float, q3: float, g: DeviceGeometry) -> 
 
 
 def _check_q(q, n: int) -> np.ndarray:
+    # Cheap path for the 1 kHz loop: a float array of the right shape needs only a finiteness test.
+    if isinstance(q, np.ndarray) and q.shape == (n,) and q.dtype == np.float64 \
+            and math.isfinite(q.sum()):
+        return q
     return as_finite_array(q, 'q', (n,))
 
 
@@ -196,7 +200,10 @@ def handle_jacobian(q, geometry: DeviceGeometry) -> np.ndarray:
            [ 0., -1., -1.,  0.,  1.,  0.],
            [ 1.,  0.,  0.,  1.,  0.,  0.]])
     """
-    q = _check_q(q, 6)
+    return _jacobian(_check_q(q, 6), geometry)
+
+
+def _jacobian(q: np.ndarray, geometry: DeviceGeometry) -> np.ndarray:
     J = np.zeros((6, 6))
     J[:3, :3] = _positional_jacobian(q[0], q[1], q[2], geometry)
     c1, s1 = math.cos(q[0]), math.sin(q[0])
@@ -446,6 +453,7 @@ class DeviceDynamics:
             raise ValueError(f'max_step must be > 0 s, got {max_step}')
         self._lo = params.joint_limits[:, 0]
         self._hi = params.joint_limits[:, 1]
+        self._inertia = np.diag(params.joint_inertia)
 
     def handle_pose(self) -> np.ndarray:
         """Pose (4, 4) of the handle now."""
@@ -467,14 +475,16 @@ class DeviceDynamics:
                                  as_finite_array(hand_torque, 'hand_torque', (3,))])
         n = max(1, math.ceil(dt / self.max_step - 1e-9))
         for _ in range(n):
-            self._substep(dt / n, tau_m, wrench)
+            self.step_unchecked(dt / n, tau_m, wrench)
 
-    def _substep(self, h: float, tau_m: np.ndarray, wrench: np.ndarray) -> None:
+    def step_unchecked(self, h: float, tau_m: np.ndarray, wrench: np.ndarray) -> None:
+        """One integration step for the hot path, no validation and no splitting:
+        ``0 < h <= max_step``, ``tau_m`` (3,) and hand ``wrench`` (6,) finite float arrays."""
         p = self.params
-        J = handle_jacobian(self.q, p.geometry)
+        J = _jacobian(self.q, p.geometry)
         tau = J.T @ wrench
         tau[:3] += tau_m
-        M = np.diag(p.joint_inertia)
+        M = self._inertia.copy()
         Jv = J[:3, :3]
         M[:3, :3] += p.handle_mass * (Jv.T @ Jv)
         # Stops: a spring-damper beyond each limit, implicit like the viscous friction.

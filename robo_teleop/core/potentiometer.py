@@ -183,3 +183,16 @@ class Potentiometer:
         """Angle (rad) of ADC code(s)."""
         return adc_to_angle(code, angle_range=self.angle_range, v_in=self.v_in,
                             v_ref=self.v_ref, bits=self.bits)
+
+    def read_unchecked(self, angle: float, noise: float = 0.0) -> int:
+        """:meth:`read` for the hot path, no validation: ``angle`` (rad) a finite float,
+        ``noise`` (V) the voltage noise sample to add (the caller draws it)."""
+        travel = (angle - self.angle_min) / (self.angle_max - self.angle_min)
+        v = min(max(travel, 0.0), 1.0) * self.v_in + noise
+        top = (1 << self.bits) - 1
+        return min(max(round(v * (1 << self.bits) / self.v_ref), 0), top)
+
+    def to_angle_unchecked(self, code: int) -> float:
+        """:meth:`to_angle` for the hot path, no validation: ``code`` an int in range."""
+        travel = code * self.v_ref / ((1 << self.bits) * self.v_in)
+        return self.angle_min + min(max(travel, 0.0), 1.0) * (self.angle_max - self.angle_min)
