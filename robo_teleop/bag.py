@@ -38,8 +38,8 @@ from typing import NamedTuple
 import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
 
@@ -55,6 +55,7 @@ DEFINITION_SEPARATOR = '=' * 80 + '\n'
 COMPRESSIONS = ('none', 'lz4', 'zstd')
 NO_MESSAGES_START_NS = 2**63 - 1  # rosbag2's starting_time of an empty bag
 LIBRARY = f'robo_teleop recorder; {LIBRARY_IDENTIFIER}'
+TRUNCATED_SUFFIX = '.truncated'
 
 _MAGIC = b'\x89MCAP0\r\n'
 _FOOTER_RECORD_SIZE = 1 + 8 + 20
@@ -430,7 +431,10 @@ def _complete_records(file: Path) -> Iterator[tuple[Schema | None, Channel, Mess
     channels: dict[int, Channel] = {}
     size = file.stat().st_size
     with open(file, 'rb') as f:
-        if f.read(len(_MAGIC)) != _MAGIC:
+        head = f.read(len(_MAGIC))
+        if head != _MAGIC:
+            if _MAGIC.startswith(head):
+                return            # killed before its first bytes reached the disk
             raise ValueError(f'{file} is not an MCAP file')
         while True:
             start = f.tell()
@@ -442,8 +446,10 @@ def _complete_records(file: Path) -> Iterator[tuple[Schema | None, Channel, Mess
                 return            # the record the process was writing when it died
             raw = header + f.read(length)
             try:
-                records = list(StreamReader(io.BytesIO(raw), skip_magic=True,
-                                            validate_crcs=True).records)
+                record = next(StreamReader(io.BytesIO(raw), skip_magic=True,
+                                           emit_chunks=True).records)
+                records = (breakup_chunk(record, validate_crc=True)
+                           if isinstance(record, Chunk) else [record])
             except (McapError, struct.error, ValueError):
                 return
             for record in records:
@@ -463,12 +469,13 @@ def recover_bag(folder: str | Path) -> int:
 
     Reads the complete records of the folder's .mcap (everything before the
     chunk the recorder was filling when it died), writes it again with summary
-    and footer, and writes metadata.yaml. A complete bag is left alone.
+    and footer, and writes metadata.yaml. The original is kept beside it as
+    ``<file>.truncated``. A complete bag is left alone.
     """
     folder = Path(folder)
     files = sorted(folder.glob('*.mcap'))
     if len(files) != 1:
-        raise ValueError(f'folder must hold exactly one .mcap file, found {len(files)}')
+        raise ValueError(f'folder {folder} must hold exactly one .mcap file, found {len(files)}')
     damaged = files[0]
     if has_footer(damaged) and (folder / METADATA_FILE).is_file():
         info = yaml.safe_load((folder / METADATA_FILE).read_text())
@@ -487,6 +494,7 @@ def recover_bag(folder: str | Path) -> int:
                         definition=schema.data.decode() if schema else '')
                 writer.write(ids[channel.id], message.data, message.log_time,
                              message.publish_time)
+        damaged.replace(damaged.with_name(damaged.name + TRUNCATED_SUFFIX))
         (staging / damaged.name).replace(damaged)
         (staging / METADATA_FILE).replace(folder / METADATA_FILE)
     finally:
