@@ -52,8 +52,11 @@ __all__ = [
 SINGULAR_TOL = 1e-12
 
 #: Rotation angles below this are returned as exactly 0 with the conventional
-#: axis (1, 0, 0): the axis of a (near-)identity rotation is undefined.
-ZERO_ANGLE_TOL = 1e-12
+#: axis (1, 0, 0): the axis of a (near-)identity rotation is undefined. Within
+#: this of pi, the sign of the axis is set by convention too. It sits just above
+#: the rounding noise of products of a few rotations (~1e-16), so the matrix
+#: rebuilt from the result is off by at most about twice this.
+ZERO_ANGLE_TOL = 1e-14
 
 #: An axis shorter than this has no direction to normalise.
 ZERO_AXIS_TOL = 1e-12

@@ -72,11 +72,16 @@ SPECIAL = [
 ]
 
 
+# 1e-12 from a half turn: the axis sign must still come from R, not the convention
+NEAR_HALF_TURN = np.array([[0.0, 0.0, 1.0], [-1e-12, -1.0, 0.0], [1.0, -1e-12, 0.0]])
+
+
 @st.composite
 def qr_rotations(draw) -> np.ndarray:
     """Random rotation from the QR factorisation of a random matrix."""
     m = np.array(draw(st.lists(unit, min_size=9, max_size=9))).reshape(3, 3)
-    assume(abs(np.linalg.det(m)) > 1e-3)
+    with np.errstate(all='ignore'):  # det of an exactly singular draw warns
+        assume(abs(np.linalg.det(m)) > 1e-3)
     Q, Rr = np.linalg.qr(m)
     Q = Q * np.sign(np.diag(Rr))
     if np.linalg.det(Q) < 0:
@@ -418,6 +423,7 @@ def test_rot_to_axis_angle_recovers_axis_and_angle(k, theta):
 
 
 @given(rotation_matrices)
+@example(NEAR_HALF_TURN)
 def test_rot_to_axis_angle_round_trip(R):
     k, theta = rot_to_axis_angle(R)
     assert 0.0 <= theta <= PI
@@ -429,7 +435,7 @@ def test_rot_to_axis_angle_zero_angle_convention():
     k, theta = rot_to_axis_angle(np.eye(3))
     assert theta == 0.0
     np.testing.assert_array_equal(k, [1.0, 0.0, 0.0])
-    k, theta = rot_to_axis_angle(rot_z(1e-13))
+    k, theta = rot_to_axis_angle(rot_z(0.5 * rot.ZERO_ANGLE_TOL))
     assert theta == 0.0
     np.testing.assert_array_equal(k, [1.0, 0.0, 0.0])
 
@@ -460,6 +466,7 @@ def test_rotvec_round_trip(k, theta):
 
 
 @given(rotation_matrices)
+@example(NEAR_HALF_TURN)
 def test_rot_to_rotvec_round_trip_from_matrix(R):
     r = rot_to_rotvec(R)
     assert np.linalg.norm(r) <= PI + 1e-12
