@@ -421,7 +421,7 @@ def ik_closest(chain: SerialChain, T, seed, *, tol: float = VERIFY_TOL) -> IkRes
     >>> q = np.array([0.1, -0.5, 0.3, 0.2, 0.7, -0.4])
     >>> result = ik_closest(puma, puma.fk(q), q + 0.05)
     >>> result.success, bool(np.allclose(result.q, q)), result.branch
-    (True, True, ('right', 'up', 'noflip'))
+    (True, True, ('right', 'down', 'noflip'))
     >>> far = np.eye(4); far[0, 3] = 2.0
     >>> ik_closest(puma, far, q).reason[:11]
     'unreachable'

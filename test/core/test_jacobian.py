@@ -129,7 +129,8 @@ def test_statics_and_twist_are_dual():
 
 
 def test_twist_matches_motion_along_a_path():
-    q, qdot, dt = np.array([0.2, -0.4, 0.6, 0.1, 0.8, -0.3]), np.array([0.3, -0.2, 0.5, 1, -1, 2]), 1e-6
+    q, dt = np.array([0.2, -0.4, 0.6, 0.1, 0.8, -0.3]), 1e-6
+    qdot = np.array([0.3, -0.2, 0.5, 1.0, -1.0, 2.0])
     twist = ee_twist(geometric_jacobian(PUMA, q), qdot)
     Tp, Tm = PUMA.fk(q + qdot * dt), PUMA.fk(q - qdot * dt)
     np.testing.assert_allclose(twist[:3], (Tp[:3, 3] - Tm[:3, 3]) / (2 * dt), atol=1e-7)
