@@ -1,28 +1,335 @@
-"""The 1 kHz teleoperation loop: scaling, clutch, rate control, bilateral PD, safety."""
+"""The 1 kHz teleoperation loop: scaling, clutch, rate control, bilateral PD, safety.
+
+Subscribes /master/pose, /master/twist, /master/buttons, /slave/joint_states,
+/slave/wrench and /trajectory/joint_trajectory; publishes /slave/joint_command
+(position, velocity, gravity feed-forward effort) and /master/force_feedback.
+The cycle runs as soon as a master pose arrives (lowest latency); a timer at
+``rate_hz`` runs it when no pose comes (hold, trajectory mode, stale master).
+All the control lives in :class:`robo_teleop.core.teleop_controller.TeleopController`.
+
+The command's header stamp is the stamp of the master pose it was computed
+from, so the master -> command latency can be read off any recording.
+"""
 from __future__ import annotations
 
-from robo_teleop.ros.base_node import TeleopNode
+import time
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from sensor_msgs.msg import JointState, Joy
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from robo_teleop.core.multi_axis import knots_to_trajectory
+from robo_teleop.core.teleop_controller import FEEDBACK, MODES, TeleopConfig, TeleopController
+from robo_teleop.paths import config_path
+from robo_teleop.robot_config import load_chain
+from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
+from robo_teleop.ros.conversions import (
+    arrays_to_wrench,
+    joint_state_to_arrays,
+    make_joint_state,
+    pose_to_transform,
+    stamp_to_sec,
+    twist_to_arrays,
+    wrench_to_arrays,
+)
 from robo_teleop.ros.params import Param
+from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'bilateral_controller'
+STATS_WINDOW = 1000          # cycles kept for the rate, jitter and latency figures
+
+# Parameters that map one-to-one onto TeleopConfig fields.
+CONFIG_PARAMS = {
+    'scale': 'mu', 'feedback': 'feedback', 'kp_force': 'kp_force', 'kd_force': 'kd_force',
+    'reflection_gain': 'reflection_gain', 'force_limit': 'force_limit',
+    'rate_gamma': 'rate_gamma', 'rate_deadband': 'rate_deadband', 'centering_k': 'centering_k',
+    'master_timeout_s': 'master_timeout', 'joint_margin': 'joint_margin',
+    'velocity_scale': 'velocity_scale', 'condition_slow': 'condition_slow',
+    'condition_stop': 'condition_stop', 'orientation_rate': 'orientation_rate',
+}
 
 
 class BilateralController(TeleopNode):
-    """The 1 kHz teleoperation loop: scaling, clutch, rate control, bilateral PD, safety."""
+    """Adapter: messages -> TeleopController.step() -> /slave/joint_command, force."""
 
     PARAMETERS = (
         Param('rate_hz', 1000.0, 'control loop rate', 'Hz', range=(10.0, 2000.0)),
-        Param('mode', 'position', 'operating mode',
-              choices=('position', 'rate', 'trajectory', 'hold')),
+        Param('mode', 'position', 'operating mode', choices=MODES),
         Param('scale', 2.0, 'position scaling mu: slave motion per master motion', '',
               range=(0.01, 100.0)),
+        Param('feedback', 'bilateral_pd', 'force feedback law', choices=FEEDBACK),
+        Param('kp_force', 150.0, 'bilateral PD stiffness on the master', 'N/m',
+              range=(0.0, 2000.0)),
+        Param('kd_force', 2.0, 'bilateral PD damping on the master', 'N s/m', range=(0.0, 50.0)),
+        Param('reflection_gain', 0.1, 'master force per slave contact force', '',
+              range=(0.0, 1.0)),
+        Param('force_limit', 3.3, 'saturation of the master force', 'N', range=(0.0, 20.0)),
+        Param('rate_gamma', 4.0, 'rate mode: slave speed per master displacement', '1/s',
+              range=(0.0, 50.0)),
+        Param('rate_deadband', 0.005, 'rate mode deadband', 'm', range=(0.0, 0.05)),
+        Param('centering_k', 100.0, 'rate mode centering spring', 'N/m', range=(0.0, 1000.0)),
         Param('master_timeout_s', 0.05, 'hold the slave after this long without master input',
               's', range=(0.001, 10.0)),
+        Param('joint_margin', 0.1, 'keep commands this far inside the joint limits', 'rad',
+              range=(0.0, 0.5)),
+        Param('velocity_scale', 0.5, 'fraction of the joint velocity limits allowed', '',
+              range=(0.01, 1.0)),
+        Param('condition_slow', 17.0, 'Jacobian condition number where motion slows', '',
+              range=(1.0, 1e6)),
+        Param('condition_stop', 30.0, 'condition number where motion towards it stops', '',
+              range=(1.0, 1e6)),
+        Param('orientation_rate', 3.0, 'fastest turn of the tool target', 'rad/s',
+              range=(0.01, 20.0)),
+        Param('workspace_lower', [-0.9, -0.9, -0.4], 'workspace box lower corner', 'm'),
+        Param('workspace_upper', [0.9, 0.9, 1.1], 'workspace box upper corner', 'm'),
+        Param('clutch_button', 0, 'index of the clutch in /master/buttons', '', range=(0, 31)),
+        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/'),
     )
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
+        try:
+            self.chain = load_chain(config_path(self.param('robot')))
+            self.controller = TeleopController(self.chain, self._config_from_params())
+        except (OSError, ValueError) as exc:
+            raise StartupError(str(exc)) from exc
+        self.names = list(self.chain.joint_names)
+        self._master_stamp = 0.0
+        self._last_step = None              # monotonic time of the last cycle
+        self._periods = deque(maxlen=STATS_WINDOW)
+        self._latencies = deque(maxlen=STATS_WINDOW)
+        self._last = None                   # last StepResult
+        self._cmd_msg = make_joint_state(self.names, np.zeros(6), np.zeros(6), np.zeros(6))
+        self._force_msg = WrenchStamped()
+        self._force_msg.header.frame_id = 'master_base'
+
+        self.cmd_pub = self.create_publisher(JointState, 'slave/joint_command', SENSOR_QOS)
+        self.force_pub = self.create_publisher(WrenchStamped, 'master/force_feedback',
+                                               SENSOR_QOS)
+        self.create_subscription(PoseStamped, 'master/pose', self._on_master_pose, SENSOR_QOS)
+        self.create_subscription(TwistStamped, 'master/twist', self._on_master_twist,
+                                 SENSOR_QOS)
+        self.create_subscription(Joy, 'master/buttons', self._on_buttons, RELIABLE_QOS)
+        self.create_subscription(JointState, 'slave/joint_states', self._on_joint_states,
+                                 SENSOR_QOS)
+        self.create_subscription(WrenchStamped, 'slave/wrench', self._on_wrench, SENSOR_QOS)
+        self.create_subscription(JointTrajectory, 'trajectory/joint_trajectory',
+                                 self._on_trajectory, RELIABLE_QOS)
+        self.create_service(SetBool, '~/enable', self._srv_enable)
+        self.create_service(SetBool, '~/clutch', self._srv_clutch)
+        self.create_service(Trigger, '~/estop', self._srv_estop)
+        self.create_service(Trigger, '~/reset', self._srv_reset)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._period = 1.0 / self.param('rate_hz')
+        self.create_timer(self._period, self._on_timer)
+
+    # -- parameters ---------------------------------------------------------------
+    def _config_from_params(self) -> TeleopConfig:
+        cfg = TeleopConfig(mode=self.param('mode'),
+                           workspace_lower=tuple(self.param('workspace_lower')),
+                           workspace_upper=tuple(self.param('workspace_upper')))
+        for pname, field in CONFIG_PARAMS.items():
+            setattr(cfg, field, self.param(pname))
+        return cfg
+
+    def validate_parameter(self, name: str, value) -> str | None:
+        if name in ('workspace_lower', 'workspace_upper') and len(value) != 3:
+            return f'{name} must have 3 values, got {len(value)}'
+        if name == 'rate_hz' and hasattr(self, 'controller'):
+            return 'rate_hz is fixed once the node runs'
+        return None
+
+    def _apply_parameters(self, params) -> None:
+        cfg = self.controller.config
+        for p in params:
+            if p.name == 'mode':
+                self.controller.set_mode(p.value)
+            elif p.name == 'scale':
+                self.controller.set_mu(p.value)
+            elif p.name in CONFIG_PARAMS:
+                setattr(cfg, CONFIG_PARAMS[p.name], p.value)
+                if p.name == 'master_timeout_s':
+                    self.controller.master_watchdog.timeout = p.value
+
+    # -- inputs -------------------------------------------------------------------
+    def _on_master_pose(self, msg: PoseStamped) -> None:
+        try:
+            T = pose_to_transform(msg.pose)
+        except ValueError as exc:
+            self.reject('master/pose', str(exc))
+            return
+        now = time.monotonic()
+        self._master_stamp = stamp_to_sec(msg.header.stamp)
+        self.controller.update_master(T, self.controller.master_v, now)
+        if self.controller.mode in ('position', 'rate'):
+            self._cycle(now, msg.header.stamp)
+
+    def _on_master_twist(self, msg: TwistStamped) -> None:
+        try:
+            v, _ = twist_to_arrays(msg.twist)
+        except ValueError as exc:
+            self.reject('master/twist', str(exc))
+            return
+        self.controller.master_v = v
+
+    def _on_buttons(self, msg: Joy) -> None:
+        index = self.param('clutch_button')
+        if index >= len(msg.buttons):
+            self.reject('master/buttons', f'no button {index} in {len(msg.buttons)} buttons')
+            return
+        self.controller.update_clutch(bool(msg.buttons[index]))
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        try:
+            q, qd, _ = joint_state_to_arrays(msg, self.names)
+        except ValueError as exc:
+            self.reject('slave/joint_states', str(exc))
+            return
+        self.controller.update_slave(q, qd)
+
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        try:
+            force, _ = wrench_to_arrays(msg.wrench)
+        except ValueError as exc:
+            self.reject('slave/wrench', str(exc))
+            return
+        if msg.header.frame_id == 'slave_ee' and self.controller.slave_q is not None:
+            force = self.chain.fk(self.controller.slave_q)[:3, :3] @ force
+        self.controller.slave_force = force
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            traj = self._trajectory_from_msg(msg)
+            self.controller.set_trajectory(traj, time.monotonic())
+        except ValueError as exc:
+            self.reject('trajectory/joint_trajectory', str(exc))
+            return
+        self.get_logger().info(f'executing a trajectory of {len(msg.points)} points, '
+                               f'{traj.duration:.2f} s')
+
+    def _trajectory_from_msg(self, msg: JointTrajectory):
+        if not msg.points:
+            raise ValueError('trajectory has no points')
+        names = list(msg.joint_names)
+        if sorted(names) != sorted(self.names):
+            raise ValueError(f'trajectory joints {names} are not {self.names}')
+        order = [names.index(n) for n in self.names]
+        n, K = len(names), len(msg.points)
+        pos, vel, acc = (np.zeros((K, n)) for _ in range(3))
+        times = np.zeros(K)
+        for k, pt in enumerate(msg.points):
+            if len(pt.positions) != n:
+                raise ValueError(f'point {k} has {len(pt.positions)} positions for {n} joints')
+            pos[k] = np.asarray(pt.positions)[order]
+            if len(pt.velocities):
+                vel[k] = np.asarray(pt.velocities)[order]
+            if len(pt.accelerations):
+                acc[k] = np.asarray(pt.accelerations)[order]
+            times[k] = pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9
+        if not self.chain.within_limits(pos[-1]):
+            raise ValueError(f'trajectory ends outside the joint limits: {pos[-1]}')
+        if times[0] > 0.0:   # start from where the command is now
+            start = self.controller.q_cmd if self.controller.q_cmd is not None else pos[0]
+            times = np.r_[0.0, times]
+            pos, vel, acc = (np.vstack([start, pos]), np.vstack([np.zeros(n), vel]),
+                             np.vstack([np.zeros(n), acc]))
+        return knots_to_trajectory(times, pos, vel, acc)
+
+    # -- services ---------------------------------------------------------------------
+    def _srv_enable(self, request, response):
+        self.controller.enabled = bool(request.data)
+        self.controller.engaged = False
+        response.success, response.message = True, f'enabled={self.controller.enabled}'
+        return response
+
+    def _srv_clutch(self, request, response):
+        self.controller.update_clutch(bool(request.data))
+        response.success, response.message = True, f'clutch={bool(request.data)}'
+        return response
+
+    def _srv_estop(self, request, response):
+        self.controller.estopped = True
+        self.get_logger().warning('emergency stop: holding the slave')
+        response.success, response.message = True, 'emergency stop engaged; call reset to clear'
+        return response
+
+    def _srv_reset(self, request, response):
+        self.controller.estopped = False
+        self.controller.engaged = False
+        response.success, response.message = True, 'emergency stop cleared'
+        return response
+
+    # -- the cycle --------------------------------------------------------------------
+    def _on_timer(self) -> None:
+        now = time.monotonic()
+        # The master pose drives the cycle; the timer fills in when it does not come.
+        if self._last_step is None or now - self._last_step >= 1.5 * self._period:
+            self._cycle(now, None)
+
+    def _cycle(self, now: float, master_stamp) -> None:
+        dt = self._period if self._last_step is None else now - self._last_step
+        if self._last_step is not None:
+            self._periods.append(dt)
+        self._last_step = now
+        result = self.controller.step(now, dt)
+        if result is None:
+            return
+        self._last = result
+        stamp = master_stamp if master_stamp is not None else self.get_clock().now().to_msg()
+        msg = self._cmd_msg
+        msg.header.stamp = stamp
+        msg.position, msg.velocity, msg.effort = (
+            result.q.tolist(), result.qd.tolist(), result.effort.tolist())
+        self.cmd_pub.publish(msg)
+        f = self._force_msg
+        f.header.stamp = stamp
+        f.wrench = arrays_to_wrench(result.force, (0.0, 0.0, 0.0))
+        self.force_pub.publish(f)
+        if master_stamp is not None:
+            self._latencies.append(time.time() - self._master_stamp)
+
+    # -- status -----------------------------------------------------------------------
+    def status_level(self) -> tuple[int, str]:
+        if self._last is None:
+            return WARN, 'waiting for /slave/joint_states'
+        if self.controller.estopped:
+            return ERROR, 'emergency stop'
+        if self._last.hold_reason:
+            return WARN, f'holding: {self._last.hold_reason}'
+        return OK, f'{self.controller.mode}'
+
+    def status_values(self) -> dict[str, object]:
+        c, r = self.controller, self._last
+        values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch,
+                                     'enabled': c.enabled, 'estop': c.estopped}
+        if self._periods:
+            p = np.asarray(self._periods)
+            values.update(loop_rate_hz=1.0 / p.mean(), period_p99_ms=np.percentile(p, 99) * 1e3,
+                          period_max_ms=p.max() * 1e3)
+        if self._latencies:
+            lat = np.asarray(self._latencies) * 1e3
+            values.update(latency_p50_ms=np.percentile(lat, 50),
+                          latency_p99_ms=np.percentile(lat, 99))
+        if r is not None:
+            values.update(tracking_error_mm=r.tracking_error * 1e3, condition=r.condition,
+                          hold_reason=r.hold_reason or 'none',
+                          limited=','.join(r.limited) or 'none',
+                          force_n=float(np.linalg.norm(r.force)))
+        return values
+
+    def on_shutdown(self) -> None:
+        # Leave the slave holding and the hand unloaded.
+        if self._last is not None:
+            msg = self._cmd_msg
+            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.position, msg.velocity = self._last.q.tolist(), [0.0] * len(self.names)
+            self.cmd_pub.publish(msg)
+        self._force_msg.wrench = arrays_to_wrench((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self.force_pub.publish(self._force_msg)
 
 
 def main(args=None) -> int:

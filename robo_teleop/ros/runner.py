@@ -2,11 +2,16 @@
 
 DESIGN.md section 5: the EventsExecutor is what makes 1 kHz possible on two
 cores, and its ``spin()`` ignores SIGINT/SIGTERM in the Jazzy wheel, so we
-spin it in a ``spin_once`` loop: SIGINT then raises KeyboardInterrupt and
-SIGTERM ExternalShutdownException, and the process exits 0.
+spin it in a ``spin_once`` loop.
+
+Unlike rclpy's own signal handling (which shuts the context down first), our
+SIGINT/SIGTERM handlers only ask the loop to stop: the context is still valid
+when :meth:`TeleopNode.on_shutdown` runs, so a node can publish its last
+words (hold the slave, zero the force) before it goes. Then it exits 0.
 """
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable
 
 import rclpy
@@ -14,22 +19,33 @@ from rclpy.exceptions import InvalidParameterValueException, ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.logging import get_logger
+from rclpy.signals import SignalHandlerOptions
 
 from robo_teleop.ros.base_node import StartupError, TeleopNode
 
-SPIN_TIMEOUT_S = 0.1
+SPIN_TIMEOUT_S = 0.05
 EXIT_OK, EXIT_STARTUP_FAILED = 0, 1
 
 
+class _StopRequest:
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum, _frame) -> None:
+        self.requested = True
+
+
 def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
-    """Create the node, spin it until shutdown, clean up; return the exit code."""
-    rclpy.init(args=args)
+    """Create the node, spin it until SIGINT/SIGTERM or shutdown, clean up; the exit code."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
         node = make_node()
         executor = EventsExecutor()
         executor.add_node(node)
-        while rclpy.ok():
+        while not stop.requested and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -42,7 +58,10 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
         return EXIT_STARTUP_FAILED
     finally:
         if node is not None:
-            node.on_shutdown()
+            if rclpy.ok():
+                node.on_shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return EXIT_OK

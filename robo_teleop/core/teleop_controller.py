@@ -1,0 +1,326 @@
+"""The bilateral teleoperation controller, as a pure object the node adapts.
+
+Each cycle (:meth:`TeleopController.step`, with the measured dt) turns the
+newest master and slave state into a slave joint command and a master force:
+
+- ``position``: x_s,des = mu x_m - x_offset (clutched scaling), orientation
+  R_align R_m (unscaled, not clutched, rate-limited so nothing jumps);
+- ``rate``: v_s,des = gamma deadband(x_m - x_centre), with a centering spring
+  F_m = -k (x_m - x_centre) rendered on the master;
+- ``trajectory``: a joint trajectory interpolated at the loop rate;
+- ``hold``: the last command, held.
+
+Every Cartesian target is clamped to a workspace box, solved by the
+closed-form IK closest to the last command (so it stays on one branch and
+never flips the wrist), clamped 0.1 rad inside the joint limits, slowed near
+singularities (condition number of J), and stepped no faster than the joint
+velocity limits over the measured dt. When the master stream is stale, the
+controller is disabled or the target is unreachable, it holds and the master
+force is zero; the reason is in :attr:`StepResult.hold_reason`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robo_teleop.core.clutch import ClutchedScaling
+from robo_teleop.core.dynamics import gravity_torques
+from robo_teleop.core.force_feedback import (
+    bilateral_pd_force,
+    reflected_force,
+    saturate_norm,
+)
+from robo_teleop.core.ik import ik_closest
+from robo_teleop.core.jacobian import condition_number, geometric_jacobian
+from robo_teleop.core.multi_axis import JointSpaceTrajectory
+from robo_teleop.core.rate_control import centering_force, rate_command
+from robo_teleop.core.rotations import rot_to_rotvec, rotvec_to_rot
+from robo_teleop.core.safety import (
+    Watchdog,
+    WorkspaceBox,
+    clamp_to_limits_with_margin,
+    limit_joint_step,
+    singularity_speed_scale,
+)
+from robo_teleop.core.serial_chain import SerialChain
+
+__all__ = ['MODES', 'FEEDBACK', 'StepResult', 'TeleopConfig', 'TeleopController']
+
+MODES = ('position', 'rate', 'trajectory', 'hold')
+FEEDBACK = ('bilateral_pd', 'force_reflection', 'none')
+
+
+@dataclass
+class TeleopConfig:
+    """Controller settings (SI). Defaults follow DESIGN.md section 7 and the peers."""
+
+    mode: str = 'position'
+    mu: float = 2.0                        # slave m per master m
+    feedback: str = 'bilateral_pd'
+    kp_force: float = 150.0                # N/m on the master
+    kd_force: float = 2.0                  # N s/m
+    reflection_gain: float = 0.1           # master N per slave N
+    force_limit: float = 3.3               # N, the device's peak force
+    rate_gamma: float = 4.0                # slave m/s per master m
+    rate_deadband: float = 0.005           # m
+    centering_k: float = 100.0             # N/m
+    workspace_lower: tuple = (-0.9, -0.9, -0.4)
+    workspace_upper: tuple = (0.9, 0.9, 1.1)
+    joint_margin: float = 0.1              # rad inside the joint limits
+    velocity_scale: float = 1.0            # fraction of the chain's velocity limits
+    condition_slow: float = 17.0           # start slowing (MoveIt Servo's default)
+    condition_stop: float = 30.0           # stop moving towards the singularity
+    orientation_rate: float = 3.0          # rad/s, the fastest the tool target turns
+    master_timeout: float = 0.05           # s
+    velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
+
+    def check(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
+        if self.feedback not in FEEDBACK:
+            raise ValueError(f'feedback must be one of {FEEDBACK}, got {self.feedback!r}')
+        for name in ('mu', 'force_limit', 'master_timeout', 'velocity_scale',
+                     'orientation_rate', 'velocity_filter_hz'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {value}')
+
+
+@dataclass
+class StepResult:
+    """One cycle's output: the slave command and the master force."""
+
+    q: np.ndarray                  # joint position command (n,) rad
+    qd: np.ndarray                 # joint velocity command (n,) rad/s
+    effort: np.ndarray             # gravity feed-forward (n,) N m
+    force: np.ndarray              # master force (3,) N in master_base
+    hold_reason: str = ''          # why the slave holds ('' while it follows)
+    limited: list[str] = field(default_factory=list)   # which limits acted this cycle
+    tracking_error: float = 0.0    # |x_s,des - x_s| m, measured slave vs target
+    condition: float = float('nan')  # Jacobian condition number at the command
+
+
+class TeleopController:
+    """Master state + slave state -> slave command + master force, once per cycle.
+
+    Feed it with the ``update_*`` methods as messages arrive, then call
+    :meth:`step` with the current time and the measured dt.
+    """
+
+    def __init__(self, chain: SerialChain, config: TeleopConfig | None = None) -> None:
+        self.chain = chain
+        self.config = config or TeleopConfig()
+        self.config.check()
+        self.mode = self.config.mode
+        self.mapping = ClutchedScaling(self.config.mu)
+        self.box = WorkspaceBox(self.config.workspace_lower, self.config.workspace_upper)
+        self.master_watchdog = Watchdog(self.config.master_timeout)
+        self.enabled = True
+        self.estopped = False
+        # newest inputs
+        self.master_T: np.ndarray | None = None     # (4, 4) handle pose in master_base
+        self.master_v = np.zeros(3)
+        self.clutch = False
+        self.slave_q: np.ndarray | None = None
+        self.slave_qd = np.zeros(chain.n)
+        self.slave_force = np.zeros(3)              # environment on the tool, slave_base
+        # state
+        self.q_cmd: np.ndarray | None = None
+        self.qd_cmd = np.zeros(chain.n)
+        self.R_cmd: np.ndarray | None = None
+        self.x_des: np.ndarray | None = None
+        self.rate_centre: np.ndarray | None = None
+        self.engaged = False
+        self.trajectory: JointSpaceTrajectory | None = None
+        self.trajectory_start = 0.0
+        self._clutch_prev = False
+        self._v_max = np.asarray(chain.velocity_limit, dtype=float)
+        self._condition = float('nan')
+
+    # -- inputs -----------------------------------------------------------------
+    def update_master(self, T, v, now: float) -> None:
+        """The handle pose (4, 4) and linear velocity (3,) m/s, received at ``now``."""
+        self.master_T = T
+        self.master_v = v
+        self.master_watchdog.feed(now)
+
+    def update_clutch(self, pressed: bool) -> None:
+        self.clutch = bool(pressed)
+
+    def update_slave(self, q, qd=None, force=None) -> None:
+        self.slave_q = np.asarray(q, dtype=float)
+        if qd is not None:
+            self.slave_qd = np.asarray(qd, dtype=float)
+        if force is not None:
+            self.slave_force = np.asarray(force, dtype=float)
+
+    def set_mode(self, mode: str) -> None:
+        """Change mode; the next cycle re-aligns, so the slave does not jump."""
+        if mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+        if mode != self.mode:
+            self.mode = mode
+            self.engaged = False
+
+    def set_mu(self, mu: float) -> None:
+        if self.master_T is not None and self.engaged:
+            self.mapping.set_mu(mu, self.master_T[:3, 3])
+        else:
+            self.mapping.mu = ClutchedScaling._check_mu(mu)
+        self.config.mu = mu
+
+    def set_trajectory(self, traj: JointSpaceTrajectory, now: float) -> None:
+        """Execute ``traj`` from ``now`` (its t0 maps to now); switches to trajectory mode."""
+        if traj.n_joints != self.chain.n:
+            raise ValueError(f'trajectory has {traj.n_joints} joints, the arm {self.chain.n}')
+        self.trajectory = traj
+        self.trajectory_start = now - traj.t0
+        self.set_mode('trajectory')
+
+    # -- the cycle --------------------------------------------------------------
+    def step(self, now: float, dt: float) -> StepResult | None:
+        """One control cycle; None until the slave's joint state is known."""
+        if self.slave_q is None:
+            return None
+        if self.q_cmd is None:                      # first cycle: hold where the arm is
+            self.q_cmd = self.chain.clamp_to_limits(self.slave_q)
+        dt = max(float(dt), 0.0)
+        reason = self._hold_reason(now)
+        limited: list[str] = []
+        if reason:
+            self.engaged = False                    # re-align when following resumes
+            q_new = self.q_cmd
+            force = np.zeros(3)
+        elif self.mode == 'trajectory':
+            q_new, reason = self._trajectory_target(now)
+            force = np.zeros(3)
+        else:
+            q_new, reason, force = self._cartesian_cycle(dt, limited)
+            if reason:
+                q_new, force = self.q_cmd, np.zeros(3)
+        q_new, clamped = clamp_to_limits_with_margin(
+            q_new, self.chain.lower, self.chain.upper, self.config.joint_margin)
+        if clamped:
+            limited.append('joint_limits')
+        scale = self._singularity_scale(q_new)
+        q_new, stepped = limit_joint_step(q_new, self.q_cmd,
+                                          v_max=self._v_max * self.config.velocity_scale * scale,
+                                          dt=dt)
+        if stepped:
+            limited.append('velocity' if scale == 1.0 else 'singularity')
+        self._update_velocity(q_new, dt)
+        self.q_cmd = q_new
+        force = saturate_norm(force, self.config.force_limit)
+        T_s = self.chain.fk(self.slave_q)
+        err = float(np.linalg.norm(self.x_des - T_s[:3, 3])) if self.x_des is not None else 0.0
+        return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(),
+                          effort=gravity_torques(self.chain, q_new), force=force,
+                          hold_reason=reason, limited=limited, tracking_error=err,
+                          condition=self._condition)
+
+    def _hold_reason(self, now: float) -> str:
+        if self.estopped:
+            return 'emergency stop'
+        if not self.enabled:
+            return 'disabled'
+        if self.mode == 'hold':
+            return 'hold mode'
+        if self.mode in ('position', 'rate'):
+            if self.master_T is None:
+                return 'no master input yet'
+            if self.master_watchdog.stale(now):
+                age = self.master_watchdog.age(now)
+                return f'master input stale ({age * 1e3:.0f} ms > ' \
+                       f'{self.config.master_timeout * 1e3:.0f} ms)'
+        return ''
+
+    def _engage(self) -> None:
+        """Align the master's mapped pose with the slave's commanded pose: no jump."""
+        T_cmd = self.chain.fk(self.q_cmd)
+        x_m, R_m = self.master_T[:3, 3], self.master_T[:3, :3]
+        self.mapping.engage(x_m, T_cmd[:3, 3], master_rotation=R_m, slave_rotation=T_cmd[:3, :3])
+        self.x_des = T_cmd[:3, 3].copy()
+        self.R_cmd = T_cmd[:3, :3].copy()
+        self.rate_centre = x_m.copy()
+        self._clutch_prev = self.clutch
+        if self.clutch:
+            self.mapping.press_clutch(x_m)
+        self.engaged = True
+
+    def _cartesian_cycle(self, dt: float, limited: list[str]) -> tuple[np.ndarray, str, np.ndarray]:
+        if not self.engaged:
+            self._engage()
+        x_m, R_m = self.master_T[:3, 3], self.master_T[:3, :3]
+        cfg = self.config
+        if self.mode == 'position':
+            if self.clutch and not self._clutch_prev:
+                self.mapping.press_clutch(x_m)
+            elif not self.clutch and self._clutch_prev:
+                self.mapping.release_clutch(x_m)
+            self._clutch_prev = self.clutch
+            x_des = self.mapping.slave_target(x_m)
+        else:   # rate
+            v = rate_command(x_m - self.rate_centre, gamma=cfg.rate_gamma,
+                             delta=cfg.rate_deadband)
+            x_des = self.x_des + v * dt
+        x_des, boxed = self.box.clamp(x_des)
+        if boxed:
+            limited.append('workspace')
+        R_des = self._rate_limited_rotation(self.mapping.slave_orientation(R_m), dt)
+        T_des = np.eye(4)
+        T_des[:3, :3], T_des[:3, 3] = R_des, x_des
+        result = ik_closest(self.chain, T_des, self.q_cmd)
+        if not result.success:
+            return self.q_cmd, f'unreachable target: {result.reason}', np.zeros(3)
+        self.x_des, self.R_cmd = x_des, R_des
+        return result.q, '', self._master_force(x_m)
+
+    def _rate_limited_rotation(self, R_target: np.ndarray, dt: float) -> np.ndarray:
+        err = rot_to_rotvec(R_target @ self.R_cmd.T)
+        angle = float(np.linalg.norm(err))
+        max_step = self.config.orientation_rate * dt
+        if angle <= max_step:
+            return R_target
+        return rotvec_to_rot(err * (max_step / angle)) @ self.R_cmd
+
+    def _master_force(self, x_m: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        if self.mode == 'rate':
+            return centering_force(x_m - self.rate_centre, k=cfg.centering_k)
+        if self.mapping.clutched or cfg.feedback == 'none':
+            return np.zeros(3)   # clutched: the hand repositions freely
+        if cfg.feedback == 'force_reflection':
+            return reflected_force(self.slave_force, gain=cfg.reflection_gain)
+        T_s = self.chain.fk(self.slave_q)
+        J = geometric_jacobian(self.chain, self.slave_q)
+        v_s = J[:3] @ self.slave_qd
+        return bilateral_pd_force(x_m, self.master_v, self.mapping.master_target(T_s[:3, 3]),
+                                  v_s, mu=self.mapping.mu, kp=cfg.kp_force, kd=cfg.kd_force)
+
+    def _trajectory_target(self, now: float) -> tuple[np.ndarray, str]:
+        if self.trajectory is None:
+            return self.q_cmd, 'no trajectory'
+        t = min(now - self.trajectory_start, self.trajectory.tf)
+        q, _, _ = self.trajectory.sample(t)
+        return np.asarray(q, dtype=float), ''
+
+    def _singularity_scale(self, q_new: np.ndarray) -> float:
+        """Slow down near singularities, unless the step moves away from them."""
+        cfg = self.config
+        self._condition = condition_number(geometric_jacobian(self.chain, q_new))
+        scale = singularity_speed_scale(self._condition, slow_at=cfg.condition_slow,
+                                        stop_at=cfg.condition_stop)
+        if scale < 1.0:
+            here = condition_number(geometric_jacobian(self.chain, self.q_cmd))
+            if self._condition < here:
+                return 1.0
+        return scale
+
+    def _update_velocity(self, q_new: np.ndarray, dt: float) -> None:
+        if dt <= 0:
+            return
+        raw = (q_new - self.q_cmd) / dt
+        alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.config.velocity_filter_hz))
+        self.qd_cmd = self.qd_cmd + alpha * (raw - self.qd_cmd)
