@@ -283,8 +283,9 @@ class _Fields:
 
     def scalar(self, key: str, *, minimum: float | None = 0.0, strict: bool = True) -> float:
         name = self._name(key)
+        value = self._raw(key)
         try:
-            x = as_finite_scalar(self._raw(key), name)
+            x = as_finite_scalar(value, name)
         except ValueError as exc:
             raise ValueError(f'device config: {exc}') from None
         if minimum is not None and (x <= minimum if strict else x < minimum):
@@ -295,8 +296,9 @@ class _Fields:
     def array(self, key: str, shape, *, minimum: float | None = None,
               strict: bool = False) -> np.ndarray:
         name = self._name(key)
+        value = self._raw(key)
         try:
-            arr = as_finite_array(self._raw(key), name, shape)
+            arr = as_finite_array(value, name, shape)
         except ValueError as exc:
             raise ValueError(f'device config: {exc}') from None
         if minimum is not None and np.any(arr <= minimum if strict else arr < minimum):

@@ -58,9 +58,9 @@ def test_driver_tracks_the_true_joints_through_counter_wrap():
     # wraps them to 65535; the driver must unwrap.
     dev, drv = _setup(initial_raw=[2, 2, 2])
     rng = np.random.default_rng(3)
+    t = 0.0
     for force in ([0, -1.0, 0], [0, 0, -1.0], [1.0, 0, 0], [0, 1.0, 0.5]):
-        q, _, t = _drive(dev, drv, 0.15, t0=drv._last[1] if drv._last else 0.0,
-                         force=force, jitter=2e-4, rng=rng)
+        q, _, t = _drive(dev, drv, 0.15, t0=t, force=force, jitter=2e-4, rng=rng)
         true = dev.joint_positions
         assert np.all(np.abs(q[:3] - true[:3]) <= JOINT_COUNT + 1e-12)
         assert np.all(np.abs(q[3:] - true[3:]) <= 0.01)
