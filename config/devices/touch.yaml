@@ -13,6 +13,10 @@
 rate_hz: 1000.0              # device servo and publishing rate [Hz]
 velocity_cutoff_hz: 20.0     # low-pass on joint velocities, as the Touch driver [Hz]
 peak_force: 3.3              # largest handle force the driver commands [N]
+# What the motors can make (1 A, 0.24 N m per joint): at home 2.6 N along x,
+# 1.26 N along y, 1.3 N along z, 4.3 N in the strongest direction; at least
+# 1.0 N in every direction anywhere in the workspace. Beyond that the driver
+# scales all three currents together, so the force keeps its direction.
 
 geometry:
   shoulder_height: 0.130     # base plate (master_base origin) to shoulder axis [m]
@@ -59,7 +63,7 @@ potentiometer:               # on the gimbal joints 4, 5, 6
   v_in: 5.0                  # track supply [V]
   v_ref: 5.0                 # ADC reference [V]
   adc_bits: 12               # -> 1.28 mrad per code
-  noise_std: 0.002           # Gaussian noise on the wiper voltage [V] (1.6 codes)
+  noise_std: 0.001           # Gaussian noise on the wiper voltage [V] (0.8 codes)
 
 dynamics:                    # counterbalanced: no gravity
   joint_inertia: [4.0e-4, 4.0e-4, 2.5e-4, 1.0e-5, 1.0e-5, 5.0e-6]   # incl. N^2 J_rotor [kg m^2]

@@ -89,6 +89,8 @@ class SimulatedTouchBackend:
         self.dynamics = DeviceDynamics(params, q0)
         self.rng = rng if rng is not None else np.random.default_rng()
         raw = np.zeros(3, dtype=np.int64) if initial_raw is None else np.asarray(initial_raw)
+        if raw.shape != (3,):
+            raise ValueError(f'initial_raw must have shape (3,), got {raw.shape}')
         motor_angles = self._motor_angles()
         self.counters = [QuadratureCounter(cycles_per_rev=params.cycles_per_rev,
                                            counter_bits=params.counter_bits,
@@ -199,6 +201,7 @@ class TouchDriver:
 
     @property
     def calibrated(self) -> bool:
+        """Whether :meth:`calibrate` has been called (the encoders are relative)."""
         return self._zero is not None
 
     def calibrate(self, raw_counts, q_pose=None) -> None:
@@ -262,7 +265,9 @@ class TouchDriver:
         capstan (``tau_m = tau / (eta N)``, with the motor direction) and
         ``i = tau_m / k_t``. If a current would exceed the amplifier limit all
         three are scaled down together: the force keeps its direction and
-        only loses magnitude, so it never exceeds the peak.
+        only loses magnitude, so it never exceeds the peak. (With the default
+        table the motors make at least 1.0 N in any direction anywhere in the
+        workspace, 1.26-4.3 N at home depending on the direction.)
         """
         p = self.params
         J = positional_jacobian(_check_vector(q, 'q', 6)[:3], p.geometry)

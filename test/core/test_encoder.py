@@ -222,3 +222,18 @@ def test_bad_arguments():
         QuadratureCounter(cycles_per_rev=N, counter_bits=8, initial_raw=256)
     with pytest.raises(ValueError, match='zero_counts must be integer'):
         angle_to_counts(0.0, cycles_per_rev=N, zero_counts=0.5)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-0.05, 0.05), min_size=1, max_size=20))
+def test_counter_state_is_the_channel_state_of_its_shaft(moves):
+    # The hardware counter's decoder ends each move in the state the
+    # channels show at that angle, and counts what an angle sweep decodes.
+    c = QuadratureCounter(cycles_per_rev=N)
+    angle = 0.0
+    for m in moves:
+        angle += m
+        c.track(angle)
+        assert c.decoder.state == quadrature_channels(angle, N)
+        assert c.count == angle_to_counts(angle, cycles_per_rev=N)
+    assert c.decoder.errors == 0
