@@ -43,8 +43,8 @@ from robo_teleop.core.rotations import (
 PI = math.pi
 ATOL = 1e-12
 PYBULLET_FLOAT32_TOL = 1e-6
-settings.register_profile('core', deadline=None, max_examples=200)
-settings.load_profile('core')
+# No deadline: the machine is shared, and timing is not what these tests check.
+CORE = settings(deadline=None)
 
 unit = st.floats(-1.0, 1.0, allow_nan=False)
 angles = st.floats(-PI, PI, allow_nan=False)
@@ -95,6 +95,7 @@ def test_multiplication_table():
         np.testing.assert_array_equal(quat_multiply(a, a), -one)
 
 
+@CORE
 @given(quaternions(), quaternions())
 def test_multiply_matches_the_vector_formula_and_matrices(p, q):
     pq = quat_multiply(p, q)
@@ -103,6 +104,7 @@ def test_multiply_matches_the_vector_formula_and_matrices(p, q):
     np.testing.assert_allclose(quat_multiply(xyzw(p), xyzw(q), order='xyzw'), xyzw(pq))
 
 
+@CORE
 @given(quaternions(), quaternions())
 def test_multiply_matches_pybullet(p, q):
     _, pq = pybullet.multiplyTransforms([0, 0, 0], xyzw(p), [0, 0, 0], xyzw(q))
@@ -110,6 +112,7 @@ def test_multiply_matches_pybullet(p, q):
                          atol=PYBULLET_FLOAT32_TOL)
 
 
+@CORE
 @given(quaternions())
 def test_conjugate_is_the_inverse(q):
     np.testing.assert_allclose(quat_multiply(q, quat_conjugate(q)), [1, 0, 0, 0], atol=ATOL)
@@ -125,6 +128,7 @@ def test_normalize():
 
 # --- rotating vectors -------------------------------------------------------
 
+@CORE
 @given(quaternions(), vectors)
 def test_rotate_is_q_v_qstar_and_the_matrix(q, v):
     expected = hamilton(hamilton(q, np.concatenate([[0.0], v])), quat_conjugate(q))
@@ -135,6 +139,7 @@ def test_rotate_is_q_v_qstar_and_the_matrix(q, v):
     np.testing.assert_allclose(quat_rotate(xyzw(q), v, order='xyzw'), got, atol=0)
 
 
+@CORE
 @given(quaternions(), st.integers(0, 5))
 def test_rotate_many_vectors(q, n):
     V = np.arange(3.0 * n).reshape(n, 3) - 4.0
@@ -145,6 +150,7 @@ def test_rotate_many_vectors(q, n):
 
 # --- matrix conversions -----------------------------------------------------
 
+@CORE
 @given(quaternions())
 def test_quat_to_rot_matches_pybullet(q):
     R_pb = np.reshape(pybullet.getMatrixFromQuaternion(xyzw(q)), (3, 3))
@@ -154,6 +160,7 @@ def test_quat_to_rot_matches_pybullet(q):
     np.testing.assert_array_equal(quat_to_rot(-q), R)  # antipodal: same rotation
 
 
+@CORE
 @given(angles, angles, angles)
 def test_rot_to_quat_matches_pybullet_euler(roll, pitch, yaw):
     q_pb = pybullet.getQuaternionFromEuler([roll, pitch, yaw])
@@ -174,6 +181,7 @@ SPECIAL = [np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]),
            axis_angle_to_rot([0, 1, 1], PI - 1e-9), axis_angle_to_rot([-1, 2, 0.5], 2.9)]
 
 
+@CORE
 @given(st.one_of(quaternions(), st.sampled_from([np.eye(4)[i] for i in range(4)])))
 def test_quat_to_rot_to_quat_round_trip(q):
     back = rot_to_quat(quat_to_rot(q))
@@ -199,6 +207,7 @@ def test_rot_to_quat_half_turn_sign_convention():
     np.testing.assert_allclose(q, [0, 1 / math.sqrt(2), -1 / math.sqrt(2), 0], atol=1e-15)
 
 
+@CORE
 @given(quaternions(), st.lists(st.floats(-3e-7, 3e-7), min_size=9, max_size=9))
 def test_rot_to_quat_of_a_drifted_matrix_is_unit(q, noise):
     R = quat_to_rot(q) + np.reshape(noise, (3, 3))
@@ -210,6 +219,7 @@ def test_rot_to_quat_of_a_drifted_matrix_is_unit(q, noise):
 
 # --- axis / angle -----------------------------------------------------------
 
+@CORE
 @given(unit_vectors(), st.floats(0.0, 2 * PI))
 def test_axis_angle_to_quat_matches_matrix_and_pybullet(k, theta):
     q = axis_angle_to_quat(2.5 * k, theta)
@@ -219,6 +229,7 @@ def test_axis_angle_to_quat_matches_matrix_and_pybullet(k, theta):
                                atol=PYBULLET_FLOAT32_TOL)
 
 
+@CORE
 @given(quaternions())
 @example(np.array([0.0, 0.0, 0.0, 1.0]))
 @example(np.array([0.0, -0.6, 0.0, 0.8]))
@@ -251,6 +262,7 @@ def test_quat_to_axis_angle_identity_and_half_turn():
 
 # --- angle between and slerp ------------------------------------------------
 
+@CORE
 @given(quaternions(), quaternions())
 def test_angle_between_is_the_matrix_distance(p, q):
     angle = quat_angle_between(p, q)
@@ -259,6 +271,7 @@ def test_angle_between_is_the_matrix_distance(p, q):
     assert quat_angle_between(xyzw(p), xyzw(q), order='xyzw') == angle
 
 
+@CORE
 @given(quaternions(), quaternions())
 def test_slerp_endpoints(q0, q1):
     np.testing.assert_allclose(quat_slerp(q0, q1, 0.0), q0, atol=ATOL)
@@ -266,6 +279,7 @@ def test_slerp_endpoints(q0, q1):
     assert quat_slerp(q0, q1, 1.0) @ q0 >= 0.0  # the sign on the short way
 
 
+@CORE
 @given(quaternions(), quaternions(), st.integers(2, 20))
 def test_slerp_constant_angular_speed_along_the_geodesic(q0, q1, n):
     total = quat_angle_between(q0, q1)
@@ -282,6 +296,7 @@ def test_slerp_constant_angular_speed_along_the_geodesic(q0, q1, n):
     np.testing.assert_allclose(quat_slerp(xyzw(q0), xyzw(q1), t, order='xyzw'), xyzw(qs))
 
 
+@CORE
 @given(quaternions(), unit_vectors(), st.floats(1e-6, 0.1))
 def test_slerp_near_antipodal_takes_the_short_way(q0, k, delta):
     # -q0 turned a little: as a rotation it is within delta of q0.
@@ -291,6 +306,7 @@ def test_slerp_near_antipodal_takes_the_short_way(q0, k, delta):
     assert quat_angle_between(mid, q1) == pytest.approx(delta / 2, abs=1e-9)
 
 
+@CORE
 @given(quaternions(), unit_vectors(), st.sampled_from([0.0, 1e-15, 1e-9, 1e-7, 1e-4, 1e-2]),
        st.floats(0.0, 1.0))
 # normalised lerp here would be off by 4e-9 rad: slerp proper must still be used

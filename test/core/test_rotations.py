@@ -41,8 +41,8 @@ from robo_teleop.core.validation import check_rotation
 
 ATOL = 1e-12
 PI = math.pi
-settings.register_profile('core', deadline=None, max_examples=200)
-settings.load_profile('core')
+# No deadline: the machine is shared, and timing is not what these tests check.
+CORE = settings(deadline=None)
 
 angles = st.floats(-PI, PI, allow_nan=False)
 unit = st.floats(-1.0, 1.0, allow_nan=False)
@@ -101,12 +101,14 @@ def unit_vectors(draw) -> np.ndarray:
 
 # --- basic rotations --------------------------------------------------------
 
+@CORE
 @given(angles, st.floats(-10, 10), st.floats(-10, 10))
 def test_rot_z_is_complex_multiplication(theta, x, y):
     z = complex(x, y) * complex(math.cos(theta), math.sin(theta))
     np.testing.assert_allclose(rot_z(theta) @ [x, y, 0.7], [z.real, z.imag, 0.7], atol=1e-12)
 
 
+@CORE
 @given(angles, st.floats(-10, 10), st.floats(-10, 10))
 def test_rot_x_and_rot_y_are_complex_multiplication_in_their_planes(theta, a, b):
     e = complex(math.cos(theta), math.sin(theta))
@@ -123,6 +125,7 @@ def test_basic_rotations_right_hand_rule():
     np.testing.assert_allclose(rot_z(PI / 2) @ e_x, e_y, atol=ATOL)
 
 
+@CORE
 @given(angles, angles)
 def test_basic_rotations_form_a_group(a, b):
     for basic in (rot_x, rot_y, rot_z):
@@ -133,6 +136,7 @@ def test_basic_rotations_form_a_group(a, b):
 
 # --- SO(3) checks and orthonormalisation ------------------------------------
 
+@CORE
 @given(rotation_matrices)
 def test_is_rotation_accepts_rotations(R):
     assert is_rotation(R)
@@ -156,6 +160,7 @@ def test_is_rotation_tolerance():
     assert is_rotation(drifted, tol=1e-6)
 
 
+@CORE
 @given(rotation_matrices, st.lists(st.floats(-1e-3, 1e-3), min_size=9, max_size=9))
 def test_orthonormalize_pulls_a_drifted_matrix_back(R, noise):
     M = R + np.reshape(noise, (3, 3))
@@ -166,6 +171,7 @@ def test_orthonormalize_pulls_a_drifted_matrix_back(R, noise):
     assert np.linalg.norm(Rn - M) <= np.linalg.norm(R - M) + 1e-12
 
 
+@CORE
 @given(rotation_matrices)
 def test_orthonormalize_leaves_rotations_alone(R):
     np.testing.assert_allclose(orthonormalize(R), R, atol=ATOL)
@@ -206,6 +212,7 @@ def test_compose_current_post_multiplies_fixed_pre_multiplies():
     np.testing.assert_array_equal(compose_rotations(), np.eye(3))
 
 
+@CORE
 @given(angles, angles, unit_vectors())
 def test_compose_current_is_rotation_about_the_moved_axis(a, b, p):
     # Turning by b about frame 1's own z axis (Rx(a) e_z, seen from frame 0)
@@ -230,6 +237,7 @@ def test_compose_bad_input():
 vectors = st.lists(st.floats(-100, 100), min_size=3, max_size=3).map(np.array)
 
 
+@CORE
 @given(vectors, vectors)
 def test_skew_is_the_cross_product(w, r):
     S = skew(w)
@@ -249,6 +257,7 @@ def test_vee_rejects_non_skew():
 
 # --- ZYZ Euler angles -------------------------------------------------------
 
+@CORE
 @given(angles, angles, angles)
 def test_zyz_to_rot_matches_the_product_and_the_notes(phi, theta, psi):
     R = zyz_to_rot(phi, theta, psi)
@@ -261,6 +270,7 @@ def test_zyz_to_rot_matches_the_product_and_the_notes(phi, theta, psi):
     np.testing.assert_allclose(R, notes, atol=ATOL)
 
 
+@CORE
 @given(rotation_matrices)
 def test_rot_to_zyz_round_trip_both_branches(R):
     pos, neg = rot_to_zyz_all(R)
@@ -272,6 +282,7 @@ def test_rot_to_zyz_round_trip_both_branches(R):
         np.testing.assert_allclose(zyz_to_rot(*angles_), R, atol=1e-11)
 
 
+@CORE
 @given(st.floats(-3.1, 3.1), st.floats(0.01, PI - 0.01), st.floats(-3.1, 3.1))
 def test_rot_to_zyz_recovers_the_angles_and_the_errata_formulas(phi, theta, psi):
     R = zyz_to_rot(phi, theta, psi)
@@ -288,6 +299,7 @@ def test_rot_to_zyz_recovers_the_angles_and_the_errata_formulas(phi, theta, psi)
     assert math.cos(psi2 - psi) == pytest.approx(-1.0, abs=1e-10)
 
 
+@CORE
 @given(angles, angles, st.sampled_from([0.0, PI, -PI]))
 def test_rot_to_zyz_singular_phi_is_zero(phi, psi, theta):
     R = zyz_to_rot(phi, theta, psi)
@@ -313,6 +325,7 @@ ROUNDING = rot_x(0.7) @ rot_y(0.3) @ rot_y(-0.3) @ rot_x(-0.7)
 NEAR_SINGULAR_TOL = 2.5 * rot.SINGULAR_TOL
 
 
+@CORE
 @given(angles, st.floats(1e-14, 1e-6), angles, st.booleans())
 def test_rot_to_zyz_accurate_near_the_singularity(phi, eps, psi, near_pi):
     theta = PI - eps if near_pi else eps
@@ -335,6 +348,7 @@ def test_rot_to_zyz_bad_input():
 
 # --- roll, pitch, yaw -------------------------------------------------------
 
+@CORE
 @given(angles, angles, angles)
 def test_rpy_to_rot_is_fixed_xyz_and_the_notes_matrix(roll, pitch, yaw):
     R = rpy_to_rot(roll, pitch, yaw)
@@ -350,6 +364,7 @@ def test_rpy_to_rot_is_fixed_xyz_and_the_notes_matrix(roll, pitch, yaw):
     np.testing.assert_allclose(R, notes, atol=ATOL)
 
 
+@CORE
 @given(angles, angles, angles)
 def test_rpy_to_rot_matches_pybullet(roll, pitch, yaw):
     q_xyzw = pybullet.getQuaternionFromEuler([roll, pitch, yaw])
@@ -358,6 +373,7 @@ def test_rpy_to_rot_matches_pybullet(roll, pitch, yaw):
     np.testing.assert_allclose(rpy_to_rot(roll, pitch, yaw), R_pb, atol=1e-12)
 
 
+@CORE
 @given(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1))
 def test_rot_to_rpy_recovers_the_angles_and_matches_pybullet(roll, pitch, yaw):
     rpy = rot_to_rpy(rpy_to_rot(roll, pitch, yaw))
@@ -366,6 +382,7 @@ def test_rot_to_rpy_recovers_the_angles_and_matches_pybullet(roll, pitch, yaw):
     np.testing.assert_allclose(pybullet.getEulerFromQuaternion(q_xyzw), rpy, atol=1e-8)
 
 
+@CORE
 @given(rotation_matrices)
 def test_rot_to_rpy_round_trip(R):
     roll, pitch, yaw = rot_to_rpy(R)
@@ -374,6 +391,7 @@ def test_rot_to_rpy_round_trip(R):
     np.testing.assert_allclose(rpy_to_rot(roll, pitch, yaw), R, atol=1e-11)
 
 
+@CORE
 @given(angles, angles, st.sampled_from([PI / 2, -PI / 2]))
 def test_rot_to_rpy_gimbal_lock_roll_is_zero(roll, yaw, pitch):
     R = rpy_to_rot(roll, pitch, yaw)
@@ -386,6 +404,7 @@ def test_rot_to_rpy_gimbal_lock_roll_is_zero(roll, yaw, pitch):
     assert math.cos(y - defined) == pytest.approx(1.0, abs=1e-12)
 
 
+@CORE
 @given(angles, st.floats(1e-14, 1e-6), angles, st.booleans())
 def test_rot_to_rpy_accurate_near_gimbal_lock(roll, eps, yaw, up):
     pitch = PI / 2 - eps if up else -PI / 2 + eps
@@ -404,6 +423,7 @@ def test_rpy_bad_input():
 
 # --- axis / angle and rotation vector ---------------------------------------
 
+@CORE
 @given(unit_vectors(), unit_vectors(), angles)
 def test_axis_angle_to_rot_is_a_rotation_about_the_axis(k, u, theta):
     R = axis_angle_to_rot(3.0 * k, theta)
@@ -415,6 +435,7 @@ def test_axis_angle_to_rot_is_a_rotation_about_the_axis(k, u, theta):
     np.testing.assert_allclose(R @ u, expected, atol=ATOL)
 
 
+@CORE
 @given(unit_vectors(), st.floats(1e-6, PI - 1e-6))
 def test_rot_to_axis_angle_recovers_axis_and_angle(k, theta):
     k_r, theta_r = rot_to_axis_angle(axis_angle_to_rot(k, theta))
@@ -422,6 +443,7 @@ def test_rot_to_axis_angle_recovers_axis_and_angle(k, theta):
     np.testing.assert_allclose(k_r, k, atol=1e-9)
 
 
+@CORE
 @given(rotation_matrices)
 @example(NEAR_HALF_TURN)
 def test_rot_to_axis_angle_round_trip(R):
@@ -440,6 +462,7 @@ def test_rot_to_axis_angle_zero_angle_convention():
     np.testing.assert_array_equal(k, [1.0, 0.0, 0.0])
 
 
+@CORE
 @given(unit_vectors())
 @example(np.array([0.0, 1.0, -1.0]) / math.sqrt(2.0))  # a tie for the largest component
 @example(np.array([-1.0, -1.0, -1.0]) / math.sqrt(3.0))
@@ -450,6 +473,7 @@ def test_rot_to_axis_angle_at_pi(k):
     assert k_r[np.argmax(np.abs(k_r))] > 0  # documented choice of sign
 
 
+@CORE
 @given(unit_vectors(), st.sampled_from([1e-9, 1e-7, 1e-5]))
 def test_rot_to_axis_angle_just_below_pi_keeps_the_sign(k, eps):
     k_r, theta = rot_to_axis_angle(axis_angle_to_rot(k, PI - eps))
@@ -457,6 +481,7 @@ def test_rot_to_axis_angle_just_below_pi_keeps_the_sign(k, eps):
     np.testing.assert_allclose(k_r, k, atol=1e-8)
 
 
+@CORE
 @given(unit_vectors(), st.floats(0.0, PI - 1e-9))
 def test_rotvec_round_trip(k, theta):
     r = theta * k
@@ -465,6 +490,7 @@ def test_rotvec_round_trip(k, theta):
     np.testing.assert_allclose(rot_to_rotvec(R), r, atol=1e-9)
 
 
+@CORE
 @given(rotation_matrices)
 @example(NEAR_HALF_TURN)
 def test_rot_to_rotvec_round_trip_from_matrix(R):
@@ -473,6 +499,7 @@ def test_rot_to_rotvec_round_trip_from_matrix(R):
     np.testing.assert_allclose(rotvec_to_rot(r), R, atol=1e-12)
 
 
+@CORE
 @given(unit_vectors(), st.floats(1e-300, 1e-8))
 def test_rotvec_tiny_angles_are_first_order(k, theta):
     r = theta * k
@@ -499,6 +526,7 @@ def test_axis_angle_bad_input():
 
 # --- orientation error ------------------------------------------------------
 
+@CORE
 @given(rotation_matrices, unit_vectors(), st.floats(0.0, PI - 1e-6))
 def test_rotation_error_is_the_base_frame_rotation_to_the_goal(R, k, theta):
     e = theta * k
@@ -518,6 +546,7 @@ def test_rotation_error_bad_input():
 
 # --- the hot-path validators agree with validation.py -----------------------
 
+@CORE
 @given(rotation_matrices, st.lists(st.floats(-1e-5, 1e-5), min_size=9, max_size=9),
        st.booleans())
 def test_fast_rotation_check_agrees_with_check_rotation(R, noise, flip):

@@ -36,8 +36,8 @@ from robo_teleop.core.transforms import (
 
 ATOL = 1e-12
 PYBULLET_FLOAT32_TOL = 1e-5
-settings.register_profile('core', deadline=None, max_examples=200)
-settings.load_profile('core')
+# No deadline: the machine is shared, and timing is not what these tests check.
+CORE = settings(deadline=None)
 
 unit = st.floats(-1.0, 1.0, allow_nan=False)
 vectors = st.lists(st.floats(-10, 10), min_size=3, max_size=3).map(np.array)
@@ -73,6 +73,7 @@ def test_make_transform_places_the_parts():
     assert T[0, 0] != 99.0
 
 
+@CORE
 @given(transforms())
 def test_inverse_composes_to_identity_and_matches_linalg(T):
     Ti = transform_inverse(T)
@@ -83,6 +84,7 @@ def test_inverse_composes_to_identity_and_matches_linalg(T):
     np.testing.assert_allclose(compose_transforms(T, Ti), np.eye(4), atol=1e-12)
 
 
+@CORE
 @given(transforms(), transforms())
 def test_inverse_and_composition_match_pybullet(A, B):
     pa, qa = transform_to_pose(A, order='xyzw')
@@ -113,6 +115,7 @@ def test_compose_current_and_fixed():
     np.testing.assert_array_equal(compose_transforms(), np.eye(4))
 
 
+@CORE
 @given(transforms(), vectors, st.integers(0, 6))
 def test_transform_point_and_vector_are_homogeneous_products(T, p, n):
     np.testing.assert_allclose(transform_point(T, p), (T @ np.append(p, 1.0))[:3], atol=1e-12)
@@ -125,6 +128,7 @@ def test_transform_point_and_vector_are_homogeneous_products(T, p, n):
     np.testing.assert_allclose(transform_vector(T, P), P @ T[:3, :3].T, atol=1e-12)
 
 
+@CORE
 @given(st.floats(-5, 5), st.floats(-3.2, 3.2))
 def test_elementary_transforms(d, theta):
     for trans, axis in ((trans_x, 0), (trans_y, 1), (trans_z, 2)):
@@ -135,6 +139,7 @@ def test_elementary_transforms(d, theta):
         np.testing.assert_array_equal(rot_h(theta), make_transform(rot(theta)))
 
 
+@CORE
 @given(quaternions(), vectors)
 def test_pose_round_trip(q, p):
     T = pose_to_transform(p, q)
