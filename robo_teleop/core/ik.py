@@ -278,8 +278,9 @@ class _Decoupled:
         """Branch signs (n_sh, n_el, n_wr) of joint values s (rad)."""
         off = self.offset
         th2, th3 = s[1] + off[1], s[2] + off[2]
+        # x1 + a1 = n_sh r: the wrist centre's frame-1 x, measured from the z0 side.
         n_sh = 1.0 if (self.a2 * math.cos(th2) + self.L3 * math.cos(th2 + th3 - self.beta)
-                       >= 0.0) else -1.0
+                       + self.a1 >= 0.0) else -1.0
         n_el = 1.0 if self.up_sign * math.sin(th3 - self.beta) * n_sh >= 0.0 else -1.0
         n_wr = 1.0 if math.sin(s[4] + off[4]) >= 0.0 else -1.0
         return n_sh, n_el, n_wr
@@ -561,8 +562,8 @@ def _batch_branch_signs(solver: _Decoupled, S: np.ndarray):
     """Branch signs (n_sh, n_el, n_wr), each (m,), of joint values S (6, m)."""
     off = solver.offset
     th2, th3 = S[1] + off[1], S[2] + off[2]
-    n_sh = np.where(solver.a2 * np.cos(th2) + solver.L3 * np.cos(th2 + th3 - solver.beta) >= 0.0,
-                    1.0, -1.0)
+    x1 = solver.a2 * np.cos(th2) + solver.L3 * np.cos(th2 + th3 - solver.beta) + solver.a1
+    n_sh = np.where(x1 >= 0.0, 1.0, -1.0)
     n_el = np.where(solver.up_sign * np.sin(th3 - solver.beta) * n_sh >= 0.0, 1.0, -1.0)
     n_wr = np.where(np.sin(S[4] + off[4]) >= 0.0, 1.0, -1.0)
     return n_sh, n_el, n_wr
