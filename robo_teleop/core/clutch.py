@@ -6,8 +6,9 @@ The offset starts at zero (or at whatever aligns the slave with the master at
 engagement) and accumulates over clutch presses: while the clutch is held the
 slave target stays put; on release the offset is re-chosen so that the
 target continues from where it stopped, so re-engaging causes no jump.
-Rotation is not scaled and not clutched (the notes): the slave's orientation
-target is the master's, turned by a fixed alignment rotation.
+Rotation is not scaled and not clutched (the notes): the slave turns about
+slave_base axes exactly as the handle turns about master_base axes,
+R_s,des = R_m R_align with R_align = R_m,0^T R_s,0 fixed at engagement.
 """
 from __future__ import annotations
 
@@ -52,14 +53,14 @@ class ClutchedScaling:
         """Align: the current master pose maps onto the slave's (at start, after a mode change).
 
         Position: the offset is chosen so ``master`` maps onto ``slave`` (m).
-        Orientation, when both rotations are given: R_align = R_s R_m^T.
+        Orientation, when both rotations are given: R_align = R_m^T R_s.
         """
         master = as_finite_array(master, 'master', (3,))
         slave = as_finite_array(slave, 'slave', (3,))
         self.offset = self.mu * master - slave
         if master_rotation is not None and slave_rotation is not None:
-            self.alignment = (check_rotation(slave_rotation, 'slave_rotation')
-                              @ check_rotation(master_rotation, 'master_rotation').T)
+            self.alignment = (check_rotation(master_rotation, 'master_rotation').T
+                              @ check_rotation(slave_rotation, 'slave_rotation'))
         self.clutched = False
 
     def set_mu(self, mu: float, master) -> None:
@@ -90,5 +91,5 @@ class ClutchedScaling:
         return (np.asarray(slave, dtype=float) + self.offset) / self.mu
 
     def slave_orientation(self, master_rotation) -> np.ndarray:
-        """R_s,des = R_align R_m: rotation is neither scaled nor clutched."""
-        return self.alignment @ np.asarray(master_rotation, dtype=float)
+        """R_s,des = R_m R_align: rotation is neither scaled nor clutched."""
+        return np.asarray(master_rotation, dtype=float) @ self.alignment

@@ -138,6 +138,7 @@ class TeleopController:
         self._clutch_prev = False
         self._v_max = np.asarray(chain.velocity_limit, dtype=float)
         self._condition = float('nan')
+        self._T_slave = np.eye(4)
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float) -> None:
@@ -187,6 +188,7 @@ class TeleopController:
         if self.q_cmd is None:                      # first cycle: hold where the arm is
             self.q_cmd = self.chain.clamp_to_limits(self.slave_q)
         dt = max(float(dt), 0.0)
+        self._T_slave = self.chain.fk_fast(self.slave_q)
         reason = self._hold_reason(now)
         limited: list[str] = []
         if reason:
@@ -213,8 +215,8 @@ class TeleopController:
         self._update_velocity(q_new, dt)
         self.q_cmd = q_new
         force = saturate_norm(force, self.config.force_limit)
-        T_s = self.chain.fk(self.slave_q)
-        err = float(np.linalg.norm(self.x_des - T_s[:3, 3])) if self.x_des is not None else 0.0
+        x_s = self._T_slave[:3, 3]
+        err = float(np.linalg.norm(self.x_des - x_s)) if self.x_des is not None else 0.0
         return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(),
                           effort=gravity_torques(self.chain, q_new), force=force,
                           hold_reason=reason, limited=limited, tracking_error=err,
@@ -293,10 +295,10 @@ class TeleopController:
             return np.zeros(3)   # clutched: the hand repositions freely
         if cfg.feedback == 'force_reflection':
             return reflected_force(self.slave_force, gain=cfg.reflection_gain)
-        T_s = self.chain.fk(self.slave_q)
         J = geometric_jacobian(self.chain, self.slave_q)
         v_s = J[:3] @ self.slave_qd
-        return bilateral_pd_force(x_m, self.master_v, self.mapping.master_target(T_s[:3, 3]),
+        return bilateral_pd_force(x_m, self.master_v,
+                                  self.mapping.master_target(self._T_slave[:3, 3]),
                                   v_s, mu=self.mapping.mu, kp=cfg.kp_force, kd=cfg.kd_force)
 
     def _trajectory_target(self, now: float) -> tuple[np.ndarray, str]:

@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from robo_teleop.core.clutch import ClutchedScaling
-from robo_teleop.core.rotations import rot_z
+from robo_teleop.core.rotations import rot_x, rot_y, rot_z
 
 vec = st.lists(st.floats(-0.2, 0.2), min_size=3, max_size=3).map(np.array)
 
@@ -57,10 +57,12 @@ def test_changing_mu_keeps_the_target():
 
 def test_rotation_is_aligned_at_engage_and_not_scaled():
     m = ClutchedScaling(5.0)
-    R_m, R_s = rot_z(0.3), rot_z(1.0)
+    R_m, R_s = rot_z(0.3), rot_x(1.0)
     m.engage(np.zeros(3), np.zeros(3), master_rotation=R_m, slave_rotation=R_s)
     np.testing.assert_allclose(m.slave_orientation(R_m), R_s, atol=1e-12)
-    np.testing.assert_allclose(m.slave_orientation(rot_z(0.4)), rot_z(1.1), atol=1e-12)
+    # the handle turns 0.4 rad about master_base y: the tool turns 0.4 rad about slave_base y
+    turned = m.slave_orientation(rot_y(0.4) @ R_m)
+    np.testing.assert_allclose(turned, rot_y(0.4) @ R_s, atol=1e-12)
 
 
 @pytest.mark.parametrize('mu, match', [(0.0, 'mu must be > 0'), (float('nan'), 'mu must be')])
