@@ -6,6 +6,9 @@
 # Burdick 1986): centre of mass `com` and inertia about it in the axes of DH
 # frame i (link i moves with frame i). Joint 1's mass is 0 in that table
 # (its rotor and column inertia appear as Iyy = 0.35 about the vertical axis).
+# Two changes make every tensor physically consistent (triangle inequality
+# Ixx + Iyy >= Izz etc., which PyBullet enforces by zeroing bad tensors):
+# link 1 Ixx = Izz = 0.18 (Corke: 0), link 3 Izz = 0.0216 (Corke: 0.0125).
 # Effort limits: peak joint torques commonly quoted for the PUMA 560;
 # velocity limits: approximate, manufacturer-class joint speeds.
 name: puma560
@@ -21,7 +24,7 @@ joints:
     type: revolute
     dh: {a: 0.0, d: 0.0, alpha: 90.0, theta_offset: 0.0}
     limits: {lower: -160.0, upper: 160.0, velocity: 115.0, effort: 97.6}
-    link: {mass: 0.0, com: [0.0, 0.0, 0.0], inertia: [0.0, 0.35, 0.0, 0.0, 0.0, 0.0]}
+    link: {mass: 0.0, com: [0.0, 0.0, 0.0], inertia: [0.18, 0.35, 0.18, 0.0, 0.0, 0.0]}
   - name: joint_2
     type: revolute
     dh: {a: 0.4318, d: 0.0, alpha: 0.0, theta_offset: 0.0}
@@ -31,7 +34,7 @@ joints:
     type: revolute
     dh: {a: 0.0203, d: 0.15005, alpha: -90.0, theta_offset: 0.0}
     limits: {lower: -135.0, upper: 135.0, velocity: 150.0, effort: 89.4}
-    link: {mass: 4.8, com: [-0.0203, -0.0141, 0.070], inertia: [0.066, 0.086, 0.0125, 0.0, 0.0, 0.0]}
+    link: {mass: 4.8, com: [-0.0203, -0.0141, 0.070], inertia: [0.066, 0.086, 0.0216, 0.0, 0.0, 0.0]}
   - name: joint_4
     type: revolute
     dh: {a: 0.0, d: 0.4318, alpha: 90.0, theta_offset: 0.0}
