@@ -219,42 +219,44 @@ def _box_sdf(p: np.ndarray, half: np.ndarray) -> np.ndarray:
     return outside + inside
 
 
-def _segment_box(p0, p1, centre, rotation, half):
-    """Exact outside minimum of the box distance over a segment; shapes broadcast.
-
-    Returns (distance, t) with ``t`` in [0, 1] the segment parameter at the minimum.
-    """
-    # Local coordinates: x_local = R^T (x - c).
-    a = np.einsum('...ji,...j->...i', rotation, p0 - centre)
-    d = np.einsum('...ji,...j->...i', rotation, p1 - p0)
+def _segment_box_local(a: np.ndarray, d: np.ndarray, half: np.ndarray):
+    """Exact outside minimum of the box distance over the segment ``a + t d``, t in [0, 1],
+    in the box's frame (box ``|x_k| <= half_k``); shapes broadcast. Returns (distance, t)."""
     a, d, half = np.broadcast_arrays(a, d, half)
     with np.errstate(divide='ignore', invalid='ignore'):
         hit_hi = (half - a) / d
         hit_lo = (-half - a) / d
-    breaks = np.concatenate([np.zeros(a.shape[:-1] + (1,)), np.ones(a.shape[:-1] + (1,)),
-                             hit_hi, hit_lo], axis=-1)
+    ends = np.zeros(a.shape[:-1] + (2,))
+    ends[..., 1] = 1.0
+    breaks = np.concatenate([ends, hit_hi, hit_lo], axis=-1)
     breaks = np.sort(np.clip(np.nan_to_num(breaks, nan=0.0, posinf=0.0, neginf=0.0),
                              0.0, 1.0), axis=-1)                          # (..., 8)
     lo, hi = breaks[..., :-1], breaks[..., 1:]                            # (..., 7)
     mid = 0.5 * (lo + hi)
-    pm = a[..., None, :] + mid[..., None] * d[..., None, :]               # (..., 7, 3)
-    h = half[..., None, :]
-    # On each piece every axis is beyond its upper face, its lower face, or between.
-    target = np.where(pm > h, h, np.where(pm < -h, -h, np.nan))
-    active = ~np.isnan(target)
-    dd = np.where(active, d[..., None, :] ** 2, 0.0).sum(axis=-1)
-    num = np.where(active, d[..., None, :] * (np.nan_to_num(target) - a[..., None, :]),
-                   0.0).sum(axis=-1)
+    a_, d_, h = a[..., None, :], d[..., None, :], half[..., None, :]
+    pm = a_ + mid[..., None] * d_                                         # (..., 7, 3)
+    # On each piece every axis is beyond its upper face, beyond its lower face, or
+    # between them; the squared distance is then a quadratic in t.
+    target = np.where(pm > h, h, np.where(pm < -h, -h, 0.0))
+    active = (pm > h) | (pm < -h)
+    dd = np.where(active, d_ * d_, 0.0).sum(axis=-1)
+    num = np.where(active, d_ * (target - a_), 0.0).sum(axis=-1)
     with np.errstate(divide='ignore', invalid='ignore'):
         t_star = np.where(dd > 0.0, num / dd, mid)
     t_star = np.clip(t_star, lo, hi)
     cand = np.concatenate([breaks, t_star], axis=-1)                      # (..., 15)
-    pts = a[..., None, :] + cand[..., None] * d[..., None, :]
-    sdf = _box_sdf(pts, half[..., None, :])
-    k = np.argmin(sdf, axis=-1)
-    dist = np.take_along_axis(sdf, k[..., None], axis=-1)[..., 0]
-    t = np.take_along_axis(cand, k[..., None], axis=-1)[..., 0]
-    return dist, t
+    sdf = _box_sdf(a_ + cand[..., None] * d_, h)
+    k = np.argmin(sdf, axis=-1)[..., None]
+    return (np.take_along_axis(sdf, k, axis=-1)[..., 0],
+            np.take_along_axis(cand, k, axis=-1)[..., 0])
+
+
+def _segment_box(p0, p1, centre, rotation, half):
+    """:func:`_segment_box_local` for world segments and oriented boxes; shapes broadcast."""
+    # Local coordinates: x_local = R^T (x - c).
+    a = np.einsum('...ji,...j->...i', rotation, p0 - centre)
+    d = np.einsum('...ji,...j->...i', rotation, p1 - p0)
+    return _segment_box_local(a, d, half)
 
 
 def segment_box_distance(p0, p1, centre, rotation, half_extents):
@@ -346,16 +348,53 @@ def _clearances(arm: ArmModel, obstacles: Obstacles, frames: np.ndarray):
     return dist, np.concatenate(parts_t, axis=-1)
 
 
-def _min_clearance(arm: ArmModel, obstacles: Obstacles, Q: np.ndarray) -> np.ndarray:
-    """Minimum clearance (N,) of configurations ``Q`` (N, n); +inf with no obstacles."""
+def _min_clearance(arm: ArmModel, obstacles: Obstacles, Q: np.ndarray,
+                   threshold: float | None = None) -> np.ndarray:
+    """Minimum clearance (N,) of configurations ``Q`` (N, n); +inf with no obstacles.
+
+    With a ``threshold`` only ``result <= threshold`` is exact: the value is
+    computed exactly where it decides that test (a collision check).
+    """
     out = np.full(len(Q), np.inf)
     if obstacles.count == 0:
         return out
     for start in range(0, len(Q), _CHUNK):
         stop = min(start + _CHUNK, len(Q))
-        dist, _ = _clearances(arm, obstacles, _batch_frames(arm.chain, Q[start:stop]))
-        out[start:stop] = dist.min(axis=(-2, -1))
+        frames = _batch_frames(arm.chain, Q[start:stop])
+        out[start:stop] = _frames_min_clearance(arm, obstacles, frames[:, :, :3, 3], threshold)
     return out
+
+
+def _frames_min_clearance(arm: ArmModel, obstacles: Obstacles, origins: np.ndarray,
+                          threshold: float | None) -> np.ndarray:
+    """Broad phase then exact: the box distance is 1-Lipschitz, so over a segment of
+    half-length l it is at least its value at the midpoint minus l, and at most its
+    value at any sampled point; only pairs these bounds leave open are solved exactly."""
+    r = arm.segment_radii
+    s0, s1 = arm.segments[:, 0], arm.segments[:, 1]
+    best = np.full(len(origins), np.inf)
+    for c, rad in zip(obstacles.sphere_centres, obstacles.sphere_radii):
+        d, _ = _segment_sphere(origins[:, s0], origins[:, s1], c, rad)
+        best = np.minimum(best, (d - r).min(axis=1))
+    for c, R, h in zip(obstacles.box_centres, obstacles.box_rotations,
+                       obstacles.box_half_extents):
+        local = (origins - c) @ R                                         # (N, F, 3)
+        a, e = local[:, s0], local[:, s1]                                 # (N, L, 3)
+        mid = 0.5 * (a + e)
+        half_len = 0.5 * np.linalg.norm(e - a, axis=-1)
+        at_mid = _box_sdf(mid, h) - r
+        upper = np.minimum(at_mid, np.minimum(_box_sdf(a, h), _box_sdf(e, h)) - r)
+        best = np.minimum(best, upper.min(axis=1))
+        lower = at_mid - half_len
+        bound = best[:, None] if threshold is None else np.minimum(best[:, None], threshold)
+        if threshold is not None:
+            # configurations already known to collide need no more work
+            bound = np.where(best[:, None] <= threshold, -np.inf, bound)
+        rows, cols = np.nonzero((lower < bound) & (upper > lower))
+        if rows.size:
+            d, _ = _segment_box_local(a[rows, cols], e[rows, cols] - a[rows, cols], h)
+            np.minimum.at(best, rows, d - r[cols])
+    return best
 
 
 def _check_margin(margin) -> float:
@@ -422,10 +461,12 @@ def in_collision(arm: ArmModel, obstacles: Obstacles, Q, *, margin: float = 0.0)
     (True, array([False]))
     """
     margin = _check_margin(margin)
-    clearance = arm_clearance(arm, obstacles, Q)
-    if isinstance(clearance, float):
-        return clearance <= margin
-    return clearance <= margin
+    Q = as_finite_array(Q, 'Q')
+    n = arm.chain.n
+    if Q.ndim == 1:
+        return bool(_min_clearance(arm, obstacles, as_finite_array(Q, 'Q', (n,))[None],
+                                   margin)[0] <= margin)
+    return _min_clearance(arm, obstacles, as_finite_array(Q, 'Q', (None, n)), margin) <= margin
 
 
 def _steps(qa: np.ndarray, qb: np.ndarray, resolution: float) -> int:
@@ -467,7 +508,7 @@ def _edges_free(arm: ArmModel, obstacles: Obstacles, A: np.ndarray, B: np.ndarra
     first = np.cumsum(counts) - counts
     s = (np.arange(counts.sum()) - np.repeat(first, counts)) / np.repeat(steps, counts)
     Q = A[owner] + s[:, None] * (B - A)[owner]
-    free = _min_clearance(arm, obstacles, Q) > margin
+    free = _min_clearance(arm, obstacles, Q, margin) > margin
     return np.logical_and.reduceat(free, first)
 
 
