@@ -3,12 +3,17 @@
 
     .venv/bin/python scripts/launch_teleop.py                      # default session
     .venv/bin/python scripts/launch_teleop.py --duration 30 --out runs/demo
+    .venv/bin/python scripts/launch_teleop.py --operator keyboard --mode rate
     .venv/bin/python scripts/launch_teleop.py --nodes slave_sim,kinematics
 
-Every node gets ``--ros-args --params-file config/nodes/<node>.yaml``; its output
-is printed with the node's name in front. Ctrl-C or SIGTERM stops all nodes in
-reverse start order (the recorder, started first, stops last) and waits for
-them. A node that dies on its own is named and the run exits non-zero.
+Every node gets ``--ros-args --params-file config/nodes/<node>.yaml`` (plus the
+overrides the options imply); its output is printed with the node's name in
+front. A status line about twice a second shows loop rates, mode, clutch and
+tracking error. Ctrl-C or SIGTERM stops all nodes in reverse start order (the
+recorder, started first, stops last, so the bag is complete) and waits for
+them. A node that dies on its own is named and the run exits non-zero. With
+``--out DIR`` the run is recorded to DIR/bag/ and DIR/report/ gets the plots
+and metrics.json.
 """
 from __future__ import annotations
 
@@ -27,7 +32,10 @@ PARAMS_DIR = ROOT / 'config' / 'nodes'
 # Start order; shutdown is the reverse, so the recorder sees everything.
 NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
          'bilateral_controller', 'master_device')
+OPERATORS = ('scripted', 'replay', 'keyboard', 'joy')
+MODES = ('position', 'rate', 'trajectory', 'hold')
 STOP_TIMEOUT_S = 10.0
+SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
 PR_SET_PDEATHSIG = 1
 
 
@@ -45,6 +53,18 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help='record to DIR/bag/ and write the report to DIR/report/')
     p.add_argument('--params', action='append', default=[], metavar='NODE=FILE',
                    help='use FILE instead of config/nodes/NODE.yaml (repeatable)')
+    p.add_argument('--operator', choices=OPERATORS, default=None,
+                   help='operator input of master_device (default: its params file: scripted)')
+    p.add_argument('--session', default=None, metavar='FILE',
+                   help='scripted session (config/sessions/...); default: the params file')
+    p.add_argument('--replay-bag', type=Path, default=None, metavar='DIR',
+                   help='bag whose /master/pose the replay operator plays back')
+    p.add_argument('--scene', default=None, metavar='FILE', help='slave_sim scene file')
+    p.add_argument('--mode', choices=MODES, default=None, help='bilateral_controller mode')
+    p.add_argument('--gui', action='store_true', help='open the PyBullet GUI (needs a display)')
+    p.add_argument('--sim-time', action='store_true',
+                   help='slave_sim publishes /clock and every node uses it')
+    p.add_argument('--no-status', action='store_true', help='no live status line')
     return p.parse_args(argv)
 
 
@@ -68,16 +88,61 @@ def plan(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
             raise LaunchError(f'params file for {node} not found: {params[node]}')
     if args.duration is not None and not args.duration > 0:
         raise LaunchError(f'--duration must be > 0 seconds, got {args.duration}')
-    extra: dict[str, list[str]] = {n: [] for n in wanted}
+    extra = overrides(args, wanted)
     if args.out is not None:
         prepare_out(args.out)
         if 'recorder' in extra:
-            extra['recorder'] = ['-p', f'output:={(args.out / "bag").resolve()}']
+            extra['recorder'] += ['-p', f'output:={(args.out / "bag").resolve()}']
     commands = []
     for node in (n for n in NODES if n in wanted):
         commands.append((node, [*executable(node), '--ros-args',
                                 '--params-file', str(params[node]), *extra[node]]))
     return commands
+
+
+def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str]]:
+    """``-p name:=value`` arguments per node for the options given."""
+    extra: dict[str, list[str]] = {n: [] for n in wanted}
+
+    def put(node: str, name: str, value) -> None:
+        if node in extra:
+            extra[node] += ['-p', f'{name}:={value}']
+
+    if args.operator is not None:
+        put('master_device', 'operator', args.operator)
+    if args.session is not None:
+        put('master_device', 'session', args.session)
+    if args.replay_bag is not None:
+        if not args.replay_bag.is_dir():
+            raise LaunchError(f'--replay-bag folder not found: {args.replay_bag}')
+        put('master_device', 'replay_bag', args.replay_bag.resolve())
+        if args.operator is None:
+            put('master_device', 'operator', 'replay')
+    if args.scene is not None:
+        put('slave_sim', 'scene', args.scene)
+    if args.mode is not None:
+        put('bilateral_controller', 'mode', args.mode)
+    if args.gui:
+        put('slave_sim', 'gui', 'true')
+    if args.sim_time:
+        # slave_sim then publishes /clock from its physics, and everybody follows it.
+        for node in wanted:
+            put(node, 'use_sim_time', 'true')
+    return extra
+
+
+def default_duration(args: argparse.Namespace) -> float | None:
+    """A scripted run ends with its session; live operators run until Ctrl-C."""
+    if args.duration is not None:
+        return args.duration
+    if args.operator not in (None, 'scripted') or 'master_device' not in args.nodes:
+        return None
+    try:
+        sys.path.insert(0, str(ROOT))
+        from robo_teleop.device_config import load_session
+        return load_session(args.session or 'sessions/default.yaml').duration + SESSION_MARGIN_S
+    except (ImportError, OSError, ValueError) as exc:
+        raise LaunchError(f'session: {exc}') from None
 
 
 def prepare_out(out: Path) -> None:
@@ -152,15 +217,118 @@ class Graph:
         return codes
 
 
+class StatusMonitor:
+    """Reads /teleop/status in this process and prints one line about twice a second."""
+
+    PERIOD_S = 0.5
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.experimental import EventsExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+
+        self.latest: dict[str, dict[str, str]] = {}
+        self.messages: dict[str, str] = {}
+        self._context = Context()
+        rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
+        self._node = rclpy.create_node('launch_teleop_monitor', context=self._context)
+        self._node.create_subscription(
+            DiagnosticArray, '/teleop/status', self._on_status,
+            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+        self._executor = EventsExecutor(context=self._context)
+        self._executor.add_node(self._node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _on_status(self, msg) -> None:
+        for st in msg.status:
+            name = st.name.lstrip('/')
+            self.latest[name] = {kv.key: kv.value for kv in st.values}
+            self.messages[name] = st.message
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self._context.ok():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def _get(self, node: str, key: str, fmt: str = '{}') -> str:
+        value = self.latest.get(node, {}).get(key)
+        if value is None:
+            return '-'
+        try:
+            return fmt.format(float(value))
+        except ValueError:
+            return value
+
+    def line(self, elapsed: float) -> str:
+        g = self._get
+
+        def ctrl(key: str, fmt: str = '{}') -> str:
+            return g('bilateral_controller', key, fmt)
+
+        parts = [f'{elapsed:6.1f} s',
+                 f'ctrl {ctrl("loop_rate_hz", "{:.0f}")} Hz '
+                 f'p99 {ctrl("period_p99_ms", "{:.2f}")} ms',
+                 f'{ctrl("mode")} clutch={ctrl("clutch")}',
+                 f'err {ctrl("tracking_error_mm", "{:.2f}")} mm',
+                 f'F {ctrl("force_n", "{:.2f}")} N',
+                 f'slave {g("slave_sim", "rate_hz", "{:.0f}")} Hz',
+                 f'master {g("master_device", "rate_hz", "{:.0f}")} Hz',
+                 f'rec {g("recorder", "written", "{:.0f}")}']
+        hold = ctrl('hold_reason')
+        if hold not in ('-', 'none'):
+            parts.append(f'HOLD: {hold}')
+        return ' | '.join(parts)
+
+    def summary(self) -> str:
+        lines = ['launch: last status of each node:']
+        for node in sorted(self.latest):
+            values = ', '.join(f'{k}={v}' for k, v in sorted(self.latest[node].items())
+                               if not k.startswith('rejected.'))
+            lines.append(f'  {node}: {self.messages.get(node, "")}; {values}')
+        return '\n'.join(lines)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._executor.shutdown()
+        self._node.destroy_node()
+        self._context.try_shutdown()
+
+
+def write_report(out: Path) -> None:
+    bag = out / 'bag'
+    if not bag.is_dir():
+        print(f'launch: no bag in {bag}: no report', flush=True)
+        return
+    sys.path.insert(0, str(ROOT))
+    from robo_teleop.report import write_report as report
+    metrics = report(bag, out / 'report')
+    print('launch: report:', flush=True)
+    for key in ('duration_s', 'loop_rate_hz', 'loop_period_p99_ms', 'loop_period_max_ms',
+                'latency_p50_ms', 'latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm',
+                'force_feedback_max_n'):
+        if key in metrics:
+            print(f'  {key:22s} {metrics[key]:10.3f}', flush=True)
+    for key, check in metrics.get('targets', {}).items():
+        print(f'  target {key:15s} {"ok" if check["ok"] else "MISSED"} '
+              f'({check["value"]:.3f} vs {check["bound"]})', flush=True)
+    print(f'launch: bag in {bag.resolve()}, report in {(out / "report").resolve()}', flush=True)
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         commands = plan(args)
+        duration = default_duration(args)
     except LaunchError as exc:
         print(f'launch_teleop: error: {exc}', file=sys.stderr)
         return 2
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
 
@@ -178,17 +346,37 @@ def main(argv=None) -> int:
     print(f'launch: started {", ".join(graph.procs)} '
           f'(ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")})', flush=True)
 
-    deadline = None if args.duration is None else time.monotonic() + args.duration
+    monitor = None
+    if not args.no_status:
+        try:
+            monitor = StatusMonitor()
+        except ImportError as exc:
+            print(f'launch: no live status ({exc})', flush=True)
+    start = time.monotonic()
+    deadline = None if duration is None else start + duration
+    next_line = start + StatusMonitor.PERIOD_S
     failed: list[tuple[str, int]] = []
     while not stop_requested.is_set():
-        if deadline is not None and time.monotonic() >= deadline:
+        now = time.monotonic()
+        if deadline is not None and now >= deadline:
             break
         failed = graph.dead()
         if failed:
             break
+        if monitor is not None and now >= next_line:
+            print(f'status: {monitor.line(now - start)}', flush=True)
+            next_line += StatusMonitor.PERIOD_S
         stop_requested.wait(0.1)
 
     codes = graph.stop()
+    if monitor is not None:
+        print(monitor.summary(), flush=True)
+        monitor.close()
+    if args.out is not None:
+        try:
+            write_report(args.out)
+        except Exception as exc:   # a report failure must not hide the run's outcome
+            print(f'launch: report failed: {exc!r}', flush=True)
     for node, code in failed:
         print(f'launch: {node} died unexpectedly with exit code {code}', flush=True)
     bad = {n: c for n, c in codes.items() if c != 0}

@@ -1,0 +1,215 @@
+"""The run report: how well the slave followed, read back from the recorded bag.
+
+    python -m robo_teleop.report runs/demo/bag runs/demo/report
+
+writes PNG plots (tool paths, tracking error, force feedback, loop-period
+histogram, latency) and ``metrics.json``. Everything is computed from the
+bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
+
+- tracking error: the commanded tool position FK(q_cmd) (where the controller
+  wanted the tool, after scaling, clutch and limits) against the measured one,
+  /slave/ee_pose, at the same instant;
+- latency master -> command: a command's receive time minus its header stamp,
+  which the controller copies from the master pose it was computed from;
+- loop period: the spacing of the commands' receive times.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from robo_teleop.bag import read_bag
+from robo_teleop.robot_config import load_chain
+
+# Targets the report checks (DESIGN.md section 7 and the teleop issue).
+TARGETS = {
+    'tracking_rms_mm': 2.0,
+    'latency_p50_ms': 1.0,
+    'latency_p99_ms': 2.5,
+    'loop_period_max_ms': 5.0,
+    'loop_rate_hz_min': 950.0,
+}
+
+
+def _stamp(header) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
+    """The arrays the report needs, per topic: receive times and values."""
+    raw: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    counts: dict[str, int] = defaultdict(int)
+    for topic, msg, t_ns in read_bag(bag, truncated_ok=True):
+        counts[topic] += 1
+        t = t_ns * 1e-9
+        if topic == '/master/pose':
+            p = msg.pose.position
+            raw[topic]['t'].append(t)
+            raw[topic]['p'].append((p.x, p.y, p.z))
+        elif topic == '/slave/ee_pose':
+            p = msg.pose.position
+            raw[topic]['t'].append(t)
+            raw[topic]['stamp'].append(_stamp(msg.header))
+            raw[topic]['p'].append((p.x, p.y, p.z))
+        elif topic == '/slave/joint_command':
+            raw[topic]['t'].append(t)
+            raw[topic]['stamp'].append(_stamp(msg.header))
+            raw[topic]['q'].append(tuple(msg.position))
+            raw[topic]['names'] = list(msg.name)
+        elif topic == '/master/force_feedback':
+            f = msg.wrench.force
+            raw[topic]['t'].append(t)
+            raw[topic]['f'].append((f.x, f.y, f.z))
+        elif topic == '/slave/wrench':
+            f = msg.wrench.force
+            raw[topic]['t'].append(t)
+            raw[topic]['f'].append((f.x, f.y, f.z))
+    series = {topic: {k: (np.asarray(v) if k != 'names' else v) for k, v in d.items()}
+              for topic, d in raw.items()}
+    series['_counts'] = dict(counts)
+    return series
+
+
+def _nearest(t_query: np.ndarray, t_ref: np.ndarray) -> np.ndarray:
+    """Index into sorted ``t_ref`` of the sample nearest each ``t_query``."""
+    i = np.clip(np.searchsorted(t_ref, t_query), 1, len(t_ref) - 1)
+    return np.where(np.abs(t_ref[i - 1] - t_query) <= np.abs(t_ref[i] - t_query), i - 1, i)
+
+
+def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
+    """metrics.json's content (SI in the names: _mm, _ms, _hz, _n)."""
+    counts = series['_counts']
+    times = [d['t'] for k, d in series.items() if k != '_counts' and len(d.get('t', []))]
+    t0 = min(t[0] for t in times) if times else 0.0
+    t1 = max(t[-1] for t in times) if times else 0.0
+    m: dict = {'duration_s': t1 - t0, 'message_counts': counts,
+               'rates_hz': {k: v / (t1 - t0) for k, v in counts.items()} if t1 > t0 else {}}
+    cmd, ee = series.get('/slave/joint_command'), series.get('/slave/ee_pose')
+    if cmd is not None and len(cmd['t']) > 10:
+        period = np.diff(cmd['t'])
+        m.update(loop_rate_hz=float(1.0 / period.mean()),
+                 loop_period_p50_ms=float(np.percentile(period, 50) * 1e3),
+                 loop_period_p99_ms=float(np.percentile(period, 99) * 1e3),
+                 loop_period_max_ms=float(period.max() * 1e3))
+        latency = cmd['t'] - cmd['stamp']
+        m.update(latency_p50_ms=float(np.percentile(latency, 50) * 1e3),
+                 latency_p99_ms=float(np.percentile(latency, 99) * 1e3))
+        if ee is not None and len(ee['t']) > 10:
+            chain = load_chain(robot)
+            order = [cmd['names'].index(n) for n in chain.joint_names]
+            x_cmd = chain.fk_batch(cmd['q'][:, order])[:, :3, 3]
+            # the tool's measured position when each command was issued (stamps share a clock)
+            j = _nearest(cmd['t'], ee['t'])
+            err = np.linalg.norm(x_cmd - ee['p'][j], axis=1)
+            m.update(tracking_rms_mm=float(np.sqrt(np.mean(err ** 2)) * 1e3),
+                     tracking_max_mm=float(err.max() * 1e3),
+                     tracking_p95_mm=float(np.percentile(err, 95) * 1e3))
+            series['_tracking'] = {'t': cmd['t'], 'err': err, 'x_cmd': x_cmd}
+    ff = series.get('/master/force_feedback')
+    if ff is not None and len(ff['t']):
+        norm = np.linalg.norm(ff['f'], axis=1)
+        m.update(force_feedback_max_n=float(norm.max()),
+                 force_feedback_mean_n=float(norm.mean()))
+    checks = {}
+    for key, bound in TARGETS.items():
+        metric = key.removesuffix('_min')
+        if metric in m:
+            ok = m[metric] >= bound if key.endswith('_min') else m[metric] <= bound
+            checks[key] = {'value': m[metric], 'bound': bound, 'ok': bool(ok)}
+    m['targets'] = checks
+    return m
+
+
+def write_plots(series: dict, out: Path) -> list[Path]:
+    """The report's PNGs; returns their paths."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    files = []
+    t_base = min((d['t'][0] for k, d in series.items()
+                  if not k.startswith('_') and len(d.get('t', []))), default=0.0)
+
+    def save(fig, name):
+        path = out / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+
+    ee, tr, mp = series.get('/slave/ee_pose'), series.get('_tracking'), series.get('/master/pose')
+    if ee is not None:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+        for ax, (i, j, name) in zip(axes, ((0, 1, 'top view: x-y'), (0, 2, 'side view: x-z'))):
+            if tr is not None:
+                ax.plot(tr['x_cmd'][:, i], tr['x_cmd'][:, j], label='commanded (scaled master)',
+                        lw=2.5, alpha=0.5)
+            ax.plot(ee['p'][:, i], ee['p'][:, j], label='slave tool', lw=1)
+            ax.set(title=name, xlabel='m', ylabel='m', aspect='equal')
+            ax.legend(fontsize=8)
+        save(fig, 'tool_path.png')
+    if mp is not None:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        for i, axis in enumerate('xyz'):
+            ax.plot(mp['t'] - t_base, mp['p'][:, i] * 1e3, label=f'master {axis}')
+        ax.set(title='master handle position', xlabel='time [s]', ylabel='mm')
+        ax.legend(fontsize=8)
+        save(fig, 'master_path.png')
+    if tr is not None:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        ax.plot(tr['t'] - t_base, tr['err'] * 1e3, lw=0.8)
+        ax.axhline(TARGETS['tracking_rms_mm'], color='r', ls='--', label='2 mm target (RMS)')
+        ax.set(title='tracking error |FK(q_cmd) - x_slave|', xlabel='time [s]', ylabel='mm')
+        ax.legend(fontsize=8)
+        save(fig, 'tracking_error.png')
+    ff, sw = series.get('/master/force_feedback'), series.get('/slave/wrench')
+    if ff is not None or sw is not None:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        if ff is not None:
+            ax.plot(ff['t'] - t_base, np.linalg.norm(ff['f'], axis=1), label='master |F| [N]')
+        if sw is not None:
+            ax.plot(sw['t'] - t_base, np.linalg.norm(sw['f'], axis=1) / 10.0,
+                    label='slave contact |F| / 10 [N]', alpha=0.7)
+        ax.set(title='force feedback', xlabel='time [s]', ylabel='N')
+        ax.legend(fontsize=8)
+        save(fig, 'force_feedback.png')
+    cmd = series.get('/slave/joint_command')
+    if cmd is not None and len(cmd['t']) > 10:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        ax.hist(np.diff(cmd['t']) * 1e3, bins=100, log=True)
+        ax.set(title='controller command period', xlabel='ms', ylabel='count')
+        save(fig, 'loop_period.png')
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        ax.hist((cmd['t'] - cmd['stamp']) * 1e3, bins=100, log=True)
+        ax.set(title='latency: master stamp -> command received', xlabel='ms', ylabel='count')
+        save(fig, 'latency.png')
+    return files
+
+
+def write_report(bag: str | Path, out: str | Path, *, robot: str = 'puma560') -> dict:
+    """Read ``bag``, write the plots and metrics.json into ``out``; return the metrics."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    series = load_series(bag)
+    metrics = compute_metrics(series, robot=robot)
+    metrics['plots'] = [p.name for p in write_plots(series, out)]
+    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=True) + '\n')
+    return metrics
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2:
+        print('usage: python -m robo_teleop.report BAG_DIR REPORT_DIR', file=sys.stderr)
+        return 2
+    metrics = write_report(argv[0], argv[1])
+    print(json.dumps({k: v for k, v in metrics.items() if k != 'message_counts'}, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
