@@ -34,7 +34,18 @@ import numpy as np
 
 from robo_teleop.core.jacobian import geometric_jacobian
 from robo_teleop.core.rotations import rot_to_rotvec
-from robo_teleop.core.serial_chain import _BATCH_CHUNK, SerialChain, _snap
+from robo_teleop.core.serial_chain import (
+    _BATCH_CHUNK,
+    SerialChain,
+    _add,
+    _code,
+    _compile,
+    _const,
+    _mul,
+    _scale,
+    _snap,
+    _var,
+)
 from robo_teleop.core.transforms import check_transform
 from robo_teleop.core.validation import as_finite_array, as_finite_scalar
 
@@ -177,8 +188,10 @@ class _Decoupled:
         self.base_inv = _inverse12(chain.base)
         self.tool_inv = _inverse12(chain.tool)
         self.solve = self._make_solve()
+        self.joints = self._make_joints()
 
     def _make_solve(self):
+        """Write the branch solver out for this chain's constants and compile it."""
         ch = self.chain
         a1, d1 = float(ch.a[0]), float(ch.d[0])
         sa1 = _snap(math.sin(ch.alpha[0]))
@@ -188,85 +201,116 @@ class _Decoupled:
         sa3 = _snap(math.sin(ch.alpha[2]))
         L3 = math.hypot(a3, d4)  # forearm: elbow axis to wrist centre, seen along z2
         beta = math.atan2(sa3 * d4, a3)  # theta3 at which the forearm lies along x2
-        k_num, k_den = a2 * a2 + L3 * L3, 2.0 * a2 * L3
         # Elbow 'up' (n_el = +1) puts sin(theta3 - beta) on this side, times n_sh.
         up_sign = -sa1 * math.copysign(1.0, a2)
         s4, s5 = _snap(math.sin(ch.alpha[3])), _snap(math.sin(ch.alpha[4]))
-        s4s5 = s4 * s5
         ca6, sa6 = _snap(math.cos(ch.alpha[5])), _snap(math.sin(ch.alpha[5]))
         # Wrist centre to flange-frame origin, in flange (DH frame 6) axes.
-        wx, wy, wz = float(ch.a[5]), float(ch.d[5]) * sa6, float(ch.d[5]) * ca6
-        k13 = sa1 * sa3
-        DD = D * D
-        atan2, sqrt, cos, sin = math.atan2, math.sqrt, math.cos, math.sin
-
-        def solve(r, n_sh, n_el, n_wr, th1_ref, th4_ref):
-            """DH angles theta1..6 of one branch for the flange pose r (12), or a reason."""
-            r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz = r
-            xc = px - (r00 * wx + r01 * wy + r02 * wz)
-            yc = py - (r10 * wx + r11 * wy + r12 * wz)
-            zc = pz - (r20 * wx + r21 * wy + r22 * wz)
-            rho2 = xc * xc + yc * yc
-            rr2 = rho2 - DD
-            if rr2 < 0.0:
-                if rr2 < -REACH_TOL * (rho2 + DD):
-                    return (f'unreachable: wrist centre {math.sqrt(rho2):.6g} m from axis z0, '
-                            f'inside the shoulder offset |d2 + d3| = {abs(D):.6g} m')
-                rr2 = 0.0
-            if rho2 < SHOULDER_SINGULAR_TOL ** 2 and DD < SHOULDER_SINGULAR_TOL ** 2:
-                th1 = th1_ref  # wrist centre on z0: any theta1 will do
-            else:
-                th1 = atan2(yc, xc) + atan2(sa1 * D, n_sh * sqrt(rr2))
-            c1, s1 = cos(th1), sin(th1)
-            x1 = c1 * xc + s1 * yc - a1
-            y1 = sa1 * (zc - d1)
-            K = (x1 * x1 + y1 * y1 - k_num) / k_den
-            if K > 1.0 or K < -1.0:
-                if abs(K) > 1.0 + REACH_TOL:
-                    return (f'unreachable: wrist centre {math.hypot(x1, y1):.6g} m from the '
-                            f'shoulder, arm reaches {abs(abs(a2) - L3):.6g} to '
-                            f'{abs(a2) + L3:.6g} m')
-                K = math.copysign(1.0, K)
-            sig = up_sign * n_el * n_sh * sqrt(1.0 - K * K)
-            th3 = beta + atan2(sig, K)
-            th2 = atan2(y1, x1) - atan2(L3 * sig, a2 + L3 * K)
-            th23 = th2 + th3
-            c23, s23 = cos(th23), sin(th23)
-            # Columns of R_3^0 = Rz(th1) Rx(alpha1) Rz(th2 + th3) Rx(alpha3).
-            u00, u01, u02 = c1 * c23, s1 * c23, sa1 * s23
-            u10, u11 = s1 * k13, -c1 * k13
-            u20, u21, u22 = c1 * s23 * sa3, s1 * s23 * sa3, -sa1 * c23 * sa3
-            # Column 2 of the flange rotation with Rx(alpha6) taken off.
-            v20, v21, v22 = sa6 * r01 + ca6 * r02, sa6 * r11 + ca6 * r12, sa6 * r21 + ca6 * r22
-            # Entries of M = (R_3^0)^T R_6^0 Rx(alpha6)^T that the wrist angles need.
-            m00 = u00 * r00 + u01 * r10 + u02 * r20
-            m10 = u10 * r00 + u11 * r10
-            m20 = u20 * r00 + u21 * r10 + u22 * r20
-            m02 = u00 * v20 + u01 * v21 + u02 * v22
-            m12 = u10 * v20 + u11 * v21
-            m22 = u20 * v20 + u21 * v21 + u22 * v22
-            h = sqrt(m02 * m02 + m12 * m12)  # |sin(theta5)|
-            c5 = -s4s5 * m22
-            sth5 = n_wr * h
-            th5 = atan2(sth5, c5)
-            cth5 = c5
-            if h > WRIST_SINGULAR_TOL:
-                y4, x4 = n_wr * s5 * m12, n_wr * s5 * m02
-                th4 = atan2(y4, x4)
-                c4, s4_ = x4 / h, y4 / h
-            else:
-                th4 = th4_ref
-                c4, s4_ = cos(th4), sin(th4)
-                cth5 = 1.0 if c5 > 0.0 else -1.0
-            # theta6 from the residual Rz(th6) = (Rz(th4) X4 Rz(th5) X5)^T M: well
-            # conditioned where theta4 alone is not (near the wrist singularity).
-            cos6 = cth5 * (c4 * m00 + s4_ * m10) + s4 * sth5 * m20
-            sin6 = -s4s5 * (c4 * m10 - s4_ * m00)
-            return th1, th2, th3, th4, th5, atan2(sin6, cos6)
-
+        w = (float(ch.a[5]), float(ch.d[5]) * sa6, float(ch.d[5]) * ca6)
         self.a2, self.L3, self.beta = a2, L3, beta
         self.a1, self.sa1, self.up_sign = a1, sa1, up_sign
-        return solve
+
+        lines: list[str] = []
+
+        def let(name: str, poly) -> dict:
+            """Assign a polynomial to ``name`` (aliases and constants need no line)."""
+            if len(poly) == 1:
+                (m, c), = poly.items()
+                if len(m) == 1 and c in (1.0, -1.0):
+                    return poly
+            lines.append(f'{name} = {_code(poly)}')
+            return _var(name)
+
+        def signed(k: float, expr: str) -> str:
+            return expr if k == 1.0 else f'-({expr})' if k == -1.0 else f'{k!r} * ({expr})'
+
+        r = [[_var(f'r{i}{j}') for j in range(3)] for i in range(3)]
+        p = [_var(n) for n in ('px', 'py', 'pz')]
+        # 1. Wrist centre o_c = o - R w.
+        xc, yc, zc = (let(n, _add(p[i], *(_scale(r[i][j], -w[j]) for j in range(3))))
+                      for i, n in enumerate(('xc', 'yc', 'zc')))
+        lines += [f'rho2 = {_code(_mul(xc, xc))} + {_code(_mul(yc, yc))}',
+                  f'rr2 = rho2 - {D * D!r}',
+                  'if rr2 < 0.0:',
+                  f'    if rr2 < -REACH_TOL * (rho2 + {D * D!r}):',
+                  '        return _inside(rho2)',
+                  '    rr2 = 0.0']
+        # 2. Inverse position: theta1 from the shoulder offset D = d2 + d3 ...
+        th1 = f'atan2({_code(yc)}, {_code(xc)}) + atan2({sa1 * D!r}, n_sh * sqrt(rr2))'
+        if D * D < SHOULDER_SINGULAR_TOL ** 2:
+            lines += [f'if rho2 < {SHOULDER_SINGULAR_TOL ** 2!r}:',
+                      '    th1 = th1_ref  # wrist centre on z0: any theta1 will do',
+                      f'else:\n    th1 = {th1}']
+        else:
+            lines.append(f'th1 = {th1}')
+        lines += ['c1 = cos(th1)', 's1 = sin(th1)']
+        c1, s1 = _var('c1'), _var('s1')
+        # ... the planar arm in frame 1, theta3 by the law of cosines, then theta2.
+        x1 = let('x1', _add(_mul(c1, xc), _mul(s1, yc), _const(-a1)))
+        y1 = let('y1', _add(_scale(zc, sa1), _const(-sa1 * d1)))
+        lines += [f'K = ({_code(_mul(x1, x1))} + {_code(_mul(y1, y1))} - {a2 * a2 + L3 * L3!r})'
+                  f' * {1.0 / (2.0 * a2 * L3)!r}',
+                  'if K > 1.0 or K < -1.0:',
+                  f'    if abs(K) > {1.0 + REACH_TOL!r}:',
+                  f'        return _far({_code(x1)}, {_code(y1)})',
+                  '    K = 1.0 if K > 0.0 else -1.0',
+                  f'sig = {signed(up_sign, "n_el * n_sh * sqrt(1.0 - K * K)")}',
+                  f'th3 = {beta!r} + atan2(sig, K)',
+                  f'th2 = atan2({_code(y1)}, {_code(x1)}) '
+                  f'- atan2({L3!r} * sig, {a2!r} + {L3!r} * K)',
+                  'th23 = th2 + th3',
+                  'c23 = cos(th23)',
+                  's23 = sin(th23)']
+        c23, s23 = _var('c23'), _var('s23')
+        # 3. Inverse orientation. Columns of R_3^0 = Rz(th1) Rx(alpha1) Rz(th2 + th3) Rx(alpha3):
+        u0 = [let('u00', _mul(c1, c23)), let('u01', _mul(s1, c23)), let('u02', _scale(s23, sa1))]
+        u1 = [let('u10', _scale(s1, sa1 * sa3)), let('u11', _scale(c1, -sa1 * sa3))]
+        u2 = [let('u20', _scale(_mul(c1, s23), sa3)), let('u21', _scale(_mul(s1, s23), sa3)),
+              let('u22', _scale(c23, -sa1 * sa3))]
+        # column 2 of the flange rotation with Rx(alpha6) taken off:
+        v2 = [let(f'v2{i}', _add(_scale(r[i][1], sa6), _scale(r[i][2], ca6))) for i in range(3)]
+        col0 = [r[i][0] for i in range(3)]
+        # entries of M = (R_3^0)^T R_6^0 Rx(alpha6)^T that the wrist angles need:
+        for name, u, v in (('m00', u0, col0), ('m10', u1, col0), ('m20', u2, col0),
+                           ('m02', u0, v2), ('m12', u1, v2), ('m22', u2, v2)):
+            lines.append(f'{name} = {_code(_add(*(_mul(a, b) for a, b in zip(u, v))))}')
+        lines += ['h = sqrt(m02 * m02 + m12 * m12)  # |sin(theta5)|',
+                  f'c5 = {signed(-s4 * s5, "m22")}',
+                  'sth5 = n_wr * h',
+                  'th5 = atan2(sth5, c5)',
+                  'cth5 = c5',
+                  f'if h > {WRIST_SINGULAR_TOL!r}:',
+                  f'    y4 = {signed(s5, "n_wr * m12")}',
+                  f'    x4 = {signed(s5, "n_wr * m02")}',
+                  '    th4 = atan2(y4, x4)',
+                  '    c4 = x4 / h',
+                  '    s4 = y4 / h',
+                  'else:  # wrist singularity: theta4 keeps its reference',
+                  '    th4 = th4_ref',
+                  '    c4 = cos(th4)',
+                  '    s4 = sin(th4)',
+                  '    cth5 = 1.0 if c5 > 0.0 else -1.0',
+                  # theta6 from the residual Rz(th6) = (Rz(th4) X4 Rz(th5) X5)^T M: well
+                  # conditioned where theta4 alone is not (near the wrist singularity).
+                  f'cos6 = cth5 * (c4 * m00 + s4 * m10) + {signed(s4, "sth5 * m20")}',
+                  f'sin6 = {signed(-s4 * s5, "c4 * m10 - s4 * m00")}',
+                  'return th1, th2, th3, th4, th5, atan2(sin6, cos6)']
+        source = ('def solve(r, n_sh, n_el, n_wr, th1_ref, th4_ref):\n'
+                  '    r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz = r\n'
+                  + ''.join(f'    {line}\n' for line in '\n'.join(lines).split('\n')))
+
+        def inside(rho2: float) -> str:
+            return (f'unreachable: wrist centre {math.sqrt(rho2):.6g} m from axis z0, '
+                    f'inside the shoulder offset |d2 + d3| = {abs(D):.6g} m')
+
+        def far(x1: float, y1: float) -> str:
+            return (f'unreachable: wrist centre {math.hypot(x1, y1):.6g} m from the shoulder, '
+                    f'arm reaches {abs(abs(a2) - L3):.6g} to {abs(a2) + L3:.6g} m')
+
+        self.source = source
+        return _compile(source, 'solve', {
+            'atan2': math.atan2, 'sqrt': math.sqrt, 'cos': math.cos, 'sin': math.sin,
+            'REACH_TOL': REACH_TOL, '_inside': inside, '_far': far})
 
     def flange(self, t: list[float]) -> list[float]:
         """Flange (DH frame 6) pose in DH frame 0 for a tool pose in the base frame."""
@@ -274,57 +318,49 @@ class _Decoupled:
             return t
         return _compose12(_compose12(self.base_inv, t), self.tool_inv)
 
-    def seed_branch(self, s: Sequence[float]) -> tuple[float, float, float]:
-        """Branch signs (n_sh, n_el, n_wr) of joint values s (rad)."""
-        off = self.offset
-        th2, th3 = s[1] + off[1], s[2] + off[2]
-        # x1 + a1 = n_sh r: the wrist centre's frame-1 x, measured from the z0 side.
-        n_sh = 1.0 if (self.a2 * math.cos(th2) + self.L3 * math.cos(th2 + th3 - self.beta)
-                       + self.a1 >= 0.0) else -1.0
-        n_el = 1.0 if self.up_sign * math.sin(th3 - self.beta) * n_sh >= 0.0 else -1.0
-        n_wr = 1.0 if math.sin(s[4] + off[4]) >= 0.0 else -1.0
-        return n_sh, n_el, n_wr
+    def _make_joints(self):
+        """Write ``joints(th, ref)`` out with this chain's offsets and limits.
 
-    def joints(self, th, ref: Sequence[float]):
-        """Joint values for DH angles th, each the 2 pi representative nearest
-        ``ref`` within its limits; None if some joint has none."""
-        q = [0.0] * 6
-        lower, upper, offset = self.lower, self.upper, self.offset
-        pi, two_pi = math.pi, _TWO_PI
+        ``joints`` turns DH angles th into joint values, each the 2 pi
+        representative nearest ``ref`` within its limits, or None if some
+        joint has none.
+        """
+        body = ['    th0, th1, th2, th3, th4, th5 = th',
+                '    ref0, ref1, ref2, ref3, ref4, ref5 = ref']
         for i in range(6):
-            lo, hi = lower[i], upper[i]
-            x = th[i] - offset[i]
-            target = ref[i]
-            if target < lo:
-                target = lo
-            elif target > hi:
-                target = hi
-            gap = target - x
-            if gap > pi or gap < -pi:
-                x += two_pi * round(gap / two_pi)
-            if x < lo or x > hi:
-                if lo - LIMIT_TOL <= x <= hi + LIMIT_TOL:
-                    x = lo if x < lo else hi  # rounding at a limit
-                else:
-                    # The nearest representative is outside: the next one may not be.
-                    x = x + two_pi if x < lo else x - two_pi
-                    if x < lo - LIMIT_TOL or x > hi + LIMIT_TOL:
-                        return None
-                    x = lo if x < lo else hi if x > hi else x
-            q[i] = x
-        return q
+            lo, hi, off = self.lower[i], self.upper[i], self.offset[i]
+            body += [f'    x{i} = th{i} - {off!r}' if off else f'    x{i} = th{i}',
+                     f'    r = ref{i}',
+                     f'    if r < {lo!r}:', f'        r = {lo!r}',
+                     f'    elif r > {hi!r}:', f'        r = {hi!r}',
+                     f'    gap = r - x{i}',
+                     f'    if gap > {math.pi!r} or gap < {-math.pi!r}:',
+                     f'        x{i} += {_TWO_PI!r} * round(gap * {1.0 / _TWO_PI!r})',
+                     f'    if x{i} < {lo!r} or x{i} > {hi!r}:',
+                     f'        x{i} = _into_limits(x{i}, {lo!r}, {hi!r})',
+                     f'        if x{i} is None:', '            return None']
+        body.append('    return [x0, x1, x2, x3, x4, x5]')
+        source = 'def joints(th, ref):\n' + '\n'.join(body) + '\n'
+        return _compile(source, 'joints', {'_into_limits': _into_limits})
 
     def closest(self, t: list[float], s: list[float], tol: float) -> IkResult:
-        r = self.flange(t)
+        """``ik_closest`` on validated input: tool pose t (12), seed s (6)."""
+        r = t if self.plain else self.flange(t)
         off = self.offset
+        # The seed's branch: x1 + a1 = n_sh r is the wrist centre's frame-1 x
+        # from the z0 side; the elbow side and sin(theta5) give the others.
+        th2, elbow = s[1] + off[1], s[2] + off[2] - self.beta
+        n_sh = 1.0 if (self.a2 * math.cos(th2) + self.L3 * math.cos(th2 + elbow)
+                       + self.a1 >= 0.0) else -1.0
+        n_el = 1.0 if self.up_sign * math.sin(elbow) * n_sh >= 0.0 else -1.0
+        n_wr = 1.0 if math.sin(s[4] + off[4]) >= 0.0 else -1.0
         th1_ref, th4_ref = s[0] + off[0], s[3] + off[3]
-        n_sh, n_el, n_wr = self.seed_branch(s)
         th = self.solve(r, n_sh, n_el, n_wr, th1_ref, th4_ref)
         q = None if type(th) is str else self.joints(th, s)
         branch = (n_sh, n_el, n_wr)
-        reason = th if type(th) is str else ''
         if q is None:
             # The seed's branch is out: the closest solution of the others.
+            reason = th if type(th) is str else ''
             best = math.inf
             for signs in _BRANCH_SIGNS:
                 if signs == branch:
@@ -343,12 +379,28 @@ class _Decoupled:
                 if not reason:
                     reason = 'joint limits: every solution has a joint outside its limits'
                 return IkResult(False, None, reason)
-        pos, rot = _pose_errors(t, self.fk12(q))
+        # Independent check by forward kinematics (see _pose_errors).
+        f = self.fk12(q)
+        pos = math.sqrt((t[3] - f[3]) ** 2 + (t[7] - f[7]) ** 2 + (t[11] - f[11]) ** 2)
+        rot = math.sqrt(0.5 * ((t[0] - f[0]) ** 2 + (t[1] - f[1]) ** 2 + (t[2] - f[2]) ** 2
+                               + (t[4] - f[4]) ** 2 + (t[5] - f[5]) ** 2 + (t[6] - f[6]) ** 2
+                               + (t[8] - f[8]) ** 2 + (t[9] - f[9]) ** 2 + (t[10] - f[10]) ** 2))
         label = _BRANCH_LABEL[branch]
         if pos > tol or rot > tol:
             return IkResult(False, np.array(q), f'verification failed: position error {pos:.3g} '
                             f'm, rotation error {rot:.3g} rad', label, pos, rot)
         return IkResult(True, np.array(q), 'ok', label, pos, rot)
+
+
+def _into_limits(x: float, lo: float, hi: float) -> float | None:
+    """A joint value just outside [lo, hi]: onto the limit if it is rounding, else the
+    next 2 pi representative inwards if that one is inside, else None."""
+    if lo - LIMIT_TOL <= x <= hi + LIMIT_TOL:
+        return lo if x < lo else hi
+    x = x + _TWO_PI if x < lo else x - _TWO_PI
+    if x < lo - LIMIT_TOL or x > hi + LIMIT_TOL:
+        return None
+    return lo if x < lo else hi if x > hi else x
 
 
 _BRANCH_SIGNS = tuple(tuple(_SIGN[x] for x in b) for b in BRANCHES)
