@@ -1,9 +1,28 @@
-# slave_sim parameters.
+# slave_sim parameters (ROS params-file format; SI units, angles in rad).
 slave_sim:
   ros__parameters:
     rate_hz: 1000.0            # physics step and joint_states rate [Hz]
     robot: robots/puma560.yaml
-    scene: scenes/default.yaml
-    gravity_compensation: true
+    scene: scenes/default.yaml # a wall at x = 0.55 m in front of home (see the file)
+    gravity_compensation: true # PyBullet inverse-dynamics gravity torques in the servo
     command_timeout_s: 0.1     # hold position after this long without a command [s]
-    gui: false
+    gui: false                 # true opens the PyBullet GUI (needs $DISPLAY)
+    # Joint servo: tau = kp (q_d - q) + kd (qdot_d - qdot) + effort_ff + g(q), clipped
+    # to the robot config's effort limits. The model has the PUMA's link inertias
+    # but no motor (rotor) inertia, so the wrist is very light (joint 6: 4e-5 kg m^2)
+    # and its gains are bounded by the 1 ms explicit step.
+    kp: [2500.0, 2500.0, 600.0, 40.0, 25.0, 4.0]     # [N m/rad]
+    kd: [100.0, 100.0, 20.0, 0.4, 0.2, 0.02]         # [N m s/rad]
+    # Joint friction (the real-robot limitation of the course notes): Coulomb level
+    # [N m] and viscous coefficient [N m s/rad]. For scale, Corke's PUMA 560 values
+    # reflected to the joints are about 25/14/7/0.9/0.7/0.3 N m and 6/9/4/0.4/0.4/0.2
+    # N m s/rad, with the motor inertia this model lacks.
+    friction: [1.0, 1.0, 0.5, 0.02, 0.02, 0.005]
+    damping: [1.0, 1.0, 0.5, 0.01, 0.01, 0.002]
+    # Sensors: joint encoders on the published (and servoed) positions. The PUMA's
+    # motor encoders through its gears give about 1e-4 rad per count at the joints.
+    encoder_resolution: 1.0e-4 # [rad], 0 = ideal
+    position_noise_std: 0.0    # [rad] Gaussian noise before quantisation
+    # Home (start-up and ~/reset): [0, -55, 50, 0, -75, 0] deg; slave_ee at about
+    # (0.404, -0.150, 0.092) m, pointing +x (10 deg up), wrist away from q5 = 0.
+    home_q: [0.0, -0.9599310885968813, 0.8726646259971648, 0.0, -1.3089969389957472, 0.0]

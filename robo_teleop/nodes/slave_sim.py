@@ -1,28 +1,436 @@
-"""The slave arm: PyBullet physics, joint servos, F/T sensor, scene."""
+"""The slave arm: PyBullet physics, joint servos, F/T sensor, scene.
+
+A real arm under a real joint controller, not a puppet that teleports to
+commands. Every physics step (``1 / rate_hz``, default 1 ms) the joint servo
+(:class:`robo_teleop.core.joint_servo.JointServo`) turns the newest command
+into torques, PD on position and velocity plus the command's effort
+feed-forward plus gravity compensation from PyBullet's inverse dynamics,
+saturated at the robot config's torque limits, and PyBullet integrates them
+with gravity and joint friction (:class:`robo_teleop.sim.arm_sim.ArmSim`).
+
+Topics (DESIGN.md section 2):
+
+- in ``slave/joint_command`` (sensor_msgs/JointState, best effort): joints
+  matched by name, ``position`` required, ``velocity`` and ``effort``
+  (feed-forward on top of the node's own gravity compensation: do not send
+  gravity torques again) optional, zero when empty. Refused (and counted on
+  ``teleop/status``) with NaN/Inf, unknown, missing or duplicate names,
+  field lengths that differ from the names, positions outside the joint
+  limits; the servo keeps the last valid command. No command for
+  ``command_timeout_s`` and the servo holds where the arm is.
+- out ``slave/joint_states`` at the physics rate: encoder positions
+  (quantised to ``encoder_resolution``, plus ``position_noise_std`` noise),
+  true velocities, and the motor torques applied (measured effort).
+- out ``slave/wrench`` (geometry_msgs/WrenchStamped, frame_id ``slave_ee``):
+  the wrist F/T sensor, the force and torque the **environment exerts on the
+  tool**, in ``slave_ee`` axes, torque about the ``slave_ee`` origin, tool
+  weight tared. Pushing the tool into a wall gives a force along the wall's
+  outward normal (rotate by the FK rotation for slave_base components).
+- out ``robot_description`` (std_msgs/String, transient local): the URDF
+  generated from the DH config, exactly what PyBullet loaded.
+- out ``visualization/markers`` (30 Hz): the scene bodies in ``world`` and an
+  arrow for the contact force on the arm (1 cm per N).
+- out ``clock`` when ``use_sim_time`` is true: the graph then runs on the
+  simulator's time (which lags wall time if the physics cannot keep up).
+
+Service ``~/reset`` (std_srvs/Trigger, i.e. ``/slave_sim/reset``): back to
+``home_q`` at rest, and hold there until the next command.
+
+Timing: a steady-clock timer at ``rate_hz``; each tick runs as many fixed
+physics steps as wall time has advanced (at most ``MAX_CATCH_UP_STEPS``;
+beyond that the simulator slips behind wall time and counts the dropped
+steps), so simulated time tracks real time without assuming the timer is
+punctual. Every step is published (joint states, wrench, clock), stamped
+with the instant it stands for.
+"""
 from __future__ import annotations
 
-from robo_teleop.ros.base_node import TeleopNode
+import math
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, WrenchStamped
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from robo_teleop.core.joint_servo import EncoderModel, JointServo
+from robo_teleop.core.quaternions import rot_to_quat
+from robo_teleop.core.scene import Box, Scene
+from robo_teleop.paths import config_path
+from robo_teleop.robot_config import load_chain
+from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
+from robo_teleop.ros.conversions import joint_state_to_arrays, sec_to_stamp
 from robo_teleop.ros.params import Param
+from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
+from robo_teleop.sim.arm_sim import ArmSim, GuiUnavailable
+from robo_teleop.sim.scene import load_scene
 
 NODE_NAME = 'slave_sim'
+BASE_LINK, TOOL_LINK, WORLD_FRAME = 'slave_base', 'slave_ee', 'world'
+
+#: Physics steps one tick may run to catch up with wall time (20 ms at 1 kHz).
+MAX_CATCH_UP_STEPS = 20
+MARKER_PERIOD_S = 1.0 / 30.0
+CONTACT_ARROW_M_PER_N = 0.01
+#: Commanded positions may exceed the joint limits by this much (rounding) and are clipped.
+LIMIT_TOL = 1e-6
+
+#: Home: tool well inside the workspace in front of the robot, elbow bent, wrist
+#: away from its singularity (q5 = -75 deg); slave_ee at about (0.404, -0.150, 0.092) m.
+HOME_Q_DEG = (0.0, -55.0, 50.0, 0.0, -75.0, 0.0)
+#: Servo gains for the PUMA 560's link inertias (no motor inertia in the model):
+#: about 6 Hz for joints 1-3; the light wrist is limited by the 1 ms explicit step.
+DEFAULT_KP = [2500.0, 2500.0, 600.0, 40.0, 25.0, 4.0]
+DEFAULT_KD = [100.0, 100.0, 20.0, 0.4, 0.2, 0.02]
+DEFAULT_FRICTION = [1.0, 1.0, 0.5, 0.02, 0.02, 0.005]
+DEFAULT_DAMPING = [1.0, 1.0, 0.5, 0.01, 0.01, 0.002]
+
+_ARRAYS_NON_NEGATIVE = ('kp', 'kd', 'friction', 'damping')
+_ARRAYS = (*_ARRAYS_NON_NEGATIVE, 'home_q')
 
 
 class SlaveSim(TeleopNode):
     """The slave arm: PyBullet physics, joint servos, F/T sensor, scene."""
 
     PARAMETERS = (
-        Param('rate_hz', 1000.0, 'physics and publishing rate', 'Hz', range=(10.0, 5000.0)),
-        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/'),
-        Param('scene', 'scenes/default.yaml', 'scene file, relative to config/'),
+        Param('rate_hz', 1000.0, 'physics and publishing rate', 'Hz', range=(10.0, 5000.0),
+              read_only=True),
+        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
+              read_only=True),
+        Param('scene', 'scenes/default.yaml', 'scene file, relative to config/', read_only=True),
         Param('gravity_compensation', True, 'add PyBullet inverse-dynamics gravity torques'),
         Param('command_timeout_s', 0.1, 'hold position after this long without a command', 's',
               range=(0.001, 10.0)),
-        Param('gui', False, 'open the PyBullet GUI (needs a display)'),
+        Param('gui', False, 'open the PyBullet GUI (needs a display)', read_only=True),
+        Param('kp', DEFAULT_KP, 'servo position gain per joint', 'N m/rad'),
+        Param('kd', DEFAULT_KD, 'servo velocity gain per joint', 'N m s/rad'),
+        Param('friction', DEFAULT_FRICTION, 'Coulomb joint friction per joint', 'N m'),
+        Param('damping', DEFAULT_DAMPING, 'viscous joint friction per joint', 'N m s/rad'),
+        Param('position_noise_std', 0.0, 'encoder noise on published positions', 'rad',
+              range=(0.0, 0.1)),
+        Param('encoder_resolution', 0.0, 'encoder quantum of published positions (0: ideal)',
+              'rad', range=(0.0, 0.1)),
+        Param('home_q', [math.radians(v) for v in HOME_Q_DEG],
+              'home configuration (start and reset)', 'rad'),
     )
 
     def __init__(self, **node_kwargs) -> None:
+        self._n: int | None = None
+        self._chain = None
         super().__init__(NODE_NAME, **node_kwargs)
+        self._chain = chain = self._load_robot()
+        self._n = n = chain.n
+        self.joint_names = chain.joint_names
+        for name in _ARRAYS:
+            reason = self.validate_parameter(name, self.param(name))
+            if reason:
+                raise StartupError(reason)
+        scene = self._load_scene()
+        self.dt = 1.0 / self.param('rate_hz')
+        self.urdf = _robot_urdf(chain)
+        try:
+            self.sim = ArmSim(self.urdf, self.joint_names, time_step=self.dt,
+                              tool_link=TOOL_LINK, gui=self.param('gui'))
+        except GuiUnavailable as exc:
+            raise StartupError(str(exc)) from None
+        self.sim.add_scene(scene)
+        self.sim.set_friction(self.param('friction'), self.param('damping'))
+        self.servo = JointServo(kp=self.param('kp'), kd=self.param('kd'),
+                                torque_limit=chain.effort_limit,
+                                timeout_s=self.param('command_timeout_s'))
+        self.encoder = EncoderModel(resolution=self.param('encoder_resolution'),
+                                    noise_std=self.param('position_noise_std'))
+        self.gravity_compensation = self.param('gravity_compensation')
+        self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._home()
+        self.tau = np.zeros(n)
+
+        # Counters for /teleop/status.
+        self.commands = 0
+        self.late_ticks = 0
+        self.dropped_steps = 0
+        self.max_tick_s = 0.0
+        self._rtf = 0.0
+        self._rtf_mark = (time.monotonic(), self.sim.steps)
+
+        self._state_pub = self.create_publisher(JointState, 'slave/joint_states', SENSOR_QOS)
+        self._wrench_pub = self.create_publisher(WrenchStamped, 'slave/wrench', SENSOR_QOS)
+        self._clock_pub = (self.create_publisher(ClockMsg, 'clock', SENSOR_QOS)
+                           if self.use_sim_time else None)
+        self._marker_pub = self.create_publisher(MarkerArray, 'visualization/markers',
+                                                 RELIABLE_QOS)
+        description = self.create_publisher(String, 'robot_description', LATCHED_QOS)
+        description.publish(String(data=self.urdf))
+        self._description_pub = description
+        self._state_msg = JointState(name=list(self.joint_names))
+        self._wrench_msg = WrenchStamped()
+        self._wrench_msg.header.frame_id = TOOL_LINK
+        self._clock_msg = ClockMsg()
+        self._scene_markers = _scene_markers(scene)
+
+        self.create_subscription(JointState, 'slave/joint_command', self._on_command, SENSOR_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        # Physics runs on the steady clock: with use_sim_time the node's own
+        # clock is driven by the /clock this timer publishes.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wall0: float | None = None
+        self._steps0 = self.sim.steps
+        self._physics_timer = self.create_timer(self.dt, self._tick, clock=steady)
+        self._marker_timer = self.create_timer(MARKER_PERIOD_S, self._publish_markers,
+                                               clock=steady)
+        self.get_logger().info(
+            f'{chain.name}: {n} joints at {1.0 / self.dt:g} Hz, scene {scene.name!r} '
+            f'({len(scene.bodies())} bodies), gravity compensation '
+            f'{"on" if self.gravity_compensation else "off"}'
+            f'{", sim time on /clock" if self.use_sim_time else ""}')
+
+    # -- start-up -------------------------------------------------------------
+    def _load_robot(self):
+        try:
+            return load_chain(config_path(self.param('robot')))
+        except (OSError, ValueError) as exc:
+            raise StartupError(f'robot: {exc}') from None
+
+    def _load_scene(self) -> Scene:
+        try:
+            return load_scene(config_path(self.param('scene')))
+        except ValueError as exc:
+            raise StartupError(f'scene: {exc}') from None
+
+    def _home(self) -> None:
+        home = np.array(self.param('home_q'), dtype=float)
+        self.sim.reset(home)
+        self.q_measured = self.encoder.read(self.sim.q)
+        self.servo.hold(home)
+
+    # -- parameters -------------------------------------------------------------
+    def validate_parameter(self, name: str, value) -> str | None:
+        if name not in _ARRAYS:
+            return None
+        try:
+            values = [float(v) for v in value] if not isinstance(value, str) else None
+        except (TypeError, ValueError):
+            values = None
+        if values is None:
+            return f'{name} must be an array of doubles, got {value!r}'
+        if self._n is not None and len(values) != self._n:
+            return f'{name} must have {self._n} values (one per joint), got {len(values)}'
+        if name in _ARRAYS_NON_NEGATIVE and any(v < 0 for v in values):
+            return f'{name} must be >= 0 for every joint, got {values}'
+        if name == 'home_q' and self._chain is not None:
+            chain = self._chain
+            outside = [chain.joint_names[i] for i, v in enumerate(values)
+                       if not chain.lower[i] <= v <= chain.upper[i]]
+            if outside:
+                return f'home_q is outside the joint limits at {outside}'
+        return None
+
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
+        for p in params:
+            if p.name in ('kp', 'kd'):
+                self.servo.set_gains(self.param('kp'), self.param('kd'))
+            elif p.name in ('friction', 'damping'):
+                self.sim.set_friction(self.param('friction'), self.param('damping'))
+            elif p.name == 'gravity_compensation':
+                self.gravity_compensation = bool(p.value)
+            elif p.name == 'command_timeout_s':
+                self.servo.set_timeout(p.value)
+            elif p.name in ('position_noise_std', 'encoder_resolution'):
+                self.encoder.configure(resolution=self.param('encoder_resolution'),
+                                       noise_std=self.param('position_noise_std'))
+
+    # -- input --------------------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            unknown = [name for name in msg.name if name not in self.joint_names]
+            if unknown:
+                raise ValueError(f'unknown joint names {unknown}')
+            position, velocity, effort = joint_state_to_arrays(msg, self.joint_names)
+            chain = self._chain
+            if np.any(position < chain.lower - LIMIT_TOL) or np.any(
+                    position > chain.upper + LIMIT_TOL):
+                raise ValueError(f'position outside the joint limits: {position.tolist()}')
+            position = np.clip(position, chain.lower, chain.upper)
+            self.servo.command(position, velocity, effort, t=self.sim.sim_time)
+        except ValueError as exc:
+            self.reject('joint_command', str(exc))
+            return
+        self.commands += 1
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        self._home()
+        response.success = True
+        response.message = f'reset to home_q {np.round(self.param("home_q"), 4).tolist()} rad'
+        self.get_logger().info(response.message)
+        return response
+
+    # -- the physics loop -------------------------------------------------------------
+    def _tick(self) -> None:
+        start = time.monotonic()
+        if self._wall0 is None:   # anchor real time at the first tick, not at construction
+            self._wall0, self._steps0 = start - self.dt, self.sim.steps
+        behind = (start - self._wall0) / self.dt - (self.sim.steps - self._steps0)
+        # Round, and allow simulated time to lead by under a step: timer jitter of
+        # up to a period then neither skips a publication nor doubles a step.
+        due = max(round(behind), 1 if behind > -0.5 else 0)
+        if due <= 0:
+            return
+        if due > MAX_CATCH_UP_STEPS:
+            # Too far behind to catch up: let simulated time slip rather than
+            # run a burst of steps that would starve everything else.
+            self.dropped_steps += due - MAX_CATCH_UP_STEPS
+            self._wall0 += (due - MAX_CATCH_UP_STEPS) * self.dt
+            due = MAX_CATCH_UP_STEPS
+        if due > 1:
+            self.late_ticks += 1
+        sim, servo = self.sim, self.servo
+        now_ns = None if self.use_sim_time else self.get_clock().now().nanoseconds
+        for k in range(due):
+            q = self.q_measured
+            gravity = sim.gravity_torques(q) if self.gravity_compensation else None
+            self.tau = servo.torque(q, sim.qdot, sim.sim_time, gravity)
+            sim.step(self.tau)
+            sim.read()
+            self.q_measured = self.encoder.read(sim.q)
+            # Every physics step is published, stamped at its own instant (the
+            # steps of a late tick are spread back over the time they stand for).
+            if now_ns is None:
+                stamp = sec_to_stamp(sim.sim_time)
+            else:
+                stamp = _ns_to_stamp(now_ns - round((due - 1 - k) * self.dt * 1e9))
+            self._publish_state(stamp)
+        self.max_tick_s = max(self.max_tick_s, time.monotonic() - start)
+
+    def _stamp(self):
+        if self.use_sim_time:
+            return sec_to_stamp(self.sim.sim_time)
+        return self.get_clock().now().to_msg()
+
+    def _publish_state(self, stamp) -> None:
+        if self._clock_pub is not None:
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
+        msg = self._state_msg
+        msg.header.stamp = stamp
+        msg.position = self.q_measured.tolist()
+        msg.velocity = self.sim.qdot.tolist()
+        msg.effort = self.tau.tolist()
+        self._state_pub.publish(msg)
+        force, torque = self.sim.tool_wrench()
+        w = self._wrench_msg
+        w.header.stamp = stamp
+        f, m = w.wrench.force, w.wrench.torque
+        f.x, f.y, f.z = force.tolist()
+        m.x, m.y, m.z = torque.tolist()
+        self._wrench_pub.publish(w)
+
+    def _publish_markers(self) -> None:
+        stamp = self._stamp()
+        markers = list(self._scene_markers)
+        for m in markers:
+            m.header.stamp = stamp
+        markers.append(_contact_marker(self.sim.contacts(), stamp))
+        self._marker_pub.publish(MarkerArray(markers=markers))
+
+    # -- status -------------------------------------------------------------------------
+    def status_values(self) -> dict[str, object]:
+        now = time.monotonic()
+        wall0, steps0 = self._rtf_mark
+        if now - wall0 >= 0.5:
+            self._rtf = (self.sim.steps - steps0) * self.dt / (now - wall0)
+            self._rtf_mark = (now, self.sim.steps)
+        t = self.sim.sim_time
+        contact = sum((c.force for c in self.sim.contacts()), np.zeros(3))
+        force, _ = self.sim.tool_wrench()
+        return {
+            'sim_time_s': t,
+            'real_time_factor': self._rtf,
+            'physics_steps': self.sim.steps,
+            'late_ticks': self.late_ticks,
+            'dropped_steps': self.dropped_steps,
+            'max_tick_ms': self.max_tick_s * 1e3,
+            'commands': self.commands,
+            'command_age_s': self.servo.command_age(t),
+            'holding': self.servo.holding,
+            'gravity_compensation': self.gravity_compensation,
+            'contact_force_n': float(np.linalg.norm(contact)),
+            'wrist_force_n': float(np.linalg.norm(force)),
+        }
+
+    def status_level(self) -> tuple[int, str]:
+        if self._n is None or not hasattr(self, 'servo'):
+            return ERROR, 'starting'
+        if self.servo.holding:
+            age = self.servo.command_age(self.sim.sim_time)
+            why = 'no command yet' if math.isinf(age) else f'no command for {age:.3f} s'
+            return WARN, f'holding position: {why}'
+        if self._rtf and self._rtf < 0.9:
+            return WARN, f'physics behind real time (factor {self._rtf:.2f})'
+        return OK, 'following commands'
+
+    def on_shutdown(self) -> None:
+        if hasattr(self, 'sim'):
+            self.sim.close()
+
+
+def _ns_to_stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _robot_urdf(chain) -> str:
+    from robo_teleop.core.urdf import chain_to_urdf
+    return chain_to_urdf(chain, name=chain.name, base_link=BASE_LINK, tool_link=TOOL_LINK)
+
+
+def _scene_markers(scene: Scene) -> list[Marker]:
+    markers = []
+    for i, body in enumerate(scene.bodies()):
+        m = Marker()
+        m.header.frame_id = WORLD_FRAME
+        m.ns, m.id, m.action = 'scene', i, Marker.ADD
+        p = m.pose.position
+        p.x, p.y, p.z = body.position.tolist()
+        if isinstance(body, Box):
+            m.type = Marker.CUBE
+            m.scale.x, m.scale.y, m.scale.z = body.size.tolist()
+            x, y, z, w = rot_to_quat(body.rotation, order='xyzw').tolist()
+        else:
+            m.type = Marker.SPHERE
+            m.scale.x = m.scale.y = m.scale.z = 2.0 * body.radius
+            x, y, z, w = 0.0, 0.0, 0.0, 1.0
+        o = m.pose.orientation
+        o.x, o.y, o.z, o.w = x, y, z, w
+        m.color.r, m.color.g, m.color.b, m.color.a = body.colour
+        m.text = body.name
+        markers.append(m)
+    return markers
+
+
+def _contact_marker(contacts, stamp) -> Marker:
+    m = Marker()
+    m.header.frame_id = WORLD_FRAME
+    m.header.stamp = stamp
+    m.ns, m.id = 'contact_force', 0
+    if not contacts:
+        m.action = Marker.DELETE
+        return m
+    force = sum((c.force for c in contacts), np.zeros(3))
+    where = np.mean([c.position for c in contacts], axis=0)
+    tip = where + force * CONTACT_ARROW_M_PER_N
+    m.type, m.action = Marker.ARROW, Marker.ADD
+    m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in (where, tip)]
+    m.scale.x, m.scale.y, m.scale.z = 0.01, 0.02, 0.02
+    m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.8, 0.0, 1.0
+    return m
 
 
 def main(args=None) -> int:

@@ -1,0 +1,58 @@
+"""Scene files (config/scenes/*.yaml) to :class:`~robo_teleop.core.scene.Scene`, and
+scenes to fixed PyBullet bodies with soft contact.
+
+The file format is documented in :func:`robo_teleop.core.scene.scene_from_dict`
+and in config/scenes/default.yaml.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pybullet as pb
+import yaml
+
+from robo_teleop.core.quaternions import rot_to_quat
+from robo_teleop.core.scene import Box, Scene, Sphere, scene_from_dict
+
+__all__ = ['add_scene', 'load_scene']
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and check a scene file; ValueError naming the file and the bad field."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f'scene file not found: {path}')
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f'{path}: not valid YAML: {exc}') from None
+    return scene_from_dict(data, source=str(path))
+
+
+def _add_body(body: Box | Sphere, client: int) -> int:
+    if isinstance(body, Box):
+        half = (body.size / 2.0).tolist()
+        collision = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=client)
+        visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=body.colour,
+                                      physicsClientId=client)
+        orientation = rot_to_quat(body.rotation, order='xyzw').tolist()
+    else:
+        collision = pb.createCollisionShape(pb.GEOM_SPHERE, radius=body.radius,
+                                            physicsClientId=client)
+        visual = pb.createVisualShape(pb.GEOM_SPHERE, radius=body.radius,
+                                      rgbaColor=body.colour, physicsClientId=client)
+        orientation = [0.0, 0.0, 0.0, 1.0]
+    uid = pb.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=collision,
+                             baseVisualShapeIndex=visual, basePosition=body.position.tolist(),
+                             baseOrientation=orientation, physicsClientId=client)
+    # Soft contact: Bullet turns stiffness k and damping d into the contact's
+    # ERP/CFM, so a penetration delta pushes back with about k delta + d delta'.
+    pb.changeDynamics(uid, -1, contactStiffness=body.contact.stiffness,
+                      contactDamping=body.contact.damping,
+                      lateralFriction=body.contact.friction, physicsClientId=client)
+    return uid
+
+
+def add_scene(scene: Scene, client: int) -> dict[str, int]:
+    """Create every body of ``scene`` (static) in PyBullet ``client``; name -> body id."""
+    return {body.name: _add_body(body, client) for body in scene.bodies()}
