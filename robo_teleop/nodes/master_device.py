@@ -1,11 +1,84 @@
-"""The haptic master device driver: handle pose and twist out, force feedback in."""
+"""The haptic master device driver: handle pose and twist out, force feedback in.
+
+Each cycle (``rate_hz``, default 1 kHz) the node runs the device's world and
+then its driver:
+
+1. the operator source (``operator``: scripted | replay | keyboard | joy; see
+   :mod:`robo_teleop.operators`) gives the hand's target and the buttons;
+2. the virtual hand, a spring-damper between that target and the *true*
+   handle state (the hand is part of the physical world), pushes on the
+   handle;
+3. the amplifiers get the driver's command for the current force feedback
+   (zero when the watchdog fired), and the simulated Touch integrates up to
+   now (motors, capstans, dynamics, encoders);
+4. the driver reads only what hardware gives (encoder registers, pot ADC
+   codes), turns them into joint angles and rates, handle pose and twist,
+   and publishes them, stamped with the node clock at that moment;
+5. the force feedback is turned into ``tau = J^T F`` -> motor currents ->
+   amplifier volts for the next cycle, saturated at the device's peak force.
+
+Topics (relative names, so remappable):
+
+- ``master/pose`` (PoseStamped, master_handle in ``master_base``), ``master/twist``
+  (TwistStamped, ``[v; w]`` of the handle in ``master_base``),
+  ``master/joint_states`` (JointState ``master_joint_1..6``: position rad,
+  velocity rad/s, effort = the commanded joint torques N m, zero on the
+  passive gimbal): every cycle, best effort.
+- ``master/buttons`` (Joy, reliable): ``buttons = [clutch, button_1, button_2]``
+  (1 = pressed), ``axes`` empty; on every change and at ``buttons_rate_hz``.
+- ``master/force_feedback`` (WrenchStamped in ``master_base``, subscribed):
+  the force part is rendered (the Touch renders 3-DOF force; the torque is
+  ignored). NaN/Inf, a frame other than ``master_base``, or a force above
+  ``max_force_n`` is rejected and the force zeroed. No command for
+  ``force_timeout_s`` -> zero force (the watchdog; on /teleop/status).
+- ``joy`` (Joy, subscribed with ``operator: joy``).
+
+Keyboard bindings (``operator: keyboard``, the node must run in a terminal):
+w/s +x/-x, a/d +y/-y, r/f +z/-z (``keyboard_step`` m per press, slewed at
+``keyboard_speed``), space toggles the clutch, 1/2 toggle the stylus
+buttons, h returns home, Ctrl-C stops the node.
+"""
 from __future__ import annotations
 
-from robo_teleop.ros.base_node import TeleopNode
+import atexit
+import dataclasses
+import time
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from sensor_msgs.msg import JointState, Joy
+
+from robo_teleop.core.device_backend import SimulatedTouchBackend, TouchDriver
+from robo_teleop.core.haptic_device import JOINT_NAMES
+from robo_teleop.core.virtual_hand import BUTTON_NAMES
+from robo_teleop.device_config import load_device_config, load_session
+from robo_teleop.operators import (
+    JoyOperator,
+    KeyboardOperator,
+    ReplayOperator,
+    ScriptedOperator,
+    workspace_box,
+)
+from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
+from robo_teleop.ros.conversions import (
+    arrays_to_twist,
+    transform_to_pose,
+    wrench_to_arrays,
+)
 from robo_teleop.ros.params import Param
+from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'master_device'
+BASE_FRAME = 'master_base'
+STATS_WINDOW = 1000          # cycles kept for the period and loop-cost figures
+WATCHDOG_WAITING, WATCHDOG_OK, WATCHDOG_TIMEOUT = 'waiting', 'ok', 'timeout'
+
+#: Parameters that shape the node at start-up; changing them later is refused.
+FIXED_PARAMETERS = ('rate_hz', 'operator', 'session', 'device', 'replay_bag', 'replay_topic',
+                    'loop_session', 'seed', 'sim_max_step_s', 'joy_topic', 'joy_axes',
+                    'joy_buttons')
 
 
 class MasterDevice(TeleopNode):
@@ -18,10 +91,311 @@ class MasterDevice(TeleopNode):
         Param('session', 'sessions/default.yaml', 'scripted session file, relative to config/'),
         Param('force_timeout_s', 0.1, 'zero the force after this long without a command', 's',
               range=(0.001, 10.0)),
+        Param('device', 'devices/touch.yaml', 'device data table, relative to config/'),
+        Param('max_force_n', 100.0, 'reject force commands above this as absurd (they are '
+              'saturated at the device peak force below it)', 'N', range=(0.0, 1.0e4)),
+        Param('buttons_rate_hz', 20.0, 'republish master/buttons at least this often', 'Hz',
+              range=(10.0, 1000.0)),
+        Param('loop_session', False, 'repeat the scripted session or replay; otherwise the '
+              'hand holds at the last point'),
+        Param('replay_bag', '', 'operator replay: recorded bag folder (or .mcap file)'),
+        Param('replay_topic', '/master/pose', 'operator replay: the pose topic in the bag'),
+        Param('keyboard_step', 0.002, 'operator keyboard: target step per key press', 'm',
+              range=(1.0e-5, 0.05)),
+        Param('keyboard_speed', 0.05, 'operator keyboard: speed the target moves at', 'm/s',
+              range=(0.001, 0.5)),
+        Param('joy_topic', 'joy', 'operator joy: the sensor_msgs/Joy topic'),
+        Param('joy_deadzone', 0.05, 'operator joy: stick deadzone (ROS joy convention)', '',
+              range=(0.0, 0.9)),
+        Param('joy_enable_button', 4, 'operator joy: dead-man button index (-1: none)', '',
+              range=(-1, 31)),
+        Param('joy_axes', [1, 0, 4], 'operator joy: Joy.axes indices driving x, y, z'),
+        Param('joy_buttons', [5, 0, 1], 'operator joy: Joy.buttons indices of the clutch, '
+              'button_1, button_2'),
+        Param('joy_speed', 0.05, 'operator joy: target speed at full deflection', 'm/s',
+              range=(0.001, 0.5)),
+        Param('sim_max_step_s', 0.002, 'longest integration step of the simulated device; '
+              'a late cycle up to this long is one step, not two', 's', range=(1.0e-5, 0.005)),
+        Param('seed', -1, 'seed of the simulated sensor noise (-1: fresh)', '',
+              range=(-1, 2**31 - 1)),
     )
 
     def __init__(self, **node_kwargs) -> None:
+        self._running = False
         super().__init__(NODE_NAME, **node_kwargs)
+        try:
+            self.params = load_device_config(self.param('device'))
+            self.operator = self._make_operator()
+        except (OSError, ValueError) as exc:
+            raise StartupError(str(exc)) from exc
+        atexit.register(self.operator.close)   # a keyboard gives the terminal back
+        seed = self.param('seed')
+        # The simulation splits an interval into steps of at most 1 / rate_hz of the table
+        # it is given; timer jitter past the nominal period should not double its cost.
+        sim_params = dataclasses.replace(self.params, rate_hz=1.0 / self.param('sim_max_step_s'))
+        self.backend = SimulatedTouchBackend(
+            sim_params, rng=np.random.default_rng(None if seed < 0 else seed))
+        self.driver = TouchDriver(self.params)
+        # The device starts in its inkwell (home), where the encoders are zeroed.
+        self.driver.calibrate(self.backend.read_encoder_counts())
+        self.hand = self.operator.hand
+        self._hand_rotation = self.backend.handle_pose()[:3, :3].copy()
+        p = self.params
+        self._torque_per_volt = (p.motor_direction * p.ratio * p.transmission_efficiency
+                                 * p.motor.k_t / p.amplifier.r_sense)
+
+        # force feedback and its watchdog
+        self._force_cmd = np.zeros(3)
+        self._force_time: float | None = None
+        self._watchdog = WATCHDOG_WAITING
+        self._volts = np.zeros(3)
+        self._effort = np.zeros(6)
+        self._cache_parameters()
+
+        # loop state and figures
+        self._t0 = time.monotonic()
+        self._t = 0.0
+        self._last_cycle: float | None = None
+        self._periods: deque[float] = deque(maxlen=STATS_WINDOW)
+        self._costs: deque[float] = deque(maxlen=STATS_WINDOW)
+        self.cycles = 0
+        self._q = np.array(p.geometry.home_joints)
+        self._target = self.operator.start.copy()
+        self._hand_force = np.zeros(3)
+        self._buttons: tuple[bool, ...] = (False,) * len(BUTTON_NAMES)
+        self._buttons_sent: tuple[bool, ...] | None = None
+        self._buttons_time = -1e9
+        self._cpu_mark = (time.monotonic(), time.process_time())
+        self._cpu_percent = 0.0
+
+        # messages reused every cycle
+        self._pose_msg = PoseStamped()
+        self._pose_msg.header.frame_id = BASE_FRAME
+        self._twist_msg = TwistStamped()
+        self._twist_msg.header.frame_id = BASE_FRAME
+        self._joint_msg = JointState(name=list(JOINT_NAMES))
+        self._buttons_msg = Joy()
+        self._buttons_msg.header.frame_id = BASE_FRAME
+
+        self.pose_pub = self.create_publisher(PoseStamped, 'master/pose', SENSOR_QOS)
+        self.twist_pub = self.create_publisher(TwistStamped, 'master/twist', SENSOR_QOS)
+        self.joint_pub = self.create_publisher(JointState, 'master/joint_states', SENSOR_QOS)
+        self.buttons_pub = self.create_publisher(Joy, 'master/buttons', RELIABLE_QOS)
+        self.create_subscription(WrenchStamped, 'master/force_feedback', self._on_force,
+                                 SENSOR_QOS)
+        if isinstance(self.operator, JoyOperator):
+            self.create_subscription(Joy, self.param('joy_topic'), self._on_joy, SENSOR_QOS)
+        if isinstance(self.operator, KeyboardOperator):
+            self.get_logger().info(KeyboardOperator.bindings_help())
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.create_timer(1.0 / self.param('rate_hz'), self._on_timer)
+        self._running = True
+
+    # -- set-up ---------------------------------------------------------------------------
+    def _make_operator(self):
+        kind = self.param('operator')
+        loop = self.param('loop_session')
+        if kind == 'scripted':
+            session = load_session(self.param('session'), start=self.params.home_position)
+            return ScriptedOperator(session, loop=loop)
+        if kind == 'replay':
+            bag = self.param('replay_bag')
+            if not bag:
+                raise ValueError('operator replay needs replay_bag (a recorded bag folder)')
+            return ReplayOperator.from_bag(bag, pose_topic=self.param('replay_topic'),
+                                           loop=loop)
+        home = self.params.home_position
+        lower, upper = workspace_box(home)
+        if kind == 'keyboard':
+            return KeyboardOperator(home, lower, upper, step=self.param('keyboard_step'),
+                                    speed=self.param('keyboard_speed'))
+        return JoyOperator(home, lower, upper, axes=self.param('joy_axes'),
+                           buttons=self.param('joy_buttons'),
+                           enable_button=self.param('joy_enable_button'),
+                           deadzone=self.param('joy_deadzone'), speed=self.param('joy_speed'))
+
+    def validate_parameter(self, name: str, value) -> str | None:
+        if self._running and name in FIXED_PARAMETERS:
+            return f'{name} is fixed once the node runs'
+        if name in ('joy_axes', 'joy_buttons') and (
+                len(value) != 3 or any(not isinstance(v, int) or v < 0 for v in value)):
+            return f'{name} must be 3 indices >= 0, got {list(value)}'
+        return None
+
+    def _cache_parameters(self) -> None:
+        # Read once per change, not per cycle: get_parameter costs more than the loop can spare.
+        self._force_timeout = self.param('force_timeout_s')
+        self._max_force = self.param('max_force_n')
+        self._buttons_period = 1.0 / self.param('buttons_rate_hz')
+
+    def _apply_parameters(self, params) -> None:
+        self._cache_parameters()
+        op = self.operator
+        for p in params:
+            if isinstance(op, KeyboardOperator) and p.name == 'keyboard_step':
+                op.step = p.value
+            elif isinstance(op, KeyboardOperator) and p.name == 'keyboard_speed':
+                op.speed = p.value
+            elif isinstance(op, JoyOperator) and p.name == 'joy_deadzone':
+                op.deadzone = p.value
+            elif isinstance(op, JoyOperator) and p.name == 'joy_enable_button':
+                op.enable_button = p.value
+            elif isinstance(op, JoyOperator) and p.name == 'joy_speed':
+                op.speed = p.value
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _on_force(self, msg: WrenchStamped) -> None:
+        frame = msg.header.frame_id
+        try:
+            if frame not in ('', BASE_FRAME):
+                raise ValueError(f'frame {frame!r} is not {BASE_FRAME!r}')
+            force, _ = wrench_to_arrays(msg.wrench)
+            norm = float(np.linalg.norm(force))
+            if norm > self._max_force:
+                raise ValueError(f'|force| {norm:.6g} N is above max_force_n '
+                                 f'{self._max_force:g} N')
+        except ValueError as exc:
+            self._zero_force()
+            self.reject('master/force_feedback', f'{exc}; force zeroed')
+            return
+        self._force_cmd = force
+        self._force_time = time.monotonic()
+
+    def _zero_force(self) -> None:
+        self._force_cmd = np.zeros(3)
+        self._volts = np.zeros(3)
+        self._effort[:] = 0.0
+        self.backend.write_amplifier_commands(self._volts)
+
+    def _on_joy(self, msg: Joy) -> None:
+        try:
+            self.operator.on_joy(msg.axes, msg.buttons, time.monotonic() - self._t0)
+        except ValueError as exc:
+            self.reject('joy', str(exc))
+
+    # -- the device loop ------------------------------------------------------------------
+    def _on_timer(self) -> None:
+        now = time.monotonic()
+        t = now - self._t0
+        if t <= self._t:
+            return   # the driver needs time to move on
+        start = time.perf_counter()
+        if self._last_cycle is not None:
+            self._periods.append(now - self._last_cycle)
+        self._last_cycle = now
+        self._t = t
+
+        target, target_velocity, buttons = self.operator.sample(t)
+        self._target, self._buttons = target, buttons
+        # The hand feels the true handle, not the driver's estimate of it.
+        backend = self.backend
+        T, twist = backend.handle_pose(), backend.handle_twist()
+        hand = self.hand
+        self._hand_force = hand.force(target, T[:3, 3], target_velocity, twist[:3])
+        backend.apply_hand_force(self._hand_force,
+                                 hand.torque(self._hand_rotation, T[:3, :3], twist[3:]))
+        if self._force_time is not None and now - self._force_time > self._force_timeout:
+            if self._watchdog != WATCHDOG_TIMEOUT:
+                self._watchdog = WATCHDOG_TIMEOUT
+                self._zero_force()
+                self.get_logger().warning(
+                    f'no force feedback for {self._force_timeout:g} s: force zeroed')
+        elif self._force_time is not None:
+            self._watchdog = WATCHDOG_OK
+        backend.write_amplifier_commands(self._volts)
+        backend.step(t)
+
+        # The driver's side: registers and ADC codes only.
+        raw, adc = backend.read_encoder_counts(), backend.read_pot_adc()
+        stamp = self.get_clock().now().to_msg()
+        q, qd = self.driver.update(raw, adc, t)
+        self._q = q
+        pose = self.driver.handle_pose(q)
+        v = self.driver.handle_twist(q, qd)
+        if self._watchdog == WATCHDOG_OK and self._force_cmd.any():
+            self._volts = self.driver.force_to_amplifier_commands(q, self._force_cmd)
+        else:
+            self._volts = np.zeros(3)
+        self._effort[:3] = self._volts * self._torque_per_volt
+
+        msg = self._pose_msg
+        msg.header.stamp = stamp
+        msg.pose = transform_to_pose(pose)
+        self.pose_pub.publish(msg)
+        tw = self._twist_msg
+        tw.header.stamp = stamp
+        tw.twist = arrays_to_twist(v[:3], v[3:])
+        self.twist_pub.publish(tw)
+        js = self._joint_msg
+        js.header.stamp = stamp
+        js.position = q.tolist()
+        js.velocity = qd.tolist()
+        js.effort = self._effort.tolist()
+        self.joint_pub.publish(js)
+        if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
+            b = self._buttons_msg
+            b.header.stamp = stamp
+            b.buttons = [int(x) for x in buttons]
+            self.buttons_pub.publish(b)
+            self._buttons_sent, self._buttons_time = buttons, now
+        self.cycles += 1
+        self._costs.append(time.perf_counter() - start)
+
+    # -- status and shutdown --------------------------------------------------------------
+    def rendered_force(self) -> np.ndarray:
+        """The handle force (3,) (N) the current amplifier commands make at the measured q."""
+        return self.driver.currents_to_force(self._q, self._volts / self.params.amplifier.r_sense)
+
+    def status_values(self) -> dict[str, object]:
+        wall, cpu = time.monotonic(), time.process_time()
+        wall0, cpu0 = self._cpu_mark
+        if wall - wall0 > 0.5:
+            self._cpu_percent = 100.0 * (cpu - cpu0) / (wall - wall0)
+            self._cpu_mark = (wall, cpu)
+        values: dict[str, object] = {
+            'operator': self.operator.name,
+            'session_time_s': self._t,
+            'cycles': self.cycles,
+            'watchdog': self._watchdog,
+            'force_command_n': float(np.linalg.norm(self._force_cmd)),
+            'force_rendered_n': float(np.linalg.norm(self.rendered_force())),
+            'hand_force_n': float(np.linalg.norm(self._hand_force)),
+            'tracking_error_m': float(np.linalg.norm(
+                self._target - self.backend.handle_pose()[:3, 3])),
+            'clutch': bool(self._buttons[0]),
+            'cpu_percent': self._cpu_percent,
+        }
+        duration = getattr(self.operator, 'duration', None)
+        if duration is not None:
+            values['session_duration_s'] = duration
+            values['session_finished'] = self.operator.finished(self._t)
+        if self._periods:
+            periods = np.fromiter(self._periods, float)
+            costs = np.fromiter(self._costs, float)
+            values.update({
+                'rate_hz': 1.0 / float(periods.mean()),
+                'period_p99_ms': 1e3 * float(np.percentile(periods, 99)),
+                'period_max_ms': 1e3 * float(periods.max()),
+                'loop_cost_us_p50': 1e6 * float(np.median(costs)),
+                'loop_cost_us_p99': 1e6 * float(np.percentile(costs, 99)),
+            })
+        if isinstance(self.operator, JoyOperator):
+            values['joy_messages'] = self.operator.messages
+            values['joy_enabled'] = self.operator.enabled
+        if isinstance(self.operator, KeyboardOperator):
+            values['keys_read'] = self.operator.keys_read
+        return values
+
+    def status_level(self) -> tuple[int, str]:
+        if self._watchdog == WATCHDOG_TIMEOUT:
+            return WARN, f'no force feedback for {self._force_timeout:g} s: force zeroed'
+        if self._watchdog == WATCHDOG_WAITING:
+            return OK, 'running, no force feedback yet'
+        return OK, 'running'
+
+    def on_shutdown(self) -> None:
+        self._zero_force()
+        self.operator.close()
 
 
 def main(args=None) -> int:
