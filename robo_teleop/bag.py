@@ -191,6 +191,7 @@ class BagWriter:
     ``folder`` must not exist or be an empty folder (like rosbag2, we never
     overwrite a bag). ``compression``: 'none' (rosbag2's default), 'lz4' or 'zstd'
     chunk compression ('zstd' needs the ``zstandard`` module for mcap's writer).
+    The file is ``<folder name>_0.mcap`` unless ``file_name`` says otherwise.
     Not thread-safe: call it from one thread (the recorder's executor).
 
     >>> import tempfile, pathlib
@@ -236,6 +237,7 @@ class BagWriter:
         self.counts: dict[int, int] = {}
         self._start_ns = NO_MESSAGES_START_NS
         self._end_ns = 0
+        self._bytes_written = 0
         self.closed = False
 
     def __enter__(self) -> BagWriter:
@@ -290,8 +292,12 @@ class BagWriter:
 
     @property
     def bytes_written(self) -> int:
-        """Bytes of the .mcap handed to the OS (completed chunks) so far."""
-        return self._file.tell()
+        """Bytes of the .mcap written so far (completed chunks); the last known after a fault."""
+        try:
+            self._bytes_written = self._file.tell()
+        except (OSError, ValueError):   # a closed or failed file
+            pass
+        return self._bytes_written
 
     def flush(self) -> None:
         """Push completed chunks to the OS, so a killed process leaves them on disk."""
@@ -470,7 +476,8 @@ def recover_bag(folder: str | Path) -> int:
     Reads the complete records of the folder's .mcap (everything before the
     chunk the recorder was filling when it died), writes it again with summary
     and footer, and writes metadata.yaml. The original is kept beside it as
-    ``<file>.truncated``. A complete bag is left alone.
+    ``<file>.truncated``. Topics without a message in the complete part are
+    not kept. A complete bag is left alone.
     """
     folder = Path(folder)
     files = sorted(folder.glob('*.mcap'))

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from mcap.reader import make_reader
 from rclpy.experimental import EventsExecutor
@@ -99,12 +99,16 @@ class RecorderThread:
         self._executor = EventsExecutor(context=context)
         self._executor.add_node(self.node)
         self._stop = threading.Event()
+        self.errors: list[BaseException] = []
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
-        while not self._stop.is_set():
-            self._executor.spin_once(timeout_sec=0.05)
+        try:
+            while not self._stop.is_set():
+                self._executor.spin_once(timeout_sec=0.05)
+        except BaseException as exc:   # surfaced by stop()
+            self.errors.append(exc)
 
     def stop(self) -> None:
         self._stop.set()
@@ -112,6 +116,8 @@ class RecorderThread:
         self._executor.shutdown()
         self.node.on_shutdown()
         self.node.destroy_node()
+        if self.errors:
+            raise self.errors[0]
 
 
 @pytest.fixture
@@ -276,6 +282,23 @@ def test_empty_output_counts_without_writing(ros_context, graph, tmp_path, monke
         recorder.stop()
     assert (status['bag'], status['written'], status['dropped']) == ('', '0', '0')
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failing_disk_is_reported_and_counted_as_dropped(ros_context, graph, tmp_path):
+    recorder = RecorderThread(ros_context, output=str(tmp_path / 'bag'), chunk_size=4096)
+    try:
+        graph.wait_for_recorder()
+        recorder.node._bag._file.close()   # what a vanished disk looks like to the writer
+        graph.publish()
+        status = graph.wait_until_recorded({'/slave/joint_states': N_JOINT})
+        assert wait_until(lambda: any(
+            s.name == '/recorder' and s.level == DiagnosticStatus.ERROR
+            for m in graph.status.messages for s in m.status), 5.0)
+    finally:
+        recorder.stop()
+    status = graph.recorder_status()
+    assert 'write_error' in status and int(status['dropped']) > 0
+    assert int(status['received']) == int(status['written']) + int(status['dropped'])
 
 
 # -- bad input -----------------------------------------------------------------------------
