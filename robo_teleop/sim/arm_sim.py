@@ -37,17 +37,27 @@ import pybullet as pb
 from robo_teleop.core.scene import Scene
 from robo_teleop.sim.scene import add_scene
 
-__all__ = ['ArmSim', 'ContactPoint', 'GuiUnavailable']
+__all__ = ['ArmSim', 'ContactPoint', 'GuiUnavailable', 'SceneBodyState']
 
 STANDARD_GRAVITY = 9.80665   # m/s^2
 # PyBullet caps joint speed at 100 rad/s by default; far above any arm's, kept.
 _JOINT_INFO_NAME, _JOINT_INFO_TYPE, _JOINT_INFO_CHILD = 1, 2, 12
 
 
-def _cross(a, b) -> np.ndarray:
-    # np.cross costs ~10 us on 3-vectors (axis handling); this is the hot path.
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
+def _cross(a, b) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _rotate(R, v) -> tuple[float, float, float]:
+    """``R v`` for ``R`` a row-major 9-tuple (as PyBullet gives it)."""
+    return (R[0] * v[0] + R[1] * v[1] + R[2] * v[2], R[3] * v[0] + R[4] * v[1] + R[5] * v[2],
+            R[6] * v[0] + R[7] * v[1] + R[8] * v[2])
+
+
+def _rotate_back(R, v) -> tuple[float, float, float]:
+    """``R^T v`` for ``R`` a row-major 9-tuple."""
+    return (R[0] * v[0] + R[3] * v[1] + R[6] * v[2], R[1] * v[0] + R[4] * v[1] + R[7] * v[2],
+            R[2] * v[0] + R[5] * v[1] + R[8] * v[2])
 
 
 class GuiUnavailable(RuntimeError):
@@ -69,6 +79,23 @@ class ContactPoint:
     normal: np.ndarray
     force: np.ndarray
     depth: float
+
+
+@dataclass(frozen=True)
+class SceneBodyState:
+    """A scene body as PyBullet has it: world ``position`` (3,) m and ``rotation`` (3, 3),
+    ``kind`` ('box' or 'sphere'), ``dimensions`` (box: full edges (3,) m; sphere:
+    radius first), ``mass`` kg (0: static), ``friction``, contact ``stiffness`` N/m and
+    ``damping`` N s/m."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    kind: str
+    dimensions: np.ndarray
+    mass: float
+    friction: float
+    stiffness: float
+    damping: float
 
 
 class ArmSim:
@@ -139,7 +166,7 @@ class ArmSim:
             if (m := pb.getDynamicsInfo(self.body, k, physicsClientId=c)[0]) > 0.0]
         self.tool_links = frozenset(
             self._link_names[k] for k in range(self.sensor_joint, len(self._link_names) - 1))
-        self._gravity = np.array([0.0, 0.0, -gravity])
+        self.gravity = gravity
         self._zeros = [0.0] * self.n
         self.coulomb = np.zeros(self.n)
         self.viscous = np.zeros(self.n)
@@ -242,26 +269,31 @@ class ArmSim:
     def tool_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         """(force (3,) N, torque (3,) N m): the wrench the environment exerts on the tool,
         in the tool frame, torque about its origin, tool weight tared out."""
+        # Plain floats: this runs every physics step, and numpy's per-call cost on
+        # 3-vectors would triple it.
         c = self.client
         reaction = pb.getJointState(self.body, self.sensor_joint, physicsClientId=c)[2]
         link, tool = pb.getLinkStates(self.body, [self.sensor_joint, self.tool_index],
                                       computeForwardKinematics=True, physicsClientId=c)
         com = link[0]
-        R_com = np.array(pb.getMatrixFromQuaternion(link[1])).reshape(3, 3)
+        R_com = pb.getMatrixFromQuaternion(link[1])
         # What the wrist applies to the distal links balances the environment's
         # wrench and their weight (at rest): solve for the environment's part.
-        force = -(R_com @ reaction[:3])
-        torque = -(R_com @ reaction[3:])            # about the link's centre of mass
+        fx, fy, fz = _rotate(R_com, reaction[0:3])
+        mx, my, mz = _rotate(R_com, reaction[3:6])      # about the link's centre of mass
+        force, torque = [-fx, -fy, -fz], [-mx, -my, -mz]
         for k, mass in self._distal_masses:
-            weight = mass * self._gravity
-            force -= weight
+            weight = (0.0, 0.0, -mass * self.gravity)
+            force[2] -= weight[2]
             if k != self.sensor_joint:
                 com_k = pb.getLinkState(self.body, k, computeForwardKinematics=True,
                                         physicsClientId=c)[0]
-                torque -= _cross(np.subtract(com_k, com), weight)
-        torque += _cross(np.subtract(com, tool[4]), force)   # moved to the tool origin
-        R = np.array(pb.getMatrixFromQuaternion(tool[5])).reshape(3, 3)
-        return R.T @ force, R.T @ torque
+                arm = [a - b for a, b in zip(com_k, com)]
+                torque = [t - m for t, m in zip(torque, _cross(arm, weight))]
+        arm = [a - b for a, b in zip(com, tool[4])]
+        torque = [t + m for t, m in zip(torque, _cross(arm, force))]   # about the tool origin
+        R = pb.getMatrixFromQuaternion(tool[5])
+        return np.array(_rotate_back(R, force)), np.array(_rotate_back(R, torque))
 
     def contacts(self) -> list[ContactPoint]:
         """Every contact of the arm with a scene body, from PyBullet's contact solver."""
@@ -276,6 +308,19 @@ class ArmSim:
                                     position=np.array(cp[5]), normal=normal, force=force,
                                     depth=-cp[8]))
         return out
+
+    def scene_body(self, name: str) -> SceneBodyState:
+        """What PyBullet holds for scene body ``name``: pose, shape and surface."""
+        c, uid = self.client, self.bodies[name]
+        position, quat = pb.getBasePositionAndOrientation(uid, physicsClientId=c)
+        shape = pb.getCollisionShapeData(uid, -1, physicsClientId=c)[0]
+        dyn = pb.getDynamicsInfo(uid, -1, physicsClientId=c)
+        kinds = {pb.GEOM_BOX: 'box', pb.GEOM_SPHERE: 'sphere'}
+        return SceneBodyState(
+            position=np.array(position),
+            rotation=np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3),
+            kind=kinds.get(shape[2], str(shape[2])), dimensions=np.array(shape[3]),
+            mass=dyn[0], friction=dyn[1], damping=dyn[8], stiffness=dyn[9])
 
     def close(self) -> None:
         """Disconnect from PyBullet (idempotent)."""

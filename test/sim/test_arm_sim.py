@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from robo_teleop.core.ik import ik_closest
 from robo_teleop.core.joint_servo import JointServo
-from robo_teleop.core.quaternions import quat_to_rot
 from robo_teleop.core.scene import scene_from_dict
 from robo_teleop.core.urdf import chain_to_urdf
 from robo_teleop.paths import config_path
@@ -217,24 +216,29 @@ def test_free_tool_reads_zero_wrench_in_any_pose(sim):
 # -- scenes ----------------------------------------------------------------------------------
 
 def test_scene_bodies_are_where_the_file_says(sim):
-    import pybullet as pb
     scene = scene_from_dict({
         'boxes': [{'name': 'b', 'size': [0.1, 0.2, 0.3], 'position': [0.5, 0.1, 0.0],
-                   'rpy': [0.1, 0.2, 0.3], 'stiffness': 1234.0, 'friction': 0.7}],
+                   'rpy': [0.1, 0.2, 0.3], 'stiffness': 1234.0, 'damping': 12.0,
+                   'friction': 0.7}],
         'spheres': [{'name': 's', 'radius': 0.05, 'position': [0.3, 0.3, 0.3]}]})
     sim.add_scene(scene)
-    pos, quat = pb.getBasePositionAndOrientation(sim.bodies['b'], physicsClientId=sim.client)
-    np.testing.assert_allclose(pos, [0.5, 0.1, 0.0], atol=1e-9)
-    np.testing.assert_allclose(quat_to_rot(quat, order='xyzw'), scene.boxes[0].rotation,
-                               atol=1e-6)
-    shape = pb.getCollisionShapeData(sim.bodies['b'], -1, physicsClientId=sim.client)[0]
-    np.testing.assert_allclose(shape[3], [0.1, 0.2, 0.3], atol=1e-9)
-    dyn = pb.getDynamicsInfo(sim.bodies['b'], -1, physicsClientId=sim.client)
-    assert dyn[0] == 0.0                  # static
-    assert dyn[1] == pytest.approx(0.7)   # lateral friction
-    assert dyn[9] == pytest.approx(1234.0)
-    shape = pb.getCollisionShapeData(sim.bodies['s'], -1, physicsClientId=sim.client)[0]
-    assert shape[3][0] == pytest.approx(0.05)
+    box = sim.scene_body('b')
+    assert box.kind == 'box' and box.mass == 0.0     # static
+    np.testing.assert_allclose(box.position, [0.5, 0.1, 0.0], atol=1e-9)
+    np.testing.assert_allclose(box.rotation, scene.boxes[0].rotation, atol=1e-6)
+    np.testing.assert_allclose(box.dimensions, [0.1, 0.2, 0.3], atol=1e-9)
+    assert (box.friction, box.stiffness, box.damping) == pytest.approx((0.7, 1234.0, 12.0))
+    ball = sim.scene_body('s')
+    assert ball.kind == 'sphere' and ball.dimensions[0] == pytest.approx(0.05)
+    np.testing.assert_allclose(ball.position, [0.3, 0.3, 0.3], atol=1e-9)
+
+
+def test_default_wall_is_built_with_its_face_at_x_0_55(sim):
+    sim.add_scene(load_scene(config_path('scenes/default.yaml')))
+    wall = sim.scene_body('front_wall')
+    face = wall.position + wall.rotation[:, 0] * wall.dimensions[0] / 2
+    assert face[0] == pytest.approx(0.55, abs=1e-9)
+    np.testing.assert_allclose(wall.rotation[:, 0], [-1.0, 0.0, 0.0], atol=1e-9)
 
 
 def test_every_shipped_scene_loads():
