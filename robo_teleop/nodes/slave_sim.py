@@ -128,6 +128,7 @@ class SlaveSim(TeleopNode):
         self._chain = chain = self._load_robot()
         self._n = n = chain.n
         self.joint_names = chain.joint_names
+        self._lower_tol, self._upper_tol = chain.lower - LIMIT_TOL, chain.upper + LIMIT_TOL
         for name in _ARRAYS:
             reason = self.validate_parameter(name, self.param(name))
             if reason:
@@ -255,8 +256,7 @@ class SlaveSim(TeleopNode):
                 raise ValueError(f'unknown joint names {unknown}')
             position, velocity, effort = joint_state_to_arrays(msg, self.joint_names)
             chain = self._chain
-            if np.any(position < chain.lower - LIMIT_TOL) or np.any(
-                    position > chain.upper + LIMIT_TOL):
+            if np.any((position < self._lower_tol) | (position > self._upper_tol)):
                 raise ValueError(f'position outside the joint limits: {position.tolist()}')
             position = np.clip(position, chain.lower, chain.upper)
             self.servo.command(position, velocity, effort, t=self.sim.sim_time)
