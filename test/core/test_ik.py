@@ -343,8 +343,10 @@ def test_dls_converges_and_reports_honestly():
 def test_dls_fails_for_unreachable_target():
     result = ik_dls(PUMA, _pose([2.0, 0.0, 0.5]), np.zeros(6), max_iter=100)
     assert not result.success
-    assert result.reason.startswith('not converged after 100 iterations')
+    assert result.reason.startswith('not converged: stalled') and result.iterations < 100
     assert result.position_error > 1.0
+    short = ik_dls(PUMA, _pose([2.0, 0.0, 0.5]), np.zeros(6), max_iter=5)
+    assert not short.success and short.reason.startswith('not converged after 5 iterations')
     assert pose_errors(PUMA.fk(result.q), _pose([2.0, 0.0, 0.5]))[0] == pytest.approx(
         result.position_error)
 
@@ -375,8 +377,10 @@ def test_dls_works_for_a_non_decouplable_chain():
 
 def test_dls_bad_parameters():
     T = PUMA.fk(np.zeros(6))
-    with pytest.raises(ValueError, match='max_iter must be >= 1'):
+    with pytest.raises(ValueError, match='max_iter must be an integer >= 1'):
         ik_dls(PUMA, T, np.zeros(6), max_iter=0)
+    with pytest.raises(ValueError, match='stall_iter must be an integer >= 1'):
+        ik_dls(PUMA, T, np.zeros(6), stall_iter=2.5)
     with pytest.raises(ValueError, match='singular_value must be > 0'):
         ik_dls(PUMA, T, np.zeros(6), singular_value=0.0)
     with pytest.raises(ValueError, match='damping must be finite'):
