@@ -37,6 +37,7 @@ __all__ = [
     'Obstacles',
     'arm_clearance',
     'batch_frames',
+    'certified_margin',
     'edge_is_free',
     'in_collision',
     'interpolate_edge',
@@ -471,6 +472,36 @@ def in_collision(arm: ArmModel, obstacles: Obstacles, Q, *, margin: float = 0.0)
 
 def _steps(qa: np.ndarray, qb: np.ndarray, resolution: float) -> int:
     return max(1, int(np.ceil(np.max(np.abs(qb - qa)) / resolution)))
+
+
+def certified_margin(arm: ArmModel, resolution: float) -> float:
+    """Clearance (m) at every checked configuration that proves a whole edge free.
+
+    Checked configurations are at most ``resolution`` rad apart per joint, so
+    every configuration between is within ``resolution / 2`` of one of them.
+    Turning joint j by ``dq_j`` moves no point beyond it by more than
+    ``R_j |dq_j|``, where ``R_j`` bounds its distance from the axis of joint j
+    (from the DH table: the ``a`` and ``d`` offsets beyond that axis and the
+    tool offset; a prismatic joint moves points by ``|dq_j|``). So an edge
+    checked with ``margin >= (resolution / 2) sum_j R_j`` is free everywhere,
+    not only at the samples.
+
+    >>> from robo_teleop.robot_config import load_chain
+    >>> round(certified_margin(ArmModel(load_chain('puma560'), [0.05] * 6), 0.02), 4)
+    0.0302
+    """
+    resolution = _check_resolution(resolution)
+    chain = arm.chain
+    tool = float(np.linalg.norm(chain.tool[:3, 3]))
+    reach = 0.0
+    for j in range(chain.n):
+        if chain.joint_types[j] == 'prismatic':
+            reach += 1.0
+            continue
+        # d_j lies along joint j's own axis and does not move with it.
+        beyond = np.abs(chain.a[j:]).sum() + np.abs(chain.d[j + 1:]).sum() + tool
+        reach += float(beyond)
+    return 0.5 * resolution * reach
 
 
 def interpolate_edge(qa, qb, *, resolution: float) -> np.ndarray:

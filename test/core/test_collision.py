@@ -11,6 +11,7 @@ from robo_teleop.core.collision import (
     Obstacles,
     arm_clearance,
     batch_frames,
+    certified_margin,
     edge_is_free,
     in_collision,
     interpolate_edge,
@@ -169,6 +170,26 @@ def test_edge_check_finds_a_collision_between_free_ends():
     path = interpolate_edge(q_a, away, resolution=0.02)
     assert edge_is_free(ARM, obs, q_a, away, resolution=0.02) == (
         not np.any(in_collision(ARM, obs, path)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(*[st.floats(-3.0, 3.0)] * 6), st.tuples(*[st.floats(-1.0, 1.0)] * 6))
+def test_certified_margin_bounds_how_far_the_arm_moves_between_checks(q, direction):
+    # a joint change of at most resolution / 2 per joint moves no frame origin (and so no
+    # point of any capsule axis) farther than the certified margin
+    resolution = 0.02
+    q = np.array(q)
+    dq = np.array(direction) * resolution / 2
+    before = PUMA.fk_all(q, include_tool=True)[:, :3, 3]
+    after = PUMA.fk_all(q + dq, include_tool=True)[:, :3, 3]
+    assert np.max(np.linalg.norm(after - before, axis=1)) <= certified_margin(ARM, resolution)
+
+
+def test_certified_margin_is_tight_enough_to_be_useful():
+    # stretched out, joint 2 alone moves the tool by about its 1.03 m lever arm
+    q = np.radians([0.0, 0.0, -90.0, 0.0, 0.0, 0.0])
+    moved = PUMA.fk(q + [0, 0.01, 0, 0, 0, 0])[:3, 3] - PUMA.fk(q)[:3, 3]
+    assert certified_margin(ARM, 0.02) < 4 * np.linalg.norm(moved)
 
 
 def test_interpolation_respects_the_resolution():
