@@ -517,12 +517,16 @@ def _check_chunk(F: np.ndarray, start: int) -> None:
 
 def _batch_nearest(x, ref, lo: float, hi: float, ok: np.ndarray) -> np.ndarray:
     """Per entry, the 2 pi representative of x nearest ref within [lo, hi]; clears ok if none."""
-    target = np.clip(ref, lo, hi)
-    x = x + _TWO_PI * np.round((target - x) * (1.0 / _TWO_PI))
-    # The nearest representative outside the limits: the next one inwards may be inside.
-    x = np.where(x < lo - LIMIT_TOL, x + _TWO_PI, np.where(x > hi + LIMIT_TOL, x - _TWO_PI, x))
-    ok &= (x >= lo - LIMIT_TOL) & (x <= hi + LIMIT_TOL)
-    return np.clip(x, lo, hi)
+    x = x + _TWO_PI * np.round((np.clip(ref, lo, hi) - x) * (1.0 / _TWO_PI))
+    out = (x < lo) | (x > hi)
+    if out.any():
+        rows = np.flatnonzero(out)
+        y = x[rows]
+        # Rounding at a limit goes onto it; otherwise the next representative inwards.
+        y = np.where(y < lo - LIMIT_TOL, y + _TWO_PI, np.where(y > hi + LIMIT_TOL, y - _TWO_PI, y))
+        ok[rows] &= (y >= lo - LIMIT_TOL) & (y <= hi + LIMIT_TOL)
+        x[rows] = np.clip(y, lo, hi)
+    return x
 
 
 class _BatchSolver:
@@ -657,52 +661,57 @@ def ik_batch(chain: SerialChain, Ts, seeds=None, *, branch: Sequence[str] | None
         zeros = np.zeros((6, 1))
     Q = np.empty((N, 6))
     ok = np.empty(N, dtype=bool)
-    flanges = []
+    fk_rows = chain._kernels['batch_rows']
+    tol2 = tol * tol
+    retry: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     for start in range(0, N, _BATCH_CHUNK):
         stop = min(start + _BATCH_CHUNK, N)
-        F = np.ascontiguousarray(Ts[start:stop].reshape(-1, 16).T)
-        _check_chunk(F, start)
-        if not solver.plain:
-            F = np.ascontiguousarray((np.linalg.inv(chain.base) @ Ts[start:stop]
-                                      @ np.linalg.inv(chain.tool)).reshape(-1, 16).T)
+        T_rows = np.ascontiguousarray(Ts[start:stop].reshape(-1, 16).T)
+        _check_chunk(T_rows, start)
+        F = T_rows if solver.plain else np.ascontiguousarray(
+            (np.linalg.inv(chain.base) @ Ts[start:stop] @ np.linalg.inv(chain.tool))
+            .reshape(-1, 16).T)
         if seeds is not None:
             ref = np.ascontiguousarray(S[start:stop].T)
             Qc, okc = batch(F, *_batch_branch_signs(solver, ref), ref)
         else:
             Qc, okc = batch(F, *fixed, zeros)
+        _verify(fk_rows, Qc, okc, T_rows, tol2)
         Q[start:stop] = Qc.T
         ok[start:stop] = okc
-        flanges.append(F)
-    if seeds is not None and not ok.all():
+        if seeds is not None and not okc.all():
+            rows = np.flatnonzero(~okc)
+            retry.append((rows + start, F[:, rows], T_rows[:, rows]))
+    if retry:
         # Rows whose own branch fails: the nearest solution of the other branches.
-        rows = np.flatnonzero(~ok)
-        F = np.concatenate(flanges, axis=1)[:, rows] if flanges else np.zeros((16, 0))
+        rows = np.concatenate([r[0] for r in retry])
+        F = np.concatenate([r[1] for r in retry], axis=1)
+        T_rows = np.concatenate([r[2] for r in retry], axis=1)
         ref = np.ascontiguousarray(S[rows].T)
         own = np.stack(_batch_branch_signs(solver, ref))
         best = np.full(rows.size, np.inf)
         for other in _BRANCH_SIGNS:
             Qb, okb = batch(F, *other, ref)
             okb &= ~(own == np.array(other)[:, None]).all(axis=0)
+            _verify(fk_rows, Qb, okb, T_rows, tol2)
             dist = np.where(okb, ((Qb - ref) ** 2).sum(axis=0), np.inf)
             better = dist < best
             best[better] = dist[better]
             Q[rows[better]] = Qb[:, better].T
             ok[rows[better]] = True
-    # Independent check: forward kinematics of every answer against its target.
-    kernel = chain._kernels['batch_pose']
-    tol2 = tol * tol
-    for start in range(0, N, _BATCH_CHUNK):
-        stop = min(start + _BATCH_CHUNK, N)
-        okc = ok[start:stop]
-        pose = np.empty((stop - start, 4, 4))
-        kernel(np.where(okc, Q[start:stop].T, 0.0), pose)
-        diff = pose[:, :3] - Ts[start:stop, :3]
-        diff *= diff
-        pos2 = diff[:, :, 3].sum(axis=1)
-        rot2 = diff[:, :, :3].sum(axis=(1, 2)) * 0.5
-        okc &= (pos2 <= tol2) & (rot2 <= tol2)
     Q[~ok] = np.nan
     return Q, ok
+
+
+def _verify(fk_rows, Q: np.ndarray, ok: np.ndarray, T_rows: np.ndarray, tol2: float) -> None:
+    """Clear ``ok`` where FK of Q (6, m) misses its target T_rows (16, m) by more than tol."""
+    pose = np.empty((12, Q.shape[1]))
+    fk_rows(np.where(ok, Q, 0.0), pose)
+    d = pose - T_rows[:12]
+    d *= d
+    pos2 = d[3] + d[7] + d[11]
+    rot2 = (d[0:3].sum(axis=0) + d[4:7].sum(axis=0) + d[8:11].sum(axis=0)) * 0.5
+    ok &= (pos2 <= tol2) & (rot2 <= tol2)
 
 
 # --- numeric: damped least squares ---------------------------------------------------------

@@ -231,15 +231,15 @@ def _scalar_source(chain: SerialChain, name: str, body: Callable) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def _batch_source(chain: SerialChain, name: str, outputs: Callable, shape: tuple) -> str:
+def _batch_source(chain: SerialChain, name: str, outputs: Callable) -> str:
     """A function ``name(Qt, out)`` writing ``outputs(em)`` (a list of
-    (index, poly)) into ``out`` for the columns ``Qt`` (n, m) of joint values."""
+    (index, poly)) into ``out[index]`` for the columns ``Qt`` (n, m) of joint values."""
     em = _Emitter()
     entries = outputs(em)
     lines = [f'def {name}(Qt, out):']
     lines += [f'    q{i} = Qt[{i}]' for i in range(chain.n)]
     lines += [f'    {line}' for line in em.lines]
-    lines += [f'    out[:, {index}] = {_code(p)}' for index, p in entries]
+    lines += [f'    out[{index}] = {_code(p)}' for index, p in entries]
     return '\n'.join(lines) + '\n'
 
 
@@ -264,7 +264,10 @@ def _kinematics_kernels(chain: SerialChain) -> dict[str, Callable]:
 
     def batch_pose(em):
         R, p = _symbolic_frames(chain, em)[-1]
-        return [(f'{k}, {j}', e) for k in range(3) for j, e in enumerate((*R[k], p[k]))]
+        return [(f':, {k}, {j}', e) for k in range(3) for j, e in enumerate((*R[k], p[k]))]
+
+    def batch_rows(em):
+        return list(enumerate(_flat_pose(*_symbolic_frames(chain, em)[-1])))
 
     return {
         'pose_tuple': _compile(_scalar_source(chain, 'fk_tuple', pose_tuple),
@@ -273,8 +276,9 @@ def _kinematics_kernels(chain: SerialChain) -> dict[str, Callable]:
                                 'fk_fast', scalar_ns),
         'all_frames': _compile(_scalar_source(chain, 'fk_all', all_frames),
                                'fk_all', scalar_ns),
-        'batch_pose': _compile(_batch_source(chain, 'fk_batch', batch_pose, (4, 4)),
-                               'fk_batch', batch_ns),
+        # out (N, 4, 4) from Qt (n, N), and out (12, N) row-major entries as rows.
+        'batch_pose': _compile(_batch_source(chain, 'fk_batch', batch_pose), 'fk_batch', batch_ns),
+        'batch_rows': _compile(_batch_source(chain, 'fk_rows', batch_rows), 'fk_rows', batch_ns),
     }
 
 
