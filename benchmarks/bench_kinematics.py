@@ -208,7 +208,15 @@ def bench_pybullet(chain, Q, Ts, warm, rows: list[Row]) -> str:
             row.check(chain, T, q, None)
     rows += [fk, jac, ik_w, ik_c]
     p.disconnect(cid)
-    return f'pybullet {p.__version__ if hasattr(p, "__version__") else "(no version)"}'
+    return f'pybullet {_version("pybullet")}'
+
+
+def _version(dist: str) -> str:
+    try:
+        from importlib.metadata import version
+        return version(dist)
+    except Exception:  # noqa: BLE001 - a version is only a label here
+        return '(version unknown)'
 
 
 def _quat_xyzw(R: np.ndarray) -> list[float]:
