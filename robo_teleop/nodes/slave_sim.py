@@ -37,11 +37,12 @@ Service ``~/reset`` (std_srvs/Trigger, i.e. ``/slave_sim/reset``): back to
 ``home_q`` at rest, and hold there until the next command.
 
 Timing: a steady-clock timer at ``rate_hz``; each tick runs as many fixed
-physics steps as wall time has advanced (at most ``MAX_CATCH_UP_STEPS``;
+physics steps as wall time has advanced (at most ``MAX_CATCH_UP_S`` worth;
 beyond that the simulator slips behind wall time and counts the dropped
 steps), so simulated time tracks real time without assuming the timer is
 punctual. Every step is published (joint states, wrench, clock), stamped
-with the instant it stands for.
+with the instant it stands for (the node clock's now to within 1.5 steps;
+simulated time with use_sim_time), so stamps increase strictly.
 """
 from __future__ import annotations
 
@@ -75,8 +76,10 @@ from robo_teleop.sim.scene import load_scene
 NODE_NAME = 'slave_sim'
 BASE_LINK, TOOL_LINK, WORLD_FRAME = 'slave_base', 'slave_ee', 'world'
 
-#: Physics steps one tick may run to catch up with wall time (20 ms at 1 kHz).
-MAX_CATCH_UP_STEPS = 20
+#: Simulated time one tick may run to catch up with wall time. A stall longer than
+#: this (measured here: the shared 2-core machine takes 20-70 ms from a process now
+#: and then) makes simulated time slip instead, counted as dropped steps.
+MAX_CATCH_UP_S = 0.1
 MARKER_PERIOD_S = 1.0 / 30.0
 CONTACT_ARROW_M_PER_N = 0.01
 #: Commanded positions may exceed the joint limits by this much (rounding) and are clipped.
@@ -135,6 +138,7 @@ class SlaveSim(TeleopNode):
                 raise StartupError(reason)
         scene = self._load_scene()
         self.dt = 1.0 / self.param('rate_hz')
+        self._max_catch_up = max(1, math.ceil(MAX_CATCH_UP_S / self.dt))
         self.urdf = _robot_urdf(chain)
         try:
             self.sim = ArmSim(self.urdf, self.joint_names, time_step=self.dt,
@@ -183,6 +187,7 @@ class SlaveSim(TeleopNode):
         # clock is driven by the /clock this timer publishes.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wall0: float | None = None
+        self._ros0_ns = 0
         self._steps0 = self.sim.steps
         self._physics_timer = self.create_timer(self.dt, self._tick, clock=steady)
         self._marker_timer = self.create_timer(MARKER_PERIOD_S, self._publish_markers,
@@ -278,37 +283,43 @@ class SlaveSim(TeleopNode):
         start = time.monotonic()
         if self._wall0 is None:   # anchor real time at the first tick, not at construction
             self._wall0, self._steps0 = start - self.dt, self.sim.steps
+            self._ros0_ns = self.get_clock().now().nanoseconds - round(self.dt * 1e9)
         behind = (start - self._wall0) / self.dt - (self.sim.steps - self._steps0)
         # Round, and allow simulated time to lead by under a step: timer jitter of
         # up to a period then neither skips a publication nor doubles a step.
         due = max(round(behind), 1 if behind > -0.5 else 0)
         if due <= 0:
             return
-        if due > MAX_CATCH_UP_STEPS:
+        if due > self._max_catch_up:
             # Too far behind to catch up: let simulated time slip rather than
             # run a burst of steps that would starve everything else.
-            self.dropped_steps += due - MAX_CATCH_UP_STEPS
-            self._wall0 += (due - MAX_CATCH_UP_STEPS) * self.dt
-            due = MAX_CATCH_UP_STEPS
+            self.dropped_steps += due - self._max_catch_up
+            slip = (due - self._max_catch_up) * self.dt
+            self._wall0 += slip
+            self._ros0_ns += round(slip * 1e9)
+            due = self._max_catch_up
         if due > 1:
             self.late_ticks += 1
         sim, servo = self.sim, self.servo
-        now_ns = None if self.use_sim_time else self.get_clock().now().nanoseconds
-        for k in range(due):
+        for _ in range(due):
             q = self.q_measured
             gravity = sim.gravity_torques(q) if self.gravity_compensation else None
             self.tau = servo.torque(q, sim.qdot, sim.sim_time, gravity)
             sim.step(self.tau)
             sim.read()
             self.q_measured = self.encoder.read(sim.q)
-            # Every physics step is published, stamped at its own instant (the
-            # steps of a late tick are spread back over the time they stand for).
-            if now_ns is None:
-                stamp = sec_to_stamp(sim.sim_time)
-            else:
-                stamp = _ns_to_stamp(now_ns - round((due - 1 - k) * self.dt * 1e9))
-            self._publish_state(stamp)
+            # Every physics step is published, stamped with the instant it stands
+            # for: the steps of a late tick are not all "now", and stamps never go back.
+            self._publish_state(self._step_stamp())
         self.max_tick_s = max(self.max_tick_s, time.monotonic() - start)
+
+    def _step_stamp(self) -> Time:
+        """The time of the current physics step: simulated time with use_sim_time, else
+        the wall instant it stands for (within 1.5 steps of the node clock's now)."""
+        if self.use_sim_time:
+            return sec_to_stamp(self.sim.sim_time)
+        return _ns_to_stamp(self._ros0_ns + round((self.sim.steps - self._steps0) * self.dt
+                                                  * 1e9))
 
     def _stamp(self):
         if self.use_sim_time:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -108,8 +109,11 @@ def test_joint_states_arrive_at_95_percent_of_the_rate_over_5_s(ros_context, spi
     time.sleep(5.0)
     msgs = list(states.messages)
     n = len(msgs)
+    values, _ = probe.slave_status()
     proc.stop_cleanly()
-    assert n >= 0.95 * 5.0 * RATE_HZ, f'{n} joint_states in 5 s at {RATE_HZ} Hz'
+    assert n >= 0.95 * 5.0 * RATE_HZ, (
+        f'{n} joint_states in 5 s at {RATE_HZ} Hz; node: {values["dropped_steps"]} dropped '
+        f'steps, longest tick {values["max_tick_ms"]} ms; load average {os.getloadavg()}')
     stamps = np.array([stamp_to_sec(m.header.stamp) for m in msgs])
     assert np.all(np.diff(stamps) > 0)
     assert msgs[-1].name == NAMES
@@ -345,6 +349,13 @@ def test_bad_scene_file_refuses_to_start_naming_the_field(node_process, tmp_path
     assert 'Traceback' not in proc.output
 
 
+def test_gain_array_of_the_wrong_length_refuses_to_start(node_process):
+    proc = node_process('slave_sim', '--ros-args', '-p', 'kp:=[1.0, 2.0]')
+    assert proc.proc.wait(timeout=30) == 1
+    assert 'kp must have 6 values (one per joint), got 2' in proc.output
+    assert 'Traceback' not in proc.output
+
+
 def test_gui_without_a_display_refuses_to_start(node_process):
     proc = node_process('slave_sim', '--ros-args', '-p', 'gui:=true')
     assert proc.proc.wait(timeout=30) == 1
@@ -359,6 +370,9 @@ def test_sim_time_drives_the_clock_and_the_stamps(ros_context, spin, node_proces
     proc = node_process('slave_sim', '--ros-args', '-p', 'use_sim_time:=true')
     clock.wait_for(500, 20.0)
     states = probe.states.wait_for(100, 5.0)
+    # The node's own ROS timers (status at 10 Hz) run on the /clock it publishes.
+    values, _ = probe.slave_status()
+    assert float(values['sim_time_s']) > 0.0
     proc.stop_cleanly()
     t_clock = np.array([stamp_to_sec(m.clock) for m in clock.messages])
     assert np.all(np.diff(t_clock) > 0)
