@@ -19,7 +19,8 @@ slave_sim:
     # N m s/rad, with the motor inertia this model lacks.
     friction: [1.0, 1.0, 0.5, 0.02, 0.02, 0.005]
     damping: [1.0, 1.0, 0.5, 0.01, 0.01, 0.002]
-    # Sensors: joint encoders on the published (and servoed) positions. The PUMA's
+    # Sensors: joint encoders on the published positions (the servo sees the same
+    # readings, as on the real arm; velocities are the true ones). The PUMA's
     # motor encoders through its gears give about 1e-4 rad per count at the joints.
     encoder_resolution: 1.0e-4 # [rad], 0 = ideal
     position_noise_std: 0.0    # [rad] Gaussian noise before quantisation
