@@ -20,5 +20,6 @@ bilateral_controller:
     orientation_rate: 3.0      # fastest turn of the tool target [rad/s]
     workspace_lower: [-0.9, -0.9, -0.4]   # workspace box of the tool target [m]
     workspace_upper: [0.9, 0.9, 1.1]
+    gravity_feedforward: true  # g(q) in the command's effort (slave_sim compensation off)
     clutch_button: 0           # index of the clutch in /master/buttons
     robot: robots/puma560.yaml

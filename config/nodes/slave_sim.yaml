@@ -4,7 +4,9 @@ slave_sim:
     rate_hz: 1000.0            # physics step and joint_states rate [Hz]
     robot: robots/puma560.yaml
     scene: scenes/default.yaml # a wall at x = 0.55 m in front of home (see the file)
-    gravity_compensation: true # PyBullet inverse-dynamics gravity torques in the servo
+    # In the graph bilateral_controller sends g(q) as the effort feed-forward, so the
+    # servo must not add it again; holding on a stale command it compensates itself.
+    gravity_compensation: false
     command_timeout_s: 0.1     # hold position after this long without a command [s]
     gui: false                 # true opens the PyBullet GUI (needs $DISPLAY)
     # Joint servo: tau = kp (q_d - q) + kd (qdot_d - qdot) + effort_ff + g(q), clipped

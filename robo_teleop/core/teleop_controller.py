@@ -75,6 +75,7 @@ class TeleopConfig:
     orientation_rate: float = 3.0          # rad/s, the fastest the tool target turns
     master_timeout: float = 0.05           # s
     velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
+    gravity_feedforward: bool = True       # send g(q) as the command's effort
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -217,8 +218,9 @@ class TeleopController:
         force = saturate_norm(force, self.config.force_limit)
         x_s = self._T_slave[:3, 3]
         err = float(np.linalg.norm(self.x_des - x_s)) if self.x_des is not None else 0.0
-        return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(),
-                          effort=gravity_torques(self.chain, q_new), force=force,
+        effort = (gravity_torques(self.chain, q_new) if self.config.gravity_feedforward
+                  else np.zeros(self.chain.n))
+        return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
                           hold_reason=reason, limited=limited, tracking_error=err,
                           condition=self._condition)
 

@@ -50,6 +50,7 @@ CONFIG_PARAMS = {
     'master_timeout_s': 'master_timeout', 'joint_margin': 'joint_margin',
     'velocity_scale': 'velocity_scale', 'condition_slow': 'condition_slow',
     'condition_stop': 'condition_stop', 'orientation_rate': 'orientation_rate',
+    'gravity_feedforward': 'gravity_feedforward',
 }
 
 
@@ -86,6 +87,8 @@ class BilateralController(TeleopNode):
               range=(0.01, 20.0)),
         Param('workspace_lower', [-0.9, -0.9, -0.4], 'workspace box lower corner', 'm'),
         Param('workspace_upper', [0.9, 0.9, 1.1], 'workspace box upper corner', 'm'),
+        Param('gravity_feedforward', True,
+              "send g(q) as the command's effort (slave_sim's own compensation off)"),
         Param('clutch_button', 0, 'index of the clutch in /master/buttons', '', range=(0, 31)),
         Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/'),
     )

@@ -12,12 +12,14 @@ Topics (DESIGN.md section 2):
 
 - in ``slave/joint_command`` (sensor_msgs/JointState, best effort): joints
   matched by name, ``position`` required, ``velocity`` and ``effort``
-  (feed-forward on top of the node's own gravity compensation: do not send
-  gravity torques again) optional, zero when empty. Refused (and counted on
+  (feed-forward, added to the node's own gravity compensation when
+  ``gravity_compensation`` is true: a sender of gravity torques, such as
+  bilateral_controller, runs with it false) optional, zero when empty. Refused (and counted on
   ``teleop/status``) with NaN/Inf, unknown, missing or duplicate names,
   field lengths that differ from the names, positions outside the joint
   limits; the servo keeps the last valid command. No command for
-  ``command_timeout_s`` and the servo holds where the arm is.
+  ``command_timeout_s`` and the servo holds where the arm is, compensating
+  gravity itself whatever ``gravity_compensation`` says.
 - out ``slave/joint_states`` at the physics rate: encoder positions
   (quantised to ``encoder_resolution``, plus ``position_noise_std`` noise),
   true velocities, and the motor torques applied (measured effort).
@@ -304,7 +306,11 @@ class SlaveSim(TeleopNode):
         sim, servo = self.sim, self.servo
         for _ in range(due):
             q = self.q_measured
-            gravity = sim.gravity_torques(q) if self.gravity_compensation else None
+            # Holding on a stale command, the sender's feed-forward is gone: the
+            # servo then holds the arm up itself, whatever gravity_compensation says.
+            stale = servo.command_age(sim.sim_time) > servo.timeout_s
+            gravity = (sim.gravity_torques(q) if self.gravity_compensation or stale
+                       else None)
             self.tau = servo.torque(q, sim.qdot, sim.sim_time, gravity)
             sim.step(self.tau)
             sim.read()

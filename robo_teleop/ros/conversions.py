@@ -50,13 +50,16 @@ def joint_state_to_arrays(msg: JointState, names: Sequence[str], *,
     length differs from ``msg.name``, or NaN/Inf.
     """
     got = list(msg.name)
-    if len(set(got)) != len(got):
-        raise ValueError(f'duplicate joint names {got}')
-    try:
-        index = [got.index(n) for n in names]
-    except ValueError:
-        missing = [n for n in names if n not in got]
-        raise ValueError(f'joint names {got} lack {missing}') from None
+    if got == list(names):
+        index = None                       # the usual case: same order, no reindexing
+    else:
+        if len(set(got)) != len(got):
+            raise ValueError(f'duplicate joint names {got}')
+        try:
+            index = [got.index(n) for n in names]
+        except ValueError:
+            missing = [n for n in names if n not in got]
+            raise ValueError(f'joint names {got} lack {missing}') from None
     out = []
     for field in ('position', 'velocity', 'effort'):
         values = getattr(msg, field)
@@ -67,8 +70,10 @@ def joint_state_to_arrays(msg: JointState, names: Sequence[str], *,
             continue
         if len(values) != len(got):
             raise ValueError(f'{field} has {len(values)} values for {len(got)} names')
-        arr = np.asarray(values, dtype=float)[index]
-        if not np.all(np.isfinite(arr)):
+        arr = np.array(values, dtype=float)
+        if index is not None:
+            arr = arr[index]
+        if not math.isfinite(arr.sum()):   # one reduction: NaN or Inf anywhere shows
             raise ValueError(f'{field} contains NaN or Inf: {arr}')
         out.append(arr)
     return out[0], out[1], out[2]
