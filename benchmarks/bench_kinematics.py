@@ -21,7 +21,9 @@ an answer its solver reported as a success that fails this check (PyBullet
 reports nothing, so each of its wrong answers counts). Times are per call,
 median and 90th percentile, in microseconds. Not a test: run it by hand::
 
-    .venv/bin/python benchmarks/bench_kinematics.py [--targets 1000] [--json out.json]
+    .venv/bin/python benchmarks/bench_kinematics.py [--targets 1000] [--json out.json | -]
+
+The table goes to stdout; ``--json FILE`` writes the results as JSON (``-``: to stdout).
 """
 from __future__ import annotations
 
