@@ -148,8 +148,8 @@ def _positive(value, name: str) -> float:
     return x
 
 
-def _failed(reason: str, s, poses, qs, branch, at, measure) -> CartesianPath:
-    q = np.array(qs).reshape(len(qs), -1)
+def _failed(reason: str, s, poses, qs, branch, at, measure, n) -> CartesianPath:
+    q = np.array(qs).reshape(len(qs), n)
     return CartesianPath(False, reason, s, poses, q, branch, at, measure)
 
 
@@ -175,13 +175,13 @@ def _solve_line(chain: SerialChain, poses: np.ndarray, s: np.ndarray, q_seed: np
         where = f'at s = {sk:.4g} (tool at {np.round(T[:3, 3], 4).tolist()} m)'
         if not result.success:
             return _failed(f'unreachable {where}: {result.reason}', s, poses, qs, branch,
-                           float(sk), measure)
+                           float(sk), measure, chain.n)
         if branch is None:
             branch = result.branch
         elif result.branch != branch:
             return _failed(f'{_branch_blocked(chain, T, branch)} {where}; only the '
                            f'{"/".join(result.branch)} branch reaches it', s, poses, qs,
-                           branch, float(sk), measure)
+                           branch, float(sk), measure, chain.n)
         sing = singularities(chain, result.q, tol=singularity_tol)
         measures = {n: getattr(sing, n + '_measure') for n in ('shoulder', 'elbow', 'wrist')}
         measure = min(measure, *measures.values())
@@ -189,7 +189,8 @@ def _solve_line(chain: SerialChain, poses: np.ndarray, s: np.ndarray, q_seed: np
             values = ', '.join(f'{n} {measures[n]:.3g}' for n in sing.names)
             return _failed(f'the line passes near the {" and ".join(sing.names)} singularity '
                            f'{where}: measure {values} < singularity_tol = '
-                           f'{singularity_tol:g}', s, poses, qs, branch, float(sk), measure)
+                           f'{singularity_tol:g}', s, poses, qs, branch, float(sk), measure,
+                           chain.n)
         if k > 0:
             jump = np.abs(result.q - q_prev)
             j = int(np.argmax(jump))
@@ -198,7 +199,7 @@ def _solve_line(chain: SerialChain, poses: np.ndarray, s: np.ndarray, q_seed: np
                 return _failed(f'joint {j + 1} jumps by {jump[j]:.3g} rad {where}, more than '
                                f'max_joint_step = {max_joint_step:g} rad: a flip near the '
                                f'{nearest} singularity (measure {measures[nearest]:.3g})',
-                               s, poses, qs, branch, float(sk), measure)
+                               s, poses, qs, branch, float(sk), measure, chain.n)
         qs.append(result.q)
         q_prev = result.q
     return CartesianPath(True, 'ok', s, poses, np.array(qs), branch, None, measure)
@@ -302,6 +303,18 @@ def limited_time_scaling(profile: str, sdot_max: float, sddot_max: float, *,
     return time_scaling(profile, duration)
 
 
+def _check_lspb_speed(V: float, extent: float, T: float, unit: str) -> None:
+    """ERRATA: an LSPB blend exists only for ``extent / T < V <= 2 extent / T``."""
+    lo, hi = extent / T, 2.0 * extent / T
+    interval = f'({lo:.6g}, {hi:.6g}] {unit} for {extent:.6g} over T = {T:g} s'
+    if T > 0 and V <= lo:
+        raise ValueError(f'lspb speed V = {V:g} {unit} is too small for an LSPB: it must lie '
+                         f'in {interval}')
+    if T > 0 and V > hi * (1 + 1e-12):
+        raise ValueError(f'lspb speed V = {V:g} {unit} is too large for an LSPB: it must lie '
+                         f'in {interval} (the upper bound is bang-bang)')
+
+
 def _stretched(s: Profile, k: float) -> Profile:
     """The same time scaling run k times slower: s(t / k)."""
     coeffs = s.coeffs / (k ** np.arange(s.coeffs.shape[1]))
@@ -355,7 +368,13 @@ def cartesian_trajectory(chain: SerialChain, T_start, T_goal, q_seed, *,
                    limits['w_max'] / theta if theta else math.inf)
     sddot_max = min(limits['a_max'] / L if L else math.inf,
                     limits['dw_max'] / theta if theta else math.inf)
-    V_s = None if V is None else _positive(V, 'V') / (L if L else theta)
+    V_s = None
+    if V is not None:
+        V = _positive(V, 'V')
+        extent, unit = (L, 'm/s') if L else (theta, 'rad/s')
+        if duration is not None:
+            _check_lspb_speed(V, extent, as_finite_scalar(duration, 'duration'), unit)
+        V_s = V / extent
     scaling = limited_time_scaling(profile, sdot_max, sddot_max, duration=duration, V=V_s)
     xi_unit = np.concatenate([dp, rotvec])      # tool twist per unit sdot
     stretch = 1.0

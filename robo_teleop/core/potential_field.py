@@ -28,7 +28,9 @@ Gradient descent stops in local minima. As in Spong's algorithm the planner
 detects one when the configuration has not left a small region
 (``stall_radius``) over the last ``stall_steps`` steps, and escapes with a
 random walk of ``walk_steps`` steps of up to ``walk_size`` rad per joint
-(seeded). It reports failure after ``max_random_walks`` walks or
+(seeded). Obstacles near the goal push the minimum of ``U`` off ``q_f``
+itself, so at a local minimum within ``capture_radius`` of the goal a free
+straight edge to it finishes first. It reports failure after ``max_random_walks`` walks or
 ``max_iterations`` steps. A step that would bring the arm within ``margin``
 of an obstacle is halved, and refused after a few halvings (treated as a
 local minimum).
@@ -75,6 +77,8 @@ DEFAULT_MAX_ITERATIONS = 3000
 DEFAULT_STALL_STEPS = 30
 DEFAULT_MAX_RANDOM_WALKS = 10
 DEFAULT_WALK_STEPS = 20
+#: At a local minimum this close (rad) to the goal, a free straight edge finishes.
+DEFAULT_CAPTURE_RADIUS = 0.25
 #: Clearances below this (m) count as this, so the repulsion stays finite.
 RHO_MIN = 1e-4
 _STEP_HALVINGS = 3
@@ -331,7 +335,8 @@ def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *
                          stall_radius: float | None = None,
                          max_random_walks: int = DEFAULT_MAX_RANDOM_WALKS,
                          walk_steps: int = DEFAULT_WALK_STEPS,
-                         walk_size: float | None = None, margin: float = 0.0,
+                         walk_size: float | None = None,
+                         capture_radius: float = DEFAULT_CAPTURE_RADIUS, margin: float = 0.0,
                          resolution: float = 0.02, seed: int = 0) -> PotentialFieldResult:
     """Descend the potential field from ``q_start`` to ``q_goal`` (n,) (Spong's algorithm).
 
@@ -339,7 +344,8 @@ def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *
     joint limits, until ``||q - q_goal|| < epsilon`` (then a last straight
     step to the goal, checked at ``resolution``). Local minima: no step left
     a ball of ``stall_radius`` (default ``3 alpha``) in ``stall_steps`` steps;
-    each is escaped by a random walk (``walk_steps`` steps of up to
+    one within ``capture_radius`` rad of the goal ends with a straight step to
+    it if that edge is free; others are escaped by a random walk (``walk_steps`` steps of up to
     ``walk_size`` rad per joint, default ``5 alpha``; colliding steps are
     skipped), at most ``max_random_walks`` times. The other parameters are
     the potentials' (module docstring). Start or goal outside the limits
@@ -377,6 +383,9 @@ def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *
     stall_radius = 3.0 * alpha if stall_radius is None else _positive(stall_radius,
                                                                       'stall_radius')
     walk_size = 5.0 * alpha if walk_size is None else _positive(walk_size, 'walk_size')
+    capture_radius = as_finite_scalar(capture_radius, 'capture_radius')
+    if capture_radius < 0:
+        raise ValueError(f'capture_radius must be >= 0, got {capture_radius:g}')
     margin = _check_margin(margin)
     resolution = _check_resolution(resolution)
     seed = _count(seed, 'seed', 0)
@@ -425,6 +434,10 @@ def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *
             and np.max(np.linalg.norm(window - window[0], axis=1)) < stall_radius)
         if stalled:
             minima += 1
+            if np.linalg.norm(q - q_goal) <= capture_radius and _edges_free(
+                    arm, obstacles, q[None], q_goal[None], resolution, margin)[0]:
+                path.append(q_goal.copy())
+                return PotentialFieldResult(True, 'ok', np.array(path), it, walks, minima)
             if walks >= max_random_walks:
                 return PotentialFieldResult(
                     False, f'stuck in a local minimum after {walks} random walks (budget '

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robo_teleop.core.cartesian_path import limited_time_scaling
+from robo_teleop.core.cartesian_path import _check_lspb_speed, limited_time_scaling
 from robo_teleop.core.collision import (
     ArmModel,
     Obstacles,
@@ -432,7 +432,12 @@ def path_to_trajectory(path, *, profile: str = 'quintic', v_max, a_max, t0: floa
             raise ValueError('min_time computes its own duration: use another profile for a '
                              'given duration')
         k = duration / fastest
-        V_s = None if V is None else as_finite_scalar(V, 'V') / float(np.max(np.abs(steps[0])))
+        V_s = None
+        if V is not None:
+            lead = float(np.max(np.abs(steps[0])))
+            V = as_finite_scalar(V, 'V')
+            _check_lspb_speed(V, lead, duration, 'rad/s')
+            V_s = V / lead
         if profile != 'min_time':
             scalings = [(sd, sdd, limited_time_scaling(profile, sd, sdd, duration=s.duration * k,
                                                        V=V_s))

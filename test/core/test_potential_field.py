@@ -161,14 +161,31 @@ def test_reaches_a_goal_around_an_obstacle():
 
 def test_random_walks_escape_a_local_minimum():
     # a weak repulsion lets the arm sink into the obstacle's shadow; walks get it out
+    # (no capture of the goal by a straight edge here, so only the walks can help)
     obs = _sphere_in_the_way()
-    result = potential_field_plan(ARM, obs, Q_START, Q_GOAL, eta=1e-5)
+    result = potential_field_plan(ARM, obs, Q_START, Q_GOAL, eta=1e-5, capture_radius=0.0)
     assert result.success, result.reason
     assert result.local_minima >= 1 and result.random_walks >= 1
     assert _path_is_free(ARM, obs, result.path)
     # the same seed walks the same way
-    again = potential_field_plan(ARM, obs, Q_START, Q_GOAL, eta=1e-5)
+    again = potential_field_plan(ARM, obs, Q_START, Q_GOAL, eta=1e-5, capture_radius=0.0)
     assert np.array_equal(again.path, result.path)
+
+
+def test_an_obstacle_near_the_goal_moves_the_minimum_and_the_capture_finishes():
+    # a small sphere 0.12 m above the tool at the goal: inside rho0, its repulsion moves the
+    # minimum of U off q_goal, so the descent stalls short of the goal
+    tip = PUMA.fk(Q_GOAL)[:3, 3]
+    obs = Obstacles.from_scene(scene_from_dict({'spheres': [
+        {'radius': 0.03, 'position': (tip + [0.0, 0.0, 0.12]).tolist()}]}))
+    assert 0.0 < arm_clearance(ARM, obs, Q_GOAL) < 0.15
+    stuck = potential_field_plan(ARM, obs, Q_START, Q_GOAL, capture_radius=0.0)
+    assert not stuck.success and 'local minimum' in stuck.reason
+    assert np.linalg.norm(stuck.path[-1] - Q_GOAL) < 0.5
+    done = potential_field_plan(ARM, obs, Q_START, Q_GOAL)
+    assert done.success and done.random_walks == 0 and done.local_minima == 1
+    assert np.linalg.norm(done.path[-2] - Q_GOAL) <= 0.25
+    assert _path_is_free(ARM, obs, done.path)
 
 
 PLANAR = SerialChain.from_dict({'name': 'planar_2r', 'joints': [
@@ -219,6 +236,8 @@ def test_bad_input():
         potential_field_plan(ARM, FREE, Q_START, Q_GOAL, alpha=0.0)
     with pytest.raises(ValueError, match='attractive must be one of'):
         potential_field_plan(ARM, FREE, Q_START, Q_GOAL, attractive='magnetic')
+    with pytest.raises(ValueError, match='capture_radius must be >= 0'):
+        potential_field_plan(ARM, FREE, Q_START, Q_GOAL, capture_radius=-1.0)
     with pytest.raises(ValueError, match='max_random_walks must be an integer >= 0'):
         potential_field_plan(ARM, FREE, Q_START, Q_GOAL, max_random_walks=-1)
     with pytest.raises(ValueError, match='q_start contains NaN'):
