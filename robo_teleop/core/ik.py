@@ -72,6 +72,10 @@ VERIFY_TOL = 1e-9
 #: ``|sin(theta5)|`` below this is the wrist singularity: only theta4 + theta6
 #: (or theta4 - theta6) is defined, and theta4 keeps its reference value.
 WRIST_SINGULAR_TOL = 1e-12
+#: ``|sin(q5)|`` of the seed below this (about 17 deg): ``ik_closest`` takes the
+#: nearer of the two wrist solutions rather than the seed's wrist label, so a
+#: path through q5 = 0 continues smoothly instead of flipping q4 and q6 by pi.
+WRIST_CROSSING_SIN = 0.3
 #: Wrist centre this close (m) to the axis z0, with no shoulder offset: theta1 is free.
 SHOULDER_SINGULAR_TOL = 1e-12
 #: Rounding allowance in the reach tests (cosine of the elbow angle, squared
@@ -358,6 +362,15 @@ class _Decoupled:
         th = self.solve(r, n_sh, n_el, n_wr, th1_ref, th4_ref)
         q = None if type(th) is str else self.joints(th, s)
         branch = (n_sh, n_el, n_wr)
+        if q is not None and abs(math.sin(s[4] + off[4])) < WRIST_CROSSING_SIN:
+            # Near q5 = 0 the wrist label changes as q5 changes sign along a smooth
+            # path; keeping it would swing q4 and q6 by pi (the wrist flip). Take
+            # whichever wrist solution is nearer the seed instead.
+            th_o = self.solve(r, n_sh, n_el, -n_wr, th1_ref, th4_ref)
+            q_o = None if type(th_o) is str else self.joints(th_o, s)
+            if q_o is not None and (sum((a - b) ** 2 for a, b in zip(q_o, s))
+                                    < sum((a - b) ** 2 for a, b in zip(q, s))):
+                q, branch = q_o, (n_sh, n_el, -n_wr)
         if q is None:
             # The seed's branch is out: the closest solution of the others.
             reason = th if type(th) is str else ''
@@ -625,6 +638,19 @@ def _batch_branch_signs(solver: _Decoupled, S: np.ndarray):
     return n_sh, n_el, n_wr
 
 
+def _nearer_wrist(batch, fk_rows, F, T_rows, ref, signs, Qc, okc, solver, tol2) -> None:
+    """As in ``ik_closest``: near q5 = 0 take the nearer wrist solution (in place)."""
+    near = np.flatnonzero(okc & (np.abs(np.sin(ref[4] + solver.offset[4])) < WRIST_CROSSING_SIN))
+    if not len(near):
+        return
+    n_sh, n_el, n_wr = (x[near] for x in signs)
+    r = np.ascontiguousarray(ref[:, near])
+    Qo, oko = batch(np.ascontiguousarray(F[:, near]), n_sh, n_el, -n_wr, r)
+    _verify(fk_rows, Qo, oko, np.ascontiguousarray(T_rows[:, near]), tol2)
+    better = oko & (((Qo - r) ** 2).sum(axis=0) < ((Qc[:, near] - r) ** 2).sum(axis=0))
+    Qc[:, near[better]] = Qo[:, better]
+
+
 def ik_batch(chain: SerialChain, Ts, seeds=None, *, branch: Sequence[str] | None = None,
              tol: float = VERIFY_TOL) -> tuple[np.ndarray, np.ndarray]:
     """Vectorised closed-form IK for tool poses ``Ts`` (N, 4, 4): ``(Q (N, 6), ok (N,))``.
@@ -673,10 +699,13 @@ def ik_batch(chain: SerialChain, Ts, seeds=None, *, branch: Sequence[str] | None
             .reshape(-1, 16).T)
         if seeds is not None:
             ref = np.ascontiguousarray(S[start:stop].T)
-            Qc, okc = batch(F, *_batch_branch_signs(solver, ref), ref)
+            signs = _batch_branch_signs(solver, ref)
+            Qc, okc = batch(F, *signs, ref)
         else:
             Qc, okc = batch(F, *fixed, zeros)
         _verify(fk_rows, Qc, okc, T_rows, tol2)
+        if seeds is not None:
+            _nearer_wrist(batch, fk_rows, F, T_rows, ref, signs, Qc, okc, solver, tol2)
         Q[start:stop] = Qc.T
         ok[start:stop] = okc
         if seeds is not None and not okc.all():

@@ -16,7 +16,10 @@ never flips the wrist), clamped 0.1 rad inside the joint limits, slowed near
 singularities (condition number of J), and stepped no faster than the joint
 velocity limits over the measured dt. When the master stream is stale, the
 controller is disabled or the target is unreachable, it holds and the master
-force is zero; the reason is in :attr:`StepResult.hold_reason`.
+force is zero; the reason is in :attr:`StepResult.hold_reason`. When a stale
+stream comes back the mapping is kept and the tool glides back to the mapped
+target at ``rejoin_speed``; after a mode change, disable or e-stop the
+mapping is re-aligned to where the tool is (no motion at all).
 """
 from __future__ import annotations
 
@@ -76,6 +79,7 @@ class TeleopConfig:
     master_timeout: float = 0.05           # s
     velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
     gravity_feedforward: bool = True       # send g(q) as the command's effort
+    rejoin_speed: float = 0.05             # m/s back to the mapped target after a stale stream
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -83,7 +87,7 @@ class TeleopConfig:
         if self.feedback not in FEEDBACK:
             raise ValueError(f'feedback must be one of {FEEDBACK}, got {self.feedback!r}')
         for name in ('mu', 'force_limit', 'master_timeout', 'velocity_scale',
-                     'orientation_rate', 'velocity_filter_hz'):
+                     'orientation_rate', 'velocity_filter_hz', 'rejoin_speed'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be finite and > 0, got {value}')
@@ -140,6 +144,7 @@ class TeleopController:
         self._v_max = np.asarray(chain.velocity_limit, dtype=float)
         self._condition = float('nan')
         self._T_slave = np.eye(4)
+        self._rejoining = False
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float) -> None:
@@ -193,7 +198,10 @@ class TeleopController:
         reason = self._hold_reason(now)
         limited: list[str] = []
         if reason:
-            self.engaged = False                    # re-align when following resumes
+            if reason.startswith('master input stale'):
+                self._rejoining = self.engaged      # keep the mapping; glide back to it
+            else:
+                self.engaged = False                # re-align when following resumes
             q_new = self.q_cmd
             force = np.zeros(3)
         elif self.mode == 'trajectory':
@@ -248,6 +256,7 @@ class TeleopController:
         self.x_des = T_cmd[:3, 3].copy()
         self.R_cmd = T_cmd[:3, :3].copy()
         self.rate_centre = x_m.copy()
+        self._rejoining = False
         self._clutch_prev = self.clutch
         if self.clutch:
             self.mapping.press_clutch(x_m)
@@ -269,6 +278,16 @@ class TeleopController:
             v = rate_command(x_m - self.rate_centre, gamma=cfg.rate_gamma,
                              delta=cfg.rate_deadband)
             x_des = self.x_des + v * dt
+        if self._rejoining:
+            # Back from a stale stream: approach the mapped target at a walking pace.
+            gap = x_des - self.x_des
+            dist = float(np.linalg.norm(gap))
+            max_step = cfg.rejoin_speed * dt
+            if dist > max_step:
+                x_des = self.x_des + gap * (max_step / dist)
+                limited.append('rejoining')
+            else:
+                self._rejoining = False
         x_des, boxed = self.box.clamp(x_des)
         if boxed:
             limited.append('workspace')
@@ -279,7 +298,8 @@ class TeleopController:
         if not result.success:
             return self.q_cmd, f'unreachable target: {result.reason}', np.zeros(3)
         self.x_des, self.R_cmd = x_des, R_des
-        return result.q, '', self._master_force(x_m)
+        force = np.zeros(3) if self._rejoining else self._master_force(x_m)
+        return result.q, '', force
 
     def _rate_limited_rotation(self, R_target: np.ndarray, dt: float) -> np.ndarray:
         err = rot_to_rotvec(R_target @ self.R_cmd.T)

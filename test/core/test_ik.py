@@ -385,3 +385,19 @@ def test_dls_bad_parameters():
         ik_dls(PUMA, T, np.zeros(6), singular_value=0.0)
     with pytest.raises(ValueError, match='damping must be finite'):
         ik_dls(PUMA, T, np.zeros(6), damping=math.nan)
+
+
+@pytest.mark.parametrize('q4, q6', [(0.4, -0.3), (-1.2, 2.0)])
+def test_path_through_q5_zero_continues_without_a_wrist_flip(q4, q6):
+    # q5 sweeps +0.4 -> -0.4 rad: the wrist label changes at q5 = 0, the joints must not.
+    seed = np.array([0.2, -0.8, 0.7, q4, 0.4, q6])
+    previous = seed.copy()
+    for q5 in np.linspace(0.4, -0.4, 401):
+        truth = np.array([0.2, -0.8, 0.7, q4, q5, q6])
+        result = ik_closest(PUMA, PUMA.fk(truth), previous)
+        assert result.success
+        assert np.max(np.abs(result.q - previous)) < 0.05, (q5, result.q, previous)
+        previous = result.q
+    np.testing.assert_allclose(previous, [0.2, -0.8, 0.7, q4, -0.4, q6], atol=1e-9)
+    Q, ok = ik_batch(PUMA, PUMA.fk(previous)[None], (previous + [0, 0, 0, 0, 0.02, 0])[None])
+    assert ok[0] and np.allclose(Q[0], previous, atol=1e-9)

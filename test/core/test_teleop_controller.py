@@ -100,17 +100,23 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force():
     np.testing.assert_array_equal(rig.q, q_hold)
 
 
-def test_master_returning_after_a_stale_period_causes_no_jump():
-    rig = Rig()
+def test_master_returning_after_a_stale_period_glides_back_without_a_jump():
+    rig = Rig(mu=2.0, rejoin_speed=0.05)
     for _ in range(50):
         rig.step()
+    x_mapped0 = rig.tool()
     for _ in range(100):
         rig.step(master=False)
-    before = rig.tool()
-    rig.T_m[:3, 3] = [0.05, -0.04, 0.03]          # the hand moved meanwhile
-    for _ in range(20):
-        rig.step()
-    assert np.linalg.norm(rig.tool() - before) < 1e-6
+    rig.T_m[:3, 3] = [0.01, -0.01, 0.005]         # the hand moved meanwhile
+    path = []
+    for _ in range(1000):
+        r = rig.step()
+        path.append(rig.tool())
+    speeds = np.linalg.norm(np.diff(path, axis=0), axis=1) / DT
+    assert speeds.max() <= 0.05 * 1.05            # no faster than rejoin_speed
+    # and the mapping was kept: the tool ends where mu * master motion says
+    np.testing.assert_allclose(rig.tool(), x_mapped0 + 2.0 * rig.T_m[:3, 3], atol=1e-4)
+    assert 'rejoining' not in r.limited
 
 
 def test_rate_mode_inside_the_deadband_commands_zero_velocity():
@@ -130,7 +136,6 @@ def test_rate_mode_inside_the_deadband_commands_zero_velocity():
     np.testing.assert_allclose(rig.tool() - x0, [0.04 * 0.5, 0, 0], atol=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason='ik_closest keeps the seed wrist label across q5 = 0')
 def test_path_through_the_wrist_singularity_never_flips_the_wrist():
     # A tool path whose joint-space origin passes q5 = 0 (the wrist singularity).
     q_start = np.radians([0, -55, 50, 10, 20, 0])
