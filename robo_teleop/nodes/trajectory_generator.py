@@ -1,26 +1,540 @@
-"""Smooth feasible joint trajectories to goals: profiles, Cartesian lines, planners."""
+"""Smooth feasible joint trajectories to goals: profiles, Cartesian lines, planners.
+
+Topics and services (DESIGN.md section 2):
+
+- in ``slave/joint_states`` (sensor_msgs/JointState, best effort): the current
+  state, the start of every trajectory. Goals are refused while none has
+  arrived for ``joint_state_timeout_s``.
+- in ``trajectory/goal`` (sensor_msgs/JointState, reliable): a joint goal,
+  matched by name (``joint_1`` ... ``joint_6``), positions only.
+- in ``trajectory/goal_pose`` (geometry_msgs/PoseStamped, reliable): a tool
+  goal, a pose of ``slave_ee`` in ``slave_base`` (``header.frame_id``
+  ``slave_base``, ``world`` or empty). **Deviation from DESIGN.md**, which
+  puts both goal types on ``trajectory/goal``: a topic has one type, and
+  rclpy refuses a second subscription of another type on the same name in
+  one node (measured: ``RCLError: Failed to create subscription: invalid
+  allocator``), so poses have their own topic.
+- out ``trajectory/joint_trajectory`` (trajectory_msgs/JointTrajectory,
+  reliable): points every ``1 / sample_rate_hz`` s plus the end, with
+  positions, velocities and accelerations, ``joint_1`` ... ``joint_6``,
+  starting at rest at the current joint state (``time_from_start`` 0) and
+  ending at the goal; ``header.stamp`` is zero (start on arrival, which is
+  what the controller does).
+- service ``~/plan`` (nav_msgs/GetPlan, i.e. ``/trajectory_generator/plan``):
+  a Cartesian straight line from ``start`` (a start with an empty
+  ``header.frame_id`` means the current tool pose) to ``goal``, as a nav_msgs/Path
+  of poses every ``cartesian_step_m`` in ``slave_base``, checked on one IK
+  branch, clear of singularities and (``check_collisions``) of the scene;
+  an empty path when refused, the reason on ``teleop/status``.
+- service ``~/home`` (std_srvs/Trigger): a trajectory from the current state
+  to ``home_q`` (the slave_sim home, ``[0, -55, 50, 0, -75, 0]`` deg) with
+  the current planner ('cartesian' goes home in joint space, 'direct').
+
+Planners (``planner``): ``direct`` (one straight joint-space segment),
+``cartesian`` (a straight tool line with SLERP, solved by closed-form IK on
+one branch), ``potential_field`` and ``prm`` (in configuration space against
+the scene's obstacles, capsules of ``link_radii`` along the DH frames). The
+path is timed with ``profile``: the fastest within ``v_max_scale`` times the
+robot's joint velocity limits and ``a_max_scale`` times ``a_max`` (the robot
+file has no acceleration limits), or over ``duration_s`` when it is > 0, for
+lspb optionally with the cruise speed ``lspb_speed`` (rad/s of the joint
+that moves most; m/s along a Cartesian line). Joint-space paths are timed
+segment by segment, rest to rest at each waypoint, so they stay on the
+straight edges that were checked.
+
+Collision checks keep a clearance of ``clearance_margin`` plus the certified
+margin of ``check_resolution`` (:func:`robo_teleop.core.collision.certified_margin`),
+so an edge checked at that resolution is free between its samples too.
+
+Bad input (DESIGN.md section 6) is refused with the reason logged and on
+``teleop/status``, and nothing is published: NaN/Inf, wrong joint names, a
+goal outside the joint limits or unreachable, the goal equal to the current
+state (t0 = tf), an infeasible LSPB speed or too short a duration, a start
+or goal in collision, a planner that finds no path within its budget.
+Planning runs in the callback: a PRM plan may hold the node for a second or
+two (status pauses meanwhile).
+"""
 from __future__ import annotations
 
-from robo_teleop.ros.base_node import TeleopNode
+import math
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from robo_teleop.core.cartesian_path import cartesian_path, cartesian_trajectory
+from robo_teleop.core.collision import (
+    ArmModel,
+    Obstacles,
+    _edges_free,
+    arm_clearance,
+    certified_margin,
+)
+from robo_teleop.core.ik import ik_closest
+from robo_teleop.core.multi_axis import JointSpaceTrajectory, to_points
+from robo_teleop.core.potential_field import ATTRACTIVE, potential_field_plan
+from robo_teleop.core.prm import path_to_trajectory, prm_plan, shortcut_path
+from robo_teleop.core.profiles import PROFILES
+from robo_teleop.core.scene import Scene
+from robo_teleop.paths import config_path
+from robo_teleop.robot_config import load_chain
+from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
+from robo_teleop.ros.conversions import (
+    joint_state_to_arrays,
+    pose_to_transform,
+    transform_to_pose,
+)
 from robo_teleop.ros.params import Param
+from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
+from robo_teleop.sim.scene import load_scene
 
 NODE_NAME = 'trajectory_generator'
+BASE_FRAME = 'slave_base'
+POSE_FRAMES = ('', 'slave_base', 'world')   # world = slave_base by default (DESIGN.md 2)
+PLANNERS = ('direct', 'cartesian', 'potential_field', 'prm')
+
+#: Same home as slave_sim (config/nodes/slave_sim.yaml, HOME_Q_DEG there).
+HOME_Q_DEG = (0.0, -55.0, 50.0, 0.0, -75.0, 0.0)
+#: Joint acceleration limits at a_max_scale = 1 (the robot file has none), rad/s^2.
+DEFAULT_A_MAX = [3.0, 3.0, 3.0, 6.0, 6.0, 6.0]
+#: Capsule radii of links 1..6 (m): the simulator's 0.04 m cylinders with room to spare.
+DEFAULT_LINK_RADII = [0.06, 0.05, 0.05, 0.045, 0.045, 0.025]
+#: A goal this close (rad, every joint) to the current state is no motion (t0 = tf).
+SAME_STATE_TOL = 1e-9
+#: Published trajectories are checked against the limits with this relative slack.
+LIMIT_SLACK = 1e-6
+#: A goal's joints this close (rad) to the end of a Cartesian line are the same.
+CARTESIAN_GOAL_TOL = 1e-6
+
+_LISTS = {'a_max': 'positive', 'home_q': 'limits', 'link_radii': 'non_negative'}
+
+
+class Refused(Exception):
+    """A goal that cannot be planned: the message is the reason."""
+
+
+def _duration(t: float) -> Duration:
+    sec = math.floor(t)
+    return Duration(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
 
 
 class TrajectoryGenerator(TeleopNode):
     """Smooth feasible joint trajectories to goals: profiles, Cartesian lines, planners."""
 
     PARAMETERS = (
-        Param('profile', 'quintic', 'time profile',
-              choices=('linear', 'cubic', 'quintic', 'lspb', 'min_time')),
-        Param('planner', 'direct', 'path planner',
-              choices=('direct', 'cartesian', 'potential_field', 'prm')),
+        Param('profile', 'quintic', 'time profile', choices=PROFILES),
+        Param('planner', 'direct', 'path planner', choices=PLANNERS),
         Param('sample_rate_hz', 100.0, 'trajectory point rate', 'Hz', range=(1.0, 1000.0)),
+        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
+              read_only=True),
+        Param('scene', 'scenes/default.yaml', 'obstacles, relative to config/', read_only=True),
+        Param('v_max_scale', 0.5, "fraction of the robot's joint velocity limits",
+              range=(0.01, 1.0)),
+        Param('a_max', DEFAULT_A_MAX, 'joint acceleration limits at a_max_scale = 1',
+              'rad/s^2'),
+        Param('a_max_scale', 1.0, 'fraction of a_max', range=(0.01, 1.0)),
+        Param('duration_s', 0.0, 'trajectory duration (0: as fast as the limits allow)', 's',
+              range=(0.0, 3600.0)),
+        Param('lspb_speed', 0.0, 'lspb cruise speed with duration_s (0: from the limits); '
+              'rad/s of the joint that moves most, m/s on a Cartesian line', range=(0.0, 100.0)),
+        Param('home_q', [math.radians(v) for v in HOME_Q_DEG], 'home configuration', 'rad'),
+        Param('joint_state_timeout_s', 1.0, 'refuse goals when the joint state is older',
+              's', range=(0.01, 60.0)),
+        Param('cartesian_v_max', 0.1, 'tool speed limit on Cartesian lines', 'm/s',
+              range=(0.001, 2.0)),
+        Param('cartesian_a_max', 0.5, 'tool acceleration limit on Cartesian lines', 'm/s^2',
+              range=(0.001, 20.0)),
+        Param('cartesian_w_max', 0.5, 'tool angular speed limit', 'rad/s', range=(0.001, 10.0)),
+        Param('cartesian_dw_max', 2.0, 'tool angular acceleration limit', 'rad/s^2',
+              range=(0.001, 100.0)),
+        Param('cartesian_step_m', 0.005, 'pose spacing of ~/plan paths', 'm',
+              range=(0.0001, 0.5)),
+        Param('singularity_tol', 0.02, 'refuse lines whose singularity measures drop below',
+              range=(0.0, 0.5)),
+        Param('check_collisions', True, 'check paths against the scene'),
+        Param('link_radii', DEFAULT_LINK_RADII, 'capsule radius of each link', 'm'),
+        Param('clearance_margin', 0.01, 'clearance kept from obstacles on top of the '
+              'certified margin', 'm', range=(0.0, 0.5)),
+        Param('check_resolution', 0.02, 'largest joint step between collision checks', 'rad',
+              range=(0.001, 0.5)),
+        Param('prm_samples', 200, 'PRM samples per batch', range=(1, 100000)),
+        Param('prm_max_samples', 2000, 'PRM budget: samples in all', range=(0, 1000000)),
+        Param('prm_neighbours', 10, 'PRM k nearest neighbours', range=(1, 100)),
+        Param('prm_seed', 0, 'PRM random seed', range=(0, 2 ** 31 - 1)),
+        Param('prm_shortcut_iterations', 50, 'random shortcut attempts', range=(0, 100000)),
+        Param('pf_step', 0.01, 'potential field step alpha', 'rad', range=(1e-4, 0.5)),
+        Param('pf_attractive', 'combined', 'attractive well', choices=ATTRACTIVE),
+        Param('pf_zeta', 1.0, 'attractive gain zeta', range=(1e-6, 1e6)),
+        Param('pf_d', 0.1, 'combined well: parabolic within this distance', 'm',
+              range=(1e-4, 10.0)),
+        Param('pf_eta', 1e-4, 'repulsive gain eta', range=(1e-12, 1e3)),
+        Param('pf_rho0', 0.15, 'repulsive region of influence', 'm', range=(1e-3, 2.0)),
+        Param('pf_max_iterations', 3000, 'potential field budget: steps',
+              range=(1, 1000000)),
+        Param('pf_max_random_walks', 10, 'potential field budget: random walks',
+              range=(0, 10000)),
+        Param('pf_seed', 0, 'random-walk seed', range=(0, 2 ** 31 - 1)),
     )
 
     def __init__(self, **node_kwargs) -> None:
+        self.chain = None
         super().__init__(NODE_NAME, **node_kwargs)
+        try:
+            self.chain = load_chain(config_path(self.param('robot')))
+        except (OSError, ValueError) as exc:
+            raise StartupError(f'robot: {exc}') from None
+        self.names = list(self.chain.joint_names)
+        for name in _LISTS:
+            reason = self.validate_parameter(name, self.param(name))
+            if reason:
+                raise StartupError(reason)
+        try:
+            self.scene: Scene = load_scene(config_path(self.param('scene')))
+        except ValueError as exc:
+            raise StartupError(f'scene: {exc}') from None
+        self.obstacles = Obstacles.from_scene(self.scene)
+        self.no_obstacles = Obstacles.from_bodies([])
+
+        self._state: JointState | None = None
+        self._state_time = -math.inf
+        self.plans_ok = 0
+        self.plans_refused = 0
+        self._last_plan = 'none yet'
+        self._last_refusal = ''
+        self._last_failed = False
+
+        self._traj_pub = self.create_publisher(JointTrajectory, 'trajectory/joint_trajectory',
+                                               RELIABLE_QOS)
+        self.create_subscription(JointState, 'slave/joint_states', self._on_state, SENSOR_QOS)
+        self.create_subscription(JointState, 'trajectory/goal', self._on_goal, RELIABLE_QOS)
+        self.create_subscription(PoseStamped, 'trajectory/goal_pose', self._on_goal_pose,
+                                 RELIABLE_QOS)
+        self.create_service(GetPlan, '~/plan', self._srv_plan)
+        self.create_service(Trigger, '~/home', self._srv_home)
+        self.get_logger().info(
+            f'{self.chain.name}: planner {self.param("planner")}, profile '
+            f'{self.param("profile")}, scene {self.scene.name!r} '
+            f'({self.obstacles.count} obstacles)')
+
+    # -- parameters ----------------------------------------------------------------
+    def validate_parameter(self, name: str, value) -> str | None:
+        kind = _LISTS.get(name)
+        if kind is None:
+            return None
+        try:
+            values = [float(v) for v in value] if not isinstance(value, str) else None
+        except (TypeError, ValueError):
+            values = None
+        if values is None:
+            return f'{name} must be an array of doubles, got {value!r}'
+        if self.chain is None:
+            return None
+        n = self.chain.n
+        if len(values) != n:
+            return f'{name} must have {n} values (one per joint), got {len(values)}'
+        if kind == 'positive' and any(v <= 0 for v in values):
+            return f'{name} must be > 0 for every joint, got {values}'
+        if kind == 'non_negative' and any(v < 0 for v in values):
+            return f'{name} must be >= 0 for every joint, got {values}'
+        if kind == 'limits':
+            outside = [self.chain.joint_names[i] for i, v in enumerate(values)
+                       if not self.chain.lower[i] <= v <= self.chain.upper[i]]
+            if outside:
+                return f'{name} is outside the joint limits at {outside}'
+        return None
+
+    # -- status ----------------------------------------------------------------------
+    def status_values(self) -> dict[str, object]:
+        age = time.monotonic() - self._state_time
+        return {'planner': self.param('planner'), 'profile': self.param('profile'),
+                'plans_published': self.plans_ok, 'plans_refused': self.plans_refused,
+                'last_plan': self._last_plan, 'last_refusal': self._last_refusal,
+                'joint_state_age_s': age if math.isfinite(age) else 'none'}
+
+    def status_level(self) -> tuple[int, str]:
+        if self._last_failed:
+            return WARN, f'last goal refused: {self._last_refusal}'
+        return OK, 'ready' if self.plans_ok == 0 else 'trajectory published'
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _on_state(self, msg: JointState) -> None:
+        # Parsed only when a goal needs it: this arrives at 1 kHz.
+        self._state = msg
+        self._state_time = time.monotonic()
+
+    def _current_q(self) -> np.ndarray:
+        if self._state is None:
+            raise Refused('no joint state on slave/joint_states yet: the start of a '
+                          'trajectory is the current state')
+        age = time.monotonic() - self._state_time
+        if age > self.param('joint_state_timeout_s'):
+            raise Refused(f'the joint state is {age:.2f} s old (joint_state_timeout_s = '
+                          f'{self.param("joint_state_timeout_s"):g} s)')
+        try:
+            q, _, _ = joint_state_to_arrays(self._state, self.names)
+        except ValueError as exc:
+            raise Refused(f'current joint state: {exc}') from None
+        return q
+
+    def _on_goal(self, msg: JointState) -> None:
+        self._handle('trajectory/goal', lambda: self._plan_to_joints(self._goal_joints(msg)))
+
+    def _on_goal_pose(self, msg: PoseStamped) -> None:
+        self._handle('trajectory/goal_pose', lambda: self._plan_to_pose(self._goal_pose(msg)))
+
+    def _goal_joints(self, msg: JointState) -> np.ndarray:
+        try:
+            q, _, _ = joint_state_to_arrays(msg, self.names)
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
+        self._check_limits(q, 'goal')
+        return q
+
+    def _goal_pose(self, msg: PoseStamped) -> np.ndarray:
+        if msg.header.frame_id not in POSE_FRAMES:
+            raise Refused(f'goal pose frame_id {msg.header.frame_id!r} is not one of '
+                          f'{list(POSE_FRAMES)}')
+        try:
+            return pose_to_transform(msg.pose)
+        except ValueError as exc:
+            raise Refused(f'goal pose: {exc}') from None
+
+    def _check_limits(self, q: np.ndarray, what: str) -> None:
+        chain = self.chain
+        outside = [f'{self.names[i]} = {q[i]:.4g} not in [{chain.lower[i]:.4g}, '
+                   f'{chain.upper[i]:.4g}]' for i in range(chain.n)
+                   if not chain.lower[i] <= q[i] <= chain.upper[i]]
+        if outside:
+            raise Refused(f'{what} is outside the joint limits: {"; ".join(outside)} rad')
+
+    def _handle(self, source: str, plan) -> bool:
+        """Plan, check and publish; a refusal is reported and publishes nothing."""
+        started = time.perf_counter()
+        try:
+            traj, planner = plan()
+            msg = self._to_msg(traj)
+        except (Refused, ValueError) as exc:
+            self.plans_refused += 1
+            self._last_refusal = str(exc)
+            self._last_failed = True
+            self.reject(source, str(exc))
+            return False
+        self._traj_pub.publish(msg)
+        self.plans_ok += 1
+        self._last_failed = False
+        elapsed = time.perf_counter() - started
+        self._last_plan = (f'{planner}/{self.param("profile")}: {traj.duration:.3f} s, '
+                           f'{len(msg.points)} points, planned in {elapsed * 1e3:.0f} ms')
+        self.get_logger().info(f'published a trajectory: {self._last_plan}')
+        return True
+
+    # -- planning ------------------------------------------------------------------------
+    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
+        v = self.param('v_max_scale') * self.chain.velocity_limit
+        a = self.param('a_max_scale') * np.asarray(self.param('a_max'), dtype=float)
+        return v, a
+
+    def _timing(self) -> dict:
+        duration = self.param('duration_s')
+        speed = self.param('lspb_speed')
+        if speed > 0 and (duration <= 0 or self.param('profile') != 'lspb'):
+            raise Refused('lspb_speed applies to profile lspb with duration_s > 0')
+        return {'duration': duration if duration > 0 else None,
+                'V': speed if speed > 0 else None}
+
+    def _arm(self) -> ArmModel:
+        return ArmModel(self.chain, np.asarray(self.param('link_radii'), dtype=float))
+
+    def _collision_setup(self) -> tuple[ArmModel, Obstacles, float, float]:
+        arm = self._arm()
+        resolution = self.param('check_resolution')
+        obstacles = self.obstacles if self.param('check_collisions') else self.no_obstacles
+        margin = self.param('clearance_margin') + certified_margin(arm, resolution)
+        return arm, obstacles, resolution, margin
+
+    def _plan_to_joints(self, q_goal: np.ndarray, planner: str | None = None):
+        q0 = self._current_q()
+        self._check_limits(q0, 'the current joint state')
+        if np.max(np.abs(q_goal - q0)) <= SAME_STATE_TOL:
+            raise Refused('the goal equals the current joint state: nothing to move '
+                          '(t0 = tf)')
+        planner = planner or self.param('planner')
+        if planner == 'cartesian':
+            return self._cartesian(q0, self.chain.fk(q_goal), q_goal), planner
+        path = self._joint_path(planner, q0, q_goal)
+        v, a = self._limits()
+        traj = path_to_trajectory(path, profile=self.param('profile'), v_max=v, a_max=a,
+                                  **self._timing())
+        return traj, planner
+
+    def _plan_to_pose(self, T_goal: np.ndarray):
+        q0 = self._current_q()
+        self._check_limits(q0, 'the current joint state')
+        planner = self.param('planner')
+        if planner == 'cartesian':
+            return self._cartesian(q0, T_goal), planner
+        result = ik_closest(self.chain, T_goal, q0)
+        if not result.success:
+            raise Refused(f'goal pose: {result.reason}')
+        return self._plan_to_joints(result.q, planner)
+
+    def _joint_path(self, planner: str, q0: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        arm, obstacles, resolution, margin = self._collision_setup()
+        if planner == 'direct':
+            self._check_clear(arm, obstacles, margin, q0, q_goal)
+            if not _edges_free(arm, obstacles, q0[None], q_goal[None], resolution, margin)[0]:
+                raise Refused('the direct joint-space path collides with the scene (clearance '
+                              f'margin {margin:.3g} m): use planner prm or potential_field')
+            return np.array([q0, q_goal])
+        if planner == 'prm':
+            result = prm_plan(arm, obstacles, q0, q_goal, samples=self.param('prm_samples'),
+                              max_samples=self.param('prm_max_samples'),
+                              neighbours=self.param('prm_neighbours'), resolution=resolution,
+                              margin=margin, seed=self.param('prm_seed'),
+                              shortcut_iterations=self.param('prm_shortcut_iterations'))
+            if not result.success:
+                raise Refused(f'prm: {result.reason}')
+            return result.path
+        result = potential_field_plan(
+            arm, obstacles, q0, q_goal, alpha=self.param('pf_step'),
+            attractive=self.param('pf_attractive'), zeta=self.param('pf_zeta'),
+            d=self.param('pf_d'), eta=self.param('pf_eta'), rho0=self.param('pf_rho0'),
+            max_iterations=self.param('pf_max_iterations'),
+            max_random_walks=self.param('pf_max_random_walks'), margin=margin,
+            resolution=resolution, seed=self.param('pf_seed'))
+        if not result.success:
+            raise Refused(f'potential_field: {result.reason}')
+        # Thousands of small steps would each be a rest-to-rest segment: shorten first.
+        return shortcut_path(arm, obstacles, result.path, resolution=resolution, margin=margin,
+                             iterations=self.param('prm_shortcut_iterations'),
+                             seed=self.param('pf_seed'))
+
+    def _check_clear(self, arm, obstacles, margin, *qs) -> None:
+        for what, q in zip(('start', 'goal'), qs):
+            c = arm_clearance(arm, obstacles, q)
+            if c <= margin:
+                raise Refused(f'the {what} configuration is in collision with the scene '
+                              f'(clearance {c:.3g} m <= margin {margin:.3g} m)')
+
+    def _cartesian(self, q0: np.ndarray, T_goal: np.ndarray,
+                   q_goal: np.ndarray | None = None) -> JointSpaceTrajectory:
+        v, a = self._limits()
+        out = cartesian_trajectory(
+            self.chain, self.chain.fk(q0), T_goal, q0, profile=self.param('profile'),
+            v_max=self.param('cartesian_v_max'), a_max=self.param('cartesian_a_max'),
+            w_max=self.param('cartesian_w_max'), dw_max=self.param('cartesian_dw_max'),
+            joint_v_max=v, joint_a_max=a, rate_hz=self.param('sample_rate_hz'),
+            singularity_tol=self.param('singularity_tol'), **self._timing())
+        if not out.success:
+            raise Refused(f'cartesian: {out.reason}')
+        traj = out.trajectory
+        if q_goal is not None and np.max(np.abs(traj.positions[-1] - q_goal)) > \
+                CARTESIAN_GOAL_TOL:
+            raise Refused('cartesian: the straight line ends on another IK solution than the '
+                          f'goal joints ({np.round(traj.positions[-1], 4).tolist()} rad): '
+                          'use planner direct for this goal')
+        self._check_joint_samples(traj.positions)
+        return traj
+
+    def _check_joint_samples(self, Q: np.ndarray) -> None:
+        """Every step between consecutive samples, checked as a joint-space edge."""
+        arm, obstacles, resolution, margin = self._collision_setup()
+        if obstacles.count == 0:
+            return
+        self._check_clear(arm, obstacles, margin, Q[0], Q[-1])
+        free = _edges_free(arm, obstacles, Q[:-1], Q[1:], resolution, margin)
+        if not np.all(free):
+            k = int(np.argmin(free))
+            raise Refused(f'cartesian: the line collides with the scene (clearance margin '
+                          f'{margin:.3g} m) after {k} of {len(Q) - 1} steps')
+
+    # -- output ---------------------------------------------------------------------------
+    def _to_msg(self, traj: JointSpaceTrajectory) -> JointTrajectory:
+        points = to_points(traj, self.param('sample_rate_hz'))
+        chain = self.chain
+        v, a = self._limits()
+        pos = points.positions
+        if np.any(pos < chain.lower - 1e-9) or np.any(pos > chain.upper + 1e-9):
+            raise Refused('the trajectory leaves the joint limits (internal check)')
+        if np.any(np.abs(points.velocities) > v * (1 + LIMIT_SLACK)):
+            raise Refused('the trajectory exceeds the velocity limits (internal check)')
+        if self.param('profile') != 'linear' and np.any(
+                np.abs(points.accelerations) > a * (1 + LIMIT_SLACK)):
+            raise Refused('the trajectory exceeds the acceleration limits (internal check)')
+        msg = JointTrajectory()
+        msg.joint_names = list(self.names)
+        for t, q, qd, qdd in zip(points.time_from_start, points.positions, points.velocities,
+                                 points.accelerations):
+            msg.points.append(JointTrajectoryPoint(
+                positions=q.tolist(), velocities=qd.tolist(), accelerations=qdd.tolist(),
+                time_from_start=_duration(float(t))))
+        return msg
+
+    # -- services ---------------------------------------------------------------------------
+    def _srv_home(self, request, response):
+        planner = self.param('planner')
+        home = np.asarray(self.param('home_q'), dtype=float)
+        response.success = self._handle(
+            'home', lambda: self._plan_to_joints(home, 'direct' if planner == 'cartesian'
+                                                 else planner))
+        response.message = (f'trajectory to home_q {np.round(home, 4).tolist()} rad published'
+                            if response.success else f'refused: {self._last_refusal}')
+        return response
+
+    def _srv_plan(self, request, response):
+        response.plan = Path()
+        response.plan.header.frame_id = BASE_FRAME
+        response.plan.header.stamp = self.get_clock().now().to_msg()
+        try:
+            poses = self._plan_line(request.start, request.goal)
+        except (Refused, ValueError) as exc:
+            self.plans_refused += 1
+            self._last_refusal = f'plan: {exc}'
+            self._last_failed = True
+            self.reject('plan', str(exc))
+            return response
+        for T in poses:
+            ps = PoseStamped()
+            ps.header = response.plan.header
+            ps.pose = transform_to_pose(T)
+            response.plan.poses.append(ps)
+        self._last_failed = False
+        self._last_plan = f'cartesian ~/plan: {len(poses)} poses'
+        return response
+
+    def _plan_line(self, start: PoseStamped, goal: PoseStamped) -> np.ndarray:
+        q_now = None
+        try:
+            q_now = self._current_q()
+        except Refused:
+            pass
+        if not start.header.frame_id:
+            if q_now is None:
+                raise Refused('a start pose without frame_id means the current tool pose, but '
+                              'there is no current joint state')
+            T_start = self.chain.fk(q_now)
+        else:
+            T_start = self._goal_pose(start)
+        T_goal = self._goal_pose(goal)
+        seed = q_now if q_now is not None else np.asarray(self.param('home_q'), dtype=float)
+        path = cartesian_path(self.chain, T_start, T_goal, seed,
+                              max_step=self.param('cartesian_step_m'),
+                              singularity_tol=self.param('singularity_tol'))
+        if not path.success:
+            raise Refused(path.reason)
+        if self.param('check_collisions'):
+            self._check_joint_samples(path.q)
+        return path.poses
+
+    def on_shutdown(self) -> None:
+        self._state = None
 
 
 def main(args=None) -> int:
