@@ -17,8 +17,8 @@ singularities (condition number of J), and stepped no faster than the joint
 velocity limits over the measured dt. When the master stream is stale, the
 controller is disabled or the target is unreachable, it holds and the master
 force is zero; the reason is in :attr:`StepResult.hold_reason`. When a stale
-stream comes back the mapping is kept and the tool glides back to the mapped
-target at ``rejoin_speed``; after a mode change, disable or e-stop the
+stream comes back the mapping is kept: the tool follows the hand at once and
+closes the gap the hold opened at ``rejoin_speed``; after a mode change, disable or e-stop the
 mapping is re-aligned to where the tool is (no motion at all).
 """
 from __future__ import annotations
@@ -79,7 +79,7 @@ class TeleopConfig:
     master_timeout: float = 0.05           # s
     velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
     gravity_feedforward: bool = True       # send g(q) as the command's effort
-    rejoin_speed: float = 0.05             # m/s back to the mapped target after a stale stream
+    rejoin_speed: float = 0.05             # m/s: gap closing after a stale stream
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -145,6 +145,7 @@ class TeleopController:
         self._condition = float('nan')
         self._T_slave = np.eye(4)
         self._rejoining = False
+        self._rejoin_gap: np.ndarray | None = None
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float) -> None:
@@ -200,6 +201,7 @@ class TeleopController:
         if reason:
             if reason.startswith('master input stale'):
                 self._rejoining = self.engaged      # keep the mapping; glide back to it
+                self._rejoin_gap = None
             else:
                 self.engaged = False                # re-align when following resumes
             q_new = self.q_cmd
@@ -279,15 +281,18 @@ class TeleopController:
                              delta=cfg.rate_deadband)
             x_des = self.x_des + v * dt
         if self._rejoining:
-            # Back from a stale stream: approach the mapped target at a walking pace.
-            gap = x_des - self.x_des
-            dist = float(np.linalg.norm(gap))
+            # Back from a stale stream: follow the hand at once, and close the gap
+            # the hold opened between the tool and the mapped target at rejoin_speed.
+            if self._rejoin_gap is None:
+                self._rejoin_gap = x_des - self.x_des
+            dist = float(np.linalg.norm(self._rejoin_gap))
             max_step = cfg.rejoin_speed * dt
             if dist > max_step:
-                x_des = self.x_des + gap * (max_step / dist)
+                self._rejoin_gap = self._rejoin_gap * (1.0 - max_step / dist)
+                x_des = x_des - self._rejoin_gap
                 limited.append('rejoining')
             else:
-                self._rejoining = False
+                self._rejoining, self._rejoin_gap = False, None
         x_des, boxed = self.box.clamp(x_des)
         if boxed:
             limited.append('workspace')

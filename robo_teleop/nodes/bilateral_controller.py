@@ -106,6 +106,7 @@ class BilateralController(TeleopNode):
         self._periods = deque(maxlen=STATS_WINDOW)
         self._latencies = deque(maxlen=STATS_WINDOW)
         self._last = None                   # last StepResult
+        self._held_cycles = 0
         self._cmd_msg = make_joint_state(self.names, np.zeros(6), np.zeros(6), np.zeros(6))
         self._force_msg = WrenchStamped()
         self._force_msg.header.frame_id = 'master_base'
@@ -282,6 +283,8 @@ class BilateralController(TeleopNode):
         if result is None:
             return
         self._last = result
+        if result.hold_reason:
+            self._held_cycles += 1
         stamp = master_stamp if master_stamp is not None else self.get_clock().now().to_msg()
         msg = self._cmd_msg
         msg.header.stamp = stamp
@@ -308,7 +311,8 @@ class BilateralController(TeleopNode):
     def status_values(self) -> dict[str, object]:
         c, r = self.controller, self._last
         values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch,
-                                     'enabled': c.enabled, 'estop': c.estopped}
+                                     'enabled': c.enabled, 'estop': c.estopped,
+                                     'held_cycles': self._held_cycles}
         if self._periods:
             p = np.asarray(self._periods)
             values.update(loop_rate_hz=1.0 / p.mean(), period_p99_ms=np.percentile(p, 99) * 1e3,

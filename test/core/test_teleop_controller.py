@@ -113,7 +113,7 @@ def test_master_returning_after_a_stale_period_glides_back_without_a_jump():
         r = rig.step()
         path.append(rig.tool())
     speeds = np.linalg.norm(np.diff(path, axis=0), axis=1) / DT
-    assert speeds.max() <= 0.05 * 1.05            # no faster than rejoin_speed
+    assert speeds.max() <= 0.05 * 1.05            # the gap closes no faster than rejoin_speed
     # and the mapping was kept: the tool ends where mu * master motion says
     np.testing.assert_allclose(rig.tool(), x_mapped0 + 2.0 * rig.T_m[:3, 3], atol=1e-4)
     assert 'rejoining' not in r.limited
