@@ -1,19 +1,26 @@
 #!/usr/bin/env python3
-"""Trajectory benchmark: sampling cost per profile, and durations against ruckig.
+"""Trajectory benchmark: sampling cost per profile, durations against ruckig, planning.
 
-A script, not a test. Prints two tables:
+A script, not a test. Prints four tables:
 
 1. sampling: time per sample of each profile, scalar calls and vectorised
    over 1000 times, plus the 6-joint JointSpaceTrajectory;
 2. durations: for random rest-to-rest moves under the same v_max, a_max (and
    a jerk limit), the mean duration of each profile and its ratio to ruckig's
    time-optimal jerk-limited trajectory. ruckig with an infinite jerk limit
-   must equal our min_time profile; the script checks that too.
+   must equal our min_time profile; the script checks that too;
+3. collision checks (PUMA 560 capsules against a scene): configurations per
+   second, single configurations, and the cost of drawing and checking PRM
+   samples;
+4. planning (PUMA 560): a timed Cartesian line, the potential field around a
+   sphere and around the default wall,
+   and PRM through a wall with N samples in one batch (median over seeds).
 
 ruckig is optional (``pip install -r benchmarks/requirements-trajectory-bench.txt``
 into .venv); without it the comparison is skipped and the script says so.
 
     .venv/bin/python benchmarks/bench_trajectory.py [--moves 1000] [--json FILE]
+        [--prm-samples 100,200,500,1000] [--seeds 3]
 """
 from __future__ import annotations
 
@@ -22,6 +29,7 @@ import json
 import math
 import platform
 import sys
+import time
 import timeit
 from pathlib import Path
 
@@ -29,12 +37,27 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from robo_teleop.core.cartesian_path import cartesian_trajectory  # noqa: E402
+from robo_teleop.core.collision import (  # noqa: E402
+    ArmModel,
+    Obstacles,
+    _min_clearance,
+    arm_clearance,
+    certified_margin,
+    in_collision,
+)
 from robo_teleop.core.multi_axis import (  # noqa: E402
     min_duration,
     sample_trajectory,
     synchronized_profiles,
 )
+from robo_teleop.core.potential_field import potential_field_plan  # noqa: E402
+from robo_teleop.core.prm import prm_plan  # noqa: E402
 from robo_teleop.core.profiles import PROFILES, make_profile  # noqa: E402
+from robo_teleop.core.scene import scene_from_dict  # noqa: E402
+from robo_teleop.paths import config_path  # noqa: E402
+from robo_teleop.robot_config import load_chain  # noqa: E402
+from robo_teleop.sim.scene import load_scene  # noqa: E402
 
 try:
     import ruckig
@@ -133,11 +156,104 @@ def bench_durations(moves: np.ndarray) -> dict:
     return out
 
 
+# --- collision checks and planning (PUMA 560) -------------------------------------------
+
+PUMA_RADII = [0.06, 0.05, 0.05, 0.045, 0.045, 0.025]    # the node's default link_radii
+RESOLUTION = 0.02                                       # rad, the node's check_resolution
+HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
+# The test scene of test/core/test_prm.py: a wall in the plane y = 0 in front of the robot.
+DIVIDER = {'walls': [{'name': 'divider', 'point': [0.65, 0.0, 0.0], 'normal': [0.0, -1.0, 0.0],
+                      'size': [0.7, 0.8], 'thickness': 0.04}]}
+PRM_START = np.radians([-45.0, -30.0, 30.0, 0.0, -45.0, 0.0])
+PRM_GOAL = np.radians([45.0, -30.0, 30.0, 0.0, -45.0, 0.0])
+PF_START = np.radians([-30.0, -40.0, 40.0, 0.0, -60.0, 0.0])
+PF_GOAL = np.radians([30.0, -40.0, 40.0, 0.0, -60.0, 0.0])
+WALL_START = np.radians([-60.0, -20.0, -40.0, 0.0, -45.0, 0.0])
+WALL_GOAL = np.radians([60.0, -20.0, -40.0, 0.0, -45.0, 0.0])
+
+
+def timed(fn):
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
+
+
+def bench_collision() -> list[dict]:
+    chain = load_chain('puma560')
+    arm = ArmModel(chain, PUMA_RADII)
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(chain.lower, chain.upper, (20000, 6))
+    rows = []
+    for name in ('default', 'objects'):
+        obs = Obstacles.from_scene(load_scene(config_path(f'scenes/{name}.yaml')))
+        clearance = best_time(lambda obs=obs: _min_clearance(arm, obs, Q), 1, 3)
+        test = best_time(lambda obs=obs: _min_clearance(arm, obs, Q, 0.0), 1, 3)
+        single = best_time(lambda obs=obs: in_collision(arm, obs, HOME), 2000)
+        exact = best_time(lambda obs=obs: arm_clearance(arm, obs, HOME), 2000)
+        rows.append({'scene': name, 'obstacles': obs.count,
+                     'clearance_per_s': len(Q) / clearance, 'collision_test_per_s': len(Q) / test,
+                     'single_collision_us': single * 1e6, 'single_clearance_us': exact * 1e6})
+    wall = Obstacles.from_scene(scene_from_dict(DIVIDER))
+    margin = certified_margin(arm, RESOLUTION)
+    for N in (200, 1000):
+        def draw_and_check(N=N):
+            S = np.random.default_rng(1).uniform(chain.lower, chain.upper, (N, 6))
+            return S[_min_clearance(arm, wall, S, margin) > margin]
+        rows.append({'scene': f'PRM sampling, {N} samples (divider wall)', 'obstacles': 1,
+                     'sampling_ms': best_time(draw_and_check, 5) * 1e3,
+                     'free_fraction': len(draw_and_check()) / N})
+    return rows
+
+
+def bench_planning(prm_samples: list[int], seeds: int) -> list[dict]:
+    chain = load_chain('puma560')
+    arm = ArmModel(chain, PUMA_RADII)
+    margin = 0.01 + certified_margin(arm, RESOLUTION)     # the node's default
+    rows = []
+    T0 = chain.fk(HOME)
+    Tf = T0.copy()
+    Tf[:3, 3] += [0.1, 0.2, 0.1]
+    out, dt = timed(lambda: cartesian_trajectory(
+        chain, T0, Tf, HOME, v_max=0.1, a_max=0.5, w_max=0.5, dw_max=2.0,
+        joint_v_max=0.5 * chain.velocity_limit, joint_a_max=3.0, rate_hz=100.0))
+    rows.append({'planner': 'cartesian line 0.245 m, 100 Hz', 'ok': out.success,
+                 'plan_s': dt, 'detail': f'{len(out.trajectory.times)} IK-solved knots, '
+                 f'{out.trajectory.duration:.2f} s long'})
+    tip = chain.fk(0.5 * (PF_START + PF_GOAL))[:3, 3]
+    sphere = Obstacles.from_scene(scene_from_dict({'spheres': [
+        {'radius': 0.05, 'position': tip.tolist()}]}))
+    default = Obstacles.from_scene(load_scene(config_path('scenes/default.yaml')))
+    for label, obs, qa, qb in (('potential field, sphere in the way', sphere, PF_START, PF_GOAL),
+                               ('potential field, around the default wall', default, WALL_START,
+                                WALL_GOAL)):
+        res, dt = timed(lambda obs=obs, qa=qa, qb=qb: potential_field_plan(
+            arm, obs, qa, qb, margin=margin))
+        rows.append({'planner': label, 'ok': res.success, 'plan_s': dt,
+                     'detail': f'{res.iterations} steps, {res.random_walks} random walks, '
+                               f'{dt / max(res.iterations, 1) * 1e6:.0f} us/step'})
+    wall = Obstacles.from_scene(scene_from_dict(DIVIDER))
+    for N in prm_samples:
+        runs = [timed(lambda seed=seed, N=N: prm_plan(arm, wall, PRM_START, PRM_GOAL, samples=N,
+                                                 max_samples=N, margin=margin, seed=seed))
+                for seed in range(seeds)]
+        times = sorted(dt for _, dt in runs)
+        ok = sum(r.success for r, _ in runs)
+        edges = int(np.median([r.edges_checked for r, _ in runs]))
+        configs = int(np.median([r.configurations_checked for r, _ in runs]))
+        rows.append({'planner': f'PRM, {N} samples (divider wall)', 'ok': f'{ok}/{seeds}',
+                     'plan_s': times[len(times) // 2],
+                     'detail': f'{edges} edges, {configs} configurations checked'})
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--moves', type=int, default=1000, help='random rest-to-rest moves')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--json', type=Path, help='write the results to this file')
+    parser.add_argument('--prm-samples', default='100,200,500,1000',
+                        help='comma-separated PRM sample counts')
+    parser.add_argument('--seeds', type=int, default=3, help='PRM runs (seeds) per count')
     args = parser.parse_args()
 
     rng = np.random.default_rng(args.seed)
@@ -175,9 +291,31 @@ def main() -> int:
             print(f'{name:24s} {row["mean_duration_s"]:9.3f} {row["ratio_mean"]:14.3f} '
                   f'{row["ratio_min"]:6.3f} {row["ratio_max"]:6.3f} '
                   f'{"yes" if row["jerk_bounded"] else "no":>13s}')
+    collision = bench_collision()
+    print()
+    print(f'collision checks: PUMA 560 capsules (radii {PUMA_RADII} m) against the scene')
+    for r in collision:
+        if 'clearance_per_s' in r:
+            print(f'  scene {r["scene"]!r} ({r["obstacles"]} obstacles): '
+                  f'{r["clearance_per_s"]:,.0f} clearances/s, {r["collision_test_per_s"]:,.0f} '
+                  f'collision tests/s (batch of 20,000); one configuration: '
+                  f'{r["single_collision_us"]:.0f} us test, {r["single_clearance_us"]:.0f} us '
+                  'clearance')
+        else:
+            print(f'  {r["scene"]}: {r["sampling_ms"]:.1f} ms to draw and check, '
+                  f'{r["free_fraction"]:.0%} free')
+
+    planning = bench_planning([int(x) for x in args.prm_samples.split(',') if x], args.seeds)
+    print()
+    print(f'planning (PUMA 560, check resolution {RESOLUTION} rad, certified margin + 0.01 m; '
+          f'PRM: median of {args.seeds} seeds)')
+    print(f'{"planner":40s} {"ok":>5s} {"time s":>8s}  detail')
+    for r in planning:
+        print(f'{r["planner"]:40s} {str(r["ok"]):>5s} {r["plan_s"]:8.3f}  {r["detail"]}')
     if args.json:
-        args.json.write_text(json.dumps({'sampling': sampling, 'durations': durations},
-                                        indent=2) + '\n')
+        args.json.write_text(json.dumps({'sampling': sampling, 'durations': durations,
+                                         'collision': collision, 'planning': planning},
+                                        indent=2, default=str) + '\n')
         print(f'\nwrote {args.json}')
     return 0
 
