@@ -86,6 +86,15 @@ def _segment(start: np.ndarray, end: np.ndarray, radius: float) -> str:
             f'    <collision>{_origin(T)}{geometry}</collision>\n')
 
 
+def _sphere(centre: np.ndarray, radius: float) -> str:
+    """A sphere at ``centre`` (link-frame point), as visual + collision."""
+    T = np.eye(4)
+    T[:3, 3] = centre
+    geometry = f'<geometry><sphere radius="{_num(radius)}"/></geometry>'
+    return (f'    <visual>{_origin(T)}{geometry}</visual>\n'
+            f'    <collision>{_origin(T)}{geometry}</collision>\n')
+
+
 def _housing(radius: float) -> str:
     """A short cylinder around the joint axis (the link frame's z)."""
     geometry = (f'<geometry><cylinder radius="{_num(radius)}" '
@@ -124,7 +133,8 @@ def chain_to_urdf(chain: SerialChain, *, name: str = 'puma560', base_link: str =
 
     Each link gets its inertial data and cylinders (visual and collision)
     along its DH offsets d and a plus a housing around its joint axis, of
-    ``link_radius`` (m; half of it on the last link). Joint limits, effort
+    ``link_radius`` (m; half of it on the last link, which ends in a sphere
+    whose front is the tool point). Joint limits, effort
     and velocity limits come from the chain.
 
     >>> from robo_teleop.robot_config import load_chain
@@ -159,7 +169,15 @@ def chain_to_urdf(chain: SerialChain, *, name: str = 'puma560', base_link: str =
         body = [_inertial(chain, i, C), _housing(radius)]
         # The link runs d along z, then a along the new x (DH order).
         corner = np.array([0.0, 0.0, float(chain.d[i])])
-        if abs(chain.d[i]) > _MIN_SEGMENT:
+        last_tip = i == chain.n - 1 and abs(chain.a[i]) <= _MIN_SEGMENT \
+            and abs(chain.d[i]) > 2.0 * radius
+        if last_tip:
+            # A round tip whose front is the tool point: contact with a surface is
+            # one point, so the scene's stiffness is what the operator feels (a flat
+            # cylinder end touches at several points, each its own spring).
+            centre = corner - math.copysign(radius, float(chain.d[i])) * np.array([0, 0, 1.0])
+            body += [_segment(np.zeros(3), centre, radius), _sphere(centre, radius)]
+        elif abs(chain.d[i]) > _MIN_SEGMENT:
             body.append(_segment(np.zeros(3), corner, radius))
         if abs(chain.a[i]) > _MIN_SEGMENT:
             body.append(_segment(corner, C[:3, 3], radius))

@@ -200,9 +200,11 @@ def test_contact_force_follows_the_wall_stiffness(sim):
     contacts = [c for c in sim.contacts() if c.link in sim.tool_links]
     normal = sum((c.force for c in contacts), np.zeros(3))[0]
     stiffness = load_scene(config_path('scenes/default.yaml')).walls[0].contact.stiffness
-    # Soft contact, at rest: Bullet makes each contact point a spring k delta_i (a
-    # flat tool face on the wall has several), so the wall pushes with k sum(delta_i).
-    assert -normal == pytest.approx(stiffness * sum(c.depth for c in contacts), rel=0.05)
+    # Soft contact, at rest: Bullet makes each contact point a spring k delta. The
+    # round tool tip touches at one point, so the wall is exactly as stiff as the
+    # scene says (a flat tool face would touch at several, each a spring).
+    assert len(contacts) == 1
+    assert -normal == pytest.approx(stiffness * contacts[0].depth, rel=0.05)
 
 
 def test_free_tool_reads_zero_wrench_in_any_pose(sim):
