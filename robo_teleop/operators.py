@@ -289,7 +289,10 @@ class KeyboardOperator:
         self.hand = DEFAULT_HAND
         self.keys_read = 0
         if fd is None:
-            fd = sys.stdin.fileno() if sys.stdin is not None else -1
+            try:
+                fd = sys.stdin.fileno()
+            except (AttributeError, OSError, ValueError):   # no stdin, or a captured one
+                fd = -1
         if fd < 0 or not os.isatty(fd):
             raise ValueError('operator keyboard needs a terminal on stdin (run the node in a '
                              'terminal, not under a launcher or with input piped in)')

@@ -20,4 +20,5 @@ master_device:
     joy_axes: [1, 0, 4]        # operator joy: Joy.axes indices driving x, y, z
     joy_buttons: [5, 0, 1]     # operator joy: Joy.buttons of the clutch, button_1, button_2
     joy_speed: 0.05            # operator joy: target speed at full stick deflection [m/s]
+    sim_max_step_s: 0.002      # longest integration step of the simulated device [s]
     seed: -1                   # simulated sensor noise seed (-1: fresh each run)

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import math
 import time
 from collections import deque
 
@@ -73,6 +74,8 @@ from robo_teleop.ros.runner import run_node
 NODE_NAME = 'master_device'
 BASE_FRAME = 'master_base'
 STATS_WINDOW = 1000          # cycles kept for the period and loop-cost figures
+STALL_PERIODS = 5            # a period this many times too long: the process was held up
+MAX_CATCH_UP_S = 0.5         # a longer gap means the process was stopped: the world waits
 WATCHDOG_WAITING, WATCHDOG_OK, WATCHDOG_TIMEOUT = 'waiting', 'ok', 'timeout'
 
 #: Parameters that shape the node at start-up; changing them later is refused.
@@ -130,14 +133,16 @@ class MasterDevice(TeleopNode):
             raise StartupError(str(exc)) from exc
         atexit.register(self.operator.close)   # a keyboard gives the terminal back
         seed = self.param('seed')
-        # The simulation splits an interval into steps of at most 1 / rate_hz of the table
-        # it is given; timer jitter past the nominal period should not double its cost.
-        sim_params = dataclasses.replace(self.params, rate_hz=1.0 / self.param('sim_max_step_s'))
+        # The node steps the world in steps of at most sim_max_step_s (the hand is part of
+        # it); the backend would split anything longer than 1 / rate_hz of its table again.
+        self._max_step = self.param('sim_max_step_s')
+        sim_params = dataclasses.replace(self.params, rate_hz=1.0 / self._max_step)
         self.backend = SimulatedTouchBackend(
             sim_params, rng=np.random.default_rng(None if seed < 0 else seed))
         self.driver = TouchDriver(self.params)
         # The device starts in its inkwell (home), where the encoders are zeroed.
         self.driver.calibrate(self.backend.read_encoder_counts())
+        self.backend.step(0.0)        # the world's clock starts with the node's
         self.hand = self.operator.hand
         self._hand_rotation = self.backend.handle_pose()[:3, :3].copy()
         p = self.params
@@ -159,6 +164,9 @@ class MasterDevice(TeleopNode):
         self._periods: deque[float] = deque(maxlen=STATS_WINDOW)
         self._costs: deque[float] = deque(maxlen=STATS_WINDOW)
         self.cycles = 0
+        self.stalls = 0              # periods over STALL_PERIODS nominal ones
+        self.stalled_s = 0.0         # the time they lost beyond one period each
+        self._period = 1.0 / self.param('rate_hz')
         self._q = np.array(p.geometry.home_joints)
         self._target = self.operator.start.copy()
         self._hand_force = np.zeros(3)
@@ -188,7 +196,7 @@ class MasterDevice(TeleopNode):
         if isinstance(self.operator, KeyboardOperator):
             self.get_logger().info(KeyboardOperator.bindings_help())
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.create_timer(1.0 / self.param('rate_hz'), self._on_timer)
+        self.create_timer(self._period, self._on_timer)
         self._running = True
 
     # -- set-up ---------------------------------------------------------------------------
@@ -276,24 +284,23 @@ class MasterDevice(TeleopNode):
     # -- the device loop ------------------------------------------------------------------
     def _on_timer(self) -> None:
         now = time.monotonic()
-        t = now - self._t0
-        if t <= self._t:
+        # The simulated device is brought to this moment and sampled at it: the stamp.
+        stamp = self.get_clock().now().to_msg()
+        dt = now - self._t0 - self._t
+        if dt <= 0.0:
             return   # the driver needs time to move on
         start = time.perf_counter()
         if self._last_cycle is not None:
-            self._periods.append(now - self._last_cycle)
+            period = now - self._last_cycle
+            self._periods.append(period)
+            if period > STALL_PERIODS * self._period:
+                self.stalls += 1
+                self.stalled_s += period - self._period
         self._last_cycle = now
-        self._t = t
-
-        target, target_velocity, buttons = self.operator.sample(t)
-        self._target, self._buttons = target, buttons
-        # The hand feels the true handle, not the driver's estimate of it.
-        backend = self.backend
-        T, twist = backend.handle_pose(), backend.handle_twist()
-        hand = self.hand
-        self._hand_force = hand.force(target, T[:3, 3], target_velocity, twist[:3])
-        backend.apply_hand_force(self._hand_force,
-                                 hand.torque(self._hand_rotation, T[:3, :3], twist[3:]))
+        if dt > MAX_CATCH_UP_S:
+            # The process was stopped (SIGSTOP, a debugger): the world waited with it.
+            self._t0 += dt - self._period
+            dt = self._period
         if self._force_time is not None and now - self._force_time > self._force_timeout:
             if self._watchdog != WATCHDOG_TIMEOUT:
                 self._watchdog = WATCHDOG_TIMEOUT
@@ -302,12 +309,18 @@ class MasterDevice(TeleopNode):
                     f'no force feedback for {self._force_timeout:g} s: force zeroed')
         elif self._force_time is not None:
             self._watchdog = WATCHDOG_OK
-        backend.write_amplifier_commands(self._volts)
-        backend.step(t)
+
+        # The world: a late cycle is integrated in steps, the hand pulling at each of them
+        # (the amplifiers hold the driver's last command, as hardware would).
+        steps = max(1, math.ceil(dt / self._max_step - 1e-9))
+        t_start = self._t
+        for k in range(1, steps + 1):
+            self._world_step(t_start + dt * k / steps)
+        t = self._t
 
         # The driver's side: registers and ADC codes only.
+        backend = self.backend
         raw, adc = backend.read_encoder_counts(), backend.read_pot_adc()
-        stamp = self.get_clock().now().to_msg()
         q, qd = self.driver.update(raw, adc, t)
         self._q = q
         pose = self.driver.handle_pose(q)
@@ -332,6 +345,7 @@ class MasterDevice(TeleopNode):
         js.velocity = qd.tolist()
         js.effort = self._effort.tolist()
         self.joint_pub.publish(js)
+        buttons = self._buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
             b.header.stamp = stamp
@@ -340,6 +354,20 @@ class MasterDevice(TeleopNode):
             self._buttons_sent, self._buttons_time = buttons, now
         self.cycles += 1
         self._costs.append(time.perf_counter() - start)
+
+    def _world_step(self, t: float) -> None:
+        """The operator's hand and the device from the last step to ``t`` (s)."""
+        target, target_velocity, self._buttons = self.operator.sample(t)
+        self._target = target
+        # The hand feels the true handle, not the driver's estimate of it.
+        backend, hand = self.backend, self.hand
+        T, twist = backend.handle_pose(), backend.handle_twist()
+        self._hand_force = hand.force(target, T[:3, 3], target_velocity, twist[:3])
+        backend.apply_hand_force(self._hand_force,
+                                 hand.torque(self._hand_rotation, T[:3, :3], twist[3:]))
+        backend.write_amplifier_commands(self._volts)
+        backend.step(t)
+        self._t = t
 
     # -- status and shutdown --------------------------------------------------------------
     def rendered_force(self) -> np.ndarray:
@@ -356,6 +384,8 @@ class MasterDevice(TeleopNode):
             'operator': self.operator.name,
             'session_time_s': self._t,
             'cycles': self.cycles,
+            'stalls': self.stalls,
+            'stalled_s': self.stalled_s,
             'watchdog': self._watchdog,
             'force_command_n': float(np.linalg.norm(self._force_cmd)),
             'force_rendered_n': float(np.linalg.norm(self.rendered_force())),
