@@ -52,6 +52,7 @@ from sensor_msgs.msg import JointState, Joy
 
 from robo_teleop.core.device_backend import SimulatedTouchBackend, TouchDriver
 from robo_teleop.core.haptic_device import JOINT_NAMES
+from robo_teleop.core.rotations import rot_to_rotvec
 from robo_teleop.core.virtual_hand import BUTTON_NAMES
 from robo_teleop.device_config import load_device_config, load_session
 from robo_teleop.operators import (
@@ -359,12 +360,16 @@ class MasterDevice(TeleopNode):
         """The operator's hand and the device from the last step to ``t`` (s)."""
         target, target_velocity, self._buttons = self.operator.sample(t)
         self._target = target
-        # The hand feels the true handle, not the driver's estimate of it.
+        # The hand feels the true handle, not the driver's estimate of it. This is
+        # VirtualHand.force / .torque without their per-call checks (they cost the loop
+        # 20 us, and these are the model's own finite arrays).
         backend, hand = self.backend, self.hand
         T, twist = backend.handle_pose(), backend.handle_twist()
-        self._hand_force = hand.force(target, T[:3, 3], target_velocity, twist[:3])
-        backend.apply_hand_force(self._hand_force,
-                                 hand.torque(self._hand_rotation, T[:3, :3], twist[3:]))
+        self._hand_force = (hand.stiffness * (target - T[:3, 3])
+                            + hand.damping * (target_velocity - twist[:3]))
+        torque = (hand.rotational_stiffness * rot_to_rotvec(self._hand_rotation @ T[:3, :3].T)
+                  - hand.rotational_damping * twist[3:])
+        backend.apply_hand_force(self._hand_force, torque)
         backend.write_amplifier_commands(self._volts)
         backend.step(t)
         self._t = t

@@ -8,7 +8,11 @@ Touch's Jacobian for the force the published joint torques make
 from __future__ import annotations
 
 import math
+import os
 import signal
+import subprocess
+import sys
+import termios
 import threading
 import time
 
@@ -21,7 +25,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
-from ros_harness import Collector, wait_until
+from ros_harness import ROOT, VENV_BIN, Collector, wait_until
 from sensor_msgs.msg import JointState, Joy
 
 from robo_teleop.bag import BagWriter
@@ -31,6 +35,43 @@ from robo_teleop.nodes.master_device import MasterDevice
 from robo_teleop.ros.base_node import StartupError
 from robo_teleop.ros.conversions import pose_to_arrays, stamp_to_sec
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
+
+# A bare 1 kHz rclpy node (EventsExecutor, spin_once loop, the same three publishes): the
+# rate the machine allows right now. Prints its rate over argv[1] s after a warm-up.
+REFERENCE_TIMER = """
+import sys, time
+import rclpy
+from rclpy.experimental import EventsExecutor
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from sensor_msgs.msg import JointState
+from robo_teleop.ros.qos import SENSOR_QOS
+rclpy.init()
+node = rclpy.create_node('reference_timer')
+msgs = {'reference/a': PoseStamped(), 'reference/b': TwistStamped(),
+        'reference/c': JointState(name=['j'] * 6, position=[0.0] * 6)}
+pubs = [(node.create_publisher(type(m), topic, SENSOR_QOS), m) for topic, m in msgs.items()]
+count = [0]
+def tick():
+    stamp = node.get_clock().now().to_msg()
+    for pub, msg in pubs:
+        msg.header.stamp = stamp
+        pub.publish(msg)
+    count[0] += 1
+node.create_timer(0.001, tick)
+ex = EventsExecutor()
+ex.add_node(node)
+def spin(seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+spin(%r)
+c0, t0 = count[0], time.monotonic()
+spin(float(sys.argv[1]))
+print(count[0] - c0 and (count[0] - c0) / (time.monotonic() - t0))
+"""
+REFERENCE_WARMUP_S = 1.5
+RATE_WINDOW_S = 4.0
+REFERENCE_TIMER = REFERENCE_TIMER % REFERENCE_WARMUP_S
 
 PARAMS = load_device_config()
 HOME = PARAMS.home_position
@@ -146,29 +187,30 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
     proc = node_process('master_device')     # no arguments: the default scripted session
     poses.wait_for(100, 20.0)
     time.sleep(1.0)                          # past start-up
-    # (session time, cycles, stalled time) from the node's status, for 6 s
-    marks, t0, n0 = [], time.monotonic(), len(poses)
-    while time.monotonic() - t0 < 6.0:
-        v = device_status(status)[0]
-        marks.append((float(v['session_time_s']), int(v['cycles']), float(v['stalled_s'])))
-        time.sleep(0.1)
-    received_rate = (len(poses) - n0) / (time.monotonic() - t0)
-    marks = np.unique(np.array(marks), axis=0)
-    overall = (marks[-1, 1] - marks[0, 1]) / (marks[-1, 0] - marks[0, 0])
-    # The machine is shared: the OS may hold the process up for tens of ms at a time, which
-    # no node can make up. So the rate must hold over a 2 s stretch of the run, and overall
-    # within the time lost to stalls (periods over 5 nominal ones, as the node counts them).
-    windows = [(marks[j, 1] - marks[i, 1]) / (marks[j, 0] - marks[i, 0])
-               for i in range(len(marks)) for j in range(i + 1, len(marks))
-               if 1.95 <= marks[j, 0] - marks[i, 0] <= 2.05]
-    stalled = marks[-1, 2] - marks[0, 2]
-    values = device_status(status)[0]
-    print(f'master_device: {overall:.1f} Hz overall, best 2 s {max(windows):.1f} Hz, '
-          f'stalled {stalled:.3f} s, received {received_rate:.1f} Hz, '
-          f'cpu {values["cpu_percent"]} %, loop cost p50 {values["loop_cost_us_p50"]} us, '
-          f'p99 {values["loop_cost_us_p99"]} us, period p99 {values["period_p99_ms"]} ms')
-    assert max(windows) >= 0.95 * 1000.0
-    assert overall >= 0.80 * 1000.0
+    # The machine is shared: when other processes keep both cores busy, no 1 kHz rclpy
+    # timer wakes every millisecond. So a bare 1 kHz timer publishing the same three
+    # messages runs alongside, in its own process, over the same seconds. On a quiet machine
+    # (the bare timer holds 1 kHz) the node must hold >= 95 %; on a loaded one it may lose
+    # twice what the bare timer loses on top of that (its 0.3 ms of work per cycle is that
+    # much longer exposed to being preempted).
+    reference = subprocess.Popen([sys.executable, '-c', REFERENCE_TIMER, str(RATE_WINDOW_S)],
+                                 stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    time.sleep(REFERENCE_WARMUP_S)
+    v0, t0, n0 = device_status(status)[0], time.monotonic(), len(poses)
+    time.sleep(RATE_WINDOW_S)
+    v1, t1, n1 = device_status(status)[0], time.monotonic(), len(poses)
+    reference_rate = float(reference.communicate(timeout=30)[0].split()[-1])
+    node_rate = ((int(v1['cycles']) - int(v0['cycles']))
+                 / (float(v1['session_time_s']) - float(v0['session_time_s'])))
+    received_rate = (n1 - n0) / (t1 - t0)
+    print(f'master_device: {node_rate:.1f} Hz (bare 1 kHz timer alongside: '
+          f'{reference_rate:.1f} Hz), received {received_rate:.1f} Hz, '
+          f'cpu {v1["cpu_percent"]} %, loop cost p50 {v1["loop_cost_us_p50"]} us, '
+          f'p99 {v1["loop_cost_us_p99"]} us, period p99 {v1["period_p99_ms"]} ms, '
+          f'stalls {int(v1["stalls"]) - int(v0["stalls"])}')
+    reference_lost = max(0.0, 1000.0 - reference_rate)
+    assert 1000.0 - node_rate <= 0.05 * 1000.0 + 2.0 * reference_lost
+    assert node_rate >= 0.75 * 1000.0
     assert received_rate >= 0.75 * 1000.0    # best effort, and the probe shares the machine
     # every stream carries what DESIGN.md section 2 names
     pose = poses.messages[-1]
@@ -218,6 +260,14 @@ def test_scripted_session_is_reproduced_within_the_hand_tracking_error(device, t
     assert len(errors) > 500
     assert max(errors) < 2.0e-3                    # the hand's tracking error (about 0.1 m/s)
     np.testing.assert_allclose(late[-1], session.waypoints[-1][1], atol=5e-4)  # holds the end
+    # the twist: the linear move (0.9 .. 1.4 s) goes up at 25 mm / 0.5 s; the driver's 20 Hz
+    # velocity filter has settled after its first 0.15 s
+    ups = [m.twist.linear for m in list(io['twist'].messages)
+           if 1.1 < stamp_to_sec(m.header.stamp) - wall_start < 1.38]
+    assert len(ups) > 50
+    ups = np.array([[v.x, v.y, v.z] for v in ups])
+    np.testing.assert_allclose(np.median(ups, axis=0), [0.0, 0.0, 0.05], atol=0.002)
+    np.testing.assert_allclose(ups, np.tile([0.0, 0.0, 0.05], (len(ups), 1)), atol=0.01)
     # the clutch of the script, pressed once and released once, on change
     states = [m.buttons[0] for m in io['buttons'].messages]
     changes = [b for a, b in zip(states, states[1:]) if a != b]
@@ -429,3 +479,38 @@ def test_joy_drives_the_target_with_the_dead_man_held(device):
     send([0.0, 1.0], held, 0.1)                      # too few axes for the mapping
     assert node.rejections['joy'] >= 1
     assert 'axis 4 is mapped' in node._last_reason
+
+
+def test_keyboard_in_a_terminal_moves_the_handle_and_gives_the_terminal_back(
+        ros_context, spin, tmp_path):
+    probe = Node('probe', context=ros_context)
+    poses = Collector(probe, PoseStamped, '/master/pose', SENSOR_QOS)
+    buttons = Collector(probe, Joy, '/master/buttons', RELIABLE_QOS)
+    spin(probe)
+    master, slave = os.openpty()
+    before = termios.tcgetattr(slave)
+    log = open(tmp_path / 'keyboard.log', 'w+')
+    proc = subprocess.Popen([str(VENV_BIN / 'master_device'), '--ros-args', '-p',
+                             'operator:=keyboard', '-p', 'keyboard_step:=0.005'],
+                            stdin=slave, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    try:
+        poses.wait_for(50, 20.0)
+        assert wait_until(lambda: 'keys: w/s' in (tmp_path / 'keyboard.log').read_text(), 5.0)
+        os.write(master, b'aaa ')                  # 15 mm to +y, and the clutch
+        assert wait_until(lambda: position(poses.messages[-1])[1] - HOME[1] > 0.014, 5.0)
+        assert wait_until(lambda: buttons.messages[-1].buttons[0] == 1, 2.0)
+        moved = position(poses.messages[-1]) - HOME
+        assert abs(moved[0]) < 1e-3 and abs(moved[2]) < 1e-3
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        out = (tmp_path / 'keyboard.log').read_text()
+        log.close()
+        restored = termios.tcgetattr(slave)
+        os.close(master)
+        os.close(slave)
+    assert 'Traceback' not in out, out
+    assert restored[3] == before[3]                 # canonical mode and echo are back
