@@ -48,6 +48,7 @@ from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, Joy
 
 from robo_teleop.core.device_backend import SimulatedTouchBackend, TouchDriver
@@ -78,6 +79,11 @@ STATS_WINDOW = 1000          # cycles kept for the period and loop-cost figures
 STALL_PERIODS = 5            # a period this many times too long: the process was held up
 MAX_CATCH_UP_S = 0.5         # a longer gap means the process was stopped: the world waits
 WATCHDOG_WAITING, WATCHDOG_OK, WATCHDOG_TIMEOUT = 'waiting', 'ok', 'timeout'
+
+#: Gamepads: best effort matches every publisher (joy_node's reliable one too), and a
+#: queue keeps a quick press and release from being lost between two callbacks.
+JOY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.BEST_EFFORT)
 
 #: Parameters that shape the node at start-up; changing them later is refused.
 FIXED_PARAMETERS = ('rate_hz', 'operator', 'session', 'device', 'replay_bag', 'replay_topic',
@@ -193,7 +199,7 @@ class MasterDevice(TeleopNode):
         self.create_subscription(WrenchStamped, 'master/force_feedback', self._on_force,
                                  SENSOR_QOS)
         if isinstance(self.operator, JoyOperator):
-            self.create_subscription(Joy, self.param('joy_topic'), self._on_joy, SENSOR_QOS)
+            self.create_subscription(Joy, self.param('joy_topic'), self._on_joy, JOY_QOS)
         if isinstance(self.operator, KeyboardOperator):
             self.get_logger().info(KeyboardOperator.bindings_help())
         self.add_post_set_parameters_callback(self._apply_parameters)

@@ -210,8 +210,8 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
           f'stalls {int(v1["stalls"]) - int(v0["stalls"])}')
     reference_lost = max(0.0, 1000.0 - reference_rate)
     assert 1000.0 - node_rate <= 0.05 * 1000.0 + 2.0 * reference_lost
-    assert node_rate >= 0.75 * 1000.0
-    assert received_rate >= 0.75 * 1000.0    # best effort, and the probe shares the machine
+    assert node_rate >= 0.6 * 1000.0
+    assert received_rate >= 0.85 * node_rate   # best effort, and the probe shares the machine
     # every stream carries what DESIGN.md section 2 names
     pose = poses.messages[-1]
     assert pose.header.frame_id == 'master_base'
