@@ -10,10 +10,12 @@ then its driver:
    handle;
 3. the amplifiers get the driver's command for the current force feedback
    (zero when the watchdog fired), and the simulated Touch integrates up to
-   now (motors, capstans, dynamics, encoders);
+   now (motors, capstans, dynamics, encoders); a late cycle is integrated in
+   steps of at most ``sim_max_step_s``, the hand pulling at each;
 4. the driver reads only what hardware gives (encoder registers, pot ADC
    codes), turns them into joint angles and rates, handle pose and twist,
-   and publishes them, stamped with the node clock at that moment;
+   and publishes them, stamped with the node clock at the moment the device
+   was brought to and sampled at;
 5. the force feedback is turned into ``tau = J^T F`` -> motor currents ->
    amplifier volts for the next cycle, saturated at the device's peak force.
 
