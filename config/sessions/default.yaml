@@ -45,8 +45,9 @@ segments:
   - {type: hold, duration: 0.3}
   - {type: clutch, action: release}
   - {type: hold, duration: 1.0}
-  # slow push in +x towards the wall (8.3 mm/s), hold against it, back home
-  - {type: move, to: [0.2131, 0.000, 0.130], duration: 6.0, profile: linear}
+  # slow push in +x into the wall (8.3 mm/s): at mu = 2 the slave target ends
+  # about 24 mm behind the default wall's face; hold against it, back home
+  - {type: move, to: [0.2230, 0.000, 0.130], duration: 7.2, profile: linear}
   - {type: hold, duration: 2.0}
   - {type: move, to: [0.1881, 0.000, 0.130], duration: 1.0, profile: minimum_jerk}
   - {type: hold, duration: 2.5}

@@ -80,6 +80,7 @@ class TeleopConfig:
     velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
     gravity_feedforward: bool = True       # send g(q) as the command's effort
     rejoin_speed: float = 0.05             # m/s: gap closing after a stale stream
+    master_velocity_filter_hz: float = 20.0  # low-pass on the differentiated master velocity
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -87,7 +88,8 @@ class TeleopConfig:
         if self.feedback not in FEEDBACK:
             raise ValueError(f'feedback must be one of {FEEDBACK}, got {self.feedback!r}')
         for name in ('mu', 'force_limit', 'master_timeout', 'velocity_scale',
-                     'orientation_rate', 'velocity_filter_hz', 'rejoin_speed'):
+                     'orientation_rate', 'velocity_filter_hz', 'rejoin_speed',
+                     'master_velocity_filter_hz'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be finite and > 0, got {value}')
@@ -146,16 +148,39 @@ class TeleopController:
         self._T_slave = np.eye(4)
         self._rejoining = False
         self._rejoin_gap: np.ndarray | None = None
+        self._master_last: float | None = None
+        self._force_frame = 'slave_base'
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float) -> None:
-        """The handle pose (4, 4) and linear velocity (3,) m/s, received at ``now``."""
+        """The handle pose (4, 4) and linear velocity (3,) m/s, received at ``now``.
+
+        With ``v`` None the velocity is differentiated from successive poses
+        over the measured dt and low-passed at ``master_velocity_filter_hz``.
+        """
+        if v is None:
+            last = self._master_last
+            if last is not None and self.master_T is not None and now > last:
+                dt = now - last
+                raw = (T[:3, 3] - self.master_T[:3, 3]) / dt
+                alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.config.master_velocity_filter_hz))
+                v = self.master_v + alpha * (raw - self.master_v)
+            else:
+                v = np.zeros(3)
         self.master_T = T
         self.master_v = v
+        self._master_last = now
         self.master_watchdog.feed(now)
 
     def update_clutch(self, pressed: bool) -> None:
         self.clutch = bool(pressed)
+
+    def update_wrench(self, force, *, frame: str = 'slave_base') -> None:
+        """The contact force (3,) N on the tool, in ``frame`` ('slave_base' or 'slave_ee')."""
+        if frame not in ('slave_base', 'slave_ee'):
+            raise ValueError(f"frame must be 'slave_base' or 'slave_ee', got {frame!r}")
+        self._force_frame = frame
+        self.slave_force = np.asarray(force, dtype=float)
 
     def update_slave(self, q, qd=None, force=None) -> None:
         self.slave_q = np.asarray(q, dtype=float)
@@ -321,7 +346,10 @@ class TeleopController:
         if self.mapping.clutched or cfg.feedback == 'none':
             return np.zeros(3)   # clutched: the hand repositions freely
         if cfg.feedback == 'force_reflection':
-            return reflected_force(self.slave_force, gain=cfg.reflection_gain)
+            f = self.slave_force
+            if self._force_frame == 'slave_ee':
+                f = self._T_slave[:3, :3] @ f
+            return reflected_force(f, gain=cfg.reflection_gain)
         J = geometric_jacobian(self.chain, self.slave_q)
         v_s = J[:3] @ self.slave_qd
         return bilateral_pd_force(x_m, self.master_v,

@@ -1,8 +1,11 @@
 """The 1 kHz teleoperation loop: scaling, clutch, rate control, bilateral PD, safety.
 
-Subscribes /master/pose, /master/twist, /master/buttons, /slave/joint_states,
-/slave/wrench and /trajectory/joint_trajectory; publishes /slave/joint_command
-(position, velocity, gravity feed-forward effort) and /master/force_feedback.
+Subscribes /master/pose, /master/buttons, /slave/joint_states,
+/trajectory/joint_trajectory and, with ``feedback: force_reflection``,
+/slave/wrench; publishes /slave/joint_command (position, velocity, gravity
+feed-forward effort) and /master/force_feedback. The master's velocity for the
+PD damping is differentiated from its poses (low-passed at 20 Hz, as the
+Touch driver does), which spares a 1 kHz /master/twist subscription.
 The cycle runs as soon as a master pose arrives (lowest latency); a timer at
 ``rate_hz`` runs it when no pose comes (hold, trajectory mode, stale master).
 All the control lives in :class:`robo_teleop.core.teleop_controller.TeleopController`.
@@ -16,24 +19,25 @@ import time
 from collections import deque
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Joy
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from robo_teleop.core.multi_axis import knots_to_trajectory
+from robo_teleop.core.quaternions import quat_to_rot
 from robo_teleop.core.teleop_controller import FEEDBACK, MODES, TeleopConfig, TeleopController
 from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
+    JointStateDecoder,
     arrays_to_wrench,
-    joint_state_to_arrays,
+    decode_pose_stamped,
+    decode_wrench_stamped,
     make_joint_state,
-    pose_to_transform,
-    stamp_to_sec,
-    twist_to_arrays,
-    wrench_to_arrays,
+    raw_stamp,
 )
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
@@ -107,6 +111,7 @@ class BilateralController(TeleopNode):
         self._latencies = deque(maxlen=STATS_WINDOW)
         self._last = None                   # last StepResult
         self._held_cycles = 0
+        self._clutch_button = self._clutch_service = False
         self._cmd_msg = make_joint_state(self.names, np.zeros(6), np.zeros(6), np.zeros(6))
         self._force_msg = WrenchStamped()
         self._force_msg.header.frame_id = 'master_base'
@@ -114,13 +119,15 @@ class BilateralController(TeleopNode):
         self.cmd_pub = self.create_publisher(JointState, 'slave/joint_command', SENSOR_QOS)
         self.force_pub = self.create_publisher(WrenchStamped, 'master/force_feedback',
                                                SENSOR_QOS)
-        self.create_subscription(PoseStamped, 'master/pose', self._on_master_pose, SENSOR_QOS)
-        self.create_subscription(TwistStamped, 'master/twist', self._on_master_twist,
-                                 SENSOR_QOS)
+        # The 1 kHz streams come in raw and are read straight from their CDR bytes.
+        self._joint_decoder = JointStateDecoder(self.names)
+        self.create_subscription(PoseStamped, 'master/pose', self._on_master_pose, SENSOR_QOS,
+                                 raw=True)
         self.create_subscription(Joy, 'master/buttons', self._on_buttons, RELIABLE_QOS)
         self.create_subscription(JointState, 'slave/joint_states', self._on_joint_states,
-                                 SENSOR_QOS)
-        self.create_subscription(WrenchStamped, 'slave/wrench', self._on_wrench, SENSOR_QOS)
+                                 SENSOR_QOS, raw=True)
+        self._wrench_sub = None
+        self._subscribe_wrench(self.param('feedback') == 'force_reflection')
         self.create_subscription(JointTrajectory, 'trajectory/joint_trajectory',
                                  self._on_trajectory, RELIABLE_QOS)
         self.create_service(SetBool, '~/enable', self._srv_enable)
@@ -154,56 +161,65 @@ class BilateralController(TeleopNode):
                 self.controller.set_mode(p.value)
             elif p.name == 'scale':
                 self.controller.set_mu(p.value)
+            elif p.name == 'feedback':
+                cfg.feedback = p.value
+                self._subscribe_wrench(p.value == 'force_reflection')
             elif p.name in CONFIG_PARAMS:
                 setattr(cfg, CONFIG_PARAMS[p.name], p.value)
                 if p.name == 'master_timeout_s':
                     self.controller.master_watchdog.timeout = p.value
 
     # -- inputs -------------------------------------------------------------------
-    def _on_master_pose(self, msg: PoseStamped) -> None:
+    def _subscribe_wrench(self, wanted: bool) -> None:
+        # Only force reflection reads the wrist sensor: 1 kHz it need not pay for otherwise.
+        if wanted and self._wrench_sub is None:
+            self._wrench_sub = self.create_subscription(
+                WrenchStamped, 'slave/wrench', self._on_wrench, SENSOR_QOS, raw=True)
+        elif not wanted and self._wrench_sub is not None:
+            self.destroy_subscription(self._wrench_sub)
+            self._wrench_sub = None
+
+    def _on_master_pose(self, raw: bytes) -> None:
         try:
-            T = pose_to_transform(msg.pose)
+            stamp, position, quat = decode_pose_stamped(raw)
         except ValueError as exc:
             self.reject('master/pose', str(exc))
             return
         now = time.monotonic()
-        self._master_stamp = stamp_to_sec(msg.header.stamp)
-        self.controller.update_master(T, self.controller.master_v, now)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = quat_to_rot(quat), position
+        self._master_stamp = stamp
+        self.controller.update_master(T, None, now)
         if self.controller.mode in ('position', 'rate'):
-            self._cycle(now, msg.header.stamp)
-
-    def _on_master_twist(self, msg: TwistStamped) -> None:
-        try:
-            v, _ = twist_to_arrays(msg.twist)
-        except ValueError as exc:
-            self.reject('master/twist', str(exc))
-            return
-        self.controller.master_v = v
+            self._cycle(now, raw_stamp(raw))
 
     def _on_buttons(self, msg: Joy) -> None:
         index = self.param('clutch_button')
         if index >= len(msg.buttons):
             self.reject('master/buttons', f'no button {index} in {len(msg.buttons)} buttons')
             return
-        self.controller.update_clutch(bool(msg.buttons[index]))
+        self._clutch_button = bool(msg.buttons[index])
+        self.controller.update_clutch(self._clutch_button or self._clutch_service)
 
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _on_joint_states(self, raw: bytes) -> None:
         try:
-            q, qd, _ = joint_state_to_arrays(msg, self.names)
+            _, q, qd, _ = self._joint_decoder.decode(raw)
         except ValueError as exc:
             self.reject('slave/joint_states', str(exc))
             return
         self.controller.update_slave(q, qd)
 
-    def _on_wrench(self, msg: WrenchStamped) -> None:
+    def _on_wrench(self, raw: bytes) -> None:
         try:
-            force, _ = wrench_to_arrays(msg.wrench)
+            _, frame, force, _ = decode_wrench_stamped(raw)
         except ValueError as exc:
             self.reject('slave/wrench', str(exc))
             return
-        if msg.header.frame_id == 'slave_ee' and self.controller.slave_q is not None:
-            force = self.chain.fk(self.controller.slave_q)[:3, :3] @ force
-        self.controller.slave_force = force
+        if frame not in ('slave_ee', 'slave_base', ''):
+            self.reject('slave/wrench', f'frame {frame!r} is neither slave_ee nor slave_base')
+            return
+        self.controller.update_wrench(force, frame='slave_ee' if frame == 'slave_ee'
+                                      else 'slave_base')
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
@@ -212,6 +228,8 @@ class BilateralController(TeleopNode):
         except ValueError as exc:
             self.reject('trajectory/joint_trajectory', str(exc))
             return
+        if self.param('mode') != 'trajectory':   # keep `ros2 param get mode` truthful
+            self.set_parameters([Parameter('mode', value='trajectory')])
         self.get_logger().info(f'executing a trajectory of {len(msg.points)} points, '
                                f'{traj.duration:.2f} s')
 
@@ -251,7 +269,9 @@ class BilateralController(TeleopNode):
         return response
 
     def _srv_clutch(self, request, response):
-        self.controller.update_clutch(bool(request.data))
+        # The clutch is held while either the button or the service holds it.
+        self._clutch_service = bool(request.data)
+        self.controller.update_clutch(self._clutch_button or self._clutch_service)
         response.success, response.message = True, f'clutch={bool(request.data)}'
         return response
 

@@ -30,9 +30,10 @@ from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
-    joint_state_to_arrays,
+    JointStateDecoder,
     make_joint_state,
     pose_to_transform,
+    raw_stamp,
     transform_to_pose,
 )
 from robo_teleop.ros.params import Param
@@ -73,23 +74,25 @@ class Kinematics(TeleopNode):
         self.ik_pub = self.create_publisher(JointState, 'kinematics/ik_solution', RELIABLE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, 'visualization/markers',
                                                 RELIABLE_QOS)
+        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path).
+        self._joint_decoder = JointStateDecoder(self.names)
         self.create_subscription(JointState, 'slave/joint_states', self._on_joint_states,
-                                 SENSOR_QOS)
+                                 SENSOR_QOS, raw=True)
         self.create_subscription(PoseStamped, 'kinematics/ik_request', self._on_ik_request,
                                  RELIABLE_QOS)
         rate = self.param('marker_rate_hz')
         if rate > 0:
             self.create_timer(1.0 / rate, self._publish_markers)
 
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _on_joint_states(self, raw: bytes) -> None:
         try:
-            q, _, _ = joint_state_to_arrays(msg, self.names)
+            _, q, _, _ = self._joint_decoder.decode(raw)
         except ValueError as exc:
             self.reject('slave/joint_states', str(exc))
             return
         self.q = q
         out = self._pose_msg
-        out.header.stamp = msg.header.stamp
+        out.header.stamp = raw_stamp(raw)
         out.pose = transform_to_pose(self.chain.fk_fast(q))
         self.pose_pub.publish(out)
 

@@ -68,8 +68,8 @@ from robo_teleop.operators import (
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     arrays_to_twist,
+    decode_wrench_stamped,
     transform_to_pose,
-    wrench_to_arrays,
 )
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
@@ -198,8 +198,9 @@ class MasterDevice(TeleopNode):
         self.twist_pub = self.create_publisher(TwistStamped, 'master/twist', SENSOR_QOS)
         self.joint_pub = self.create_publisher(JointState, 'master/joint_states', SENSOR_QOS)
         self.buttons_pub = self.create_publisher(Joy, 'master/buttons', RELIABLE_QOS)
+        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path).
         self.create_subscription(WrenchStamped, 'master/force_feedback', self._on_force,
-                                 SENSOR_QOS)
+                                 SENSOR_QOS, raw=True)
         if isinstance(self.operator, JoyOperator):
             self.create_subscription(Joy, self.param('joy_topic'), self._on_joy, JOY_QOS)
         if isinstance(self.operator, KeyboardOperator):
@@ -261,12 +262,11 @@ class MasterDevice(TeleopNode):
                 op.speed = p.value
 
     # -- inputs ---------------------------------------------------------------------------
-    def _on_force(self, msg: WrenchStamped) -> None:
-        frame = msg.header.frame_id
+    def _on_force(self, raw: bytes) -> None:
         try:
+            _, frame, force, _ = decode_wrench_stamped(raw)
             if frame not in ('', BASE_FRAME):
                 raise ValueError(f'frame {frame!r} is not {BASE_FRAME!r}')
-            force, _ = wrench_to_arrays(msg.wrench)
             norm = float(np.linalg.norm(force))
             if norm > self._max_force:
                 raise ValueError(f'|force| {norm:.6g} N is above max_force_n '

@@ -68,7 +68,7 @@ from robo_teleop.core.scene import Box, Scene
 from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.conversions import joint_state_to_arrays, sec_to_stamp
+from robo_teleop.ros.conversions import JointStateDecoder, sec_to_stamp
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
@@ -183,7 +183,10 @@ class SlaveSim(TeleopNode):
         self._clock_msg = ClockMsg()
         self._scene_markers = _scene_markers(scene)
 
-        self.create_subscription(JointState, 'slave/joint_command', self._on_command, SENSOR_QOS)
+        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path).
+        self._command_decoder = JointStateDecoder(self.joint_names, strict=True)
+        self.create_subscription(JointState, 'slave/joint_command', self._on_command, SENSOR_QOS,
+                                 raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # Physics runs on the steady clock: with use_sim_time the node's own
@@ -257,12 +260,9 @@ class SlaveSim(TeleopNode):
                                        noise_std=self.param('position_noise_std'))
 
     # -- input --------------------------------------------------------------------
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, raw: bytes) -> None:
         try:
-            unknown = [name for name in msg.name if name not in self.joint_names]
-            if unknown:
-                raise ValueError(f'unknown joint names {unknown}')
-            position, velocity, effort = joint_state_to_arrays(msg, self.joint_names)
+            _, position, velocity, effort = self._command_decoder.decode(raw)
             chain = self._chain
             if np.any((position < self._lower_tol) | (position > self._upper_tol)):
                 raise ValueError(f'position outside the joint limits: {position.tolist()}')

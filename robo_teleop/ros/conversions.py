@@ -9,11 +9,13 @@ that into a rejection (DESIGN.md section 6).
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, Twist, Wrench
+from geometry_msgs.msg import Pose, PoseStamped, Twist, Wrench, WrenchStamped
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from robo_teleop.core.quaternions import quat_to_rot, rot_to_quat
@@ -21,6 +23,7 @@ from robo_teleop.core.quaternions import quat_to_rot, rot_to_quat
 UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit is refused
 
 __all__ = [
+    'JointStateDecoder', 'decode_pose_stamped', 'decode_wrench_stamped', 'raw_stamp',
     'arrays_to_pose', 'arrays_to_twist', 'arrays_to_wrench', 'joint_state_to_arrays',
     'make_joint_state', 'pose_to_arrays', 'pose_to_transform', 'sec_to_stamp',
     'stamp_to_sec', 'transform_to_pose', 'twist_to_arrays', 'wrench_to_arrays',
@@ -171,3 +174,123 @@ def arrays_to_wrench(force, torque) -> Wrench:
     _set_xyz(wrench.force, force)
     _set_xyz(wrench.torque, torque)
     return wrench
+
+
+# -- raw CDR fast paths ----------------------------------------------------------------
+# At 1 kHz, turning every JointState into a Python message object costs about
+# 70 us per message on this machine; the 1 kHz consumers subscribe with
+# raw=True and read the few fields they need straight from the CDR bytes
+# (little-endian XCDR1, as Fast DDS writes it; offsets count from after the
+# 4-byte encapsulation header, and doubles are 8-aligned there). Anything
+# unusual (big-endian, other joint names or order) falls back to rclpy's own
+# deserializer, so the fast path changes speed, never results.
+_CDR_LE = b'\x00\x01'
+
+
+def _align(offset: int, n: int) -> int:
+    return (offset + n - 1) & ~(n - 1)
+
+
+def raw_stamp(raw: bytes) -> Time:
+    """header.stamp, exactly, of a raw Header-first message (e.g. JointState)."""
+    if raw[:2] != _CDR_LE:
+        return deserialize_message(raw, JointState).header.stamp
+    sec, nanosec = struct.unpack_from('<iI', raw, 4)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _header_end(raw: bytes) -> tuple[float, int]:
+    """(stamp seconds, offset after header.frame_id) of a Header-first message."""
+    sec, nanosec, length = struct.unpack_from('<iII', raw, 4)
+    return sec + nanosec * 1e-9, 12 + length
+
+
+def _doubles(raw: bytes, offset: int, count: int) -> tuple[np.ndarray, int]:
+    start = 4 + offset
+    return np.frombuffer(raw, '<f8', count, start), offset + 8 * count
+
+
+class JointStateDecoder:
+    """Raw sensor_msgs/JointState bytes -> (stamp s, position, velocity, effort) of ``names``.
+
+    Validates like :func:`joint_state_to_arrays` (same errors); with
+    ``strict`` a joint name not in ``names`` is refused too.
+    """
+
+    def __init__(self, names: Sequence[str], *, require: Sequence[str] = ('position',),
+                 strict: bool = False) -> None:
+        self.names = list(names)
+        self.require = tuple(require)
+        self.strict = strict
+        # The name sequence as CDR: count, then each string (length, bytes + NUL, 4-aligned).
+        parts = [struct.pack('<I', len(self.names))]
+        for n in self.names:
+            b = n.encode() + b'\x00'
+            parts.append(struct.pack('<I', len(b)) + b + b'\x00' * (_align(len(b), 4) - len(b)))
+        self._names_cdr = b''.join(parts)
+
+    def decode(self, raw: bytes):
+        if raw[:2] == _CDR_LE:
+            stamp, off = _header_end(raw)
+            off = _align(off, 4)
+            n = len(self.names)
+            if raw[4 + off:4 + off + len(self._names_cdr)] == self._names_cdr:
+                off += len(self._names_cdr)
+                fields = []
+                for field in ('position', 'velocity', 'effort'):
+                    off = _align(off, 4)
+                    (count,) = struct.unpack_from('<I', raw, 4 + off)
+                    off += 4
+                    if count == 0:
+                        if field in self.require:
+                            raise ValueError(f'{field} is empty')
+                        fields.append(None)
+                        continue
+                    if count != n:
+                        raise ValueError(f'{field} has {count} values for {n} names')
+                    arr, off = _doubles(raw, _align(off, 8), count)
+                    if not math.isfinite(arr.sum()):
+                        raise ValueError(f'{field} contains NaN or Inf: {arr}')
+                    fields.append(arr.copy())
+                return (stamp, *fields)
+        msg = deserialize_message(raw, JointState)
+        if self.strict:
+            unknown = [n for n in msg.name if n not in self.names]
+            if unknown:
+                raise ValueError(f'unknown joint names {unknown}')
+        return (stamp_to_sec(msg.header.stamp),
+                *joint_state_to_arrays(msg, self.names, require=self.require))
+
+
+def decode_pose_stamped(raw: bytes) -> tuple[float, np.ndarray, np.ndarray]:
+    """Raw geometry_msgs/PoseStamped -> (stamp s, position (3,), quaternion w-x-y-z).
+
+    Validates like :func:`pose_to_arrays` (same errors).
+    """
+    if raw[:2] != _CDR_LE:
+        msg = deserialize_message(raw, PoseStamped)
+        return (stamp_to_sec(msg.header.stamp), *pose_to_arrays(msg.pose))
+    stamp, off = _header_end(raw)
+    v, _ = _doubles(raw, _align(off, 8), 7)          # x y z, then qx qy qz qw
+    if not math.isfinite(v.sum()):
+        raise ValueError(f'pose contains NaN or Inf: position {v[:3]}, orientation {v[3:]}')
+    quat = np.array([v[6], v[3], v[4], v[5]])
+    norm = math.sqrt(float(quat @ quat))
+    if abs(norm - 1.0) > UNIT_QUAT_TOL:
+        raise ValueError(f'orientation is not a unit quaternion: norm {norm:.6g}')
+    return stamp, v[:3].copy(), quat / norm
+
+
+def decode_wrench_stamped(raw: bytes) -> tuple[float, str, np.ndarray, np.ndarray]:
+    """Raw geometry_msgs/WrenchStamped -> (stamp s, frame_id, force (3,), torque (3,))."""
+    if raw[:2] != _CDR_LE:
+        msg = deserialize_message(raw, WrenchStamped)
+        return (stamp_to_sec(msg.header.stamp), msg.header.frame_id,
+                *wrench_to_arrays(msg.wrench))
+    stamp, off = _header_end(raw)
+    (length,) = struct.unpack_from('<I', raw, 12)
+    frame_id = raw[16:16 + length - 1].decode()
+    v, _ = _doubles(raw, _align(off, 8), 6)
+    if not math.isfinite(v.sum()):
+        raise ValueError(f'wrench contains NaN or Inf: force {v[:3]}, torque {v[3:]}')
+    return stamp, frame_id, v[:3].copy(), v[3:].copy()

@@ -11,6 +11,7 @@ words (hold the slave, zero the force) before it goes. Then it exits 0.
 """
 from __future__ import annotations
 
+import gc
 import signal
 from collections.abc import Callable
 
@@ -43,6 +44,9 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
     node = None
     try:
         node = make_node()
+        # Everything built so far lives as long as the node: keep it out of the
+        # collector's full passes, which would otherwise stall a 1 kHz loop.
+        gc.freeze()
         executor = EventsExecutor()
         executor.add_node(node)
         while not stop.requested and rclpy.ok():

@@ -63,7 +63,7 @@ def test_ee_pose_is_the_fk_of_the_joint_states(graph):
     publish_joints(io, Q)
     msg = io['pose'].wait_for(1, 10.0)[-1]
     assert msg.header.frame_id == 'slave_base'
-    assert math.isclose(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, 12.5)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 500_000_000)   # copied
     np.testing.assert_allclose(pose_to_transform(msg.pose), CHAIN.fk(Q), atol=1e-12)
 
 

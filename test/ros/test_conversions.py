@@ -92,3 +92,79 @@ def test_twist_and_wrench_round_trip_and_refuse_nan():
 @given(st.floats(0, 2e9, allow_nan=False))
 def test_stamp_round_trip(t):
     assert abs(stamp_to_sec(sec_to_stamp(t)) - t) < 1e-6
+
+
+# -- raw CDR fast paths: the same answers as rclpy's own deserializer ---------------
+from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+
+from robo_teleop.ros.conversions import (  # noqa: E402
+    JointStateDecoder,
+    decode_pose_stamped,
+    decode_wrench_stamped,
+)
+
+frame_ids = st.text(alphabet='abcdefghij_/', max_size=13)
+
+
+@given(frame_ids, st.integers(0, 2**31 - 1), st.integers(0, 999_999_999),
+       st.lists(finite, min_size=6, max_size=6), st.booleans(), st.booleans(),
+       st.permutations(NAMES))
+def test_joint_state_decoder_equals_rclpy(frame, sec, nsec, values, with_vel, with_eff, order):
+    msg = make_joint_state(order, values, values if with_vel else None,
+                           values if with_eff else None, frame_id=frame)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+    stamp, pos, vel, eff = JointStateDecoder(NAMES).decode(serialize_message(msg))
+    want = joint_state_to_arrays(msg, NAMES)
+    assert stamp == pytest.approx(sec + nsec * 1e-9)
+    np.testing.assert_array_equal(pos, want[0])
+    for got, ref in ((vel, want[1]), (eff, want[2])):
+        assert (got is None) == (ref is None)
+        if ref is not None:
+            np.testing.assert_array_equal(got, ref)
+
+
+@pytest.mark.parametrize('msg, reason', [
+    (make_joint_state(NAMES, position=[0, 0, math.nan, 0, 0, 0]), 'position contains NaN'),
+    (make_joint_state(NAMES, velocity=np.zeros(6)), 'position is empty'),
+    (make_joint_state(NAMES[:5], position=np.zeros(5)), r"lack \['joint_6'\]"),
+    (make_joint_state(NAMES, position=np.zeros(6), velocity=np.zeros(3)),
+     'velocity has 3 values for 6 names'),
+])
+def test_joint_state_decoder_refuses_like_the_slow_path(msg, reason):
+    with pytest.raises(ValueError, match=reason):
+        JointStateDecoder(NAMES).decode(serialize_message(msg))
+
+
+@given(frame_ids, st.lists(finite, min_size=3, max_size=3),
+       st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
+           lambda q: np.linalg.norm(q) > 0.1))
+def test_pose_and_wrench_decoders_equal_rclpy(frame, p, q):
+    q = np.array(q) / np.linalg.norm(q)
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose = arrays_to_pose(p, q)
+    _, pos, quat = decode_pose_stamped(serialize_message(msg))
+    want_p, want_q = pose_to_arrays(msg.pose)
+    np.testing.assert_allclose(pos, want_p, rtol=0, atol=0)
+    np.testing.assert_allclose(quat, want_q, atol=1e-15)
+    w = WrenchStamped()
+    w.header.frame_id = frame
+    w.wrench = arrays_to_wrench(p, p[::-1])
+    _, got_frame, f, n = decode_wrench_stamped(serialize_message(w))
+    assert got_frame == frame
+    np.testing.assert_array_equal(np.r_[f, n], np.r_[p, p[::-1]])
+
+
+def test_pose_and_wrench_decoders_refuse_nan_and_non_unit():
+    msg = PoseStamped()
+    msg.pose = arrays_to_pose([0, 0, 0], [2, 0, 0, 0])
+    with pytest.raises(ValueError, match='not a unit quaternion'):
+        decode_pose_stamped(serialize_message(msg))
+    msg.pose = arrays_to_pose([math.nan, 0, 0], [1, 0, 0, 0])
+    with pytest.raises(ValueError, match='pose contains NaN'):
+        decode_pose_stamped(serialize_message(msg))
+    w = WrenchStamped()
+    w.wrench.force.y = math.inf
+    with pytest.raises(ValueError, match='wrench contains NaN'):
+        decode_wrench_stamped(serialize_message(w))

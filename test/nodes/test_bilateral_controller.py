@@ -1,0 +1,374 @@
+"""bilateral_controller over real DDS, closing the loop with the real slave_sim (PyBullet).
+
+slave_sim and bilateral_controller run as their own processes, as in the
+graph; this test plays the operator: it publishes /master/pose at 1 kHz from
+a scripted function of time and /master/buttons, and watches
+/slave/joint_states, /slave/joint_command and /master/force_feedback.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_harness import Collector, wait_until
+from sensor_msgs.msg import JointState, Joy
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from robo_teleop.core.rotations import axis_angle_to_rot
+from robo_teleop.robot_config import load_chain
+from robo_teleop.ros.conversions import (
+    arrays_to_pose,
+    joint_state_to_arrays,
+    make_joint_state,
+)
+from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
+
+CHAIN = load_chain('puma560')
+NAMES = list(CHAIN.joint_names)
+SLAVE = ('slave_sim', '--ros-args', '--params-file', 'config/nodes/slave_sim.yaml')
+CONTROLLER = ('bilateral_controller', '--ros-args', '--params-file',
+              'config/nodes/bilateral_controller.yaml')
+
+
+class Operator:
+    """The test's master device: a pose function of time published at 1 kHz."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.pose_pub = node.create_publisher(PoseStamped, '/master/pose', SENSOR_QOS)
+        self.button_pub = node.create_publisher(Joy, '/master/buttons', RELIABLE_QOS)
+        self.traj_pub = node.create_publisher(JointTrajectory, '/trajectory/joint_trajectory',
+                                              RELIABLE_QOS)
+        self.path = lambda t: (np.zeros(3), np.eye(3))
+        self.t0 = time.monotonic()
+        self.publishing = True
+        self.clutch = False
+        self.sent: list[tuple[float, np.ndarray]] = []
+        self.lock = threading.Lock()
+        self.joints = Collector(node, JointState, '/slave/joint_states', SENSOR_QOS)
+        self.commands = Collector(node, JointState, '/slave/joint_command', SENSOR_QOS)
+        self.forces = Collector(node, WrenchStamped, '/master/force_feedback', SENSOR_QOS)
+        self.status = Collector(node, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+        node.create_timer(0.001, self._tick)
+        node.create_timer(0.05, self._buttons)
+
+    def follow(self, path) -> None:
+        with self.lock:
+            self.path, self.t0 = path, time.monotonic()
+            self.sent.clear()
+
+    def _tick(self) -> None:
+        if not self.publishing:
+            return
+        now = time.monotonic()
+        with self.lock:
+            p, R = self.path(now - self.t0)
+            self.sent.append((now, p.copy()))
+        msg = PoseStamped()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.header.frame_id = 'master_base'
+        from robo_teleop.core.quaternions import rot_to_quat
+        msg.pose = arrays_to_pose(p, rot_to_quat(R))
+        self.pose_pub.publish(msg)
+
+    def _buttons(self) -> None:
+        msg = Joy(buttons=[int(self.clutch), 0, 0])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.button_pub.publish(msg)
+
+    def tool_positions(self, since: float = 0.0):
+        """(receive times, FK tool positions) of the slave's joint states since ``since``."""
+        times, points = [], []
+        for t, m in zip(list(self.joints.times), list(self.joints.messages)):
+            if t >= since:
+                q, _, _ = joint_state_to_arrays(m, NAMES)
+                times.append(t)
+                points.append(CHAIN.fk_fast(q)[:3, 3])
+        return np.array(times), np.array(points)
+
+    def controller_status(self) -> dict[str, str]:
+        for msg in reversed(list(self.status.messages)):
+            for s in msg.status:
+                if s.name == '/bilateral_controller':
+                    return {kv.key: kv.value for kv in s.values} | {'_message': s.message}
+        return {}
+
+
+@pytest.fixture
+def loop(ros_context, spin, node_process):
+    """Start slave_sim + bilateral_controller with extra ``-p`` overrides; the Operator."""
+    started = {}
+
+    def start(*, scene='scenes/empty.yaml', controller=(), slave=()):
+        node = Node('operator', context=ros_context)
+        op = Operator(node)
+        started['spinner'] = spin(node)
+        node_process(*SLAVE, '-p', f'scene:={scene}', *slave)
+        node_process(*CONTROLLER, *controller)
+        op.node = node
+        op.joints.wait_for(50, 30.0)
+        op.commands.wait_for(200, 30.0)
+        time.sleep(0.5)            # let the arm settle under the controller's hold
+        return op
+    return start
+
+
+def circle(radius: float, speed: float, *, start: float = 0.5):
+    """Hand path: still until ``start``, then a circle in the y-z plane at ``speed`` m/s."""
+    w = speed / radius
+
+    def path(t):
+        a = w * max(t - start, 0.0)
+        return np.array([0.0, radius * math.sin(a), radius * (1.0 - math.cos(a))]), np.eye(3)
+    return path
+
+
+SQUARE_SESSION = """
+hand: {stiffness: 300.0, damping: 3.0, rotational_stiffness: 0.02, rotational_damping: 5.0e-4}
+start: [0.1881, 0.0, 0.130]
+segments:
+  - {type: hold, duration: 4.0}
+  - {type: move, to: [0.1881, 0.03, 0.130], duration: 0.5, profile: minimum_jerk}
+  - {type: move, to: [0.1881, 0.03, 0.170], duration: 0.4, profile: linear}
+  - {type: move, to: [0.1881, -0.03, 0.170], duration: 0.6, profile: linear}
+  - {type: move, to: [0.1881, -0.03, 0.100], duration: 0.7, profile: linear}
+  - {type: move, to: [0.1881, 0.03, 0.100], duration: 0.6, profile: linear}
+  - {type: move, to: [0.1881, 0.0, 0.130], duration: 0.5, profile: minimum_jerk}
+  - {type: hold, duration: 3.0}
+"""
+DEEP_SENSOR_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
+STALL_S = 0.005      # DESIGN.md section 7: no cycle over 5 ms
+RECOVERY_S = 0.2
+
+
+def stamped(collector, read):
+    """(header stamps, values) of every message a collector holds, in stamp order."""
+    pairs = sorted((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, read(m))
+                   for m in list(collector.messages))
+    return np.array([t for t, _ in pairs]), np.array([v for _, v in pairs])
+
+
+def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin, node_process,
+                                                              tmp_path):
+    """The whole teleop loop, each node its own process: the scripted master_device at
+    about 0.1 m/s hand speed, the controller at mu = 1 (so the tool also moves at
+    0.1 m/s: DESIGN.md section 7's figure), slave_sim; compared by header stamps."""
+    session = tmp_path / 'square.yaml'
+    session.write_text(SQUARE_SESSION)
+    mu = 1.0
+    probe = Node('probe', context=ros_context)
+    master = Collector(probe, PoseStamped, '/master/pose', DEEP_SENSOR_QOS)
+    slave = Collector(probe, JointState, '/slave/joint_states', DEEP_SENSOR_QOS)
+    command = Collector(probe, JointState, '/slave/joint_command', DEEP_SENSOR_QOS)
+    status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+    spin(probe)
+    node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml')
+    node_process(*CONTROLLER, '-p', f'scale:={mu}')
+    slave.wait_for(200, 30.0)
+    node_process('master_device', '--ros-args', '--params-file',
+                 'config/nodes/master_device.yaml', '-p', f'session:={session}')
+    # Discovery may take a few seconds (Fast DDS re-announces every 3 s): the session
+    # holds 4 s first, so the square is seen whole; it is done after 7.3 s.
+    assert wait_until(lambda: len(master) > 0 and master.messages[-1].header.stamp.sec
+                      - master.messages[0].header.stamp.sec > 8, 40.0), len(master)
+    t_m, x_m = stamped(master, lambda m: (m.pose.position.x, m.pose.position.y,
+                                          m.pose.position.z))
+    t_s, x_s = stamped(slave, lambda m: CHAIN.fk_fast(
+        joint_state_to_arrays(m, NAMES)[0])[:3, 3])
+    # The square: from the hand's first departure from the initial hold, 3.3 s long.
+    x_hold = x_m[np.searchsorted(t_m, t_m[-1] - 7.0)]
+    gone = np.flatnonzero(np.linalg.norm(x_m - x_hold, axis=1) > 5e-4)
+    assert len(gone), 'the master did not move'
+    t_go = t_m[gone[0]]
+    x_m0 = x_m[np.searchsorted(t_m, t_go - 0.1)]
+    x_s0 = x_s[np.searchsorted(t_s, t_go - 0.1)]
+    window = (t_s >= t_go) & (t_s <= t_go + 3.3)
+    hand = np.column_stack([np.interp(t_s[window], t_m, x_m[:, i]) for i in range(3)])
+    desired = x_s0 + mu * (hand - x_m0)
+    err = np.linalg.norm(x_s[window] - desired, axis=1)
+    raw_rms = float(np.sqrt(np.mean(err ** 2)))
+    # This VM deschedules whole processes for 20-90 ms now and then (a bare busy loop
+    # sees it too): no controller can track through that. Samples within 0.2 s after
+    # such a stall of the loop (a gap in the command stream, whose stamps are the
+    # master's, or in the slave's joint states) are left out; how many is reported.
+    t_c, _ = stamped(command, lambda m: 0.0)
+    stalls = [(a, b) for times in (t_c, t_s) for a, b in zip(times[:-1], times[1:])
+              if b - a > STALL_S]
+    clean = np.ones(window.sum(), dtype=bool)
+    for a, b in stalls:
+        clean &= ~((t_s[window] >= a) & (t_s[window] <= b + RECOVERY_S))
+    assert clean.mean() > 0.5, f'the machine stalled the loop too often to judge: {stalls}'
+    rms = float(np.sqrt(np.mean(err[clean] ** 2)))
+    in_square = (t_m >= t_go + 0.5) & (t_m <= t_go + 2.8)
+    values = {kv.key: kv.value for m in status.messages for s in m.status
+              if s.name == '/bilateral_controller' for kv in s.values}
+    path = np.sum(np.linalg.norm(np.diff(x_m[in_square], axis=0), axis=1)) / 2.3
+    assert 0.05 < path < 0.13, f'hand speed {path:.3f} m/s'
+    assert rms <= 2e-3, (f'RMS {rms * 1e3:.2f} mm (with stalls {raw_rms * 1e3:.2f} mm), max '
+                         f'{err[clean].max() * 1e3:.2f} mm over {clean.sum()} of {window.sum()} '
+                         f'samples, stalls {len(stalls)}; controller {values}')
+    print(f'tracking RMS {rms * 1e3:.2f} mm ({raw_rms * 1e3:.2f} mm with {len(stalls)} stalls)')
+
+
+def test_clutch_reengagement_moves_the_tool_by_at_most_1_mm(loop):
+    op = loop()
+    moved = np.array([0.0, 0.03, -0.01])
+    op.follow(lambda t: (moved * min(max(t - 0.5, 0.0) / 0.5, 1.0), np.eye(3)))
+    op.clutch = True                               # press before the hand moves
+    time.sleep(0.3)
+    _, held = op.tool_positions(time.monotonic() - 0.05)
+    time.sleep(1.0)                                # the hand repositions 3 cm
+    op.clutch = False
+    release = time.monotonic()
+    time.sleep(0.6)
+    _, after = op.tool_positions(release)
+    drift = np.linalg.norm(after - held[-1], axis=1)
+    assert drift.max() <= 1e-3, f'tool moved {drift.max() * 1e3:.2f} mm on re-engagement'
+
+
+def test_rate_mode_inside_the_deadband_commands_zero_velocity(loop):
+    op = loop(controller=('-p', 'mode:=rate', '-p', 'rate_deadband:=0.005'))
+    op.follow(lambda t: (np.array([0.004, -0.003, 0.0]), np.eye(3)))
+    time.sleep(0.5)
+    op.commands.clear()
+    time.sleep(1.0)
+    qd = np.array([m.velocity for m in op.commands.messages])
+    q = np.array([m.position for m in op.commands.messages])
+    assert len(qd) > 500
+    assert np.abs(qd).max() < 1e-9 and np.ptp(q, axis=0).max() < 1e-12
+    # and past the deadband it moves
+    op.follow(lambda t: (np.array([0.015, 0.0, 0.0]), np.eye(3)))
+    time.sleep(0.5)
+    assert np.abs(op.commands.messages[-1].velocity).max() > 1e-3
+
+
+def test_pressing_into_the_wall_pushes_the_hand_back(loop):
+    # home tool at x = 0.404, the default wall's face at x = 0.55: 7.3 cm of hand at mu = 2
+    op = loop(scene='scenes/default.yaml')
+    op.follow(lambda t: (np.array([min(0.03 * t, 0.09), 0.0, 0.0]), np.eye(3)))
+    time.sleep(3.5)
+    forces = [m.wrench.force for m in op.forces.messages]
+    fx = np.array([f.x for f in forces[-200:]])
+    norms = np.array([math.hypot(f.x, f.y, f.z) for f in forces])
+    _, tool = op.tool_positions(time.monotonic() - 0.2)
+    # The hand's 9 cm ask the tool for x = 0.404 + 0.18: the soft wall (5 kN/m) at 0.55
+    # holds it well short of that.
+    assert tool[:, 0].max() < 0.575
+    assert np.all(fx < -1.0), f'master force x {fx.min():.2f}..{fx.max():.2f} N'
+    assert norms.max() <= 3.3 + 1e-9
+
+
+def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
+    op = loop(controller=('-p', 'master_timeout_s:=0.05'))
+    op.follow(circle(0.02, 0.05, start=0.0))
+    time.sleep(1.0)
+    op.publishing = False
+    with op.lock:
+        t_last = op.sent[-1][0]
+    time.sleep(0.5)
+    forces = list(zip(op.forces.times, op.forces.messages))
+    zero_at = next(t for t, m in forces if t > t_last and m.wrench.force.x == 0.0
+                   and m.wrench.force.y == 0.0 and m.wrench.force.z == 0.0)
+    # two 1 ms cycles past the timeout, plus a DDS hop
+    assert zero_at - t_last <= 0.05 + 0.002 + 0.003, f'held after {(zero_at - t_last) * 1e3} ms'
+    held = [m.position for t, m in zip(op.commands.times, op.commands.messages)
+            if t > zero_at + 0.01]
+    assert len(held) > 100 and np.ptp(np.array(held), axis=0).max() < 1e-12
+    assert wait_until(lambda: 'stale' in op.controller_status().get('hold_reason', ''), 2.0)
+
+
+def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop):
+    op = loop(controller=('-p', 'scale:=1.0'))
+    # First bring the wrist near q5 = 0 with a trajectory, then turn the hand through it.
+    q_near = np.radians([0, -55, 50, 20, -15, 10])
+    traj = JointTrajectory(joint_names=NAMES)
+    traj.points = [JointTrajectoryPoint(positions=q_near.tolist(),
+                                        velocities=[0.0] * 6, accelerations=[0.0] * 6)]
+    traj.points[0].time_from_start.sec = 2
+    op.traj_pub.publish(traj)                    # switches the controller to trajectory mode
+    time.sleep(3.0)
+    q_now = np.array(op.commands.messages[-1].position)
+    np.testing.assert_allclose(q_now, q_near, atol=1e-3)
+    z4 = CHAIN.fk_all(q_near)[4][:3, 2]            # q5 turns the tool about z4
+    # +0.5 rad about z4 takes q5 from -0.26 rad through 0 to +0.24 rad
+    op.follow(lambda t: (np.zeros(3), axis_angle_to_rot(z4, 0.5 * min(max(t - 0.5, 0), 1.0))))
+    _set_mode(op.node, 'position')
+    op.commands.clear()
+    time.sleep(2.5)
+    q = np.array([m.position for m in op.commands.messages])
+    qd = np.array([m.velocity for m in op.commands.messages])
+    assert q[:, 4].min() < -0.1 and q[:, 4].max() > 0.1, 'the path did not cross q5 = 0'
+    assert np.ptp(q[:, 3]) < 0.5 and np.ptp(q[:, 5]) < 0.5, 'the wrist flipped'
+    assert np.all(np.abs(qd) <= CHAIN.velocity_limit * 0.5 + 1e-6)
+
+
+def _set_mode(node: Node, mode: str) -> None:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    client = node.create_client(SetParameters, '/bilateral_controller/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    request = SetParameters.Request(parameters=[Parameter(
+        name='mode', value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                          string_value=mode))])
+    future = client.call_async(request)
+    assert wait_until(future.done, 10.0)
+    assert future.result().results[0].successful, future.result().results[0].reason
+    node.destroy_client(client)
+
+
+def test_bad_inputs_are_rejected_counted_and_the_slave_keeps_following(loop):
+    op = loop(controller=('-p', 'feedback:=force_reflection'))   # so it reads /slave/wrench
+    bad_pose = PoseStamped()
+    bad_pose.pose.position.x = math.nan
+    bad_pose.pose.orientation.w = 1.0
+    wrong_joints = make_joint_state(['a', 'b'], [0.0, 0.0])
+    bad_wrench = WrenchStamped()
+    bad_wrench.wrench.force.x = math.inf
+    bad_traj = JointTrajectory(joint_names=['x'] * 6)
+    bad_traj.points = [JointTrajectoryPoint(positions=[0.0] * 6)]
+    js_pub = op.node.create_publisher(JointState, '/slave/joint_states', SENSOR_QOS)
+    w_pub = op.node.create_publisher(WrenchStamped, '/slave/wrench', SENSOR_QOS)
+    time.sleep(0.5)
+    for _ in range(20):
+        op.pose_pub.publish(bad_pose)
+        js_pub.publish(wrong_joints)
+        w_pub.publish(bad_wrench)
+        time.sleep(0.002)
+    op.traj_pub.publish(bad_traj)
+
+    def counted():
+        s = op.controller_status()
+        return all(int(s.get(f'rejected.{k}', 0)) > 0 for k in (
+            'master/pose', 'slave/joint_states', 'slave/wrench', 'trajectory/joint_trajectory'))
+    assert wait_until(counted, 5.0), op.controller_status()
+    status = op.controller_status()
+    assert status['mode'] == 'position'
+    assert wait_until(lambda: op.controller_status().get('hold_reason') == 'none', 2.0)
+    assert all(math.isfinite(v) for m in op.commands.messages[-100:] for v in m.position)
+
+
+def test_estop_holds_until_reset(loop):
+    op = loop()
+    estop = op.node.create_client(Trigger, '/bilateral_controller/estop')
+    reset = op.node.create_client(Trigger, '/bilateral_controller/reset')
+    assert estop.wait_for_service(timeout_sec=10.0)
+    future = estop.call_async(Trigger.Request())
+    assert wait_until(future.done, 5.0) and future.result().success
+    op.follow(lambda t: (np.array([0.0, 0.02 * min(t, 1.0), 0.0]), np.eye(3)))
+    time.sleep(0.3)
+    op.commands.clear()
+    time.sleep(0.8)
+    q = np.array([m.position for m in op.commands.messages])
+    assert np.ptp(q, axis=0).max() < 1e-12          # held while the hand moved
+    assert wait_until(lambda: op.controller_status().get('estop') == 'True', 2.0)
+    future = reset.call_async(Trigger.Request())
+    assert wait_until(future.done, 5.0) and future.result().success
+    assert wait_until(lambda: op.controller_status().get('hold_reason') == 'none', 3.0)
