@@ -8,7 +8,7 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
 
 - tracking error: the commanded tool position FK(q_cmd) (where the controller
   wanted the tool, after scaling, clutch and limits) against the measured one,
-  /slave/ee_pose, at the same instant;
+  FK of /slave/joint_states (or /slave/ee_pose), at the same instant;
 - latency master -> command: a command's receive time minus its header stamp,
   which the controller copies from the master pose it was computed from;
 - loop period: the spacing of the commands' receive times.
@@ -55,6 +55,10 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
             raw[topic]['t'].append(t)
             raw[topic]['stamp'].append(_stamp(msg.header))
             raw[topic]['p'].append((p.x, p.y, p.z))
+        elif topic == '/slave/joint_states':
+            raw[topic]['t'].append(t)
+            raw[topic]['q'].append(tuple(msg.position))
+            raw[topic]['names'] = list(msg.name)
         elif topic == '/slave/joint_command':
             raw[topic]['t'].append(t)
             raw[topic]['stamp'].append(_stamp(msg.header))
@@ -98,13 +102,21 @@ def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
         latency = cmd['t'] - cmd['stamp']
         m.update(latency_p50_ms=float(np.percentile(latency, 50) * 1e3),
                  latency_p99_ms=float(np.percentile(latency, 99) * 1e3))
-        if ee is not None and len(ee['t']) > 10:
-            chain = load_chain(robot)
+        js = series.get('/slave/joint_states')
+        chain = load_chain(robot)
+        if js is not None and len(js['t']) > 10:       # the tool from the measured joints
+            order = [js['names'].index(n) for n in chain.joint_names]
+            tool_t, tool_p = js['t'], chain.fk_batch(js['q'][:, order])[:, :3, 3]
+        elif ee is not None and len(ee['t']) > 10:     # else the kinematics node's pose
+            tool_t, tool_p = ee['t'], ee['p']
+        else:
+            tool_t = None
+        if tool_t is not None:
             order = [cmd['names'].index(n) for n in chain.joint_names]
             x_cmd = chain.fk_batch(cmd['q'][:, order])[:, :3, 3]
-            # the tool's measured position when each command was issued (stamps share a clock)
-            j = _nearest(cmd['t'], ee['t'])
-            err = np.linalg.norm(x_cmd - ee['p'][j], axis=1)
+            # the tool's measured position when each command was received (one clock)
+            j = _nearest(cmd['t'], tool_t)
+            err = np.linalg.norm(x_cmd - tool_p[j], axis=1)
             m.update(tracking_rms_mm=float(np.sqrt(np.mean(err ** 2)) * 1e3),
                      tracking_max_mm=float(err.max() * 1e3),
                      tracking_p95_mm=float(np.percentile(err, 95) * 1e3))
@@ -143,8 +155,9 @@ def write_plots(series: dict, out: Path) -> list[Path]:
 
     ee, tr, mp = series.get('/slave/ee_pose'), series.get('_tracking'), series.get('/master/pose')
     if ee is not None:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
-        for ax, (i, j, name) in zip(axes, ((0, 1, 'top view: x-y'), (0, 2, 'side view: x-z'))):
+        fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
+        views = ((0, 1, 'top view: x-y'), (0, 2, 'side view: x-z'), (1, 2, 'front view: y-z'))
+        for ax, (i, j, name) in zip(axes, views):
             if tr is not None:
                 ax.plot(tr['x_cmd'][:, i], tr['x_cmd'][:, j], label='commanded (scaled master)',
                         lw=2.5, alpha=0.5)

@@ -1,0 +1,136 @@
+#!/usr/bin/env python3
+"""The whole teleop loop at 1 kHz: rates, jitter, latency, tracking and CPU per node.
+
+    .venv/bin/python benchmarks/bench_teleop_loop.py [--seconds 60] [--nodes loop|graph]
+                                                     [--json FILE]
+
+Starts master_device (scripted session, looped), bilateral_controller and
+slave_sim -- plus kinematics and the recorder with ``--nodes graph`` -- each
+its own process, as the launch script does, and records the loop's topics to
+a temporary bag (the recorder always runs; with ``--nodes loop`` it records
+only the loop's own topics). Figures come from the bag (robo_teleop.report):
+command rate and period, master stamp -> command latency, tracking error.
+CPU per process comes from psutil.
+
+The peer in the same run: a bare rclpy process with a 1 kHz timer and nothing
+else (EventsExecutor, as every node), whose period statistics are the floor
+this machine allows any 1 kHz Python loop at that moment.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from robo_teleop.report import compute_metrics, load_series  # noqa: E402
+
+BIN = Path(sys.executable).parent
+LOOP_TOPICS = ['/master/pose', '/master/force_feedback', '/slave/joint_command',
+               '/slave/joint_states', '/slave/ee_pose']
+
+PEER = r'''
+import sys, time, rclpy, json
+from rclpy.experimental import EventsExecutor
+rclpy.init(); node = rclpy.create_node('bench_peer_timer'); stamps = []
+node.create_timer(0.001, lambda: stamps.append(time.monotonic()))
+ex = EventsExecutor(); ex.add_node(node); end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+import numpy as np
+p = np.diff(stamps) * 1e3
+print(json.dumps({'rate_hz': 1e3 / p.mean(), 'period_p99_ms': float(np.percentile(p, 99)),
+                  'period_max_ms': float(p.max()), 'periods_over_5ms': int((p > 5).sum())}))
+'''
+
+
+def node(exe: str, *args: str) -> list[str]:
+    return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *args]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seconds', type=float, default=60.0)
+    ap.add_argument('--nodes', choices=('loop', 'graph'), default='graph')
+    ap.add_argument('--json', type=Path, default=None)
+    args = ap.parse_args()
+    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+           'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '142')}
+    work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
+    bag = work / 'bag'
+    topics = LOOP_TOPICS if args.nodes == 'loop' else ['all']
+    commands = {
+        'recorder': node('recorder', '-p', f'output:={bag}', '-p',
+                         f'topics:=[{",".join(topics)}]'),
+        'slave_sim': node('slave_sim', '-p', 'scene:=scenes/empty.yaml'),
+        'bilateral_controller': node('bilateral_controller'),
+    }
+    if args.nodes == 'graph':
+        commands['kinematics'] = node('kinematics')
+    commands['master_device'] = node('master_device', '-p', 'loop_session:=true')
+    procs = {}
+    for name, cmd in commands.items():
+        procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.DEVNULL)
+        time.sleep(0.3)
+    time.sleep(4.0)                                   # discovery and settling
+    peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, text=True)
+    handles = {n: psutil.Process(p.pid) for n, p in procs.items()}
+    handles['peer_timer'] = psutil.Process(peer.pid)
+    for h in handles.values():
+        h.cpu_percent(None)
+    time.sleep(args.seconds)
+    cpu = {n: h.cpu_percent(None) for n, h in handles.items()}
+    peer_stats = json.loads(peer.communicate(timeout=30)[0].strip().splitlines()[-1])
+    for name in reversed(list(procs)):               # the recorder last: a complete bag
+        procs[name].send_signal(2)
+        procs[name].wait(timeout=30)
+    series = load_series(bag)
+    metrics = compute_metrics(series)
+    result = {
+        'seconds': args.seconds, 'nodes': args.nodes, 'cpu_percent': cpu,
+        'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
+        'loop': {k: metrics.get(k) for k in (
+            'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',
+            'latency_p50_ms', 'latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm')},
+        'rates_hz': metrics.get('rates_hz'),
+        'peer_bare_1khz_timer': peer_stats,
+        'targets': metrics.get('targets'),
+    }
+    print(f'\nteleop loop, {args.nodes}, {args.seconds:.0f} s, '
+          f'{psutil.cpu_count()} cores, load {os.getloadavg()[0]:.2f}')
+    print(f'{"figure":28s} {"ours":>10s} {"bare timer":>11s} {"target":>8s}')
+    rows = [('rate [Hz]', 'loop_rate_hz', 'rate_hz', '>= 950'),
+            ('period p99 [ms]', 'loop_period_p99_ms', 'period_p99_ms', ''),
+            ('period max [ms]', 'loop_period_max_ms', 'period_max_ms', '<= 5'),
+            ('latency p50 [ms]', 'latency_p50_ms', None, '<= 1'),
+            ('latency p99 [ms]', 'latency_p99_ms', None, '<= 2.5'),
+            ('tracking RMS [mm]', 'tracking_rms_mm', None, '<= 2')]
+    for label, ours, peer_key, target in rows:
+        value = result['loop'].get(ours)
+        peer_value = peer_stats.get(peer_key) if peer_key else None
+        ours_s = '-' if value is None else f'{value:.3f}'
+        peer_s = '' if peer_value is None else f'{peer_value:.3f}'
+        print(f'{label:28s} {ours_s:>10s} {peer_s:>11s} {target:>8s}')
+    print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
+    print(f'CPU total {result["cpu_total_percent"]:.0f} % of {100 * psutil.cpu_count()} %')
+    for key, check in (metrics.get('targets') or {}).items():
+        print(f'  {"PASS" if check["ok"] else "FAIL"} {key}: {check["value"]:.3f} '
+              f'(bound {check["bound"]})')
+    print(json.dumps(result, indent=2, default=float))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2, default=float) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
