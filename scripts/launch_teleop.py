@@ -64,7 +64,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--gui', action='store_true', help='open the PyBullet GUI (needs a display)')
     p.add_argument('--sim-time', action='store_true',
                    help='slave_sim publishes /clock and every node uses it')
-    p.add_argument('--no-status', action='store_true', help='no live status line')
+    p.add_argument('--no-status', action='store_true',
+                   help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
 
 
@@ -347,11 +348,10 @@ def main(argv=None) -> int:
           f'(ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")})', flush=True)
 
     monitor = None
-    if not args.no_status:
-        try:
-            monitor = StatusMonitor()
-        except ImportError as exc:
-            print(f'launch: no live status ({exc})', flush=True)
+    try:
+        monitor = StatusMonitor()
+    except ImportError as exc:
+        print(f'launch: no live status ({exc})', flush=True)
     start = time.monotonic()
     deadline = None if duration is None else start + duration
     next_line = start + StatusMonitor.PERIOD_S
@@ -363,7 +363,7 @@ def main(argv=None) -> int:
         failed = graph.dead()
         if failed:
             break
-        if monitor is not None and now >= next_line:
+        if monitor is not None and not args.no_status and now >= next_line:
             print(f'status: {monitor.line(now - start)}', flush=True)
             next_line += StatusMonitor.PERIOD_S
         stop_requested.wait(0.1)

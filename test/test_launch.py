@@ -1,6 +1,7 @@
 """scripts/launch_teleop.py: starts the graph, stops it cleanly, names a dead node."""
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -69,3 +70,84 @@ def test_unwritable_out_folder_is_named(tmp_path):
     code, out = run('--nodes', 'kinematics', '--out', str(blocker / 'sub'))
     assert code == 2
     assert f'--out folder {blocker / "sub"} is not writable' in out and 'started' not in out
+
+
+# -- the whole graph ------------------------------------------------------------------
+SHORT_SESSION = """
+hand: {stiffness: 300.0, damping: 3.0, rotational_stiffness: 0.02, rotational_damping: 5.0e-4}
+start: [0.1881, 0.0, 0.130]
+segments:
+  - {type: hold, duration: 1.0}
+  - {type: move, to: [0.1881, 0.03, 0.150], duration: 0.8, profile: minimum_jerk}
+  - {type: clutch, action: press}
+  - {type: move, to: [0.1881, 0.0, 0.130], duration: 0.6, profile: minimum_jerk}
+  - {type: clutch, action: release}
+  - {type: move, to: [0.2000, -0.02, 0.120], duration: 0.8, profile: minimum_jerk}
+  - {type: hold, duration: 1.0}
+"""
+
+
+def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.rosbag2 import Reader
+
+    session = tmp_path / 'short.yaml'
+    session.write_text(SHORT_SESSION)
+    out = tmp_path / 'run'
+    code, output = run('--session', str(session), '--out', str(out), '--no-status',
+                       timeout=180)
+    assert code == 0, output[-4000:]
+    bag = out / 'bag'
+    with Reader(bag) as reader:                    # rosbags: metadata.yaml and the MCAP
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        seen = {}
+        for connection, _, _ in reader.messages():
+            seen[connection.topic] = seen.get(connection.topic, 0) + 1
+    assert seen == {t: n for t, n in counts.items() if n}   # topics with no message yet too
+    for topic in ('/master/pose', '/master/twist', '/master/joint_states', '/master/buttons',
+                  '/master/force_feedback', '/slave/joint_command', '/slave/joint_states',
+                  '/slave/wrench', '/slave/ee_pose', '/teleop/status', '/robot_description',
+                  '/visualization/markers'):
+        assert counts.get(topic, 0) > 0, f'{topic} not recorded: {sorted(counts)}'
+    decoded = 0
+    for mcap_file in bag.glob('*.mcap'):          # mcap + mcap-ros2-support decode it all
+        with open(mcap_file, 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _ in reader.iter_decoded_messages():
+                decoded += 1
+    assert decoded == sum(counts.values())
+    # What the recorder received it wrote, and DDS lost under 1 % of what was sent to it
+    # once it had subscribed (messages published before discovery are not "sent to it").
+    summary = output[output.index('launch: last status of each node:'):]
+    recorder = dict(kv.split('=', 1) for kv in next(
+        line for line in summary.splitlines() if 'recorder:' in line).split('; ', 1)[1]
+        .split(', ') if '=' in kv)
+    assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
+    assert int(recorder['dds_lost']) <= 0.01 * int(recorder['received']), recorder
+    assert int(recorder['written']) == sum(counts.values())
+    report = out / 'report'
+    metrics = json.loads((report / 'metrics.json').read_text())
+    for png in ('tool_path.png', 'tracking_error.png', 'force_feedback.png', 'loop_period.png',
+                'latency.png'):
+        assert (report / png).stat().st_size > 5000, png
+    assert metrics['message_counts']['/slave/joint_command'] > 1000
+    assert f'report in {report.resolve()}' in output
+
+
+def test_sigint_mid_run_leaves_a_complete_bag(tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    from robo_teleop.bag import has_footer
+
+    proc = launch('--nodes', 'recorder,slave_sim,kinematics', '--out', str(tmp_path / 'o'),
+                  '--no-status')
+    time.sleep(8.0)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out[-3000:]
+    bag = tmp_path / 'o' / 'bag'
+    assert all(has_footer(f) for f in bag.glob('*.mcap'))
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 1000
