@@ -102,11 +102,13 @@ class Spinner:
 class Collector:
     """Subscribe to one topic on ``node`` and keep every message (with receive times)."""
 
-    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile | int = 10) -> None:
-        self.messages: list = []
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile | int = 10, *,
+                 raw: bool = False) -> None:
+        self.messages: list = []       # messages, or their CDR bytes with raw=True
         self.times: list[float] = []
         self._lock = threading.Lock()
-        self.subscription = node.create_subscription(msg_type, topic, self._on_msg, qos)
+        self.subscription = node.create_subscription(msg_type, topic, self._on_msg, qos,
+                                                     raw=raw)
 
     def _on_msg(self, msg) -> None:
         with self._lock:

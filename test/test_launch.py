@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'scripts' / 'launch_teleop.py'
 FAST_NODES = 'kinematics,trajectory_generator'
@@ -151,3 +153,39 @@ def test_sigint_mid_run_leaves_a_complete_bag(tmp_path):
     with Reader(bag) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 1000
+
+
+def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
+    from robo_teleop.bag import read_bag
+    from robo_teleop.robot_config import load_chain
+
+    chain = load_chain('puma560')
+    session = tmp_path / 'short.yaml'
+    session.write_text(SHORT_SESSION)
+
+    def tool_path(bag):
+        """Tool positions (FK of /slave/joint_states) from the first motion on, by stamp."""
+        rows = sorted((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, tuple(m.position))
+                      for topic, m, _ in read_bag(bag) if topic == '/slave/joint_states')
+        t = np.array([r[0] for r in rows])
+        x = chain.fk_batch(np.array([r[1] for r in rows]))[:, :3, 3]
+        moved = np.flatnonzero(np.linalg.norm(x - x[0], axis=1) > 2e-3)
+        assert len(moved), 'the slave never moved'
+        return t[moved[0]:] - t[moved[0]], x[moved[0]:] - x[0]
+
+    args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status')
+    code, out = run(*args, '--session', str(session), '--out', str(tmp_path / 'a'),
+                    timeout=120)
+    assert code == 0, out[-3000:]
+    code, out = run(*args, '--replay-bag', str(tmp_path / 'a' / 'bag'), '--duration', '9',
+                    '--out', str(tmp_path / 'b'), timeout=120)
+    assert code == 0, out[-3000:]
+    t_a, x_a = tool_path(tmp_path / 'a' / 'bag')
+    t_b, x_b = tool_path(tmp_path / 'b' / 'bag')
+    span = min(t_a[-1], t_b[-1], 3.0)
+    grid = np.linspace(0.0, span, 300)
+    a = np.column_stack([np.interp(grid, t_a, x_a[:, i]) for i in range(3)])
+    b = np.column_stack([np.interp(grid, t_b, x_b[:, i]) for i in range(3)])
+    assert np.ptp(a, axis=0).max() > 0.03           # a real path: several centimetres
+    err = np.linalg.norm(a - b, axis=1)
+    assert np.sqrt(np.mean(err ** 2)) < 5e-3, f'replay differs by {err.max() * 1e3:.1f} mm max'
