@@ -9,13 +9,10 @@ file and the field.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
-
-import yaml
 
 from robo_teleop.core.haptic_device import TouchParameters
 from robo_teleop.core.virtual_hand import OperatorSession
-from robo_teleop.paths import config_path
+from robo_teleop.paths import load_yaml_dict
 
 __all__ = [
     'DEFAULT_DEVICE',
@@ -27,26 +24,6 @@ __all__ = [
 
 DEFAULT_DEVICE = 'devices/touch.yaml'
 DEFAULT_SESSION = 'sessions/default.yaml'
-
-
-def load_yaml_dict(path: str | Path) -> tuple[Path, dict[str, Any]]:
-    """Resolve ``path`` (under ``config/`` if relative) and read it as a mapping.
-
-    >>> load_yaml_dict(DEFAULT_DEVICE)[1]['rate_hz']
-    1000.0
-    """
-    resolved = config_path(path)
-    try:
-        text = resolved.read_text()
-    except OSError as exc:
-        raise ValueError(f'{resolved}: cannot read: {exc.strerror or exc}') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{resolved}: not valid YAML: {exc}') from None
-    if not isinstance(data, dict):
-        raise ValueError(f'{resolved}: must hold a mapping, got {type(data).__name__}')
-    return resolved, data
 
 
 def load_device_config(path: str | Path = DEFAULT_DEVICE) -> TouchParameters:

@@ -11,9 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from robo_teleop.core.serial_chain import SerialChain
+from robo_teleop.paths import config_dir, load_yaml_dict
 
 __all__ = [
     'config_dir',
@@ -26,22 +25,6 @@ _ANGLE_UNITS = {'deg': math.pi / 180.0, 'rad': 1.0}
 _ANGULAR_VELOCITY_UNITS = {'deg/s': math.pi / 180.0, 'rad/s': 1.0}
 #: Units that are already SI and so accepted only as written.
 _SI_UNITS = {'length': 'm', 'mass': 'kg', 'inertia': 'kg m^2', 'torque': 'N m'}
-
-
-def config_dir() -> Path:
-    """The repository's ``config/`` folder, or the installed package's share copy.
-
-    >>> config_dir().name
-    'config'
-    """
-    here = Path(__file__).resolve().parents[1] / 'config'
-    if here.is_dir():
-        return here
-    try:
-        from ament_index_python.packages import get_package_share_directory
-    except ImportError:
-        return here
-    return Path(get_package_share_directory('robo_teleop')) / 'config'
 
 
 def robot_config_path(name_or_path: str | Path) -> Path:
@@ -116,12 +99,7 @@ def load_robot_dict(name_or_path: str | Path = 'puma560') -> dict:
     path = robot_config_path(name_or_path)
     if not path.is_file():
         raise FileNotFoundError(f'robot config not found: {path}')
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML: {exc}') from exc
-    if not isinstance(data, dict):
-        raise ValueError(f'{path}: expected a mapping at the top level, got {type(data).__name__}')
+    path, data = load_yaml_dict(path)
     try:
         return _to_si(data)
     except ValueError as exc:

@@ -80,5 +80,5 @@ def test_missing_file_and_bad_yaml(tmp_path):
     with pytest.raises(ValueError, match='not valid YAML'):
         load_chain(path)
     path.write_text('- just a list\n')
-    with pytest.raises(ValueError, match='expected a mapping'):
+    with pytest.raises(ValueError, match='must hold a mapping, got list'):
         load_chain(path)

@@ -9,10 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pybullet as pb
-import yaml
 
 from robo_teleop.core.quaternions import rot_to_quat
 from robo_teleop.core.scene import Box, Scene, Sphere, scene_from_dict
+from robo_teleop.paths import load_yaml_dict
 
 __all__ = ['add_scene', 'load_scene']
 
@@ -22,11 +22,8 @@ def load_scene(path: str | Path) -> Scene:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f'scene file not found: {path}')
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML: {exc}') from None
-    return scene_from_dict(data, source=str(path))
+    resolved, data = load_yaml_dict(path)
+    return scene_from_dict(data, source=str(resolved))
 
 
 def _add_body(body: Box | Sphere, client: int) -> int:
