@@ -379,3 +379,28 @@ def test_estop_holds_until_reset(loop):
     future = reset.call_async(Trigger.Request())
     assert wait_until(future.done, 5.0) and future.result().success
     assert wait_until(lambda: op.controller_status().get('hold_reason') == 'none', 3.0)
+
+
+def test_goal_to_trajectory_executed_by_the_controller_arrives(ros_context, spin, node_process):
+    """trajectory_generator -> /trajectory/joint_trajectory -> controller -> slave_sim."""
+    probe = Node('probe', context=ros_context)
+    goal_pub = probe.create_publisher(JointState, '/trajectory/goal', RELIABLE_QOS)
+    joints = Collector(probe, JointState, '/slave/joint_states', SENSOR_QOS)
+    plans = Collector(probe, JointTrajectory, '/trajectory/joint_trajectory', RELIABLE_QOS)
+    spin(probe)
+    node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml')
+    node_process(*CONTROLLER)
+    node_process('trajectory_generator', '--ros-args', '--params-file',
+                 'config/nodes/trajectory_generator.yaml', '-p', 'scene:=scenes/empty.yaml')
+    joints.wait_for(100, 30.0)
+    assert wait_until(lambda: goal_pub.get_subscription_count() > 0, 20.0)
+    time.sleep(1.0)
+    start, _, _ = joint_state_to_arrays(joints.messages[-1], NAMES)
+    goal = start + np.radians([25, 10, -15, 30, 20, -40])
+    goal_pub.publish(make_joint_state(NAMES, goal))
+    plan = plans.wait_for(1, 20.0)[-1]
+    duration = plan.points[-1].time_from_start.sec + plan.points[-1].time_from_start.nanosec * 1e-9
+    time.sleep(duration + 1.0)
+    q, qd, _ = joint_state_to_arrays(joints.messages[-1], NAMES)
+    np.testing.assert_allclose(q, goal, atol=0.01)         # arrived, within 0.6 deg per joint
+    assert np.abs(qd).max() < 0.05                          # and at rest
