@@ -30,23 +30,13 @@ import numpy as np
 
 from robo_teleop.core.clutch import ClutchedScaling
 from robo_teleop.core.dynamics import gravity_torques
-from robo_teleop.core.force_feedback import (
-    bilateral_pd_force,
-    reflected_force,
-    saturate_norm,
-)
+from robo_teleop.core.force_feedback import reflected_force
 from robo_teleop.core.ik import ik_closest
-from robo_teleop.core.jacobian import condition_number, geometric_jacobian
+from robo_teleop.core.jacobian import geometric_jacobian
 from robo_teleop.core.multi_axis import JointSpaceTrajectory
 from robo_teleop.core.rate_control import centering_force, rate_command
 from robo_teleop.core.rotations import rot_to_rotvec, rotvec_to_rot
-from robo_teleop.core.safety import (
-    Watchdog,
-    WorkspaceBox,
-    clamp_to_limits_with_margin,
-    limit_joint_step,
-    singularity_speed_scale,
-)
+from robo_teleop.core.safety import Watchdog, WorkspaceBox, singularity_speed_scale
 from robo_teleop.core.serial_chain import SerialChain
 
 __all__ = ['MODES', 'FEEDBACK', 'StepResult', 'TeleopConfig', 'TeleopController']
@@ -238,19 +228,23 @@ class TeleopController:
             q_new, reason, force = self._cartesian_cycle(dt, limited)
             if reason:
                 q_new, force = self.q_cmd, np.zeros(3)
-        q_new, clamped = clamp_to_limits_with_margin(
-            q_new, self.chain.lower, self.chain.upper, self.config.joint_margin)
-        if clamped:
+        # The hot path inlines safety.clamp_to_limits_with_margin, limit_joint_step and
+        # force_feedback.saturate_norm (same arithmetic; their argument checks would cost
+        # the 1 kHz cycle more than the arithmetic does, on arrays built right here).
+        margin = self.config.joint_margin
+        clipped = np.clip(q_new, self.chain.lower + margin, self.chain.upper - margin)
+        if np.any(clipped != q_new):
             limited.append('joint_limits')
-        scale = self._singularity_scale(q_new)
-        q_new, stepped = limit_joint_step(q_new, self.q_cmd,
-                                          v_max=self._v_max * self.config.velocity_scale * scale,
-                                          dt=dt)
-        if stepped:
+        scale = self._singularity_scale(clipped)
+        step = self._v_max * (self.config.velocity_scale * scale * dt)
+        q_new = self.q_cmd + np.clip(clipped - self.q_cmd, -step, step)
+        if np.any(q_new != clipped):
             limited.append('velocity' if scale == 1.0 else 'singularity')
         self._update_velocity(q_new, dt)
         self.q_cmd = q_new
-        force = saturate_norm(force, self.config.force_limit)
+        norm = math.sqrt(float(force @ force))
+        if norm > self.config.force_limit:
+            force = force * (self.config.force_limit / norm)
         x_s = self._T_slave[:3, 3]
         err = float(np.linalg.norm(self.x_des - x_s)) if self.x_des is not None else 0.0
         effort = (gravity_torques(self.chain, q_new) if self.config.gravity_feedforward
@@ -352,9 +346,10 @@ class TeleopController:
             return reflected_force(f, gain=cfg.reflection_gain)
         J = geometric_jacobian(self.chain, self.slave_q)
         v_s = J[:3] @ self.slave_qd
-        return bilateral_pd_force(x_m, self.master_v,
-                                  self.mapping.master_target(self._T_slave[:3, 3]),
-                                  v_s, mu=self.mapping.mu, kp=cfg.kp_force, kd=cfg.kd_force)
+        # force_feedback.bilateral_pd_force, inlined for the hot path
+        x_m_des = self.mapping.master_target(self._T_slave[:3, 3])
+        return (-cfg.kp_force * (x_m - x_m_des)
+                - cfg.kd_force * (self.master_v - v_s / self.mapping.mu))
 
     def _trajectory_target(self, now: float) -> tuple[np.ndarray, str]:
         if self.trajectory is None:
@@ -366,11 +361,11 @@ class TeleopController:
     def _singularity_scale(self, q_new: np.ndarray) -> float:
         """Slow down near singularities, unless the step moves away from them."""
         cfg = self.config
-        self._condition = condition_number(geometric_jacobian(self.chain, q_new))
+        self._condition = _condition(geometric_jacobian(self.chain, q_new))
         scale = singularity_speed_scale(self._condition, slow_at=cfg.condition_slow,
                                         stop_at=cfg.condition_stop)
         if scale < 1.0:
-            here = condition_number(geometric_jacobian(self.chain, self.q_cmd))
+            here = _condition(geometric_jacobian(self.chain, self.q_cmd))
             if self._condition < here:
                 return 1.0
         return scale
@@ -381,3 +376,9 @@ class TeleopController:
         raw = (q_new - self.q_cmd) / dt
         alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.config.velocity_filter_hz))
         self.qd_cmd = self.qd_cmd + alpha * (raw - self.qd_cmd)
+
+
+def _condition(J: np.ndarray) -> float:
+    # jacobian.condition_number without its input check: J comes from the chain.
+    s = np.linalg.svd(J, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf
