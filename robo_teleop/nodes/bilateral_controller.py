@@ -316,7 +316,8 @@ class BilateralController(TeleopNode):
         f.wrench = arrays_to_wrench(result.force, (0.0, 0.0, 0.0))
         self.force_pub.publish(f)
         if master_stamp is not None:
-            self._latencies.append(time.time() - self._master_stamp)
+            # On the node's clock, which is the master's too (sim time with use_sim_time).
+            self._latencies.append(self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp)
 
     # -- status -----------------------------------------------------------------------
     def status_level(self) -> tuple[int, str]:
