@@ -244,6 +244,26 @@ class CurrentAmplifier:
             i_linear = np.where(saturated, i_open, i_linear)
         return i_linear
 
+    def drive_one_unchecked(self, motor: DCMotor, current: float, v_command: float,
+                            omega: float, dt: float) -> float:
+        """:meth:`drive_unchecked` for one motor in plain floats (numpy calls on 3-vectors cost
+        the 1 kHz loop more than the arithmetic): no validation, ``dt > 0``."""
+        i = current
+        limit = self.current_limit
+        i_cmd = min(max(v_command / self.r_sense, -limit), limit)
+        r, k = motor.resistance, self.loop_gain
+        v_start = r * i_cmd + motor.k_v * omega + k * (i_cmd - i)
+        tau = motor.inductance / (r + k)
+        decay = math.exp(-dt / tau) if tau > 0.0 else 0.0
+        if abs(v_start) <= self.supply_voltage:
+            return i_cmd + (i - i_cmd) * decay
+        v_sat = min(max(v_start, -self.supply_voltage), self.supply_voltage)
+        i_ss = (v_sat - motor.k_v * omega) / r
+        open_decay = math.exp(-r * dt / motor.inductance) if motor.inductance > 0.0 else 0.0
+        i_open = i_ss + (i - i_ss) * open_decay
+        # The loop takes over again when the current reaches the command.
+        return i_cmd if (i_open - i_cmd) * (i - i_cmd) < 0.0 else i_open
+
     def output_voltage(self, motor: DCMotor, current, v_command, omega):
         """Terminal voltage (V) the amplifier applies now, inside the supply."""
         i = as_finite_array(current, 'current')

@@ -99,6 +99,9 @@ class SimulatedTouchBackend:
                          for i in range(3)]
         self._gain = params.motor_direction * params.ratio     # motor angle per joint angle
         self._torque_per_amp = self._gain * params.transmission_efficiency * params.motor.k_t
+        self._gain_list = self._gain.tolist()
+        self._torque_per_amp_list = self._torque_per_amp.tolist()
+        self._volts_list = [0.0, 0.0, 0.0]
         self._pot_noise = np.array([pot.noise_std for pot in params.potentiometers])
         self.currents = np.zeros(3)
         self._volts = np.zeros(3)
@@ -117,7 +120,8 @@ class SimulatedTouchBackend:
                          for i, pot in enumerate(self.params.potentiometers)], dtype=np.int64)
 
     def write_amplifier_commands(self, volts) -> None:
-        self._volts = as_finite_array(volts, 'volts', (3,)).copy()
+        self._volts = _check_vector(volts, 'volts', 3).copy()
+        self._volts_list = self._volts.tolist()
 
     def step(self, t: float) -> None:
         t = as_finite_scalar(t, 't')
@@ -133,12 +137,17 @@ class SimulatedTouchBackend:
         n = max(1, math.ceil(dt * p.rate_hz - 1e-9))
         h = dt / n
         wrench = np.concatenate([self._hand_force, self._hand_torque])
+        drive = p.amplifier.drive_one_unchecked
+        motor, dynamics = p.motor, self.dynamics
+        gain, torque_per_amp, volts = self._gain_list, self._torque_per_amp_list, self._volts_list
+        currents = self.currents.tolist()
         for _ in range(n):
-            omega_motor = self._gain * self.dynamics.qd[:3]
-            self.currents = p.amplifier.drive_unchecked(p.motor, self.currents, self._volts,
-                                                        omega_motor, h)
-            tau = self._torque_per_amp * self.currents
-            self.dynamics.step_unchecked(h, tau, wrench)
+            qd = dynamics.qd.tolist()
+            currents = [drive(motor, currents[j], volts[j], gain[j] * qd[j], h)
+                        for j in range(3)]
+            dynamics.step_unchecked(h, [torque_per_amp[j] * currents[j] for j in range(3)],
+                                    wrench)
+        self.currents = np.array(currents)
         for counter, angle in zip(self.counters, self._motor_angles()):
             counter.track(float(angle))
         self._t = t
@@ -147,9 +156,9 @@ class SimulatedTouchBackend:
     def apply_hand_force(self, force, torque=None) -> None:
         """Set the force (3,) (N) and torque (3,) (N m) the hand applies at the handle,
         in ``master_base``; held until the next call."""
-        self._hand_force = as_finite_array(force, 'force', (3,)).copy()
+        self._hand_force = _check_vector(force, 'force', 3).copy()
         self._hand_torque = (np.zeros(3) if torque is None
-                             else as_finite_array(torque, 'torque', (3,)).copy())
+                             else _check_vector(torque, 'torque', 3).copy())
 
     @property
     def joint_positions(self) -> np.ndarray:

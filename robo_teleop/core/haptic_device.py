@@ -83,6 +83,7 @@ class DeviceGeometry:
     forearm: float
     home: tuple[float, float, float]
     _home_align: np.ndarray = field(init=False, repr=False, compare=False)
+    _home_align_rows: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ('shoulder_height', 'upper_arm', 'forearm'):
@@ -92,6 +93,8 @@ class DeviceGeometry:
         home = tuple(float(x) for x in as_finite_array(self.home, 'home', (3,)))
         object.__setattr__(self, 'home', home)
         object.__setattr__(self, '_home_align', _forearm_rotation(*home).T)
+        object.__setattr__(self, '_home_align_rows',
+                           tuple(tuple(row) for row in self._home_align.tolist()))
 
     @property
     def home_joints(self) -> np.ndarray:
@@ -217,6 +220,60 @@ def _jacobian(q: np.ndarray, geometry: DeviceGeometry) -> np.ndarray:
     c5, s5 = math.cos(q[4]), math.sin(q[4])
     J[3:, 5] = R4 @ np.array([c5, 0.0, -s5])
     return J
+
+
+def _pose_and_jacobian(q: np.ndarray, g: DeviceGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`handle_pose` and :func:`handle_jacobian` at once for the 1 kHz loop: one set of
+    sines and cosines, scalar arithmetic, no validation (``q`` (6,) finite floats)."""
+    q1, q2, q3, q4, q5, q6 = q.tolist()
+    c1, s1 = math.cos(q1), math.sin(q1)
+    c2, s2 = math.cos(q2), math.sin(q2)
+    c23, s23 = math.cos(q2 + q3), math.sin(q2 + q3)
+    c4, s4 = math.cos(q4), math.sin(q4)
+    c5, s5 = math.cos(q5), math.sin(q5)
+    c6, s6 = math.cos(q6), math.sin(q6)
+    l1, l2 = g.upper_arm, g.forearm
+    # The forearm rotation (see _forearm_rotation) times the home alignment: R_3 R_3(home)^T.
+    (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = g._home_align_rows
+    f00, f01, f02 = c1 * c23, -s1, -c1 * s23
+    f10, f11, f12 = s1 * c23, c1, -s1 * s23
+    f20, f22 = s23, c23
+    a00 = f00 * h00 + f01 * h10 + f02 * h20
+    a01 = f00 * h01 + f01 * h11 + f02 * h21
+    a02 = f00 * h02 + f01 * h12 + f02 * h22
+    a10 = f10 * h00 + f11 * h10 + f12 * h20
+    a11 = f10 * h01 + f11 * h11 + f12 * h21
+    a12 = f10 * h02 + f11 * h12 + f12 * h22
+    a20 = f20 * h00 + f22 * h20
+    a21 = f20 * h01 + f22 * h21
+    a22 = f20 * h02 + f22 * h22
+    # The gimbal R_z(q4) R_y(q5) R_x(q6) (see _gimbal_rotation).
+    g00, g01, g02 = c4 * c5, c4 * s5 * s6 - s4 * c6, c4 * s5 * c6 + s4 * s6
+    g10, g11, g12 = s4 * c5, s4 * s5 * s6 + c4 * c6, s4 * s5 * c6 - c4 * s6
+    g20, g21, g22 = -s5, c5 * s6, c5 * c6
+    r = l1 * c2 + l2 * c23
+    z = g.shoulder_height + l1 * s2 + l2 * s23
+    T = np.array([
+        [a00 * g00 + a01 * g10 + a02 * g20, a00 * g01 + a01 * g11 + a02 * g21,
+         a00 * g02 + a01 * g12 + a02 * g22, r * c1],
+        [a10 * g00 + a11 * g10 + a12 * g20, a10 * g01 + a11 * g11 + a12 * g21,
+         a10 * g02 + a11 * g12 + a12 * g22, r * s1],
+        [a20 * g00 + a21 * g10 + a22 * g20, a20 * g01 + a21 * g11 + a22 * g21,
+         a20 * g02 + a21 * g12 + a22 * g22, z],
+        [0.0, 0.0, 0.0, 1.0]])
+    dr2 = -l1 * s2 - l2 * s23
+    dr3 = -l2 * s23
+    dz3 = l2 * c23
+    # Gimbal axes: z of R_3 R_3(home)^T; y after the yaw; x after yaw and pitch (as _jacobian).
+    b0, b1, b2 = c4 * a00 + s4 * a01, c4 * a10 + s4 * a11, c4 * a20 + s4 * a21
+    J = np.array([
+        [-r * s1, dr2 * c1, dr3 * c1, 0.0, 0.0, 0.0],
+        [r * c1, dr2 * s1, dr3 * s1, 0.0, 0.0, 0.0],
+        [0.0, r, dz3, 0.0, 0.0, 0.0],
+        [0.0, s1, s1, a02, c4 * a01 - s4 * a00, c5 * b0 - s5 * a02],
+        [0.0, -c1, -c1, a12, c4 * a11 - s4 * a10, c5 * b1 - s5 * a12],
+        [1.0, 0.0, 0.0, a22, c4 * a21 - s4 * a20, c5 * b2 - s5 * a22]])
+    return T, J
 
 
 def handle_position_to_joints(p, geometry: DeviceGeometry) -> np.ndarray:
@@ -456,14 +513,34 @@ class DeviceDynamics:
         self._lo = params.joint_limits[:, 0]
         self._hi = params.joint_limits[:, 1]
         self._inertia = np.diag(params.joint_inertia)
+        # Scalars for the 1 kHz step (numpy calls on 3-vectors cost more than the arithmetic).
+        self._limits = params.joint_limits.tolist()
+        self._inertia_list = params.joint_inertia.tolist()
+        self._viscous = params.viscous_friction.tolist()
+        self._coulomb = params.coulomb_friction.tolist()
+        self._kinematics_key: bytes | None = None
+        self._kinematics: tuple[np.ndarray, np.ndarray] | None = None
+
+    def pose_and_jacobian(self) -> tuple[np.ndarray, np.ndarray]:
+        """Handle pose (4, 4) and Jacobian (6, 6) now, evaluated once per state (read only:
+        the same arrays are returned until :attr:`q` changes)."""
+        key = self.q.tobytes()
+        if key != self._kinematics_key:
+            if not math.isfinite(self.q.sum()):
+                raise ValueError(f'q contains NaN or Inf: {self.q}')
+            T, J = _pose_and_jacobian(self.q, self.params.geometry)
+            T.setflags(write=False)
+            J.setflags(write=False)
+            self._kinematics, self._kinematics_key = (T, J), key
+        return self._kinematics
 
     def handle_pose(self) -> np.ndarray:
         """Pose (4, 4) of the handle now."""
-        return handle_pose(self.q, self.params.geometry)
+        return self.pose_and_jacobian()[0].copy()
 
     def handle_twist(self) -> np.ndarray:
         """Handle twist ``[v; w]`` (6,) (m/s, rad/s) now: ``J qd``."""
-        return handle_jacobian(self.q, self.params.geometry) @ self.qd
+        return self.pose_and_jacobian()[1] @ self.qd
 
     def step(self, dt: float, *, motor_torques=(0.0, 0.0, 0.0), hand_force=(0.0, 0.0, 0.0),
              hand_torque=(0.0, 0.0, 0.0)) -> None:
@@ -481,24 +558,71 @@ class DeviceDynamics:
 
     def step_unchecked(self, h: float, tau_m: np.ndarray, wrench: np.ndarray) -> None:
         """One integration step for the hot path, no validation and no splitting:
-        ``0 < h <= max_step``, ``tau_m`` (3,) and hand ``wrench`` (6,) finite float arrays."""
+        ``0 < h <= max_step``, ``tau_m`` three finite floats (a sequence or array) and the
+        hand ``wrench`` (6,) a finite float array.
+
+        The matrix form, ``(M + h B + h^2 K) qd' = M qd + h (tau - K over)``, with
+        ``M = diag(I) + m J_v^T J_v`` coupling only the arm joints, written out: the
+        gimbal rows are scalar and the arm block is a 3 x 3 solved by Cramer's rule.
+        """
         p = self.params
-        J = _jacobian(self.q, p.geometry)
-        tau = J.T @ wrench
-        tau[:3] += tau_m
-        M = self._inertia.copy()
-        Jv = J[:3, :3]
-        M[:3, :3] += p.handle_mass * (Jv.T @ Jv)
+        J = self.pose_and_jacobian()[1]
+        tau = (J.T @ wrench).tolist()
+        t0, t1, t2 = tau_m
+        tau[0] += t0
+        tau[1] += t1
+        tau[2] += t2
+        q = self.q.tolist()
+        qd = self.qd.tolist()
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = J[:3, :3].tolist()
+        m = p.handle_mass
+        inertia = self._inertia_list
+        # M = diag(I) + m J_v^T J_v, symmetric
+        m00 = inertia[0] + m * (a0 * a0 + b0 * b0 + c0 * c0)
+        m11 = inertia[1] + m * (a1 * a1 + b1 * b1 + c1 * c1)
+        m22 = inertia[2] + m * (a2 * a2 + b2 * b2 + c2 * c2)
+        m01 = m * (a0 * a1 + b0 * b1 + c0 * c1)
+        m02 = m * (a0 * a2 + b0 * b2 + c0 * c2)
+        m12 = m * (a1 * a2 + b1 * b2 + c1 * c2)
+        diag_m = [m00, m11, m22, *inertia[3:]]
         # Stops: a spring-damper beyond each limit, implicit like the viscous friction.
-        over = np.where(self.q > self._hi, self.q - self._hi,
-                        np.where(self.q < self._lo, self.q - self._lo, 0.0))
-        in_stop = over != 0.0
-        k = np.where(in_stop, p.stop_stiffness, 0.0)
-        b = p.viscous_friction + np.where(in_stop, p.stop_damping, 0.0)
-        A = M + np.diag(h * b + h * h * k)
-        qd = np.linalg.solve(A, M @ self.qd + h * (tau - k * over))
+        lhs = [0.0] * 6          # the diagonal h b + h^2 k
+        rhs = [0.0] * 6          # h (tau - k over), M qd added below
+        for i in range(6):
+            lo, hi = self._limits[i]
+            over = q[i] - hi if q[i] > hi else (q[i] - lo if q[i] < lo else 0.0)
+            b = self._viscous[i]
+            if over != 0.0:
+                k = p.stop_stiffness
+                lhs[i] = h * (b + p.stop_damping) + h * h * k
+                rhs[i] = h * (tau[i] - k * over)
+            else:
+                lhs[i] = h * b
+                rhs[i] = h * tau[i]
+        u, v, w = qd[0], qd[1], qd[2]
+        r0 = m00 * u + m01 * v + m02 * w + rhs[0]
+        r1 = m01 * u + m11 * v + m12 * w + rhs[1]
+        r2 = m02 * u + m12 * v + m22 * w + rhs[2]
+        d0, d1, d2 = m00 + lhs[0], m11 + lhs[1], m22 + lhs[2]
+        # Cramer's rule on the symmetric arm block (positive definite: M is, and h B + h^2 K >= 0)
+        k00 = d1 * d2 - m12 * m12
+        k01 = m02 * m12 - m01 * d2
+        k02 = m01 * m12 - m02 * d1
+        k11 = d0 * d2 - m02 * m02
+        k12 = m01 * m02 - d0 * m12
+        k22 = d0 * d1 - m01 * m01
+        det = d0 * k00 + m01 * k01 + m02 * k02
+        new = [(k00 * r0 + k01 * r1 + k02 * r2) / det,
+               (k01 * r0 + k11 * r1 + k12 * r2) / det,
+               (k02 * r0 + k12 * r1 + k22 * r2) / det]
+        for i in range(3, 6):
+            mi = inertia[i]
+            new.append((mi * qd[i] + rhs[i]) / (mi + lhs[i]))
         # Coulomb friction can stop a joint within the step but not reverse it.
-        slow = h * p.coulomb_friction / np.diag(M)
-        qd = np.sign(qd) * np.maximum(np.abs(qd) - slow, 0.0)
-        self.qd = qd
-        self.q = self.q + h * qd
+        coulomb = self._coulomb
+        for i in range(6):
+            x = new[i]
+            slow = h * coulomb[i] / diag_m[i]
+            new[i] = math.copysign(max(abs(x) - slow, 0.0), x) if x != 0.0 else 0.0
+        self.qd = np.array(new)
+        self.q = np.array([q[i] + h * new[i] for i in range(6)])
