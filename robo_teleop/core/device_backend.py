@@ -28,8 +28,7 @@ from robo_teleop.core.filters import LowPassFilter
 from robo_teleop.core.haptic_device import (
     DeviceDynamics,
     TouchParameters,
-    handle_jacobian,
-    handle_pose,
+    _pose_and_jacobian,
     positional_jacobian,
 )
 from robo_teleop.core.validation import as_finite_array, as_finite_scalar
@@ -202,11 +201,14 @@ class TouchDriver:
         self.params = params
         self._gain = params.motor_direction * params.ratio   # motor angle per joint angle
         self._zero: np.ndarray | None = None
-        self._raw: np.ndarray | None = None
-        self._counts: np.ndarray | None = None
         self._last: tuple[np.ndarray, float] | None = None
         self._velocity = LowPassFilter(params.velocity_cutoff_hz)
         self._rad_per_count = 2.0 * math.pi / (4.0 * params.cycles_per_rev)
+        self._gain_list = self._gain.tolist()
+        self._torque_per_amp_list = (self._gain * params.transmission_efficiency
+                                     * params.motor.k_t).tolist()
+        self._kinematics_key: bytes | None = None
+        self._kinematics: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def calibrated(self) -> bool:
@@ -219,10 +221,12 @@ class TouchDriver:
         raw = self._check_raw(raw_counts)
         q_pose = (np.array(self.params.geometry.home) if q_pose is None
                   else as_finite_array(q_pose, 'q_pose', (3,)))
-        self._raw = raw
-        self._counts = raw.astype(float)
+        self._raw_list = raw.tolist()
+        counts = raw.astype(float)
+        self._counts_list = counts.tolist()
         self._zero = np.asarray(calibrate_zero_counts(
-            self._counts, self._gain * q_pose, cycles_per_rev=self.params.cycles_per_rev))
+            counts, self._gain * q_pose, cycles_per_rev=self.params.cycles_per_rev))
+        self._zero_list = np.broadcast_to(self._zero, (3,)).astype(float).tolist()
         self._last = None
         self._velocity.reset()
 
@@ -236,36 +240,48 @@ class TouchDriver:
         """
         if self._zero is None:
             raise ValueError('TouchDriver.update before calibrate: the encoders are relative')
-        raw = self._check_raw(raw_counts)
-        adc = self._check_adc(pot_adc)
+        raw = self._check_raw(raw_counts).tolist()
+        adc = self._check_adc(pot_adc).tolist()
         t = as_finite_scalar(t, 't')
         if self._last is not None and t <= self._last[1]:
             raise ValueError(f't must increase: got {t} after {self._last[1]}')
         # unwrap_counts, inlined for the 1 kHz loop: the shortest way round the register
         modulus = 1 << self.params.counter_bits
         half = modulus >> 1
-        self._counts = self._counts + ((raw - self._raw + half) % modulus - half)
-        self._raw = raw
-        q = np.empty(6)
-        q[:3] = (self._counts - self._zero) * self._rad_per_count / self._gain
-        for i, pot in enumerate(self.params.potentiometers):
-            q[3 + i] = pot.to_angle_unchecked(int(adc[i]))
+        prev, counts = self._raw_list, self._counts_list
+        counts = [counts[j] + ((raw[j] - prev[j] + half) % modulus - half) for j in range(3)]
+        self._raw_list, self._counts_list = raw, counts
+        zero, gain, rad_per_count = self._zero_list, self._gain_list, self._rad_per_count
+        q = np.array([*((counts[j] - zero[j]) * rad_per_count / gain[j] for j in range(3)),
+                      *(pot.to_angle_unchecked(adc[i])
+                        for i, pot in enumerate(self.params.potentiometers))])
         if self._last is None:
             qd = np.zeros(6)
             self._velocity.reset(qd)
         else:
             q_prev, t_prev = self._last
-            qd = self._velocity.update((q - q_prev) / (t - t_prev), t - t_prev)
+            qd = self._velocity.update_unchecked((q - q_prev) / (t - t_prev), t - t_prev)
         self._last = (q, t)
         return q, qd
 
+    def _pose_and_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
+        # One evaluation per measured q: pose, twist and force feedback share it (read only).
+        q = _check_vector(q, 'q', 6)
+        key = q.tobytes()
+        if key != self._kinematics_key:
+            T, J = _pose_and_jacobian(q, self.params.geometry)
+            T.setflags(write=False)
+            J.setflags(write=False)
+            self._kinematics, self._kinematics_key = (T, J), key
+        return self._kinematics
+
     def handle_pose(self, q) -> np.ndarray:
         """Pose (4, 4) of ``master_handle`` in ``master_base`` for joints ``q`` (6,)."""
-        return handle_pose(q, self.params.geometry)
+        return self._pose_and_jacobian(q)[0].copy()
 
     def handle_twist(self, q, qd) -> np.ndarray:
         """Twist ``[v; w]`` (6,) (m/s, rad/s) of the handle: ``J(q) qd``."""
-        return handle_jacobian(q, self.params.geometry) @ _check_vector(qd, 'qd', 6)
+        return self._pose_and_jacobian(q)[1] @ _check_vector(qd, 'qd', 6)
 
     def force_to_currents(self, q, force) -> np.ndarray:
         """Motor currents (3,) (A) that make ``force`` (3,) (N) at the handle, saturated.
@@ -279,15 +295,21 @@ class TouchDriver:
         workspace, 1.26-4.3 N at home depending on the direction.)
         """
         p = self.params
-        J = positional_jacobian(_check_vector(q, 'q', 6)[:3], p.geometry)
-        F = _check_vector(force, 'force', 3)
-        norm = float(np.linalg.norm(F))
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._pose_and_jacobian(q)[1][:3, :3].tolist()
+        f0, f1, f2 = _check_vector(force, 'force', 3).tolist()
+        # Written out on three floats: numpy calls on 3-vectors cost the loop more.
+        norm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
         if norm > p.peak_force:
-            F = F * (p.peak_force / norm)
-        tau_motor = (J.T @ F) / (self._gain * p.transmission_efficiency)
-        i = tau_motor / p.motor.k_t
-        worst = float(np.max(np.abs(i))) / p.amplifier.current_limit
-        return i / worst if worst > 1.0 else i
+            scale = p.peak_force / norm
+            f0, f1, f2 = f0 * scale, f1 * scale, f2 * scale
+        per_amp = self._torque_per_amp_list          # eta N k_t, with the motor direction
+        i = [(a0 * f0 + b0 * f1 + c0 * f2) / per_amp[0],
+             (a1 * f0 + b1 * f1 + c1 * f2) / per_amp[1],
+             (a2 * f0 + b2 * f1 + c2 * f2) / per_amp[2]]
+        worst = max(abs(i[0]), abs(i[1]), abs(i[2])) / p.amplifier.current_limit
+        if worst > 1.0:
+            i = [x / worst for x in i]
+        return np.array(i)
 
     def force_to_amplifier_commands(self, q, force) -> np.ndarray:
         """Amplifier command voltages (3,) (V) for ``force`` (3,) (N) at joints ``q`` (6,)."""
@@ -309,8 +331,9 @@ class TouchDriver:
         if raw.dtype.kind not in 'iu':
             raise ValueError(f'raw_counts must be integer registers, got {raw_counts!r}')
         top = 1 << self.params.counter_bits
-        if not (0 <= raw.min() and raw.max() < top):
-            raise ValueError(f'raw_counts must be in [0, {top}), got {raw.tolist()}')
+        values = raw.tolist()
+        if not all(0 <= v < top for v in values):
+            raise ValueError(f'raw_counts must be in [0, {top}), got {values}')
         return raw.astype(np.int64)
 
     def _check_adc(self, pot_adc) -> np.ndarray:
@@ -319,7 +342,7 @@ class TouchDriver:
             raise ValueError(f'pot_adc must have shape (3,), got {adc.shape}')
         if adc.dtype.kind not in 'iu':
             raise ValueError(f'pot_adc must be integer ADC codes, got {pot_adc!r}')
-        for i, pot in enumerate(self.params.potentiometers):
-            if not 0 <= adc[i] < (1 << pot.bits):
-                raise ValueError(f'pot_adc[{i}] must be in [0, {1 << pot.bits}), got {adc[i]}')
+        for i, (code, pot) in enumerate(zip(adc.tolist(), self.params.potentiometers)):
+            if not 0 <= code < (1 << pot.bits):
+                raise ValueError(f'pot_adc[{i}] must be in [0, {1 << pot.bits}), got {code}')
         return adc

@@ -84,3 +84,12 @@ class LowPassFilter:
                 raise ValueError(f'x must have shape {self._y.shape}, got {x.shape}')
             self._y = self._y + (dt / (dt + self._tau)) * (x - self._y)
         return self._y.copy()
+
+    def update_unchecked(self, x: np.ndarray, dt: float) -> np.ndarray:
+        """:meth:`update` for the hot path, no validation: ``x`` a finite float array of the
+        filter's shape, ``dt > 0``."""
+        if self._y is None:
+            self._y = x.copy()
+        else:
+            self._y = self._y + (dt / (dt + self._tau)) * (x - self._y)
+        return self._y.copy()
