@@ -125,3 +125,22 @@ def test_bad_input():
         AMP.command_current(float('inf'))
     with pytest.raises(ValueError, match='k_t must be > 0'):
         torque_to_current(1.0, k_t=0.0)
+
+
+def test_drive_one_unchecked_matches_the_array_drive_in_and_out_of_saturation():
+    rng = np.random.default_rng(7)
+    weak = CurrentAmplifier(r_sense=1.0, current_limit=1.0, supply_voltage=3.0, loop_gain=200.0)
+    saturated = 0
+    for amp in (AMP, weak):
+        for _ in range(300):
+            i = rng.uniform(-1.5, 1.5, 3)
+            v = rng.uniform(-2.0, 2.0, 3)
+            w = rng.uniform(-300.0, 300.0, 3)
+            dt = float(rng.uniform(1e-5, 2e-3))
+            want = amp.drive(MOTOR, i, v, w, dt)
+            got = [amp.drive_one_unchecked(MOTOR, float(i[j]), float(v[j]), float(w[j]), dt)
+                   for j in range(3)]
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+            saturated += int(np.any(np.abs(amp.output_voltage(MOTOR, i, v, w))
+                                    >= amp.supply_voltage))
+    assert saturated > 50           # the saturated branch was exercised

@@ -212,3 +212,40 @@ def test_driver_input_errors():
         drv.update([0, 0, 0], [0, 0, 0], 1.0)
     with pytest.raises(ValueError, match='force contains NaN'):
         drv.force_to_currents(G.home_joints, [float('nan'), 0, 0])
+
+
+def _reference_currents(q, force):
+    """The textbook form of TouchDriver.force_to_currents: clip |F|, tau = J_v^T F, capstan."""
+    p = PARAMS
+    J = positional_jacobian(q[:3], G)
+    F = np.asarray(force, float)
+    norm = float(np.linalg.norm(F))
+    if norm > p.peak_force:
+        F = F * (p.peak_force / norm)
+    i = (J.T @ F) / (p.motor_direction * p.ratio * p.transmission_efficiency) / p.motor.k_t
+    worst = float(np.max(np.abs(i))) / p.amplifier.current_limit
+    return i / worst if worst > 1.0 else i
+
+
+def test_driver_fast_paths_match_the_validated_functions():
+    from robo_teleop.core.haptic_device import handle_jacobian, handle_pose
+    rng = np.random.default_rng(5)
+    drv = TouchDriver(PARAMS)
+    lo, hi = PARAMS.joint_limits[:, 0], PARAMS.joint_limits[:, 1]
+    clipped = 0
+    for _ in range(400):
+        q, qd = rng.uniform(lo, hi), rng.normal(0.0, 2.0, 6)
+        force = rng.normal(0.0, 3.0, 3)
+        np.testing.assert_allclose(drv.handle_pose(q), handle_pose(q, G), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(drv.handle_twist(q, qd), handle_jacobian(q, G) @ qd,
+                                   rtol=0, atol=1e-12)
+        volts = drv.force_to_amplifier_commands(q, force)
+        np.testing.assert_allclose(volts, _reference_currents(q, force) * PARAMS.amplifier.r_sense,
+                                   rtol=0, atol=1e-12)
+        clipped += int(np.linalg.norm(force) > PARAMS.peak_force)
+    assert clipped > 20
+    # the per-q cache follows a q changed in place
+    q = G.home_joints
+    drv.handle_pose(q)
+    q[0] = 0.3
+    np.testing.assert_allclose(drv.handle_pose(q), handle_pose(q, G), atol=1e-15)

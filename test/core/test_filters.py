@@ -80,3 +80,12 @@ def test_rejects_bad_cutoff_and_nan():
         LowPassFilter(20.0).update([float('nan')], 0.001)
     with pytest.raises(ValueError, match='dt must be finite'):
         LowPassFilter(20.0).update([1.0], float('nan'))
+
+
+def test_update_unchecked_matches_update():
+    rng = np.random.default_rng(3)
+    checked, fast = LowPassFilter(20.0), LowPassFilter(20.0)
+    for _ in range(300):
+        x, dt = rng.normal(size=4), float(rng.uniform(1e-4, 5e-3))
+        np.testing.assert_allclose(fast.update_unchecked(x, dt), checked.update(x, dt),
+                                   rtol=0, atol=1e-12)

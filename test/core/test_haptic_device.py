@@ -299,3 +299,59 @@ def test_bad_fields_are_named():
 def test_geometry_rejects_bad_lengths():
     with pytest.raises(ValueError, match='upper_arm must be > 0'):
         DeviceGeometry(shoulder_height=0.1, upper_arm=0.0, forearm=0.1, home=(0, 0, 0))
+
+
+def _reference_step(dyn, h, tau_m, wrench):
+    """The textbook matrix form of one step: (M + h B + h^2 K) qd' = M qd + h (tau - K over)."""
+    p = dyn.params
+    J = handle_jacobian(dyn.q, p.geometry)
+    tau = J.T @ wrench
+    tau[:3] += tau_m
+    M = np.diag(p.joint_inertia)
+    Jv = J[:3, :3]
+    M[:3, :3] += p.handle_mass * (Jv.T @ Jv)
+    lo, hi = p.joint_limits[:, 0], p.joint_limits[:, 1]
+    over = np.where(dyn.q > hi, dyn.q - hi, np.where(dyn.q < lo, dyn.q - lo, 0.0))
+    in_stop = over != 0.0
+    k = np.where(in_stop, p.stop_stiffness, 0.0)
+    b = p.viscous_friction + np.where(in_stop, p.stop_damping, 0.0)
+    qd = np.linalg.solve(M + np.diag(h * b + h * h * k), M @ dyn.qd + h * (tau - k * over))
+    slow = h * p.coulomb_friction / np.diag(M)
+    qd = np.sign(qd) * np.maximum(np.abs(qd) - slow, 0.0)
+    return dyn.q + h * qd, qd
+
+
+def test_fast_pose_jacobian_and_step_match_the_validated_matrix_forms():
+    rng = np.random.default_rng(11)
+    lo, hi = LIMITS[:, 0], LIMITS[:, 1]
+    in_stop = 0
+    for _ in range(400):
+        # some states beyond the limits, so the stops are exercised too
+        dyn = DeviceDynamics(PARAMS, rng.uniform(lo - 0.05, hi + 0.05))
+        dyn.qd = rng.normal(0.0, 2.0, 6) * (rng.uniform() > 0.1)   # some at rest (Coulomb)
+        T, J = dyn.pose_and_jacobian()
+        np.testing.assert_allclose(T, handle_pose(dyn.q, G), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(J, handle_jacobian(dyn.q, G), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(dyn.handle_twist(), handle_jacobian(dyn.q, G) @ dyn.qd,
+                                   rtol=0, atol=1e-12)
+        h = float(rng.uniform(1e-5, 2e-3))
+        tau_m, wrench = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 3.0, 6)
+        q_want, qd_want = _reference_step(dyn, h, tau_m, wrench)
+        in_stop += int(np.any((dyn.q < lo) | (dyn.q > hi)))
+        dyn.step_unchecked(h, tau_m, wrench)
+        np.testing.assert_allclose(dyn.q, q_want, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(dyn.qd, qd_want, rtol=1e-12, atol=1e-12)
+    assert in_stop > 50
+
+
+def test_cached_kinematics_follow_the_state_and_are_read_only():
+    dyn = DeviceDynamics(PARAMS)
+    T0 = dyn.handle_pose()
+    dyn.q[0] = 0.2            # changed in place: the cache must see it
+    np.testing.assert_allclose(dyn.handle_pose(), handle_pose(dyn.q, G), atol=1e-15)
+    assert not np.allclose(dyn.handle_pose(), T0)
+    with pytest.raises(ValueError, match='read-only'):
+        dyn.pose_and_jacobian()[1][0, 0] = 1.0
+    dyn.q[1] = math.nan
+    with pytest.raises(ValueError, match='q contains NaN'):
+        dyn.handle_pose()
