@@ -55,8 +55,8 @@ from sensor_msgs.msg import JointState, Joy
 
 from robo_teleop.core.device_backend import SimulatedTouchBackend, TouchDriver
 from robo_teleop.core.haptic_device import JOINT_NAMES
-from robo_teleop.core.rotations import rot_to_rotvec
-from robo_teleop.core.virtual_hand import BUTTON_NAMES
+from robo_teleop.core.rotations import rotation_error
+from robo_teleop.core.virtual_hand import BUTTON_NAMES, VirtualHand
 from robo_teleop.device_config import load_device_config, load_session
 from robo_teleop.operators import (
     JoyOperator,
@@ -319,41 +319,10 @@ class MasterDevice(TeleopNode):
         elif self._force_time is not None:
             self._watchdog = WATCHDOG_OK
 
-        # The world: a late cycle is integrated in steps, the hand pulling at each of them
-        # (the amplifiers hold the driver's last command, as hardware would).
-        steps = max(1, math.ceil(dt / self._max_step - 1e-9))
-        t_start = self._t
-        for k in range(1, steps + 1):
-            self._world_step(t_start + dt * k / steps)
-        t = self._t
-
-        # The driver's side: registers and ADC codes only.
-        backend = self.backend
-        raw, adc = backend.read_encoder_counts(), backend.read_pot_adc()
-        q, qd = self.driver.update(raw, adc, t)
-        self._q = q
-        pose = self.driver.handle_pose(q)
-        v = self.driver.handle_twist(q, qd)
-        if self._watchdog == WATCHDOG_OK and self._force_cmd.any():
-            self._volts = self.driver.force_to_amplifier_commands(q, self._force_cmd)
-        else:
-            self._volts = np.zeros(3)
-        self._effort[:3] = self._volts * self._torque_per_volt
-
-        msg = self._pose_msg
-        msg.header.stamp = stamp
-        msg.pose = transform_to_pose(pose)
-        self.pose_pub.publish(msg)
-        tw = self._twist_msg
-        tw.header.stamp = stamp
-        tw.twist = arrays_to_twist(v[:3], v[3:])
-        self.twist_pub.publish(tw)
-        js = self._joint_msg
-        js.header.stamp = stamp
-        js.position = q.tolist()
-        js.velocity = qd.tolist()
-        js.effort = self._effort.tolist()
-        self.joint_pub.publish(js)
+        self._compute(dt, stamp)
+        self.pose_pub.publish(self._pose_msg)
+        self.twist_pub.publish(self._twist_msg)
+        self.joint_pub.publish(self._joint_msg)
         buttons = self._buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
@@ -364,19 +333,52 @@ class MasterDevice(TeleopNode):
         self.cycles += 1
         self._costs.append(time.perf_counter() - start)
 
+    def _compute(self, dt: float, stamp) -> None:
+        """The cycle's work short of publishing: the world ``dt`` s on, the driver's reading
+        and force command, the three messages filled (stamped ``stamp``)."""
+        # The world: a late cycle is integrated in steps, the hand pulling at each of them
+        # (the amplifiers hold the driver's last command, as hardware would).
+        steps = max(1, math.ceil(dt / self._max_step - 1e-9))
+        t_start = self._t
+        for k in range(1, steps + 1):
+            self._world_step(t_start + dt * k / steps)
+        t = self._t
+
+        # The driver's side: registers and ADC codes only.
+        backend, driver = self.backend, self.driver
+        raw, adc = backend.read_encoder_counts(), backend.read_pot_adc()
+        q, qd = driver.update(raw, adc, t)
+        self._q = q
+        pose = driver.handle_pose(q)
+        v = driver.handle_twist(q, qd)
+        if self._watchdog == WATCHDOG_OK and self._force_cmd.any():
+            self._volts = driver.force_to_amplifier_commands(q, self._force_cmd)
+            self._effort[:3] = self._volts * self._torque_per_volt
+        elif self._volts.any():
+            self._volts = np.zeros(3)
+            self._effort[:3] = 0.0
+
+        msg = self._pose_msg
+        msg.header.stamp = stamp
+        msg.pose = transform_to_pose(pose)
+        tw = self._twist_msg
+        tw.header.stamp = stamp
+        tw.twist = arrays_to_twist(v[:3], v[3:])
+        js = self._joint_msg
+        js.header.stamp = stamp
+        js.position = q.tolist()
+        js.velocity = qd.tolist()
+        js.effort = self._effort.tolist()
+
     def _world_step(self, t: float) -> None:
         """The operator's hand and the device from the last step to ``t`` (s)."""
         target, target_velocity, self._buttons = self.operator.sample(t)
         self._target = target
-        # The hand feels the true handle, not the driver's estimate of it. This is
-        # VirtualHand.force / .torque without their per-call checks (they cost the loop
-        # 20 us, and these are the model's own finite arrays).
-        backend, hand = self.backend, self.hand
-        T, twist = backend.handle_pose(), backend.handle_twist()
-        self._hand_force = (hand.stiffness * (target - T[:3, 3])
-                            + hand.damping * (target_velocity - twist[:3]))
-        torque = (hand.rotational_stiffness * rot_to_rotvec(self._hand_rotation @ T[:3, :3].T)
-                  - hand.rotational_damping * twist[3:])
+        # The hand feels the true handle, not the driver's estimate of it.
+        backend = self.backend
+        self._hand_force, torque = hand_wrench(
+            self.hand, self._hand_rotation, target, target_velocity,
+            backend.handle_pose(), backend.handle_twist())
         backend.apply_hand_force(self._hand_force, torque)
         backend.write_amplifier_commands(self._volts)
         backend.step(t)
@@ -439,6 +441,45 @@ class MasterDevice(TeleopNode):
     def on_shutdown(self) -> None:
         self._zero_force()
         self.operator.close()
+
+
+def hand_wrench(hand: VirtualHand, R_target: np.ndarray, x_target: np.ndarray,
+                v_target: np.ndarray, T: np.ndarray, twist: np.ndarray,
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Force (3,) (N) and torque (3,) (N m) of the virtual hand on a handle at pose ``T``
+    (4, 4) moving at ``twist`` (6,): ``hand.force(x_target, p, v_target, v)`` and
+    ``hand.torque(R_target, R, w)`` for the 1 kHz loop.
+
+    Written out on floats without the per-call checks (these are the model's own
+    finite arrays and a rotation); the rotation error is ``rotation_error``'s
+    branch for angles below pi/2, and any larger one is handed to it.
+    """
+    (a, b, c, px), (d, e, f, py), (g, h, i, pz), _ = T.tolist()
+    v0, v1, v2, w0, w1, w2 = twist.tolist()
+    x0, x1, x2 = x_target.tolist()
+    u0, u1, u2 = v_target.tolist()
+    k, damping = hand.stiffness, hand.damping
+    force = np.array([k * (x0 - px) + damping * (u0 - v0), k * (x1 - py) + damping * (u1 - v1),
+                      k * (x2 - pz) + damping * (u2 - v2)])
+    # E = R_target R^T; its rotation vector is vee(E - E^T) / 2 * theta / sin(theta).
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_target.tolist()
+    e01, e02 = r00 * d + r01 * e + r02 * f, r00 * g + r01 * h + r02 * i
+    e10, e12 = r10 * a + r11 * b + r12 * c, r10 * g + r11 * h + r12 * i
+    e20, e21 = r20 * a + r21 * b + r22 * c, r20 * d + r21 * e + r22 * f
+    cos_t = 0.5 * (r00 * a + r01 * b + r02 * c + r10 * d + r11 * e + r12 * f
+                   + r20 * g + r21 * h + r22 * i - 1.0)
+    if cos_t < 0.0:
+        error = rotation_error(R_target, T[:3, :3]).tolist()
+    else:
+        s0, s1, s2 = 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01)
+        theta = math.atan2(math.sqrt(s0 * s0 + s1 * s1 + s2 * s2), cos_t)
+        sin_t = math.sin(theta)
+        scale = theta / sin_t if sin_t > 0.0 else 1.0
+        error = [s0 * scale, s1 * scale, s2 * scale]
+    k, damping = hand.rotational_stiffness, hand.rotational_damping
+    torque = np.array([k * error[0] - damping * w0, k * error[1] - damping * w1,
+                       k * error[2] - damping * w2])
+    return force, torque
 
 
 def main(args=None) -> int:

@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState, Joy
 from robo_teleop.bag import BagWriter
 from robo_teleop.core.haptic_device import JOINT_NAMES, positional_jacobian
 from robo_teleop.device_config import load_device_config, load_session
-from robo_teleop.nodes.master_device import MasterDevice
+from robo_teleop.nodes.master_device import MasterDevice, hand_wrench
 from robo_teleop.ros.base_node import StartupError
 from robo_teleop.ros.conversions import pose_to_arrays, stamp_to_sec
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
@@ -514,3 +514,26 @@ def test_keyboard_in_a_terminal_moves_the_handle_and_gives_the_terminal_back(
         os.close(slave)
     assert 'Traceback' not in out, out
     assert restored[3] == before[3]                 # canonical mode and echo are back
+
+
+def test_hand_wrench_fast_path_matches_the_validated_virtual_hand():
+    from robo_teleop.core.rotations import rotvec_to_rot
+    from robo_teleop.core.virtual_hand import VirtualHand
+    rng = np.random.default_rng(13)
+    hand = VirtualHand(stiffness=300.0, damping=3.0, rotational_stiffness=0.2,
+                       rotational_damping=0.01)
+    large = 0
+    for _ in range(400):
+        R_target = rotvec_to_rot(rng.normal(0.0, 0.5, 3))
+        T = np.eye(4)
+        # errors up to a half turn: both of rotation_error's branches
+        T[:3, :3] = rotvec_to_rot(rng.normal(0.0, 1.2, 3)) @ R_target
+        T[:3, 3] = rng.uniform(-0.2, 0.2, 3)
+        twist, x, v = rng.normal(size=6), rng.uniform(-0.2, 0.2, 3), rng.normal(size=3)
+        force, torque = hand_wrench(hand, R_target, x, v, T, twist)
+        np.testing.assert_allclose(force, hand.force(x, T[:3, 3], v, twist[:3]),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(torque, hand.torque(R_target, T[:3, :3], twist[3:]),
+                                   rtol=0, atol=1e-12)
+        large += int(np.trace(R_target @ T[:3, :3].T) < 1.0)      # angle over pi/2
+    assert large > 20
