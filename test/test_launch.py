@@ -127,7 +127,7 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
         .split(', ') if '=' in kv)
     assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
     assert int(recorder['dds_lost']) <= 0.01 * int(recorder['received']), recorder
-    assert int(recorder['written']) == sum(counts.values())
+    assert int(recorder['written']) <= sum(counts.values())   # its last status came before the end
     report = out / 'report'
     metrics = json.loads((report / 'metrics.json').read_text())
     for png in ('tool_path.png', 'tracking_error.png', 'force_feedback.png', 'loop_period.png',
@@ -163,15 +163,22 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     session = tmp_path / 'short.yaml'
     session.write_text(SHORT_SESSION)
 
+    def stamped(bag, topic, value):
+        rows = sorted((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, value(m))
+                      for name, m, _ in read_bag(bag) if name == topic)
+        return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+
     def tool_path(bag):
-        """Tool positions (FK of /slave/joint_states) from the first motion on, by stamp."""
-        rows = sorted((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, tuple(m.position))
-                      for topic, m, _ in read_bag(bag) if topic == '/slave/joint_states')
-        t = np.array([r[0] for r in rows])
-        x = chain.fk_batch(np.array([r[1] for r in rows]))[:, :3, 3]
-        moved = np.flatnonzero(np.linalg.norm(x - x[0], axis=1) > 2e-3)
-        assert len(moved), 'the slave never moved'
-        return t[moved[0]:] - t[moved[0]], x[moved[0]:] - x[0]
+        """The slave tool's motion (FK of /slave/joint_states), from the hand's first move."""
+        t_m, x_m = stamped(bag, '/master/pose', lambda m: (m.pose.position.x, m.pose.position.y,
+                                                           m.pose.position.z))
+        gone = np.flatnonzero(np.linalg.norm(x_m - x_m[0], axis=1) > 2e-3)
+        assert len(gone), 'the hand never moved'
+        t_go = t_m[gone[0]]
+        t_s, q = stamped(bag, '/slave/joint_states', lambda m: tuple(m.position))
+        x_s = chain.fk_batch(q)[:, :3, 3]
+        x0 = x_s[np.searchsorted(t_s, t_go - 0.1)]
+        return t_s - t_go, x_s - x0
 
     args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status')
     code, out = run(*args, '--session', str(session), '--out', str(tmp_path / 'a'),
