@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState, Joy
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from robo_teleop.core.quaternions import rot_to_quat
 from robo_teleop.core.rotations import axis_angle_to_rot
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.conversions import (
@@ -78,7 +79,6 @@ class Operator:
         msg = PoseStamped()
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.header.frame_id = 'master_base'
-        from robo_teleop.core.quaternions import rot_to_quat
         msg.pose = arrays_to_pose(p, rot_to_quat(R))
         self.pose_pub.publish(msg)
 
