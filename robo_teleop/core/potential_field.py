@@ -51,7 +51,7 @@ from robo_teleop.core.collision import (
     link_clearances,
 )
 from robo_teleop.core.serial_chain import SerialChain
-from robo_teleop.core.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.validation import as_count, as_finite_array, as_finite_scalar
 
 __all__ = [
     'ATTRACTIVE',
@@ -318,12 +318,6 @@ def potential_field_torques(arm: ArmModel, obstacles: Obstacles, q, q_goal, *,
 
 # --- the planner --------------------------------------------------------------------------
 
-def _count(value, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or int(value) != value or value < minimum:
-        raise ValueError(f'{name} must be an integer >= {minimum}, got {value!r}')
-    return int(value)
-
-
 def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *,
                          alpha: float = DEFAULT_ALPHA, epsilon: float = DEFAULT_EPSILON,
                          zeta: float = DEFAULT_ZETA, attractive: str = 'combined',
@@ -376,10 +370,10 @@ def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *
         raise ValueError(f'attractive must be one of {ATTRACTIVE}, got {attractive!r}')
     zeta, d, eta, rho0 = (_positive(v, k) for k, v in
                           (('zeta', zeta), ('d', d), ('eta', eta), ('rho0', rho0)))
-    max_iterations = _count(max_iterations, 'max_iterations', 1)
-    stall_steps = _count(stall_steps, 'stall_steps', 2)
-    max_random_walks = _count(max_random_walks, 'max_random_walks', 0)
-    walk_steps = _count(walk_steps, 'walk_steps', 1)
+    max_iterations = as_count(max_iterations, 'max_iterations', 1)
+    stall_steps = as_count(stall_steps, 'stall_steps', 2)
+    max_random_walks = as_count(max_random_walks, 'max_random_walks', 0)
+    walk_steps = as_count(walk_steps, 'walk_steps', 1)
     stall_radius = 3.0 * alpha if stall_radius is None else _positive(stall_radius,
                                                                       'stall_radius')
     walk_size = 5.0 * alpha if walk_size is None else _positive(walk_size, 'walk_size')
@@ -388,7 +382,7 @@ def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *
         raise ValueError(f'capture_radius must be >= 0, got {capture_radius:g}')
     margin = _check_margin(margin)
     resolution = _check_resolution(resolution)
-    seed = _count(seed, 'seed', 0)
+    seed = as_count(seed, 'seed', 0)
 
     for name, value in (('start', q), ('goal', q_goal)):
         c = float(_min_clearance(arm, obstacles, value[None])[0])

@@ -40,7 +40,7 @@ from robo_teleop.core.collision import (
 )
 from robo_teleop.core.multi_axis import JointSpaceTrajectory
 from robo_teleop.core.profiles import PROFILES
-from robo_teleop.core.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.validation import as_count, as_finite_array, as_finite_scalar
 
 __all__ = [
     'PrmResult',
@@ -266,12 +266,6 @@ def _edge_configs(A: np.ndarray, B: np.ndarray, resolution: float) -> int:
     return int(np.sum(np.maximum(1, np.ceil(np.max(np.abs(B - A), axis=1) / resolution)) + 1))
 
 
-def _count(value, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or int(value) != value or value < minimum:
-        raise ValueError(f'{name} must be an integer >= {minimum}, got {value!r}')
-    return int(value)
-
-
 def prm_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *,
              samples: int = DEFAULT_SAMPLES, max_samples: int = DEFAULT_MAX_SAMPLES,
              neighbours: int = DEFAULT_NEIGHBOURS, resolution: float = DEFAULT_RESOLUTION,
@@ -304,13 +298,13 @@ def prm_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *,
         if not chain.within_limits(q):
             bad = [j + 1 for j in range(n) if not chain.lower[j] <= q[j] <= chain.upper[j]]
             raise ValueError(f'{name} is outside the joint limits at joint(s) {bad}')
-    samples = _count(samples, 'samples', 1)
-    max_samples = _count(max_samples, 'max_samples', 0)
-    neighbours = _count(neighbours, 'neighbours', 1)
+    samples = as_count(samples, 'samples', 1)
+    max_samples = as_count(max_samples, 'max_samples', 0)
+    neighbours = as_count(neighbours, 'neighbours', 1)
     resolution = _check_resolution(resolution)
     margin = _check_margin(margin)
-    seed = _count(seed, 'seed', 0)
-    shortcut_iterations = _count(shortcut_iterations, 'shortcut_iterations', 0)
+    seed = as_count(seed, 'seed', 0)
+    shortcut_iterations = as_count(shortcut_iterations, 'shortcut_iterations', 0)
 
     nodes = np.vstack([q_start, q_goal])
     clearance = _min_clearance(arm, obstacles, nodes)

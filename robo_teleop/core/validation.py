@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
+    'as_count',
     'as_finite_array',
     'as_finite_scalar',
     'check_rotation',
@@ -59,6 +60,21 @@ def as_finite_scalar(value, name: str) -> float:
     if not math.isfinite(x):
         raise ValueError(f'{name} must be finite, got {x}')
     return x
+
+
+def as_count(value, name: str, minimum: int = 0) -> int:
+    """Return ``value`` as an int, checking it is a whole number >= ``minimum``.
+
+    >>> as_count(3.0, 'samples', 1)
+    3
+    >>> as_count(0, 'samples', 1)
+    Traceback (most recent call last):
+    ...
+    ValueError: samples must be an integer >= 1, got 0
+    """
+    if isinstance(value, bool) or int(value) != value or value < minimum:
+        raise ValueError(f'{name} must be an integer >= {minimum}, got {value!r}')
+    return int(value)
 
 
 def check_rotation(value, name: str = 'R', *, tol: float = 1e-6) -> np.ndarray:

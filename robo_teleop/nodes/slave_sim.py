@@ -69,7 +69,7 @@ from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import JointStateDecoder, sec_to_stamp
-from robo_teleop.ros.params import Param
+from robo_teleop.ros.params import Param, joint_array_reason
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
 from robo_teleop.sim.arm_sim import ArmSim, GuiUnavailable
@@ -227,23 +227,8 @@ class SlaveSim(TeleopNode):
     def validate_parameter(self, name: str, value) -> str | None:
         if name not in _ARRAYS:
             return None
-        try:
-            values = [float(v) for v in value] if not isinstance(value, str) else None
-        except (TypeError, ValueError):
-            values = None
-        if values is None:
-            return f'{name} must be an array of doubles, got {value!r}'
-        if self._n is not None and len(values) != self._n:
-            return f'{name} must have {self._n} values (one per joint), got {len(values)}'
-        if name in _ARRAYS_NON_NEGATIVE and any(v < 0 for v in values):
-            return f'{name} must be >= 0 for every joint, got {values}'
-        if name == 'home_q' and self._chain is not None:
-            chain = self._chain
-            outside = [chain.joint_names[i] for i, v in enumerate(values)
-                       if not chain.lower[i] <= v <= chain.upper[i]]
-            if outside:
-                return f'home_q is outside the joint limits at {outside}'
-        return None
+        kind = 'limits' if name == 'home_q' else 'non_negative'
+        return joint_array_reason(name, value, chain=self._chain, kind=kind)
 
     def _on_parameters_set(self, params: list[Parameter]) -> None:
         for p in params:

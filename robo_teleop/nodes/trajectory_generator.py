@@ -90,7 +90,7 @@ from robo_teleop.ros.conversions import (
     pose_to_transform,
     transform_to_pose,
 )
-from robo_teleop.ros.params import Param
+from robo_teleop.ros.params import Param, joint_array_reason
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
 from robo_teleop.sim.scene import load_scene
@@ -228,27 +228,7 @@ class TrajectoryGenerator(TeleopNode):
         kind = _LISTS.get(name)
         if kind is None:
             return None
-        try:
-            values = [float(v) for v in value] if not isinstance(value, str) else None
-        except (TypeError, ValueError):
-            values = None
-        if values is None:
-            return f'{name} must be an array of doubles, got {value!r}'
-        if self.chain is None:
-            return None
-        n = self.chain.n
-        if len(values) != n:
-            return f'{name} must have {n} values (one per joint), got {len(values)}'
-        if kind == 'positive' and any(v <= 0 for v in values):
-            return f'{name} must be > 0 for every joint, got {values}'
-        if kind == 'non_negative' and any(v < 0 for v in values):
-            return f'{name} must be >= 0 for every joint, got {values}'
-        if kind == 'limits':
-            outside = [self.chain.joint_names[i] for i, v in enumerate(values)
-                       if not self.chain.lower[i] <= v <= self.chain.upper[i]]
-            if outside:
-                return f'{name} is outside the joint limits at {outside}'
-        return None
+        return joint_array_reason(name, value, chain=self.chain, kind=kind)
 
     # -- status ----------------------------------------------------------------------
     def status_values(self) -> dict[str, object]:

@@ -68,3 +68,31 @@ def check_parameter(spec: Param, param: Parameter) -> str | None:
         if not lo <= value <= hi:
             return f'{spec.name} must be in [{lo}, {hi}], got {value}'
     return None
+
+
+def joint_array_reason(name: str, value, *, chain=None, kind: str | None = None) -> str | None:
+    """Why ``value`` is not a per-joint array of doubles for ``chain``, or None.
+
+    ``kind``: None (any finite doubles), 'positive', 'non_negative' or 'limits'
+    (inside the chain's joint limits). Without a chain only the type is checked.
+    """
+    try:
+        values = [float(v) for v in value] if not isinstance(value, str) else None
+    except (TypeError, ValueError):
+        values = None
+    if values is None:
+        return f'{name} must be an array of doubles, got {value!r}'
+    if chain is None:
+        return None
+    if len(values) != chain.n:
+        return f'{name} must have {chain.n} values (one per joint), got {len(values)}'
+    if kind == 'positive' and any(v <= 0 for v in values):
+        return f'{name} must be > 0 for every joint, got {values}'
+    if kind == 'non_negative' and any(v < 0 for v in values):
+        return f'{name} must be >= 0 for every joint, got {values}'
+    if kind == 'limits':
+        outside = [chain.joint_names[i] for i, v in enumerate(values)
+                   if not chain.lower[i] <= v <= chain.upper[i]]
+        if outside:
+            return f'{name} is outside the joint limits at {outside}'
+    return None
