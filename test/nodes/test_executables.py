@@ -28,7 +28,8 @@ def test_executable_starts_reports_status_and_stops_on_sigint(
     spin(probe)
     proc = node_process(executable)
     _wait_for_status_from(status, executable, timeout=20.0)
-    assert executable in probe.get_node_names()
+    # the graph's node list can trail the first messages by a discovery round
+    assert wait_until(lambda: executable in probe.get_node_names(), 10.0)
     proc.stop_cleanly(signal.SIGINT)
 
 
