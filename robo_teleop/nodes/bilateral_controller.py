@@ -36,6 +36,7 @@ from robo_teleop.ros.conversions import (
     arrays_to_wrench,
     decode_pose_stamped,
     decode_wrench_stamped,
+    joint_trajectory_to_arrays,
     make_joint_state,
     raw_stamp,
 )
@@ -234,24 +235,8 @@ class BilateralController(TeleopNode):
                                f'{traj.duration:.2f} s')
 
     def _trajectory_from_msg(self, msg: JointTrajectory):
-        if not msg.points:
-            raise ValueError('trajectory has no points')
-        names = list(msg.joint_names)
-        if sorted(names) != sorted(self.names):
-            raise ValueError(f'trajectory joints {names} are not {self.names}')
-        order = [names.index(n) for n in self.names]
-        n, K = len(names), len(msg.points)
-        pos, vel, acc = (np.zeros((K, n)) for _ in range(3))
-        times = np.zeros(K)
-        for k, pt in enumerate(msg.points):
-            if len(pt.positions) != n:
-                raise ValueError(f'point {k} has {len(pt.positions)} positions for {n} joints')
-            pos[k] = np.asarray(pt.positions)[order]
-            if len(pt.velocities):
-                vel[k] = np.asarray(pt.velocities)[order]
-            if len(pt.accelerations):
-                acc[k] = np.asarray(pt.accelerations)[order]
-            times[k] = pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9
+        times, pos, vel, acc = joint_trajectory_to_arrays(msg, self.names)
+        n = len(self.names)
         if not self.chain.within_limits(pos[-1]):
             raise ValueError(f'trajectory ends outside the joint limits: {pos[-1]}')
         if times[0] > 0.0:   # start from where the command is now

@@ -60,13 +60,12 @@ import math
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from robo_teleop.core.cartesian_path import cartesian_path, cartesian_trajectory
 from robo_teleop.core.collision import (
@@ -86,6 +85,7 @@ from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
+    arrays_to_joint_trajectory,
     joint_state_to_arrays,
     pose_to_transform,
     transform_to_pose,
@@ -118,11 +118,6 @@ _LISTS = {'a_max': 'positive', 'home_q': 'limits', 'link_radii': 'non_negative'}
 
 class Refused(Exception):
     """A goal that cannot be planned: the message is the reason."""
-
-
-def _duration(t: float) -> Duration:
-    sec = math.floor(t)
-    return Duration(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
 
 
 class TrajectoryGenerator(TeleopNode):
@@ -448,14 +443,8 @@ class TrajectoryGenerator(TeleopNode):
         if self.param('profile') != 'linear' and np.any(
                 np.abs(points.accelerations) > a * (1 + LIMIT_SLACK)):
             raise Refused('the trajectory exceeds the acceleration limits (internal check)')
-        msg = JointTrajectory()
-        msg.joint_names = list(self.names)
-        for t, q, qd, qdd in zip(points.time_from_start, points.positions, points.velocities,
-                                 points.accelerations):
-            msg.points.append(JointTrajectoryPoint(
-                positions=q.tolist(), velocities=qd.tolist(), accelerations=qdd.tolist(),
-                time_from_start=_duration(float(t))))
-        return msg
+        return arrays_to_joint_trajectory(self.names, points.time_from_start, points.positions,
+                                          points.velocities, points.accelerations)
 
     # -- services ---------------------------------------------------------------------------
     def _srv_home(self, request, response):

@@ -13,10 +13,11 @@ import struct
 from collections.abc import Sequence
 
 import numpy as np
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Pose, PoseStamped, Twist, Wrench, WrenchStamped
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from robo_teleop.core.quaternions import quat_to_rot, rot_to_quat
 
@@ -24,6 +25,7 @@ UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit 
 
 __all__ = [
     'JointStateDecoder', 'decode_pose_stamped', 'decode_wrench_stamped', 'raw_stamp',
+    'arrays_to_joint_trajectory', 'joint_trajectory_to_arrays', 'sec_to_duration',
     'arrays_to_pose', 'arrays_to_twist', 'arrays_to_wrench', 'joint_state_to_arrays',
     'make_joint_state', 'pose_to_arrays', 'pose_to_transform', 'sec_to_stamp',
     'stamp_to_sec', 'transform_to_pose', 'twist_to_arrays', 'wrench_to_arrays',
@@ -40,6 +42,57 @@ def sec_to_stamp(t: float) -> Time:
     """Seconds -> builtin_interfaces/Time."""
     sec = math.floor(t)
     return Time(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+def sec_to_duration(t: float) -> Duration:
+    """Seconds -> builtin_interfaces/Duration."""
+    sec = math.floor(t)
+    return Duration(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+# -- joint trajectories -----------------------------------------------------------
+def arrays_to_joint_trajectory(names: Sequence[str], times, positions, velocities,
+                               accelerations) -> JointTrajectory:
+    """(K,) times from start (s) and (K, n) knots -> trajectory_msgs/JointTrajectory."""
+    msg = JointTrajectory(joint_names=list(names))
+    for t, q, qd, qdd in zip(times, positions, velocities, accelerations):
+        msg.points.append(JointTrajectoryPoint(
+            positions=np.asarray(q, dtype=float).tolist(),
+            velocities=np.asarray(qd, dtype=float).tolist(),
+            accelerations=np.asarray(qdd, dtype=float).tolist(),
+            time_from_start=sec_to_duration(float(t))))
+    return msg
+
+
+def joint_trajectory_to_arrays(msg: JointTrajectory, names: Sequence[str]
+                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(times (K,) s, positions, velocities, accelerations (K, n)) of ``names``, by name.
+
+    Empty velocities or accelerations of a point read as zeros. Raises
+    ValueError for no points, other joint names, points of the wrong size or
+    NaN/Inf.
+    """
+    if not msg.points:
+        raise ValueError('trajectory has no points')
+    got = list(msg.joint_names)
+    if sorted(got) != sorted(names):
+        raise ValueError(f'trajectory joints {got} are not {list(names)}')
+    order = [got.index(n) for n in names]
+    n, K = len(got), len(msg.points)
+    pos, vel, acc = (np.zeros((K, n)) for _ in range(3))
+    times = np.zeros(K)
+    for k, pt in enumerate(msg.points):
+        for field, out in (('positions', pos), ('velocities', vel), ('accelerations', acc)):
+            values = getattr(pt, field)
+            if len(values) == 0 and field != 'positions':
+                continue
+            if len(values) != n:
+                raise ValueError(f'point {k} has {len(values)} {field} for {n} joints')
+            out[k] = np.asarray(values, dtype=float)[order]
+        times[k] = pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(acc))):
+        raise ValueError('trajectory contains NaN or Inf')
+    return times, pos, vel, acc
 
 
 # -- joint states -------------------------------------------------------------

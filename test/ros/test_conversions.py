@@ -168,3 +168,46 @@ def test_pose_and_wrench_decoders_refuse_nan_and_non_unit():
     w.wrench.force.y = math.inf
     with pytest.raises(ValueError, match='wrench contains NaN'):
         decode_wrench_stamped(serialize_message(w))
+
+
+# -- joint trajectories ---------------------------------------------------------------
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+
+from robo_teleop.ros.conversions import (  # noqa: E402
+    arrays_to_joint_trajectory,
+    joint_trajectory_to_arrays,
+    sec_to_duration,
+)
+
+
+def test_joint_trajectory_round_trip_matched_by_name():
+    rng = np.random.default_rng(3)
+    times = np.array([0.0, 0.25, 1.5])
+    pos, vel, acc = (rng.normal(size=(3, 6)) for _ in range(3))
+    msg = arrays_to_joint_trajectory(NAMES[::-1], times, pos[:, ::-1], vel[:, ::-1],
+                                     acc[:, ::-1])
+    t, p, v, a = joint_trajectory_to_arrays(msg, NAMES)
+    np.testing.assert_allclose(t, times)
+    for got, want in ((p, pos), (v, vel), (a, acc)):
+        np.testing.assert_array_equal(got, want)
+    assert sec_to_duration(1.5).sec == 1 and sec_to_duration(1.5).nanosec == 500_000_000
+
+
+def test_empty_velocities_read_as_zero():
+    msg = JointTrajectory(joint_names=NAMES, points=[JointTrajectoryPoint(positions=[0.1] * 6)])
+    _, _, v, a = joint_trajectory_to_arrays(msg, NAMES)
+    assert not v.any() and not a.any()
+
+
+@pytest.mark.parametrize('msg, reason', [
+    (JointTrajectory(joint_names=NAMES), 'no points'),
+    (JointTrajectory(joint_names=['x'] * 6, points=[JointTrajectoryPoint(positions=[0.0] * 6)]),
+     'trajectory joints'),
+    (JointTrajectory(joint_names=NAMES, points=[JointTrajectoryPoint(positions=[0.0] * 5)]),
+     'point 0 has 5 positions for 6 joints'),
+    (JointTrajectory(joint_names=NAMES, points=[JointTrajectoryPoint(
+        positions=[0.0] * 6, velocities=[0.0, math.nan, 0, 0, 0, 0])]), 'NaN or Inf'),
+])
+def test_bad_joint_trajectories_are_refused(msg, reason):
+    with pytest.raises(ValueError, match=reason):
+        joint_trajectory_to_arrays(msg, NAMES)
