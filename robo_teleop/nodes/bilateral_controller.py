@@ -33,12 +33,12 @@ from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     JointStateDecoder,
-    arrays_to_wrench,
+    JointStateEncoder,
+    WrenchStampedEncoder,
     decode_pose_stamped,
     decode_wrench_stamped,
     joint_trajectory_to_arrays,
-    make_joint_state,
-    raw_stamp,
+    raw_stamp_ns,
 )
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
@@ -46,6 +46,7 @@ from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'bilateral_controller'
 STATS_WINDOW = 1000          # cycles kept for the rate, jitter and latency figures
+ZERO3 = np.zeros(3)
 
 # Parameters that map one-to-one onto TeleopConfig fields.
 CONFIG_PARAMS = {
@@ -113,9 +114,9 @@ class BilateralController(TeleopNode):
         self._last = None                   # last StepResult
         self._held_cycles = 0
         self._clutch_button = self._clutch_service = False
-        self._cmd_msg = make_joint_state(self.names, np.zeros(6), np.zeros(6), np.zeros(6))
-        self._force_msg = WrenchStamped()
-        self._force_msg.header.frame_id = 'master_base'
+        # Both 1 kHz outputs go out as CDR bytes (ros.conversions encoders).
+        self._cmd_enc = JointStateEncoder(self.names)
+        self._force_enc = WrenchStampedEncoder('master_base')
 
         self.cmd_pub = self.create_publisher(JointState, 'slave/joint_command', SENSOR_QOS)
         self.force_pub = self.create_publisher(WrenchStamped, 'master/force_feedback',
@@ -192,7 +193,7 @@ class BilateralController(TeleopNode):
         self._master_stamp = stamp
         self.controller.update_master(T, None, now)
         if self.controller.mode in ('position', 'rate'):
-            self._cycle(now, raw_stamp(raw))
+            self._cycle(now, raw_stamp_ns(raw))
 
     def _on_buttons(self, msg: Joy) -> None:
         index = self.param('clutch_button')
@@ -279,7 +280,7 @@ class BilateralController(TeleopNode):
         if self._last_step is None or now - self._last_step >= 1.5 * self._period:
             self._cycle(now, None)
 
-    def _cycle(self, now: float, master_stamp) -> None:
+    def _cycle(self, now: float, master_stamp_ns: int | None) -> None:
         dt = self._period if self._last_step is None else now - self._last_step
         if self._last_step is not None:
             self._periods.append(dt)
@@ -290,17 +291,11 @@ class BilateralController(TeleopNode):
         self._last = result
         if result.hold_reason:
             self._held_cycles += 1
-        stamp = master_stamp if master_stamp is not None else self.get_clock().now().to_msg()
-        msg = self._cmd_msg
-        msg.header.stamp = stamp
-        msg.position, msg.velocity, msg.effort = (
-            result.q.tolist(), result.qd.tolist(), result.effort.tolist())
-        self.cmd_pub.publish(msg)
-        f = self._force_msg
-        f.header.stamp = stamp
-        f.wrench = arrays_to_wrench(result.force, (0.0, 0.0, 0.0))
-        self.force_pub.publish(f)
-        if master_stamp is not None:
+        stamp = (master_stamp_ns if master_stamp_ns is not None
+                 else self.get_clock().now().nanoseconds)
+        self.cmd_pub.publish(self._cmd_enc.encode(stamp, result.q, result.qd, result.effort))
+        self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
+        if master_stamp_ns is not None:
             # On the node's clock, which is the master's too (sim time with use_sim_time).
             self._latencies.append(self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp)
 
@@ -336,13 +331,11 @@ class BilateralController(TeleopNode):
 
     def on_shutdown(self) -> None:
         # Leave the slave holding and the hand unloaded.
+        stamp = self.get_clock().now().nanoseconds
         if self._last is not None:
-            msg = self._cmd_msg
-            msg.header.stamp = self.get_clock().now().to_msg()
-            msg.position, msg.velocity = self._last.q.tolist(), [0.0] * len(self.names)
-            self.cmd_pub.publish(msg)
-        self._force_msg.wrench = arrays_to_wrench((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        self.force_pub.publish(self._force_msg)
+            self.cmd_pub.publish(self._cmd_enc.encode(
+                stamp, self._last.q, np.zeros(len(self.names)), self._last.effort))
+        self.force_pub.publish(self._force_enc.encode(stamp, ZERO3, ZERO3))
 
 
 def main(args=None) -> int:

@@ -31,10 +31,10 @@ from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     JointStateDecoder,
+    PoseStampedEncoder,
     make_joint_state,
     pose_to_transform,
-    raw_stamp,
-    transform_to_pose,
+    raw_stamp_ns,
 )
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
@@ -66,8 +66,7 @@ class Kinematics(TeleopNode):
             raise StartupError(str(exc)) from exc
         self.names = list(self.chain.joint_names)
         self.q: np.ndarray | None = None
-        self._pose_msg = PoseStamped()
-        self._pose_msg.header.frame_id = BASE_FRAME
+        self._pose_enc = PoseStampedEncoder(BASE_FRAME)   # 1 kHz out as CDR bytes
         self._ik_answered = 0
         self._ik_last = 'none'
         self.pose_pub = self.create_publisher(PoseStamped, 'slave/ee_pose', SENSOR_QOS)
@@ -91,10 +90,8 @@ class Kinematics(TeleopNode):
             self.reject('slave/joint_states', str(exc))
             return
         self.q = q
-        out = self._pose_msg
-        out.header.stamp = raw_stamp(raw)
-        out.pose = transform_to_pose(self.chain.fk_fast(q))
-        self.pose_pub.publish(out)
+        self.pose_pub.publish(
+            self._pose_enc.encode_transform(raw_stamp_ns(raw), self.chain.fk_fast(q)))
 
     def _on_ik_request(self, msg: PoseStamped) -> None:
         frame = msg.header.frame_id or BASE_FRAME

@@ -67,9 +67,11 @@ from robo_teleop.operators import (
 )
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
-    arrays_to_twist,
+    JointStateEncoder,
+    PoseStampedEncoder,
+    TwistStampedEncoder,
     decode_wrench_stamped,
-    transform_to_pose,
+    ns_to_stamp,
 )
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
@@ -186,11 +188,11 @@ class MasterDevice(TeleopNode):
         self._cpu_percent = 0.0
 
         # messages reused every cycle
-        self._pose_msg = PoseStamped()
-        self._pose_msg.header.frame_id = BASE_FRAME
-        self._twist_msg = TwistStamped()
-        self._twist_msg.header.frame_id = BASE_FRAME
-        self._joint_msg = JointState(name=list(JOINT_NAMES))
+        # The three 1 kHz streams go out as CDR bytes (ros.conversions encoders).
+        self._pose_enc = PoseStampedEncoder(BASE_FRAME)
+        self._twist_enc = TwistStampedEncoder(BASE_FRAME)
+        self._joint_enc = JointStateEncoder(JOINT_NAMES)
+        self._raw = (b'', b'', b'')
         self._buttons_msg = Joy()
         self._buttons_msg.header.frame_id = BASE_FRAME
 
@@ -294,7 +296,7 @@ class MasterDevice(TeleopNode):
     def _on_timer(self) -> None:
         now = time.monotonic()
         # The simulated device is brought to this moment and sampled at it: the stamp.
-        stamp = self.get_clock().now().to_msg()
+        stamp_ns = self.get_clock().now().nanoseconds
         dt = now - self._t0 - self._t
         if dt <= 0.0:
             return   # the driver needs time to move on
@@ -319,23 +321,24 @@ class MasterDevice(TeleopNode):
         elif self._force_time is not None:
             self._watchdog = WATCHDOG_OK
 
-        self._compute(dt, stamp)
-        self.pose_pub.publish(self._pose_msg)
-        self.twist_pub.publish(self._twist_msg)
-        self.joint_pub.publish(self._joint_msg)
+        self._compute(dt, stamp_ns)
+        pose_raw, twist_raw, joint_raw = self._raw
+        self.pose_pub.publish(pose_raw)
+        self.twist_pub.publish(twist_raw)
+        self.joint_pub.publish(joint_raw)
         buttons = self._buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
-            b.header.stamp = stamp
+            b.header.stamp = ns_to_stamp(stamp_ns)
             b.buttons = [int(x) for x in buttons]
             self.buttons_pub.publish(b)
             self._buttons_sent, self._buttons_time = buttons, now
         self.cycles += 1
         self._costs.append(time.perf_counter() - start)
 
-    def _compute(self, dt: float, stamp) -> None:
+    def _compute(self, dt: float, stamp_ns: int) -> None:
         """The cycle's work short of publishing: the world ``dt`` s on, the driver's reading
-        and force command, the three messages filled (stamped ``stamp``)."""
+        and force command, the three messages encoded (stamped ``stamp_ns``)."""
         # The world: a late cycle is integrated in steps, the hand pulling at each of them
         # (the amplifiers hold the driver's last command, as hardware would).
         steps = max(1, math.ceil(dt / self._max_step - 1e-9))
@@ -358,17 +361,9 @@ class MasterDevice(TeleopNode):
             self._volts = np.zeros(3)
             self._effort[:3] = 0.0
 
-        msg = self._pose_msg
-        msg.header.stamp = stamp
-        msg.pose = transform_to_pose(pose)
-        tw = self._twist_msg
-        tw.header.stamp = stamp
-        tw.twist = arrays_to_twist(v[:3], v[3:])
-        js = self._joint_msg
-        js.header.stamp = stamp
-        js.position = q.tolist()
-        js.velocity = qd.tolist()
-        js.effort = self._effort.tolist()
+        self._raw = (self._pose_enc.encode_transform(stamp_ns, pose),
+                     self._twist_enc.encode(stamp_ns, v[:3], v[3:]),
+                     self._joint_enc.encode(stamp_ns, q, qd, self._effort))
 
     def _world_step(self, t: float) -> None:
         """The operator's hand and the device from the last step to ``t`` (s)."""

@@ -52,7 +52,6 @@ import math
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
@@ -68,7 +67,13 @@ from robo_teleop.core.scene import Box, Scene
 from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.conversions import JointStateDecoder, sec_to_stamp
+from robo_teleop.ros.conversions import (
+    JointStateDecoder,
+    JointStateEncoder,
+    WrenchStampedEncoder,
+    encode_clock,
+    sec_to_stamp,
+)
 from robo_teleop.ros.params import Param, joint_array_reason
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
@@ -177,10 +182,9 @@ class SlaveSim(TeleopNode):
         description = self.create_publisher(String, 'robot_description', LATCHED_QOS)
         description.publish(String(data=self.urdf))
         self._description_pub = description
-        self._state_msg = JointState(name=list(self.joint_names))
-        self._wrench_msg = WrenchStamped()
-        self._wrench_msg.header.frame_id = TOOL_LINK
-        self._clock_msg = ClockMsg()
+        # The 1 kHz streams go out as CDR bytes (ros.conversions encoders).
+        self._state_enc = JointStateEncoder(self.joint_names)
+        self._wrench_enc = WrenchStampedEncoder(TOOL_LINK)
         self._scene_markers = _scene_markers(scene)
 
         # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path).
@@ -305,36 +309,25 @@ class SlaveSim(TeleopNode):
             self._publish_state(self._step_stamp())
         self.max_tick_s = max(self.max_tick_s, time.monotonic() - start)
 
-    def _step_stamp(self) -> Time:
-        """The time of the current physics step: simulated time with use_sim_time, else
-        the wall instant it stands for (within 1.5 steps of the node clock's now)."""
+    def _step_stamp(self) -> int:
+        """The time (ns) of the current physics step: simulated time with use_sim_time,
+        else the wall instant it stands for (within 1.5 steps of the node clock's now)."""
         if self.use_sim_time:
-            return sec_to_stamp(self.sim.sim_time)
-        return _ns_to_stamp(self._ros0_ns + round((self.sim.steps - self._steps0) * self.dt
-                                                  * 1e9))
+            return round(self.sim.sim_time * 1e9)
+        return self._ros0_ns + round((self.sim.steps - self._steps0) * self.dt * 1e9)
 
     def _stamp(self):
         if self.use_sim_time:
             return sec_to_stamp(self.sim.sim_time)
         return self.get_clock().now().to_msg()
 
-    def _publish_state(self, stamp) -> None:
+    def _publish_state(self, stamp_ns: int) -> None:
         if self._clock_pub is not None:
-            self._clock_msg.clock = stamp
-            self._clock_pub.publish(self._clock_msg)
-        msg = self._state_msg
-        msg.header.stamp = stamp
-        msg.position = self.q_measured.tolist()
-        msg.velocity = self.sim.qdot.tolist()
-        msg.effort = self.tau.tolist()
-        self._state_pub.publish(msg)
+            self._clock_pub.publish(encode_clock(stamp_ns))
+        self._state_pub.publish(
+            self._state_enc.encode(stamp_ns, self.q_measured, self.sim.qdot, self.tau))
         force, torque = self.sim.tool_wrench()
-        w = self._wrench_msg
-        w.header.stamp = stamp
-        f, m = w.wrench.force, w.wrench.torque
-        f.x, f.y, f.z = force.tolist()
-        m.x, m.y, m.z = torque.tolist()
-        self._wrench_pub.publish(w)
+        self._wrench_pub.publish(self._wrench_enc.encode(stamp_ns, force, torque))
 
     def _publish_markers(self) -> None:
         stamp = self._stamp()
@@ -383,10 +376,6 @@ class SlaveSim(TeleopNode):
     def on_shutdown(self) -> None:
         if hasattr(self, 'sim'):
             self.sim.close()
-
-
-def _ns_to_stamp(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def _robot_urdf(chain) -> str:

@@ -25,6 +25,8 @@ UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit 
 
 __all__ = [
     'JointStateDecoder', 'decode_pose_stamped', 'decode_wrench_stamped', 'raw_stamp',
+    'JointStateEncoder', 'PoseStampedEncoder', 'TwistStampedEncoder', 'WrenchStampedEncoder',
+    'encode_clock', 'ns_to_stamp', 'raw_stamp_ns',
     'arrays_to_joint_trajectory', 'joint_trajectory_to_arrays', 'sec_to_duration',
     'arrays_to_pose', 'arrays_to_twist', 'arrays_to_wrench', 'joint_state_to_arrays',
     'make_joint_state', 'pose_to_arrays', 'pose_to_transform', 'sec_to_stamp',
@@ -42,6 +44,12 @@ def sec_to_stamp(t: float) -> Time:
     """Seconds -> builtin_interfaces/Time."""
     sec = math.floor(t)
     return Time(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+def ns_to_stamp(stamp_ns: int) -> Time:
+    """Integer nanoseconds (``Clock.now().nanoseconds``) -> builtin_interfaces/Time, exactly."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def sec_to_duration(t: float) -> Duration:
@@ -252,6 +260,12 @@ def raw_stamp(raw: bytes) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
+def raw_stamp_ns(raw: bytes) -> int:
+    """header.stamp of a raw Header-first message as integer nanoseconds."""
+    stamp = raw_stamp(raw)
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def _header_end(raw: bytes) -> tuple[float, int]:
     """(stamp seconds, offset after header.frame_id) of a Header-first message."""
     sec, nanosec, length = struct.unpack_from('<iII', raw, 4)
@@ -347,3 +361,145 @@ def decode_wrench_stamped(raw: bytes) -> tuple[float, str, np.ndarray, np.ndarra
     if not math.isfinite(v.sum()):
         raise ValueError(f'wrench contains NaN or Inf: force {v[:3]}, torque {v[3:]}')
     return stamp, frame_id, v[:3].copy(), v[3:].copy()
+
+
+# -- raw CDR encoders: the 1 kHz publishers ---------------------------------------------
+# Building a message object and letting rclpy convert it costs ~10-20 us per
+# publish here; the 1 kHz publishers hand rclpy the CDR bytes instead
+# (``Publisher.publish`` takes bytes). The encoders write exactly the bytes
+# rclpy's own serializer writes (tested byte for byte), so subscribers and
+# bags cannot tell the difference. Stamps are integer nanoseconds, as
+# ``Clock.now().nanoseconds`` gives them.
+_ENCAPSULATION = b'\x00\x01\x00\x00'
+
+
+def _header_cdr(frame_id: str) -> tuple[bytes, int]:
+    """(frame_id as a CDR string, the body offset after the header), stamp not included."""
+    b = frame_id.encode() + b'\x00'
+    return struct.pack('<I', len(b)) + b, 12 + len(b)
+
+
+def _pad(offset: int, n: int) -> bytes:
+    return b'\x00' * (_align(offset, n) - offset)
+
+
+def _stamp_cdr(stamp_ns: int) -> bytes:
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return struct.pack('<iI', sec, nanosec)
+
+
+class _VectorStampedEncoder:
+    """A Header followed by ``count`` doubles (PoseStamped, TwistStamped, WrenchStamped)."""
+
+    count = 0
+
+    def __init__(self, frame_id: str = '') -> None:
+        self.frame_id = frame_id
+        head, off = _header_cdr(frame_id)
+        self._struct = struct.Struct(f'<4siI{len(head)}s{_align(off, 8) - off}x{self.count}d')
+        self._head = head
+
+    def _pack(self, stamp_ns: int, *values: float) -> bytes:
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        return self._struct.pack(_ENCAPSULATION, sec, nanosec, self._head, *values)
+
+
+class PoseStampedEncoder(_VectorStampedEncoder):
+    """(stamp ns, position (3,) m, quaternion w-x-y-z) -> raw geometry_msgs/PoseStamped.
+
+    >>> enc = PoseStampedEncoder('base')
+    >>> raw = enc.encode(1_500_000_000, [0.1, 0.2, 0.3], [1.0, 0.0, 0.0, 0.0])
+    >>> decode_pose_stamped(raw)[0]
+    1.5
+    """
+
+    count = 7
+
+    def encode(self, stamp_ns: int, position, quat_wxyz) -> bytes:
+        x, y, z = position
+        w, qx, qy, qz = quat_wxyz
+        return self._pack(stamp_ns, x, y, z, qx, qy, qz, w)
+
+    def encode_transform(self, stamp_ns: int, T: np.ndarray) -> bytes:
+        """The pose of a homogeneous transform (4, 4)."""
+        return self.encode(stamp_ns, T[:3, 3], rot_to_quat(T[:3, :3], order='wxyz'))
+
+
+class TwistStampedEncoder(_VectorStampedEncoder):
+    """(stamp ns, linear (3,) m/s, angular (3,) rad/s) -> raw geometry_msgs/TwistStamped."""
+
+    count = 6
+
+    def encode(self, stamp_ns: int, linear, angular) -> bytes:
+        return self._pack(stamp_ns, *linear, *angular)
+
+
+class WrenchStampedEncoder(_VectorStampedEncoder):
+    """(stamp ns, force (3,) N, torque (3,) N m) -> raw geometry_msgs/WrenchStamped."""
+
+    count = 6
+
+    def encode(self, stamp_ns: int, force, torque) -> bytes:
+        return self._pack(stamp_ns, *force, *torque)
+
+
+class JointStateEncoder:
+    """(stamp ns, position, velocity, effort of ``names``) -> raw sensor_msgs/JointState.
+
+    Each of position, velocity, effort is an (n,) array or None (sent empty).
+
+    >>> enc = JointStateEncoder(['joint_1', 'joint_2'])
+    >>> raw = enc.encode(2_000_000_000, np.array([0.1, 0.2]), None, None)
+    >>> JointStateDecoder(['joint_1', 'joint_2']).decode(raw)[:2]
+    (2.0, array([0.1, 0.2]))
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = '') -> None:
+        self.names = list(names)
+        head, off = _header_cdr(frame_id)
+        names_cdr = JointStateDecoder(self.names)._names_cdr
+        self._head = head + _pad(off, 4) + names_cdr
+        self._body_start = _align(off, 4) + len(names_cdr)
+        self._layouts: dict[tuple[bool, bool, bool], tuple[bytes, ...]] = {}
+
+    def _layout(self, present: tuple[bool, bool, bool]) -> tuple[bytes, ...]:
+        """The bytes before each field's doubles (padding, count, padding) and at the end."""
+        n, off, parts, pending = len(self.names), self._body_start, [], b''
+        for has in present:
+            pending += _pad(off, 4)
+            off = _align(off, 4) + 4
+            if has:
+                pending += struct.pack('<I', n) + _pad(off, 8)
+                off = _align(off, 8) + 8 * n
+                parts.append(pending)
+                pending = b''
+            else:
+                pending += struct.pack('<I', 0)
+        parts.append(pending)
+        return tuple(parts)
+
+    def encode(self, stamp_ns: int, position=None, velocity=None, effort=None) -> bytes:
+        fields = (position, velocity, effort)
+        present = (position is not None, velocity is not None, effort is not None)
+        layout = self._layouts.get(present)
+        if layout is None:
+            layout = self._layouts[present] = self._layout(present)
+        n = len(self.names)
+        out = [_ENCAPSULATION, _stamp_cdr(stamp_ns), self._head]
+        k = 0
+        for values in fields:
+            if values is None:
+                continue
+            arr = np.asarray(values, dtype='<f8')
+            if arr.shape != (n,):
+                raise ValueError(f'{arr.shape} values for {n} joint names')
+            out.append(layout[k])
+            out.append(arr.tobytes())
+            k += 1
+        out.append(layout[k])
+        return b''.join(out)
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """Stamp ns -> raw rosgraph_msgs/Clock."""
+    return _ENCAPSULATION + _stamp_cdr(stamp_ns)

@@ -211,3 +211,69 @@ def test_empty_velocities_read_as_zero():
 def test_bad_joint_trajectories_are_refused(msg, reason):
     with pytest.raises(ValueError, match=reason):
         joint_trajectory_to_arrays(msg, NAMES)
+
+
+# -- raw CDR encoders: what rclpy's deserializer (and a strict reader) reads back -------
+from geometry_msgs.msg import TwistStamped  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from robo_teleop.ros.conversions import (  # noqa: E402
+    JointStateEncoder,
+    PoseStampedEncoder,
+    TwistStampedEncoder,
+    WrenchStampedEncoder,
+    encode_clock,
+    ns_to_stamp,
+    raw_stamp_ns,
+)
+
+STRICT = get_typestore(Stores.ROS2_JAZZY)   # rosbags' CDR reader: no stray bytes allowed
+stamps_ns = st.integers(0, 2**31 * 10**9 - 1)
+
+
+@given(frame_ids, stamps_ns, st.lists(finite, min_size=6, max_size=6), st.booleans(),
+       st.booleans(), st.booleans(), st.integers(1, 6))
+def test_joint_state_encoder_reads_back_as_the_message(frame, stamp, values, with_pos,
+                                                       with_vel, with_eff, n):
+    names = [f'j{"x" * k}' for k in range(n)]   # names of every length mod 4
+    arrays = [np.array(values[:n]) if on else None for on in (with_pos, with_vel, with_eff)]
+    raw = JointStateEncoder(names, frame).encode(stamp, *arrays)
+    want = make_joint_state(names, *arrays, frame_id=frame)
+    want.header.stamp = ns_to_stamp(stamp)
+    assert deserialize_message(raw, JointState) == want
+    strict = STRICT.deserialize_cdr(raw, 'sensor_msgs/msg/JointState')
+    assert list(strict.name) == names and strict.header.frame_id == frame
+    assert raw_stamp_ns(raw) == stamp
+
+
+@given(frame_ids, stamps_ns, st.lists(finite, min_size=6, max_size=6))
+def test_stamped_vector_encoders_read_back_as_the_messages(frame, stamp, v):
+    quat = np.array([0.5, 0.5, -0.5, 0.5])
+    msg = PoseStamped()
+    msg.header.frame_id, msg.header.stamp = frame, ns_to_stamp(stamp)
+    msg.pose = arrays_to_pose(v[:3], quat)
+    assert deserialize_message(PoseStampedEncoder(frame).encode(stamp, v[:3], quat),
+                               PoseStamped) == msg
+    T = pose_to_transform(msg.pose)
+    back = deserialize_message(PoseStampedEncoder(frame).encode_transform(stamp, T), PoseStamped)
+    np.testing.assert_allclose(pose_to_transform(back.pose), T, atol=1e-12)
+    tw = TwistStamped()
+    tw.header = msg.header
+    tw.twist = arrays_to_twist(v[:3], v[3:])
+    assert deserialize_message(TwistStampedEncoder(frame).encode(stamp, v[:3], v[3:]),
+                               TwistStamped) == tw
+    w = WrenchStamped()
+    w.header = msg.header
+    w.wrench = arrays_to_wrench(v[:3], v[3:])
+    raw = WrenchStampedEncoder(frame).encode(stamp, v[:3], v[3:])
+    assert deserialize_message(raw, WrenchStamped) == w
+    STRICT.deserialize_cdr(raw, 'geometry_msgs/msg/WrenchStamped')
+    assert deserialize_message(encode_clock(stamp), Clock).clock == ns_to_stamp(stamp)
+
+
+def test_joint_state_encoder_refuses_a_wrong_length():
+    with pytest.raises(ValueError, match=r'\(5,\) values for 6 joint names'):
+        JointStateEncoder(NAMES).encode(0, np.zeros(5))
