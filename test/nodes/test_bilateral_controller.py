@@ -36,6 +36,9 @@ from robo_teleop.ros.conversions import (
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
 CHAIN = load_chain('puma560')
+# Best effort like the publishers, but a deep queue: this busy test process must not
+# lose samples it is judging (a depth-1 queue drops whatever it is late for).
+DEEP_SENSOR_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
 NAMES = list(CHAIN.joint_names)
 SLAVE = ('slave_sim', '--ros-args', '--params-file', 'config/nodes/slave_sim.yaml')
 CONTROLLER = ('bilateral_controller', '--ros-args', '--params-file',
@@ -57,9 +60,9 @@ class Operator:
         self.clutch = False
         self.sent: list[tuple[float, np.ndarray]] = []
         self.lock = threading.Lock()
-        self.joints = Collector(node, JointState, '/slave/joint_states', SENSOR_QOS)
-        self.commands = Collector(node, JointState, '/slave/joint_command', SENSOR_QOS)
-        self.forces = Collector(node, WrenchStamped, '/master/force_feedback', SENSOR_QOS)
+        self.joints = Collector(node, JointState, '/slave/joint_states', DEEP_SENSOR_QOS)
+        self.commands = Collector(node, JointState, '/slave/joint_command', DEEP_SENSOR_QOS)
+        self.forces = Collector(node, WrenchStamped, '/master/force_feedback', DEEP_SENSOR_QOS)
         self.status = Collector(node, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
         node.create_timer(0.001, self._tick)
         node.create_timer(0.05, self._buttons)
@@ -147,7 +150,6 @@ segments:
   - {type: move, to: [0.1881, 0.0, 0.130], duration: 0.5, profile: minimum_jerk}
   - {type: hold, duration: 3.0}
 """
-DEEP_SENSOR_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
 STALL_S = 0.01
 RECOVERY_S = 0.15
 
