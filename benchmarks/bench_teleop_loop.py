@@ -1,20 +1,28 @@
 #!/usr/bin/env python3
 """The whole teleop loop at 1 kHz: rates, jitter, latency, tracking and CPU per node.
 
-    .venv/bin/python benchmarks/bench_teleop_loop.py [--seconds 60] [--nodes loop|graph]
+    .venv/bin/python benchmarks/bench_teleop_loop.py [--seconds 60]
+                                                     [--nodes loop|graph|controller]
                                                      [--json FILE]
 
 Starts master_device (scripted session, looped), bilateral_controller and
 slave_sim -- plus kinematics and the recorder with ``--nodes graph`` -- each
 its own process, as the launch script does, and records the loop's topics to
 a temporary bag (the recorder always runs; with ``--nodes loop`` it records
-only the loop's own topics). Figures come from the bag (robo_teleop.report):
+only the loop's own topics). ``--nodes controller`` runs the controller
+alone between a light 1 kHz stand-in for the master and an ideal slave (see
+FEEDER): the controller's own figures when the machine has room. Figures
+come from the bag (robo_teleop.report):
 command rate and period, master stamp -> command latency, tracking error.
 CPU per process comes from psutil.
 
 The peer in the same run: a bare rclpy process with a 1 kHz timer and nothing
 else (EventsExecutor, as every node), whose period statistics are the floor
-this machine allows any 1 kHz Python loop at that moment.
+this machine allows any 1 kHz Python loop at that moment. Before the nodes
+start, a busy loop alone measures the machine's own stalls (a VM that
+deschedules a process for tens of milliseconds now and then): the time it
+lost in gaps over 2 ms and its longest gap, the floor under "no cycle over
+5 ms" that no process here can beat.
 """
 from __future__ import annotations
 
@@ -51,6 +59,59 @@ print(json.dumps({'rate_hz': 1e3 / p.mean(), 'period_p99_ms': float(np.percentil
                   'period_max_ms': float(p.max()), 'periods_over_5ms': int((p > 5).sum())}))
 '''
 
+# --nodes controller: the controller alone, between a light stand-in for the
+# master (a 1 kHz circle of poses) and an ideal slave (its joint states are the
+# last command, at once): what the controller itself holds when the machine has
+# room, measured from the same bag the same way.
+FEEDER = r'''
+import math, sys, time, rclpy, numpy as np
+from rclpy.experimental import EventsExecutor
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from robo_teleop.ros.conversions import JointStateDecoder, JointStateEncoder, PoseStampedEncoder
+from robo_teleop.ros.qos import SENSOR_QOS
+rclpy.init(); node = rclpy.create_node('bench_feeder')
+names = [f'joint_{i}' for i in range(1, 7)]
+q = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
+pose_pub = node.create_publisher(PoseStamped, 'master/pose', SENSOR_QOS)
+joint_pub = node.create_publisher(JointState, 'slave/joint_states', SENSOR_QOS)
+pose_enc, joint_enc = PoseStampedEncoder('master_base'), JointStateEncoder(names)
+dec = JointStateDecoder(names)
+state = {'q': q}
+def on_command(raw):
+    state['q'] = dec.decode(raw)[1]
+node.create_subscription(JointState, 'slave/joint_command', on_command, SENSOR_QOS, raw=True)
+t0 = time.monotonic(); unit = np.array([1.0, 0.0, 0.0, 0.0])
+def tick():
+    t = time.monotonic() - t0
+    w = 0.1 / 0.02                                   # 0.1 m/s on a 2 cm circle
+    p = 0.02 * np.array([math.cos(w * t) - 1.0, math.sin(w * t), 0.0])
+    now = node.get_clock().now().nanoseconds
+    pose_pub.publish(pose_enc.encode(now, p, unit))
+    joint_pub.publish(joint_enc.encode(now, state['q'], np.zeros(6), None))
+node.create_timer(0.001, tick)
+ex = EventsExecutor(); ex.add_node(node)
+try:
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.05)
+except KeyboardInterrupt:
+    pass
+'''
+
+
+def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
+    """Gaps a busy loop alone sees: the machine's own stalls, before any node runs."""
+    gaps, end = [], time.monotonic() + seconds
+    last = time.monotonic()
+    while last < end:
+        now = time.monotonic()
+        if now - last > 0.002:
+            gaps.append(now - last)
+        last = now
+    return {'seconds': seconds, 'lost_percent': 100.0 * sum(gaps) / seconds,
+            'gaps_over_5ms': sum(g > 0.005 for g in gaps),
+            'max_gap_ms': 1e3 * max(gaps, default=0.0)}
+
 
 def node(exe: str, *args: str) -> list[str]:
     return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *args]
@@ -59,23 +120,26 @@ def node(exe: str, *args: str) -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=60.0)
-    ap.add_argument('--nodes', choices=('loop', 'graph'), default='graph')
+    ap.add_argument('--nodes', choices=('loop', 'graph', 'controller'), default='graph')
     ap.add_argument('--json', type=Path, default=None)
     args = ap.parse_args()
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '142')}
+    stalls = machine_stalls()
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
     bag = work / 'bag'
-    topics = LOOP_TOPICS if args.nodes == 'loop' else ['all']
-    commands = {
-        'recorder': node('recorder', '-p', f'output:={bag}', '-p',
-                         f'topics:=[{",".join(topics)}]'),
-        'slave_sim': node('slave_sim', '-p', 'scene:=scenes/empty.yaml'),
-        'bilateral_controller': node('bilateral_controller'),
-    }
-    if args.nodes == 'graph':
-        commands['kinematics'] = node('kinematics')
-    commands['master_device'] = node('master_device', '-p', 'loop_session:=true')
+    topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
+    commands = {'recorder': node('recorder', '-p', f'output:={bag}', '-p',
+                                 f'topics:=[{",".join(topics)}]')}
+    if args.nodes == 'controller':
+        commands['bilateral_controller'] = node('bilateral_controller')
+        commands['feeder'] = [sys.executable, '-c', FEEDER]
+    else:
+        commands['slave_sim'] = node('slave_sim', '-p', 'scene:=scenes/empty.yaml')
+        commands['bilateral_controller'] = node('bilateral_controller')
+        if args.nodes == 'graph':
+            commands['kinematics'] = node('kinematics')
+        commands['master_device'] = node('master_device', '-p', 'loop_session:=true')
     procs = {}
     for name, cmd in commands.items():
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
@@ -96,6 +160,11 @@ def main() -> int:
         procs[name].wait(timeout=30)
     series = load_series(bag)
     metrics = compute_metrics(series)
+    if args.nodes == 'controller':
+        # The stand-in slave is not a servo: tool tracking is not a figure of this run.
+        for key in ('tracking_rms_mm', 'tracking_max_mm'):
+            metrics.pop(key, None)
+        (metrics.get('targets') or {}).pop('tracking_rms_mm', None)
     result = {
         'seconds': args.seconds, 'nodes': args.nodes, 'cpu_percent': cpu,
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
@@ -104,6 +173,7 @@ def main() -> int:
             'latency_p50_ms', 'latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm')},
         'rates_hz': metrics.get('rates_hz'),
         'peer_bare_1khz_timer': peer_stats,
+        'machine_stalls_busy_loop_alone': stalls,
         'targets': metrics.get('targets'),
     }
     print(f'\nteleop loop, {args.nodes}, {args.seconds:.0f} s, '
@@ -121,6 +191,9 @@ def main() -> int:
         ours_s = '-' if value is None else f'{value:.3f}'
         peer_s = '' if peer_value is None else f'{peer_value:.3f}'
         print(f'{label:28s} {ours_s:>10s} {peer_s:>11s} {target:>8s}')
+    print(f'machine alone (busy loop, {stalls["seconds"]:.0f} s before the nodes): '
+          f'{stalls["lost_percent"]:.1f} % of wall time lost in stalls over 2 ms, '
+          f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
     print(f'CPU total {result["cpu_total_percent"]:.0f} % of {100 * psutil.cpu_count()} %')
     for key, check in (metrics.get('targets') or {}).items():
