@@ -391,6 +391,7 @@ def test_goal_to_trajectory_executed_by_the_controller_arrives(ros_context, spin
     probe = Node('probe', context=ros_context)
     goal_pub = probe.create_publisher(JointState, '/trajectory/goal', RELIABLE_QOS)
     joints = Collector(probe, JointState, '/slave/joint_states', SENSOR_QOS)
+    commands = Collector(probe, JointState, '/slave/joint_command', DEEP_SENSOR_QOS, raw=True)
     plans = Collector(probe, JointTrajectory, '/trajectory/joint_trajectory', RELIABLE_QOS)
     spin(probe)
     node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml')
@@ -409,3 +410,7 @@ def test_goal_to_trajectory_executed_by_the_controller_arrives(ros_context, spin
     q, qd, _ = joint_state_to_arrays(joints.messages[-1], NAMES)
     np.testing.assert_allclose(q, goal, atol=0.01)         # arrived, within 0.6 deg per joint
     assert np.abs(qd).max() < 0.05                          # and at rest
+    # executed at the loop rate (the timer is the loop in trajectory mode), on the stamps
+    stamps = np.array([raw_stamp(r).sec + raw_stamp(r).nanosec * 1e-9
+                       for r in list(commands.messages)[-2000:]])
+    assert np.median(np.diff(stamps)) < 1.2e-3, np.median(np.diff(stamps))
