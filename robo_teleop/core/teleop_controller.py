@@ -232,13 +232,15 @@ class TeleopController:
         # force_feedback.saturate_norm (same arithmetic; their argument checks would cost
         # the 1 kHz cycle more than the arithmetic does, on arrays built right here).
         margin = self.config.joint_margin
-        clipped = np.clip(q_new, self.chain.lower + margin, self.chain.upper - margin)
-        if np.any(clipped != q_new):
+        # (np.minimum/np.maximum and .any(): np.clip and np.any cost ~5 us each on 6 values)
+        clipped = np.minimum(np.maximum(q_new, self.chain.lower + margin),
+                             self.chain.upper - margin)
+        if (clipped != q_new).any():
             limited.append('joint_limits')
         scale = self._singularity_scale(clipped)
         step = self._v_max * (self.config.velocity_scale * scale * dt)
-        q_new = self.q_cmd + np.clip(clipped - self.q_cmd, -step, step)
-        if np.any(q_new != clipped):
+        q_new = self.q_cmd + np.minimum(np.maximum(clipped - self.q_cmd, -step), step)
+        if (q_new != clipped).any():
             limited.append('velocity' if scale == 1.0 else 'singularity')
         self._update_velocity(q_new, dt)
         self.q_cmd = q_new
@@ -246,7 +248,8 @@ class TeleopController:
         if norm > self.config.force_limit:
             force = force * (self.config.force_limit / norm)
         x_s = self._T_slave[:3, 3]
-        err = float(np.linalg.norm(self.x_des - x_s)) if self.x_des is not None else 0.0
+        gap = self.x_des - x_s if self.x_des is not None else None
+        err = math.sqrt(float(gap @ gap)) if gap is not None else 0.0
         effort = (gravity_torques(self.chain, q_new) if self.config.gravity_feedforward
                   else np.zeros(self.chain.n))
         return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
@@ -327,7 +330,7 @@ class TeleopController:
 
     def _rate_limited_rotation(self, R_target: np.ndarray, dt: float) -> np.ndarray:
         err = rot_to_rotvec(R_target @ self.R_cmd.T)
-        angle = float(np.linalg.norm(err))
+        angle = math.sqrt(float(err @ err))
         max_step = self.config.orientation_rate * dt
         if angle <= max_step:
             return R_target

@@ -15,7 +15,8 @@ vec = st.lists(st.floats(-100, 100), min_size=3, max_size=3).map(np.array)
 def test_saturation_bounds_the_norm_and_keeps_direction(v, limit):
     s = saturate_norm(v, limit)
     assert np.linalg.norm(s) <= limit + 1e-9
-    if np.linalg.norm(v) > 0 and np.linalg.norm(s) > 0:
+    # (a subnormal result keeps only a few bits of its direction: judge normal floats)
+    if np.linalg.norm(v) > 1e-100 and np.linalg.norm(s) > 1e-100:
         np.testing.assert_allclose(s / np.linalg.norm(s), v / np.linalg.norm(v), atol=1e-9)
     if np.linalg.norm(v) <= limit:
         np.testing.assert_array_equal(s, v)

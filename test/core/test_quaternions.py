@@ -288,11 +288,13 @@ def test_slerp_constant_angular_speed_along_the_geodesic(q0, q1, n):
     assert qs.shape == (n + 1, 4)
     steps = [quat_angle_between(a, b) for a, b in zip(qs[:-1], qs[1:])]
     np.testing.assert_allclose(steps, total / n, atol=1e-7)
-    # the same curve as q0 * (rotation by t * total about the relative axis)
-    k, angle = quat_to_axis_angle(quat_multiply(quat_conjugate(q0), q1))
-    for ti, qi in zip(t, qs):
-        assert same_rotation(qi, quat_multiply(q0, axis_angle_to_quat(k, ti * angle)),
-                             atol=1e-7)
+    # the same curve as q0 * (rotation by t * total about the relative axis), unless the
+    # two are half a turn apart (q0 . q1 = 0): then two geodesics are equally short
+    if abs(float(q0 @ q1)) > 1e-6:
+        k, angle = quat_to_axis_angle(quat_multiply(quat_conjugate(q0), q1))
+        for ti, qi in zip(t, qs):
+            assert same_rotation(qi, quat_multiply(q0, axis_angle_to_quat(k, ti * angle)),
+                                 atol=1e-7)
     np.testing.assert_allclose(quat_slerp(xyzw(q0), xyzw(q1), t, order='xyzw'), xyzw(qs))
 
 
