@@ -78,6 +78,9 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
     return series
 
 
+MATCH_WINDOW_S = 0.02   # a command and a tool sample farther apart than this are not compared
+
+
 def _nearest(t_query: np.ndarray, t_ref: np.ndarray) -> np.ndarray:
     """Index into sorted ``t_ref`` of the sample nearest each ``t_query``."""
     i = np.clip(np.searchsorted(t_ref, t_query), 1, len(t_ref) - 1)
@@ -114,13 +117,18 @@ def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
         if tool_t is not None:
             order = [cmd['names'].index(n) for n in chain.joint_names]
             x_cmd = chain.fk_batch(cmd['q'][:, order])[:, :3, 3]
-            # the tool's measured position when each command was received (one clock)
+            # the tool's measured position when each command was received (one clock);
+            # a command with no measurement near it (the recorder found the two topics
+            # at different moments, a gap in the stream) has no tracking error to give
             j = _nearest(cmd['t'], tool_t)
-            err = np.linalg.norm(x_cmd - tool_p[j], axis=1)
-            m.update(tracking_rms_mm=float(np.sqrt(np.mean(err ** 2)) * 1e3),
-                     tracking_max_mm=float(err.max() * 1e3),
-                     tracking_p95_mm=float(np.percentile(err, 95) * 1e3))
-            series['_tracking'] = {'t': cmd['t'], 'err': err, 'x_cmd': x_cmd}
+            near = np.abs(tool_t[j] - cmd['t']) <= MATCH_WINDOW_S
+            err = np.linalg.norm(x_cmd[near] - tool_p[j[near]], axis=1)
+            m['tracking_samples'] = int(near.sum())
+            if near.any():
+                m.update(tracking_rms_mm=float(np.sqrt(np.mean(err ** 2)) * 1e3),
+                         tracking_max_mm=float(err.max() * 1e3),
+                         tracking_p95_mm=float(np.percentile(err, 95) * 1e3))
+            series['_tracking'] = {'t': cmd['t'][near], 'err': err, 'x_cmd': x_cmd}
     ff = series.get('/master/force_feedback')
     if ff is not None and len(ff['t']):
         norm = np.linalg.norm(ff['f'], axis=1)

@@ -1,0 +1,55 @@
+"""The run report's figures, from series made by hand (no bag, no ROS)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robo_teleop.report import compute_metrics, write_plots
+
+NAMES = [f'joint_{i}' for i in range(1, 7)]
+HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
+
+
+def _series(*, js_from: float = 0.0, lag_s: float = 0.0005, offset: float = 0.0):
+    """2 s of 1 kHz commands sweeping joint 1; the tool measured from ``js_from`` s on,
+    at the commanded joints (plus ``offset`` rad on joint 1)."""
+    t = np.arange(2000) * 1e-3
+    q = np.tile(HOME, (len(t), 1))
+    q[:, 0] = 0.3 * np.sin(2.0 * t)
+    cmd = {'t': t + lag_s, 'stamp': t, 'q': q, 'names': NAMES}
+    keep = t >= js_from
+    q_js = q[keep].copy()
+    q_js[:, 0] += offset
+    js = {'t': t[keep] + lag_s + 1e-4, 'q': q_js, 'names': NAMES}
+    return {'/slave/joint_command': cmd, '/slave/joint_states': js,
+            '_counts': {'/slave/joint_command': len(t), '/slave/joint_states': int(keep.sum())}}
+
+
+def test_rate_period_and_latency_come_from_the_command_stream():
+    m = compute_metrics(_series(lag_s=0.0007))
+    assert m['loop_rate_hz'] == pytest.approx(1000.0, rel=1e-6)
+    assert m['loop_period_max_ms'] == pytest.approx(1.0, abs=1e-6)
+    assert m['latency_p50_ms'] == pytest.approx(0.7, abs=1e-6)
+
+
+def test_tracking_error_is_the_tool_offset():
+    # 1 mrad on joint 1 moves the tool by 1 mrad times its distance from the axis
+    m = compute_metrics(_series(offset=1e-3))
+    assert 0.3 < m['tracking_rms_mm'] < 1.0 and m['tracking_samples'] == 2000
+
+
+def test_commands_with_no_tool_sample_near_them_are_not_judged():
+    # The recorder found /slave/joint_states a second after the commands began: the
+    # first second of commands has no measurement to compare with (it was 20 mm here).
+    m = compute_metrics(_series(js_from=1.0))
+    assert m['tracking_rms_mm'] < 0.5            # only the 20 ms before the first sample
+    assert 1000 <= m['tracking_samples'] <= 1021
+
+
+def test_the_tracking_plot_is_drawn_from_the_judged_commands(tmp_path):
+    series = _series(js_from=1.0)
+    compute_metrics(series)
+    assert len(series['_tracking']['t']) == len(series['_tracking']['err']) < 1100
+    names = [p.name for p in write_plots(series, tmp_path)]
+    assert 'tracking_error.png' in names
+    assert (tmp_path / 'tracking_error.png').stat().st_size > 5000
