@@ -11,6 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from robo_teleop.core.serial_chain import SerialChain
 from robo_teleop.paths import config_dir, load_yaml_dict
 
@@ -84,6 +86,7 @@ def _to_si(data: dict) -> dict:
         if joint.get('type') == 'revolute':
             for key in ('lower', 'upper'):
                 _scaled(joint.get('limits'), key, angle)
+            _scaled(joint, 'home', angle)
             _scaled(joint.get('limits'), 'velocity', angular_velocity)
     for pose in ('base', 'tool'):
         _scaled(data.get(pose), 'rpy', angle)
@@ -104,6 +107,27 @@ def load_robot_dict(name_or_path: str | Path = 'puma560') -> dict:
         return _to_si(data)
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from exc
+
+
+def load_home_q(name_or_path: str | Path = 'puma560') -> np.ndarray:
+    """The robot's home configuration (n,) in rad (m for prismatic joints): each joint's
+    ``home`` in the robot YAML (0 where a joint has none), within the joint limits.
+
+    >>> np.degrees(load_home_q('puma560')).round(6).tolist()
+    [0.0, -55.0, 50.0, 0.0, -75.0, 0.0]
+    """
+    path = robot_config_path(name_or_path)
+    chain = load_chain(path)
+    home = []
+    for i, joint in enumerate(load_robot_dict(path)['joints']):
+        value = joint.get('home', 0.0)
+        if not _is_number(value) or not math.isfinite(value):
+            raise ValueError(f'{path}: joints[{i}].home must be a finite number, got {value!r}')
+        home.append(float(value))
+    q = np.array(home)
+    if not chain.within_limits(q):
+        raise ValueError(f'{path}: home {q.tolist()} is outside the joint limits')
+    return q
 
 
 def load_chain(name_or_path: str | Path = 'puma560') -> SerialChain:

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 import yaml
 
-from robo_teleop.robot_config import config_dir, load_chain, load_robot_dict, robot_config_path
+from robo_teleop.robot_config import (
+    config_dir,
+    load_chain,
+    load_home_q,
+    load_robot_dict,
+    robot_config_path,
+)
 
 PUMA_YAML = Path(__file__).resolve().parents[1] / 'config' / 'robots' / 'puma560.yaml'
 
@@ -40,11 +46,29 @@ def test_rad_file_loads_the_same_chain(tmp_path):
         joint['dh']['alpha'] = math.radians(joint['dh']['alpha'])
         for key in ('lower', 'upper', 'velocity'):
             joint['limits'][key] = math.radians(joint['limits'][key])
+        joint['home'] = math.radians(joint['home'])
     path = tmp_path / 'puma_rad.yaml'
     path.write_text(yaml.safe_dump(raw))
     a, b = load_chain(path), load_chain('puma560')
     for name in ('a', 'd', 'alpha', 'lower', 'upper', 'velocity_limit', 'mass', 'inertia'):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-15)
+    np.testing.assert_allclose(load_home_q(path), load_home_q('puma560'), atol=1e-15)
+
+
+def test_home_comes_from_the_table_in_its_units():
+    np.testing.assert_allclose(np.degrees(load_home_q('puma560')), [0, -55, 50, 0, -75, 0],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize('edit, match', [
+    (lambda r: r['joints'][1].update(home=170.0), 'outside the joint limits'),
+    (lambda r: r['joints'][3].update(home='up'), r'joints\[3\]\.home must be a finite number'),
+])
+def test_a_bad_home_is_refused_naming_the_file(tmp_path, edit, match):
+    path = _write(tmp_path, edit)
+    with pytest.raises(ValueError, match=match) as info:
+        load_home_q(path)
+    assert str(path) in str(info.value)
 
 
 def _write(tmp_path, edit) -> Path:

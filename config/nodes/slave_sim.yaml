@@ -26,6 +26,5 @@ slave_sim:
     # motor encoders through its gears give about 1e-4 rad per count at the joints.
     encoder_resolution: 1.0e-4 # [rad], 0 = ideal
     position_noise_std: 0.0    # [rad] Gaussian noise before quantisation
-    # Home (start-up and ~/reset): [0, -55, 50, 0, -75, 0] deg; slave_ee at about
-    # (0.404, -0.150, 0.092) m, pointing +x (10 deg up), wrist away from q5 = 0.
-    home_q: [0.0, -0.9599310885968813, 0.8726646259971648, 0.0, -1.3089969389957472, 0.0]
+    # home_q (start-up and ~/reset) [rad]: by default each joint's `home` in
+    # config/robots/puma560.yaml ([0, -55, 50, 0, -75, 0] deg); set it here to override.

@@ -14,7 +14,7 @@ trajectory_generator:
     a_max_scale: 1.0
     duration_s: 0.0            # 0: as fast as the limits allow [s]
     lspb_speed: 0.0            # with lspb and duration_s > 0: cruise speed [rad/s; m/s on lines]
-    home_q: [0.0, -0.9599310885968813, 0.8726646259971648, 0.0, -1.3089969389957472, 0.0]  # slave_sim home, [0, -55, 50, 0, -75, 0] deg [rad]
+    # home_q [rad]: by default the robot table's home (config/robots/puma560.yaml), as slave_sim's
     joint_state_timeout_s: 1.0 # refuse goals when /slave/joint_states is older [s]
     # Cartesian lines (planner cartesian, ~/plan).
     cartesian_v_max: 0.1       # [m/s]

@@ -65,7 +65,7 @@ from robo_teleop.core.joint_servo import EncoderModel, JointServo
 from robo_teleop.core.quaternions import rot_to_quat
 from robo_teleop.core.scene import Box, Scene
 from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain
+from robo_teleop.robot_config import load_chain, load_home_q
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     JointStateDecoder,
@@ -92,9 +92,6 @@ CONTACT_ARROW_M_PER_N = 0.01
 #: Commanded positions may exceed the joint limits by this much (rounding) and are clipped.
 LIMIT_TOL = 1e-6
 
-#: Home: tool well inside the workspace in front of the robot, elbow bent, wrist
-#: away from its singularity (q5 = -75 deg); slave_ee at about (0.404, -0.150, 0.092) m.
-HOME_Q_DEG = (0.0, -55.0, 50.0, 0.0, -75.0, 0.0)
 #: Servo gains for the PUMA 560's link inertias (no motor inertia in the model):
 #: about 6 Hz for joints 1-3; the light wrist is limited by the 1 ms explicit step.
 DEFAULT_KP = [2500.0, 2500.0, 600.0, 40.0, 25.0, 4.0]
@@ -128,8 +125,8 @@ class SlaveSim(TeleopNode):
               range=(0.0, 0.1)),
         Param('encoder_resolution', 0.0, 'encoder quantum of published positions (0: ideal)',
               'rad', range=(0.0, 0.1)),
-        Param('home_q', [math.radians(v) for v in HOME_Q_DEG],
-              'home configuration (start and reset)', 'rad'),
+        Param('home_q', load_home_q().tolist(),
+              "home configuration (default: the robot table's joint homes)", 'rad'),
     )
 
     def __init__(self, **node_kwargs) -> None:

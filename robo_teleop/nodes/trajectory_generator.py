@@ -27,7 +27,7 @@ Topics and services (DESIGN.md section 2):
   branch, clear of singularities and (``check_collisions``) of the scene;
   an empty path when refused, the reason on ``teleop/status``.
 - service ``~/home`` (std_srvs/Trigger): a trajectory from the current state
-  to ``home_q`` (the slave_sim home, ``[0, -55, 50, 0, -75, 0]`` deg) with
+  to ``home_q`` (by default the robot table's home, as slave_sim's) with
   the current planner ('cartesian' goes home in joint space, 'direct').
 
 Planners (``planner``): ``direct`` (one straight joint-space segment),
@@ -82,7 +82,7 @@ from robo_teleop.core.prm import path_to_trajectory, prm_plan, shortcut_path
 from robo_teleop.core.profiles import PROFILES
 from robo_teleop.core.scene import Scene
 from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain
+from robo_teleop.robot_config import load_chain, load_home_q
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     arrays_to_joint_trajectory,
@@ -100,8 +100,6 @@ BASE_FRAME = 'slave_base'
 POSE_FRAMES = ('', 'slave_base', 'world')   # world = slave_base by default (DESIGN.md 2)
 PLANNERS = ('direct', 'cartesian', 'potential_field', 'prm')
 
-#: Same home as slave_sim (config/nodes/slave_sim.yaml, HOME_Q_DEG there).
-HOME_Q_DEG = (0.0, -55.0, 50.0, 0.0, -75.0, 0.0)
 #: Joint acceleration limits at a_max_scale = 1 (the robot file has none), rad/s^2.
 DEFAULT_A_MAX = [3.0, 3.0, 3.0, 6.0, 6.0, 6.0]
 #: Capsule radii of links 1..6 (m): the simulator's 0.04 m cylinders with room to spare.
@@ -139,7 +137,8 @@ class TrajectoryGenerator(TeleopNode):
               range=(0.0, 3600.0)),
         Param('lspb_speed', 0.0, 'lspb cruise speed with duration_s (0: from the limits); '
               'rad/s of the joint that moves most, m/s on a Cartesian line', range=(0.0, 100.0)),
-        Param('home_q', [math.radians(v) for v in HOME_Q_DEG], 'home configuration', 'rad'),
+        Param('home_q', load_home_q().tolist(),
+              "home configuration (default: the robot table's joint homes)", 'rad'),
         Param('joint_state_timeout_s', 1.0, 'refuse goals when the joint state is older',
               's', range=(0.01, 60.0)),
         Param('cartesian_v_max', 0.1, 'tool speed limit on Cartesian lines', 'm/s',
