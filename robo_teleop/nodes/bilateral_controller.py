@@ -47,6 +47,7 @@ from robo_teleop.ros.runner import run_node
 NODE_NAME = 'bilateral_controller'
 STATS_WINDOW = 1000          # cycles kept for the rate, jitter and latency figures
 ZERO3 = np.zeros(3)
+WATCH_PERIOD_S = 0.005       # how soon a silent master hands the cycle to the loop timer
 
 # Parameters that map one-to-one onto TeleopConfig fields.
 CONFIG_PARAMS = {
@@ -139,7 +140,12 @@ class BilateralController(TeleopNode):
         self.create_service(Trigger, '~/reset', self._srv_reset)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._period = 1.0 / self.param('rate_hz')
-        self.create_timer(self._period, self._on_timer)
+        # The loop timer runs the cycle when master poses do not (trajectory and hold
+        # modes, a late or silent master). While poses drive the loop it is cancelled
+        # (an idle 1 kHz timer costs ~7 % of a core here); a 200 Hz watch re-arms it.
+        self._loop_timer = self.create_timer(self._period, self._on_timer)
+        self._loop_on = True
+        self.create_timer(WATCH_PERIOD_S, self._on_watch)
 
     # -- parameters ---------------------------------------------------------------
     def _config_from_params(self) -> TeleopConfig:
@@ -196,6 +202,9 @@ class BilateralController(TeleopNode):
         if self.controller.mode in ('position', 'rate'):
             self._master_driven = True
             self._cycle(now, raw_stamp_ns(raw))
+            if self._loop_on:
+                self._loop_timer.cancel()
+                self._loop_on = False
 
     def _on_buttons(self, msg: Joy) -> None:
         index = self.param('clutch_button')
@@ -276,6 +285,16 @@ class BilateralController(TeleopNode):
         return response
 
     # -- the cycle --------------------------------------------------------------------
+    def _on_watch(self) -> None:
+        if self._loop_on:
+            return
+        late = (self._last_step is None
+                or time.monotonic() - self._last_step >= 1.5 * self._period)
+        if late or self.controller.mode not in ('position', 'rate'):
+            self._loop_timer.reset()         # re-arms the cancelled timer
+            self._loop_on = True
+            self._on_timer()
+
     def _on_timer(self) -> None:
         now = time.monotonic()
         # In position and rate modes the master pose drives the cycle, and the timer
