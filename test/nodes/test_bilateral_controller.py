@@ -32,6 +32,7 @@ from robo_teleop.ros.conversions import (
     joint_state_to_arrays,
     make_joint_state,
     raw_stamp,
+    stamp_to_sec,
 )
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
@@ -59,6 +60,7 @@ class Operator:
         self.publishing = True
         self.clutch = False
         self.sent: list[tuple[float, np.ndarray]] = []
+        self.last_stamp = 0.0                 # of the last pose published (system clock)
         self.lock = threading.Lock()
         self.joints = Collector(node, JointState, '/slave/joint_states', DEEP_SENSOR_QOS)
         self.commands = Collector(node, JointState, '/slave/joint_command', DEEP_SENSOR_QOS)
@@ -81,6 +83,8 @@ class Operator:
             self.sent.append((now, p.copy()))
         msg = PoseStamped()
         msg.header.stamp = self.node.get_clock().now().to_msg()
+        with self.lock:
+            self.last_stamp = stamp_to_sec(msg.header.stamp)
         msg.header.frame_id = 'master_base'
         msg.pose = arrays_to_pose(p, rot_to_quat(R))
         self.pose_pub.publish(msg)
@@ -283,17 +287,22 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
     op.follow(circle(0.02, 0.05, start=0.0))
     time.sleep(1.0)
     op.publishing = False
-    with op.lock:
-        t_last = op.sent[-1][0]
     time.sleep(0.5)
-    forces = list(zip(op.forces.times, op.forces.messages))
-    zero_at = next(t for t, m in forces if t > t_last and m.wrench.force.x == 0.0
-                   and m.wrench.force.y == 0.0 and m.wrench.force.z == 0.0)
-    # two 1 ms cycles past the timeout, plus a DDS hop
-    assert zero_at - t_last <= 0.05 + 0.002 + 0.003, f'held after {(zero_at - t_last) * 1e3} ms'
-    held = [m.position for t, m in zip(op.commands.times, op.commands.messages)
-            if t > zero_at + 0.01]
-    assert len(held) > 100 and np.ptp(np.array(held), axis=0).max() < 1e-12
+    with op.lock:
+        t_last = op.last_stamp
+    # Judged on the stamps the controller writes (a cycle of its own carries its clock's
+    # now, the system clock as this process's): what is timed is the controller's
+    # reaction, not this busy process's receive lag. Every message it stamped later
+    # than two 1 ms cycles past the timeout (plus the last pose's DDS hop, which the
+    # controller's watchdog counts from) holds with zero force.
+    deadline = t_last + 0.05 + 0.002 + 0.003
+    forces = [m.wrench.force for m in list(op.forces.messages)
+              if stamp_to_sec(m.header.stamp) > deadline]
+    moving = [(f.x, f.y, f.z) for f in forces if (f.x, f.y, f.z) != (0.0, 0.0, 0.0)]
+    assert len(forces) > 300 and not moving, f'{len(moving)} of {len(forces)} forces not zero'
+    held = [m.position for m in list(op.commands.messages)
+            if stamp_to_sec(m.header.stamp) > deadline]
+    assert len(held) > 300 and np.ptp(np.array(held), axis=0).max() < 1e-12
     assert wait_until(lambda: 'stale' in op.controller_status().get('hold_reason', ''), 2.0)
 
 
