@@ -157,6 +157,29 @@ def test_sigint_mid_run_leaves_a_complete_bag(tmp_path):
     assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 1000
 
 
+def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_path):
+    import psutil
+    from rosbags.rosbag2 import Reader
+
+    from robo_teleop.bag import has_footer
+
+    proc = launch('--nodes', 'recorder,slave_sim,kinematics', '--out', str(tmp_path / 'o'),
+                  '--no-status', '--duration', '60')
+    time.sleep(8.0)
+    victim = next(c for c in psutil.Process(proc.pid).children()
+                  if any(part.endswith('slave_sim') for part in c.cmdline()))
+    victim.kill()                                       # no goodbye: SIGKILL
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out[-3000:]
+    assert 'launch: slave_sim died unexpectedly with exit code -9' in out, out[-3000:]
+    bag = tmp_path / 'o' / 'bag'
+    assert all(has_footer(f) for f in bag.glob('*.mcap'))
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 1000
+    assert (tmp_path / 'o' / 'report' / 'metrics.json').exists()
+
+
 def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     from robo_teleop.bag import read_bag
     from robo_teleop.robot_config import load_chain
