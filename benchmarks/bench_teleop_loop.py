@@ -121,6 +121,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=60.0)
     ap.add_argument('--nodes', choices=('loop', 'graph', 'controller'), default='graph')
+    ap.add_argument('--aux-divisor', type=int, default=1,
+                    help='publish the streams the loop does not read (master twist and joint '
+                         'states, slave wrench, ee pose) every Nth cycle (1: DESIGN rates)')
     ap.add_argument('--json', type=Path, default=None)
     args = ap.parse_args()
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
@@ -135,11 +138,14 @@ def main() -> int:
         commands['bilateral_controller'] = node('bilateral_controller')
         commands['feeder'] = [sys.executable, '-c', FEEDER]
     else:
-        commands['slave_sim'] = node('slave_sim', '-p', 'scene:=scenes/empty.yaml')
+        n = args.aux_divisor
+        commands['slave_sim'] = node('slave_sim', '-p', 'scene:=scenes/empty.yaml',
+                                     '-p', f'wrench_divisor:={n}')
         commands['bilateral_controller'] = node('bilateral_controller')
         if args.nodes == 'graph':
-            commands['kinematics'] = node('kinematics')
-        commands['master_device'] = node('master_device', '-p', 'loop_session:=true')
+            commands['kinematics'] = node('kinematics', '-p', f'ee_pose_divisor:={n}')
+        commands['master_device'] = node('master_device', '-p', 'loop_session:=true',
+                                         '-p', f'aux_divisor:={n}')
     procs = {}
     for name, cmd in commands.items():
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
@@ -166,7 +172,8 @@ def main() -> int:
             metrics.pop(key, None)
         (metrics.get('targets') or {}).pop('tracking_rms_mm', None)
     result = {
-        'seconds': args.seconds, 'nodes': args.nodes, 'cpu_percent': cpu,
+        'seconds': args.seconds, 'nodes': args.nodes, 'aux_divisor': args.aux_divisor,
+        'cpu_percent': cpu,
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',
@@ -176,7 +183,7 @@ def main() -> int:
         'machine_stalls_busy_loop_alone': stalls,
         'targets': metrics.get('targets'),
     }
-    print(f'\nteleop loop, {args.nodes}, {args.seconds:.0f} s, '
+    print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, {args.seconds:.0f} s, '
           f'{psutil.cpu_count()} cores, load {os.getloadavg()[0]:.2f}')
     print(f'{"figure":28s} {"ours":>10s} {"bare timer":>11s} {"target":>8s}')
     rows = [('rate [Hz]', 'loop_rate_hz', 'rate_hz', '>= 950'),

@@ -22,3 +22,4 @@ master_device:
     joy_speed: 0.05            # operator joy: target speed at full stick deflection [m/s]
     sim_max_step_s: 0.002      # longest integration step of the simulated device [s]
     seed: -1                   # simulated sensor noise seed (-1: fresh each run)
+    aux_divisor: 1             # master/twist and master/joint_states every Nth cycle (1: 1 kHz, DESIGN.md)

@@ -28,3 +28,4 @@ slave_sim:
     position_noise_std: 0.0    # [rad] Gaussian noise before quantisation
     # home_q (start-up and ~/reset) [rad]: by default each joint's `home` in
     # config/robots/puma560.yaml ([0, -55, 50, 0, -75, 0] deg); set it here to override.
+    wrench_divisor: 1          # slave/wrench every Nth step (1: 1 kHz, DESIGN.md; force reflection wants 1)

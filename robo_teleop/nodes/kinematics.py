@@ -56,6 +56,8 @@ class Kinematics(TeleopNode):
         Param('marker_rate_hz', 30.0, 'link-frame marker rate', 'Hz', range=(0.0, 100.0)),
         Param('singularity_tol', 0.05, 'flag a singularity when its measure is below this',
               '', range=(0.0, 1.0)),
+        Param('ee_pose_divisor', 1, 'publish slave/ee_pose for every Nth joint state '
+              '(1: each, the DESIGN rate)', '', range=(1, 1000)),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -67,6 +69,10 @@ class Kinematics(TeleopNode):
         self.names = list(self.chain.joint_names)
         self.q: np.ndarray | None = None
         self._pose_enc = PoseStampedEncoder(BASE_FRAME)   # 1 kHz out as CDR bytes
+        self._states = 0
+        self._divisor = self.param('ee_pose_divisor')
+        self.add_post_set_parameters_callback(
+            lambda _: setattr(self, '_divisor', self.param('ee_pose_divisor')))
         self._ik_answered = 0
         self._ik_last = 'none'
         self.pose_pub = self.create_publisher(PoseStamped, 'slave/ee_pose', SENSOR_QOS)
@@ -90,6 +96,9 @@ class Kinematics(TeleopNode):
             self.reject('slave/joint_states', str(exc))
             return
         self.q = q
+        self._states += 1
+        if self._states % self._divisor:
+            return
         self.pose_pub.publish(
             self._pose_enc.encode_transform(raw_stamp_ns(raw), self.chain.fk_fast(q)))
 

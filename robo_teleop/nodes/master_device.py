@@ -132,6 +132,9 @@ class MasterDevice(TeleopNode):
               'a late cycle up to this long is one step, not two', 's', range=(1.0e-5, 0.005)),
         Param('seed', -1, 'seed of the simulated sensor noise (-1: fresh)', '',
               range=(-1, 2**31 - 1)),
+        Param('aux_divisor', 1, 'publish master/twist and master/joint_states every Nth '
+              'cycle (1: every cycle, the DESIGN rate; the controller reads neither)', '',
+              range=(1, 1000)),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -247,6 +250,7 @@ class MasterDevice(TeleopNode):
         self._force_timeout = self.param('force_timeout_s')
         self._max_force = self.param('max_force_n')
         self._buttons_period = 1.0 / self.param('buttons_rate_hz')
+        self._aux_divisor = self.param('aux_divisor')
 
     def _apply_parameters(self, params) -> None:
         self._cache_parameters()
@@ -324,8 +328,9 @@ class MasterDevice(TeleopNode):
         self._compute(dt, stamp_ns)
         pose_raw, twist_raw, joint_raw = self._raw
         self.pose_pub.publish(pose_raw)
-        self.twist_pub.publish(twist_raw)
-        self.joint_pub.publish(joint_raw)
+        if self.cycles % self._aux_divisor == 0:
+            self.twist_pub.publish(twist_raw)
+            self.joint_pub.publish(joint_raw)
         buttons = self._buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg

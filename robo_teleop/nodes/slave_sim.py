@@ -127,6 +127,9 @@ class SlaveSim(TeleopNode):
               'rad', range=(0.0, 0.1)),
         Param('home_q', load_home_q().tolist(),
               "home configuration (default: the robot table's joint homes)", 'rad'),
+        Param('wrench_divisor', 1, 'publish slave/wrench every Nth physics step (1: every '
+              'step, the DESIGN rate; force reflection wants every step)', '',
+              range=(1, 1000)),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -189,6 +192,7 @@ class SlaveSim(TeleopNode):
         self.create_subscription(JointState, 'slave/joint_command', self._on_command, SENSOR_QOS,
                                  raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self._wrench_divisor = self.param('wrench_divisor')
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # Physics runs on the steady clock: with use_sim_time the node's own
         # clock is driven by the /clock this timer publishes.
@@ -237,6 +241,8 @@ class SlaveSim(TeleopNode):
                 self.servo.set_gains(self.param('kp'), self.param('kd'))
             elif p.name in ('friction', 'damping'):
                 self.sim.set_friction(self.param('friction'), self.param('damping'))
+            elif p.name == 'wrench_divisor':
+                self._wrench_divisor = p.value
             elif p.name == 'gravity_compensation':
                 self.gravity_compensation = bool(p.value)
             elif p.name == 'command_timeout_s':
@@ -323,8 +329,9 @@ class SlaveSim(TeleopNode):
             self._clock_pub.publish(encode_clock(stamp_ns))
         self._state_pub.publish(
             self._state_enc.encode(stamp_ns, self.q_measured, self.sim.qdot, self.tau))
-        force, torque = self.sim.tool_wrench()
-        self._wrench_pub.publish(self._wrench_enc.encode(stamp_ns, force, torque))
+        if self.sim.steps % self._wrench_divisor == 0:
+            force, torque = self.sim.tool_wrench()
+            self._wrench_pub.publish(self._wrench_enc.encode(stamp_ns, force, torque))
 
     def _publish_markers(self) -> None:
         stamp = self._stamp()

@@ -2,12 +2,15 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import Collector, wait_until
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
@@ -23,6 +26,7 @@ from robo_teleop.ros.conversions import (
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
 CHAIN = load_chain('puma560')
+DEEP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 NAMES = list(CHAIN.joint_names)
 Q = np.radians([10, -55, 50, 20, -75, 30])
 
@@ -34,7 +38,7 @@ def graph(ros_context, spin):
     io = {
         'joints': user.create_publisher(JointState, '/slave/joint_states', SENSOR_QOS),
         'request': user.create_publisher(PoseStamped, '/kinematics/ik_request', RELIABLE_QOS),
-        'pose': Collector(user, PoseStamped, '/slave/ee_pose', SENSOR_QOS),
+        'pose': Collector(user, PoseStamped, '/slave/ee_pose', DEEP_QOS),
         'solution': Collector(user, JointState, '/kinematics/ik_solution', RELIABLE_QOS),
         'status': Collector(user, DiagnosticArray, '/teleop/status', RELIABLE_QOS),
         'markers': Collector(user, MarkerArray, '/visualization/markers', RELIABLE_QOS),
@@ -118,3 +122,18 @@ def test_status_names_singularities_and_markers_show_frames(graph):
     assert float(values['wrist_measure']) < 1e-9 and 'wrist' in values['singular']
     markers = io['markers'].wait_for(1, 5.0)[-1].markers[0]
     assert len(markers.points) == 2 * 3 * (CHAIN.n + 2)   # frames 0..6 and the tool
+
+
+def test_ee_pose_divisor_publishes_every_nth_joint_state(graph):
+    node, io = graph
+    io['pose'].messages.clear()
+    assert node.set_parameters([Parameter('ee_pose_divisor', value=4)])[0].successful
+    assert not node.set_parameters([Parameter('ee_pose_divisor', value=0)])[0].successful
+    start = node._states
+    for k in range(40):
+        io['joints'].publish(make_joint_state(NAMES, Q, stamp=sec_to_stamp(20.0 + k * 1e-3)))
+        time.sleep(0.002)
+    assert wait_until(lambda: node._states - start >= 30, 5.0)
+    time.sleep(0.2)
+    received = node._states - start
+    assert received // 4 - 1 <= len(io['pose']) <= received // 4 + 1

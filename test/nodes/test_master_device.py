@@ -537,3 +537,17 @@ def test_hand_wrench_fast_path_matches_the_validated_virtual_hand():
                                    rtol=0, atol=1e-12)
         large += int(np.trace(R_target @ T[:3, :3].T) < 1.0)      # angle over pi/2
     assert large > 20
+
+
+def test_aux_divisor_thins_twist_and_joint_states_but_not_the_pose(device, tmp_path):
+    node, io = device(session=write_session(tmp_path, HOLD_SESSION), aux_divisor=10)
+    time.sleep(1.0)
+    for key in ('twist', 'joints'):
+        stamps = np.array([stamp_to_sec(m.header.stamp) for m in list(io[key].messages)])
+        spacing = np.median(np.diff(stamps))
+        assert 0.008 < spacing < 0.012, (key, spacing)          # 100 Hz of the 1 kHz cycle
+    pose = np.array([stamp_to_sec(m.header.stamp) for m in list(io['pose'].messages)])
+    assert np.median(np.diff(pose)) < 0.0015                     # the pose still every cycle
+    assert not node.set_parameters([Parameter('aux_divisor', value=0)])[0].successful
+    assert node.set_parameters([Parameter('aux_divisor', value=1)])[0].successful
+    assert node._aux_divisor == 1

@@ -228,6 +228,16 @@ def test_free_space_wrench_is_zero(slave):
     np.testing.assert_allclose(f, 0.0, atol=1e-3)
 
 
+def test_wrench_divisor_publishes_every_nth_step(slave):
+    node, probe = slave(wrench_divisor=5)
+    probe.wrenches.clear()
+    msgs = probe.wrenches.wait_for(40, 5.0)
+    stamps = np.array([stamp_to_sec(m.header.stamp) for m in msgs])
+    assert np.median(np.diff(stamps)) == pytest.approx(0.005, abs=5e-4)   # 200 Hz of 1 kHz
+    assert node.set_parameters([Parameter('wrench_divisor', value=1)])[0].successful
+    assert node._wrench_divisor == 1
+
+
 # -- what is published is the robot -----------------------------------------------------------
 
 def test_fk_of_published_angles_equals_pybullet_link_pose(slave, ros_context):
