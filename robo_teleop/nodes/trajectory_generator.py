@@ -85,6 +85,7 @@ from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain, load_home_q
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
+    JointStateDecoder,
     arrays_to_joint_trajectory,
     joint_state_to_arrays,
     pose_to_transform,
@@ -196,7 +197,8 @@ class TrajectoryGenerator(TeleopNode):
         self.obstacles = Obstacles.from_scene(self.scene)
         self.no_obstacles = Obstacles.from_bodies([])
 
-        self._state: JointState | None = None
+        self._state: bytes | None = None     # the latest raw joint state, read on demand
+        self._state_decoder = JointStateDecoder(self.names)
         self._state_time = -math.inf
         self.plans_ok = 0
         self.plans_refused = 0
@@ -206,7 +208,8 @@ class TrajectoryGenerator(TeleopNode):
 
         self._traj_pub = self.create_publisher(JointTrajectory, 'trajectory/joint_trajectory',
                                                RELIABLE_QOS)
-        self.create_subscription(JointState, 'slave/joint_states', self._on_state, SENSOR_QOS)
+        self.create_subscription(JointState, 'slave/joint_states', self._on_state, SENSOR_QOS,
+                                 raw=True)
         self.create_subscription(JointState, 'trajectory/goal', self._on_goal, RELIABLE_QOS)
         self.create_subscription(PoseStamped, 'trajectory/goal_pose', self._on_goal_pose,
                                  RELIABLE_QOS)
@@ -238,9 +241,10 @@ class TrajectoryGenerator(TeleopNode):
         return OK, 'ready' if self.plans_ok == 0 else 'trajectory published'
 
     # -- inputs ---------------------------------------------------------------------------
-    def _on_state(self, msg: JointState) -> None:
-        # Parsed only when a goal needs it: this arrives at 1 kHz.
-        self._state = msg
+    def _on_state(self, raw: bytes) -> None:
+        # Kept as CDR bytes and read only when a goal needs it: this arrives at 1 kHz, and
+        # turning each into a message object would cost ~7 % of a core for nothing.
+        self._state = raw
         self._state_time = time.monotonic()
 
     def _current_q(self) -> np.ndarray:
@@ -252,7 +256,7 @@ class TrajectoryGenerator(TeleopNode):
             raise Refused(f'the joint state is {age:.2f} s old (joint_state_timeout_s = '
                           f'{self.param("joint_state_timeout_s"):g} s)')
         try:
-            q, _, _ = joint_state_to_arrays(self._state, self.names)
+            _, q, _, _ = self._state_decoder.decode(self._state)
         except ValueError as exc:
             raise Refused(f'current joint state: {exc}') from None
         return q

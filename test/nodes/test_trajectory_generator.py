@@ -84,7 +84,7 @@ class Rig:
         self._state_msg = msg
         self.joints.publish(msg)
         assert wait_until(lambda: self.node._state is not None
-                          and np.allclose(self.node._state.position, q), 5.0)
+                          and np.allclose(self.node._current_q(), q), 5.0)
 
     def send_goal(self, q, names=NAMES):
         self.goal.publish(make_joint_state(names, q))
