@@ -357,19 +357,24 @@ def test_bad_inputs_are_rejected_counted_and_the_slave_keeps_following(loop):
     bad_traj.points = [JointTrajectoryPoint(positions=[0.0] * 6)]
     js_pub = op.node.create_publisher(JointState, '/slave/joint_states', SENSOR_QOS)
     w_pub = op.node.create_publisher(WrenchStamped, '/slave/wrench', SENSOR_QOS)
-    time.sleep(0.5)
-    for _ in range(20):
-        op.pose_pub.publish(bad_pose)
-        js_pub.publish(wrong_joints)
-        w_pub.publish(bad_wrench)
-        time.sleep(0.002)
+    assert wait_until(lambda: js_pub.get_subscription_count() > 0
+                      and w_pub.get_subscription_count() > 0, 10.0)
     op.traj_pub.publish(bad_traj)
 
     def counted():
         s = op.controller_status()
         return all(int(s.get(f'rejected.{k}', 0)) > 0 for k in (
             'master/pose', 'slave/joint_states', 'slave/wrench', 'trajectory/joint_trajectory'))
-    assert wait_until(counted, 5.0), op.controller_status()
+    # Best effort, keep last 1, beside the real 1 kHz streams: a bad sample can be
+    # overwritten before the controller takes it, so send them until all are counted.
+    deadline = time.monotonic() + 10.0
+    while not counted() and time.monotonic() < deadline:
+        for _ in range(10):
+            op.pose_pub.publish(bad_pose)
+            js_pub.publish(wrong_joints)
+            w_pub.publish(bad_wrench)
+            time.sleep(0.002)
+    assert counted(), op.controller_status()
     status = op.controller_status()
     assert status['mode'] == 'position'
     assert wait_until(lambda: op.controller_status().get('hold_reason') == 'none', 2.0)
