@@ -184,7 +184,10 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
     spin(probe)
     node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml')
-    node_process(*CONTROLLER, '-p', f'scale:={mu}')
+    # A stall of the master's process longer than the 50 ms default would make the
+    # controller hold and then glide back at 5 cm/s: what is measured here is tracking,
+    # not the stale-input rule (its own test below), so short stalls are ridden through.
+    node_process(*CONTROLLER, '-p', f'scale:={mu}', '-p', 'master_timeout_s:=0.25')
     slave.wait_for(200, 30.0)
     node_process('master_device', '--ros-args', '--params-file',
                  'config/nodes/master_device.yaml', '-p', f'session:={session}')
@@ -265,7 +268,9 @@ def test_rate_mode_inside_the_deadband_commands_zero_velocity(loop):
 
 def test_pressing_into_the_wall_pushes_the_hand_back(loop):
     # home tool at x = 0.404, the default wall's face at x = 0.55: 7.3 cm of hand at mu = 2
-    op = loop(scene='scenes/default.yaml')
+    # (a stall of this test's publisher under 0.25 s is ridden through, not held: the
+    # stale-input rule has its own test below)
+    op = loop(scene='scenes/default.yaml', controller=('-p', 'master_timeout_s:=0.25'))
     op.follow(lambda t: (np.array([min(0.03 * t, 0.09), 0.0, 0.0]), np.eye(3)))
     time.sleep(3.5)
     forces = [m.wrench.force for m in op.forces.messages]
