@@ -64,6 +64,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--gui', action='store_true', help='open the PyBullet GUI (needs a display)')
     p.add_argument('--sim-time', action='store_true',
                    help='slave_sim publishes /clock and every node uses it')
+    p.add_argument('--aux-divisor', type=int, default=None, metavar='N',
+                   help='publish the 1 kHz streams the loop does not read (master twist and '
+                        'joint states, slave wrench, ee pose) every Nth cycle; for small '
+                        'machines (default: every cycle, DESIGN.md rates). The controller '
+                        'reads /slave/wrench only with feedback force_reflection')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
@@ -125,6 +130,12 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('bilateral_controller', 'mode', args.mode)
     if args.gui:
         put('slave_sim', 'gui', 'true')
+    if args.aux_divisor is not None:
+        if not 1 <= args.aux_divisor <= 1000:
+            raise LaunchError(f'--aux-divisor must be 1 to 1000, got {args.aux_divisor}')
+        put('master_device', 'aux_divisor', args.aux_divisor)
+        put('slave_sim', 'wrench_divisor', args.aux_divisor)
+        put('kinematics', 'ee_pose_divisor', args.aux_divisor)
     if args.sim_time:
         # slave_sim then publishes /clock from its physics, and everybody follows it.
         for node in wanted:

@@ -74,6 +74,22 @@ def test_unwritable_out_folder_is_named(tmp_path):
     assert f'--out folder {blocker / "sub"} is not writable' in out and 'started' not in out
 
 
+def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    code, out = run('--nodes', 'kinematics', '--aux-divisor', '0')
+    assert code == 2 and '--aux-divisor must be 1 to 1000, got 0' in out
+    code, out = run('--nodes', 'recorder,slave_sim,kinematics', '--aux-divisor', '10',
+                    '--duration', '8', '--out', str(tmp_path / 'o'), '--no-status')
+    assert code == 0, out[-3000:]
+    with Reader(tmp_path / 'o' / 'bag') as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    states = counts['/slave/joint_states']
+    assert states > 2000
+    for topic in ('/slave/wrench', '/slave/ee_pose'):
+        assert 0.05 * states < counts[topic] < 0.15 * states, (topic, counts)
+
+
 # -- the whole graph ------------------------------------------------------------------
 SHORT_SESSION = """
 hand: {stiffness: 300.0, damping: 3.0, rotational_stiffness: 0.02, rotational_damping: 5.0e-4}
