@@ -8,7 +8,9 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
 
 - tracking error: the commanded tool position FK(q_cmd) (where the controller
   wanted the tool, after scaling, clutch and limits) against the measured one,
-  FK of /slave/joint_states (or /slave/ee_pose), at the same instant;
+  FK of /slave/joint_states (or /slave/ee_pose), at the same instant, in free
+  space (commands while the wrist sensor reads over 1 N are left out and
+  counted as ``tracking_contact_samples``);
 - latency master -> command: a command's receive time minus its header stamp,
   which the controller copies from the master pose it was computed from;
 - loop period: the spacing of the commands' receive times.
@@ -79,6 +81,7 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 MATCH_WINDOW_S = 0.02   # a command and a tool sample farther apart than this are not compared
+CONTACT_N = 1.0         # a wrist force above this is contact: no free-space tracking there
 
 
 def _nearest(t_query: np.ndarray, t_ref: np.ndarray) -> np.ndarray:
@@ -122,6 +125,14 @@ def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
             # at different moments, a gap in the stream) has no tracking error to give
             j = _nearest(cmd['t'], tool_t)
             near = np.abs(tool_t[j] - cmd['t']) <= MATCH_WINDOW_S
+            # Tracking is judged in free space (the teleop issue's figure): pressing into
+            # a wall, the command is inside it and the tool is not, by design.
+            wrench = series.get('/slave/wrench')
+            if wrench is not None and len(wrench['t']):
+                k = _nearest(cmd['t'], wrench['t'])
+                contact = np.linalg.norm(wrench['f'][k], axis=1) > CONTACT_N
+                m['tracking_contact_samples'] = int((near & contact).sum())
+                near &= ~contact
             err = np.linalg.norm(x_cmd[near] - tool_p[j[near]], axis=1)
             m['tracking_samples'] = int(near.sum())
             if near.any():

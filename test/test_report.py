@@ -53,3 +53,16 @@ def test_the_tracking_plot_is_drawn_from_the_judged_commands(tmp_path):
     names = [p.name for p in write_plots(series, tmp_path)]
     assert 'tracking_error.png' in names
     assert (tmp_path / 'tracking_error.png').stat().st_size > 5000
+
+
+def test_tracking_is_judged_in_free_space_not_against_a_wall():
+    # The second half presses into a wall: the tool stays behind the command there.
+    series = _series()
+    series['/slave/joint_states']['q'][1000:, 0] += 0.05
+    t = series['/slave/joint_command']['t']
+    force = np.zeros((len(t), 3))
+    force[1000:, 0] = -20.0
+    series['/slave/wrench'] = {'t': t + 2e-4, 'f': force}
+    m = compute_metrics(series)
+    assert m['tracking_contact_samples'] == 1000 and m['tracking_samples'] == 1000
+    assert m['tracking_rms_mm'] == pytest.approx(0.0, abs=1e-9)
