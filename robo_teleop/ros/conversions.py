@@ -262,8 +262,11 @@ def raw_stamp(raw: bytes) -> Time:
 
 def raw_stamp_ns(raw: bytes) -> int:
     """header.stamp of a raw Header-first message as integer nanoseconds."""
-    stamp = raw_stamp(raw)
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+    if raw[:2] != _CDR_LE:
+        stamp = raw_stamp(raw)
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
+    sec, nanosec = struct.unpack_from('<iI', raw, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _header_end(raw: bytes) -> tuple[float, int]:
@@ -275,6 +278,15 @@ def _header_end(raw: bytes) -> tuple[float, int]:
 def _doubles(raw: bytes, offset: int, count: int) -> tuple[np.ndarray, int]:
     start = 4 + offset
     return np.frombuffer(raw, '<f8', count, start), offset + 8 * count
+
+
+def _names_cdr(names: Sequence[str]) -> bytes:
+    """A string sequence as CDR: count, then each string (length, bytes + NUL, 4-aligned)."""
+    parts = [struct.pack('<I', len(names))]
+    for n in names:
+        b = n.encode() + b'\x00'
+        parts.append(struct.pack('<I', len(b)) + b + b'\x00' * (_align(len(b), 4) - len(b)))
+    return b''.join(parts)
 
 
 class JointStateDecoder:
@@ -289,12 +301,7 @@ class JointStateDecoder:
         self.names = list(names)
         self.require = tuple(require)
         self.strict = strict
-        # The name sequence as CDR: count, then each string (length, bytes + NUL, 4-aligned).
-        parts = [struct.pack('<I', len(self.names))]
-        for n in self.names:
-            b = n.encode() + b'\x00'
-            parts.append(struct.pack('<I', len(b)) + b + b'\x00' * (_align(len(b), 4) - len(b)))
-        self._names_cdr = b''.join(parts)
+        self._names_cdr = _names_cdr(self.names)
 
     def decode(self, raw: bytes):
         if raw[:2] == _CDR_LE:
@@ -457,7 +464,7 @@ class JointStateEncoder:
     def __init__(self, names: Sequence[str], frame_id: str = '') -> None:
         self.names = list(names)
         head, off = _header_cdr(frame_id)
-        names_cdr = JointStateDecoder(self.names)._names_cdr
+        names_cdr = _names_cdr(self.names)
         self._head = head + _pad(off, 4) + names_cdr
         self._body_start = _align(off, 4) + len(names_cdr)
         self._layouts: dict[tuple[bool, bool, bool], tuple[bytes, ...]] = {}
