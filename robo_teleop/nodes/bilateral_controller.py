@@ -110,7 +110,6 @@ class BilateralController(TeleopNode):
         self.names = list(self.chain.joint_names)
         self._master_stamp = 0.0
         self._last_step = None              # monotonic time of the last cycle
-        self._master_driven = False         # was the last cycle a master pose's?
         self._periods = deque(maxlen=STATS_WINDOW)
         self._latencies = deque(maxlen=STATS_WINDOW)
         self._last = None                   # last StepResult
@@ -200,7 +199,6 @@ class BilateralController(TeleopNode):
         self._master_stamp = stamp
         self.controller.update_master(T, None, now)
         if self.controller.mode in ('position', 'rate'):
-            self._master_driven = True
             self._cycle(now, raw_stamp_ns(raw))
             if self._loop_on:
                 self._loop_timer.cancel()
@@ -296,16 +294,10 @@ class BilateralController(TeleopNode):
             self._on_timer()
 
     def _on_timer(self) -> None:
-        now = time.monotonic()
-        # In position and rate modes the master pose drives the cycle, and the timer
-        # fills in only when a pose is 1.5 periods late (then on every tick until one
-        # comes). In trajectory and hold modes the timer is the loop: every tick.
-        if (self._master_driven and self.controller.mode in ('position', 'rate')
-                and self._last_step is not None
-                and now - self._last_step < 1.5 * self._period):
-            return
-        self._master_driven = False
-        self._cycle(now, None)
+        # Runs only while no pose drives the cycle: each pose cancels this timer (a tick
+        # already queued when it was cancelled is dropped here).
+        if self._loop_on:
+            self._cycle(time.monotonic(), None)
 
     def _cycle(self, now: float, master_stamp_ns: int | None) -> None:
         dt = self._period if self._last_step is None else now - self._last_step
