@@ -23,10 +23,13 @@ import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
+# Best effort like the 1 kHz publishers, but a deep queue: a busy test process must not
+# lose the samples it is judging (a depth-1 queue drops whatever it is late for).
+DEEP_SENSOR_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
 DOMAIN_RANGE = range(1, 101)   # 0 is everybody's default; Fast DDS allows up to 232
 _domain_lock = None
 

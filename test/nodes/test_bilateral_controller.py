@@ -16,8 +16,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_harness import Collector, wait_until
+from ros_harness import DEEP_SENSOR_QOS, Collector, wait_until
 from sensor_msgs.msg import JointState, Joy
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -37,9 +36,6 @@ from robo_teleop.ros.conversions import (
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
 CHAIN = load_chain('puma560')
-# Best effort like the publishers, but a deep queue: this busy test process must not
-# lose samples it is judging (a depth-1 queue drops whatever it is late for).
-DEEP_SENSOR_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
 NAMES = list(CHAIN.joint_names)
 SLAVE = ('slave_sim', '--ros-args', '--params-file', 'config/nodes/slave_sim.yaml')
 CONTROLLER = ('bilateral_controller', '--ros-args', '--params-file',

@@ -10,8 +10,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_harness import Collector, wait_until
+from ros_harness import DEEP_SENSOR_QOS, Collector, wait_until
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
@@ -26,7 +25,6 @@ from robo_teleop.ros.conversions import (
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
 CHAIN = load_chain('puma560')
-DEEP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 NAMES = list(CHAIN.joint_names)
 Q = np.radians([10, -55, 50, 20, -75, 30])
 
@@ -38,7 +36,7 @@ def graph(ros_context, spin):
     io = {
         'joints': user.create_publisher(JointState, '/slave/joint_states', SENSOR_QOS),
         'request': user.create_publisher(PoseStamped, '/kinematics/ik_request', RELIABLE_QOS),
-        'pose': Collector(user, PoseStamped, '/slave/ee_pose', DEEP_QOS),
+        'pose': Collector(user, PoseStamped, '/slave/ee_pose', DEEP_SENSOR_QOS),
         'solution': Collector(user, JointState, '/kinematics/ik_solution', RELIABLE_QOS),
         'status': Collector(user, DiagnosticArray, '/teleop/status', RELIABLE_QOS),
         'markers': Collector(user, MarkerArray, '/visualization/markers', RELIABLE_QOS),

@@ -11,8 +11,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_harness import Collector, wait_until
+from ros_harness import DEEP_SENSOR_QOS, Collector, wait_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -100,8 +99,7 @@ def test_joint_states_arrive_at_95_percent_of_the_rate_over_5_s(ros_context, spi
     probe = Probe(ros_context)
     # Best effort like the publisher, but a deep reader queue: a scheduling hiccup of
     # this test process must not count as a message the node did not send.
-    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-    states = Collector(probe.node, JointState, '/slave/joint_states', deep)
+    states = Collector(probe.node, JointState, '/slave/joint_states', DEEP_SENSOR_QOS)
     spin(probe.node)
     proc = node_process('slave_sim')
     states.wait_for(200, 20.0)     # started and running
