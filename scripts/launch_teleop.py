@@ -8,7 +8,10 @@
 
 Every node gets ``--ros-args --params-file config/nodes/<node>.yaml`` (plus the
 overrides the options imply); its output is printed with the node's name in
-front. A status line about twice a second shows loop rates, mode, clutch and
+front. master_device starts last, once every other node has published its
+status, and its operator's clock starts when /master/pose has its readers (the
+controller, the recorder): a slow machine's start-up delays the session, it
+does not cut it. A status line about twice a second shows loop rates, mode, clutch and
 tracking error. Ctrl-C or SIGTERM stops all nodes in reverse start order (the
 recorder, started first, stops last, so the bag is complete) and waits for
 them. A node that dies on its own is named and the run exits non-zero. With
@@ -36,6 +39,8 @@ OPERATORS = ('scripted', 'replay', 'keyboard', 'joy')
 MODES = ('position', 'rate', 'trajectory', 'hold')
 STOP_TIMEOUT_S = 10.0
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
+STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
+POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
 PR_SET_PDEATHSIG = 1
 
 
@@ -136,6 +141,9 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('master_device', 'aux_divisor', args.aux_divisor)
         put('slave_sim', 'wrench_divisor', args.aux_divisor)
         put('kinematics', 'ee_pose_divisor', args.aux_divisor)
+    # The operator's clock starts when the pose has its readers: the whole session in the
+    # bag and in front of the controller, however slowly the nodes came up.
+    put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))
     if args.sim_time:
         # slave_sim then publishes /clock from its physics, and everybody follows it.
         for node in wanted:
@@ -311,6 +319,27 @@ class StatusMonitor:
         self._context.try_shutdown()
 
 
+def wait_until_up(graph: Graph, monitor: StatusMonitor | None,
+                  stop_requested: threading.Event) -> None:
+    """Until every node started so far has published its status (or one died, or a stop).
+
+    The master comes last: its operator then plays to a graph that is running,
+    not to nodes still loading (PyBullet, the recorder's schemas) on a slow machine.
+    """
+    if monitor is None:
+        return
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
+    while not stop_requested.is_set() and not graph.dead():
+        missing = [n for n in graph.procs if n not in monitor.latest]
+        if not missing:
+            return
+        if time.monotonic() > deadline:
+            print(f'launch: no status from {", ".join(missing)} after {STARTUP_TIMEOUT_S:.0f} s; '
+                  'starting master_device anyway', flush=True)
+            return
+        stop_requested.wait(0.05)
+
+
 def write_report(out: Path) -> None:
     bag = out / 'bag'
     if not bag.is_dir():
@@ -352,17 +381,19 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    graph = Graph()
-    for node, cmd in commands:
-        graph.start(node, cmd, env)
-    print(f'launch: started {", ".join(graph.procs)} '
-          f'(ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")})', flush=True)
-
     monitor = None
     try:
         monitor = StatusMonitor()
     except ImportError as exc:
         print(f'launch: no live status ({exc})', flush=True)
+    graph = Graph()
+    for node, cmd in commands:
+        if node == 'master_device':
+            wait_until_up(graph, monitor, stop_requested)
+        graph.start(node, cmd, env)
+    print(f'launch: started {", ".join(graph.procs)} '
+          f'(ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")})', flush=True)
+
     start = time.monotonic()
     deadline = None if duration is None else start + duration
     next_line = start + StatusMonitor.PERIOD_S

@@ -116,6 +116,8 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     code, output = run('--session', str(session), '--out', str(out), '--no-status',
                        timeout=180)
     assert code == 0, output[-4000:]
+    # the master came last and its operator began once the controller and recorder listened
+    assert '2 subscribers on master/pose: the operator starts' in output, output[-4000:]
     bag = out / 'bag'
     with Reader(bag) as reader:                    # rosbags: metadata.yaml and the MCAP
         counts = {c.topic: c.msgcount for c in reader.connections}

@@ -23,3 +23,5 @@ master_device:
     sim_max_step_s: 0.002      # longest integration step of the simulated device [s]
     seed: -1                   # simulated sensor noise seed (-1: fresh each run)
     aux_divisor: 1             # master/twist and master/joint_states every Nth cycle (1: 1 kHz, DESIGN.md)
+    wait_for_subscribers: 0    # the operator starts once master/pose has this many subscribers (0: at once; launch sets it)
+    wait_timeout_s: 30.0       # ... or after this long anyway, with a warning [s]

@@ -19,6 +19,12 @@ then its driver:
 5. the force feedback is turned into ``tau = J^T F`` -> motor currents ->
    amplifier volts for the next cycle, saturated at the device's peak force.
 
+The operator's clock starts with the node, or, with ``wait_for_subscribers``
+N > 0, once ``master/pose`` has N subscribers (the launch script sets it to the
+controller and the recorder it starts): until then the hand holds at the
+session's start, so a scripted or replayed session is neither recorded in part
+nor played to a controller that is not listening yet.
+
 Topics (relative names, so remappable):
 
 - ``master/pose`` (PoseStamped, master_handle in ``master_base``), ``master/twist``
@@ -81,6 +87,7 @@ NODE_NAME = 'master_device'
 BASE_FRAME = 'master_base'
 STATS_WINDOW = 1000          # cycles kept for the period and loop-cost figures
 STALL_PERIODS = 5            # a period this many times too long: the process was held up
+WAIT_PERIOD_S = 0.02         # how often a waiting operator looks for its subscribers
 MAX_CATCH_UP_S = 0.5         # a longer gap means the process was stopped: the world waits
 WATCHDOG_WAITING, WATCHDOG_OK, WATCHDOG_TIMEOUT = 'waiting', 'ok', 'timeout'
 
@@ -92,7 +99,8 @@ JOY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 #: Parameters that shape the node at start-up; changing them later is refused.
 FIXED_PARAMETERS = ('rate_hz', 'operator', 'session', 'device', 'replay_bag', 'replay_topic',
                     'loop_session', 'seed', 'sim_max_step_s', 'joy_topic', 'joy_axes',
-                    'joy_buttons')
+                    'joy_buttons', 'wait_for_subscribers',
+                    'wait_timeout_s')
 
 
 class MasterDevice(TeleopNode):
@@ -135,6 +143,11 @@ class MasterDevice(TeleopNode):
         Param('aux_divisor', 1, 'publish master/twist and master/joint_states every Nth '
               'cycle (1: every cycle, the DESIGN rate; the controller reads neither)', '',
               range=(1, 1000)),
+        Param('wait_for_subscribers', 0, 'the operator\'s clock starts once master/pose has '
+              'this many subscribers (the hand holds at its start until then; 0: at once), so '
+              'a scripted or replayed session is not played to nobody', '', range=(0, 64)),
+        Param('wait_timeout_s', 30.0, 'start the operator anyway after waiting this long for '
+              'the subscribers (with a warning)', 's', range=(0.0, 3600.0)),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -174,6 +187,7 @@ class MasterDevice(TeleopNode):
         # loop state and figures
         self._t0 = time.monotonic()
         self._t = 0.0
+        self._session_start: float | None = None    # world time the operator's clock began
         self._last_cycle: float | None = None
         self._periods: deque[float] = deque(maxlen=STATS_WINDOW)
         self._costs: deque[float] = deque(maxlen=STATS_WINDOW)
@@ -212,6 +226,8 @@ class MasterDevice(TeleopNode):
             self.get_logger().info(KeyboardOperator.bindings_help())
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_timer(self._period, self._on_timer)
+        self._wait_timer = self.create_timer(WAIT_PERIOD_S, self._on_wait)
+        self._on_wait()
         self._running = True
 
     # -- set-up ---------------------------------------------------------------------------
@@ -297,6 +313,24 @@ class MasterDevice(TeleopNode):
             self.reject('joy', str(exc))
 
     # -- the device loop ------------------------------------------------------------------
+    def _on_wait(self) -> None:
+        wanted = self.param('wait_for_subscribers')
+        have = self.pose_pub.get_subscription_count()
+        waited = time.monotonic() - self._t0
+        if have < wanted and waited < self.param('wait_timeout_s'):
+            return
+        self._wait_timer.cancel()
+        self._session_start = self._t
+        if have < wanted:
+            self.get_logger().warning(f'only {have} of {wanted} subscribers on master/pose '
+                                      f'after {waited:.1f} s: the operator starts anyway')
+        elif wanted:
+            self.get_logger().info(f'{have} subscribers on master/pose: the operator starts')
+
+    def session_time(self) -> float:
+        """The operator's clock (s): world time since it started, 0 while it waits."""
+        return 0.0 if self._session_start is None else self._t - self._session_start
+
     def _on_timer(self) -> None:
         now = time.monotonic()
         # The simulated device is brought to this moment and sampled at it: the stamp.
@@ -372,7 +406,8 @@ class MasterDevice(TeleopNode):
 
     def _world_step(self, t: float) -> None:
         """The operator's hand and the device from the last step to ``t`` (s)."""
-        target, target_velocity, self._buttons = self.operator.sample(t)
+        session_t = 0.0 if self._session_start is None else t - self._session_start
+        target, target_velocity, self._buttons = self.operator.sample(session_t)
         self._target = target
         # The hand feels the true handle, not the driver's estimate of it.
         backend = self.backend
@@ -397,7 +432,8 @@ class MasterDevice(TeleopNode):
             self._cpu_mark = (wall, cpu)
         values: dict[str, object] = {
             'operator': self.operator.name,
-            'session_time_s': self._t,
+            'session_time_s': self.session_time(),
+            'device_time_s': self._t,
             'cycles': self.cycles,
             'stalls': self.stalls,
             'stalled_s': self.stalled_s,
@@ -413,7 +449,7 @@ class MasterDevice(TeleopNode):
         duration = getattr(self.operator, 'duration', None)
         if duration is not None:
             values['session_duration_s'] = duration
-            values['session_finished'] = self.operator.finished(self._t)
+            values['session_finished'] = self.operator.finished(self.session_time())
         if self._periods:
             periods = np.fromiter(self._periods, float)
             costs = np.fromiter(self._costs, float)

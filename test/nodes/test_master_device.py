@@ -201,7 +201,7 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
     v1, t1, n1 = device_status(status)[0], time.monotonic(), len(poses)
     reference_rate = float(reference.communicate(timeout=30)[0].split()[-1])
     node_rate = ((int(v1['cycles']) - int(v0['cycles']))
-                 / (float(v1['session_time_s']) - float(v0['session_time_s'])))
+                 / (float(v1['device_time_s']) - float(v0['device_time_s'])))
     received_rate = (n1 - n0) / (t1 - t0)
     print(f'master_device: {node_rate:.1f} Hz (bare 1 kHz timer alongside: '
           f'{reference_rate:.1f} Hz), received {received_rate:.1f} Hz, '
@@ -274,6 +274,28 @@ def test_scripted_session_is_reproduced_within_the_hand_tracking_error(device, t
     assert changes == [1, 0]
     values, level, _ = device_status(io['status'])
     assert values['operator'] == 'scripted' and values['session_finished'] == 'True'
+
+
+def test_the_operator_waits_for_the_pose_subscribers(device, ros_context, tmp_path):
+    path = write_session(tmp_path, PATH_SESSION)
+    node, io = device(session=path, wait_for_subscribers=2)   # io's pose collector is one
+    time.sleep(1.0)
+    assert node.session_time() == 0.0 and node._t > 0.8      # the device runs, the hand waits
+    held = np.array([position(m) for m in list(io['pose'].messages)])
+    assert np.abs(held - HOME).max() < 2e-3 and np.ptp(held, axis=0).max() < 5e-4
+    second = Node('second_reader', context=ros_context)
+    Collector(second, PoseStamped, '/master/pose', SENSOR_QOS)
+    assert wait_until(lambda: node.session_time() > 0.0, 5.0)
+    assert wait_until(lambda: node.session_time() > 1.2, 5.0)
+    moved = np.array([position(m) for m in list(io['pose'].messages)[-50:]])
+    assert np.linalg.norm(moved[-1] - HOME) > 0.02             # and then plays the session
+
+
+def test_the_operator_starts_anyway_after_the_wait_timeout(device, tmp_path):
+    path = write_session(tmp_path, PATH_SESSION)
+    node, io = device(session=path, wait_for_subscribers=5, wait_timeout_s=0.5)
+    assert wait_until(lambda: node.session_time() > 0.0, 5.0)
+    assert node._t < 3.0 and node._t - node.session_time() >= 0.45
 
 
 def test_malformed_session_names_the_field_and_entry(device, ros_context, tmp_path):
