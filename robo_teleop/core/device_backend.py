@@ -31,17 +31,9 @@ from robo_teleop.core.haptic_device import (
     _pose_and_jacobian,
     positional_jacobian,
 )
-from robo_teleop.core.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.validation import as_finite_array, as_finite_scalar, as_finite_vector
 
 __all__ = ['DeviceBackend', 'SimulatedTouchBackend', 'TouchDriver']
-
-
-def _check_vector(value, name: str, n: int) -> np.ndarray:
-    # Cheap path for the 1 kHz loop: a float array of the right shape needs only a finiteness test.
-    if isinstance(value, np.ndarray) and value.shape == (n,) and value.dtype == np.float64 \
-            and math.isfinite(value.sum()):
-        return value
-    return as_finite_array(value, name, (n,))
 
 
 @runtime_checkable
@@ -119,7 +111,7 @@ class SimulatedTouchBackend:
                          for i, pot in enumerate(self.params.potentiometers)], dtype=np.int64)
 
     def write_amplifier_commands(self, volts) -> None:
-        self._volts = _check_vector(volts, 'volts', 3).copy()
+        self._volts = as_finite_vector(volts, 'volts', 3).copy()
         self._volts_list = self._volts.tolist()
 
     def step(self, t: float) -> None:
@@ -155,9 +147,9 @@ class SimulatedTouchBackend:
     def apply_hand_force(self, force, torque=None) -> None:
         """Set the force (3,) (N) and torque (3,) (N m) the hand applies at the handle,
         in ``master_base``; held until the next call."""
-        self._hand_force = _check_vector(force, 'force', 3).copy()
+        self._hand_force = as_finite_vector(force, 'force', 3).copy()
         self._hand_torque = (np.zeros(3) if torque is None
-                             else _check_vector(torque, 'torque', 3).copy())
+                             else as_finite_vector(torque, 'torque', 3).copy())
 
     @property
     def joint_positions(self) -> np.ndarray:
@@ -266,7 +258,7 @@ class TouchDriver:
 
     def _pose_and_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         # One evaluation per measured q: pose, twist and force feedback share it (read only).
-        q = _check_vector(q, 'q', 6)
+        q = as_finite_vector(q, 'q', 6)
         key = q.tobytes()
         if key != self._kinematics_key:
             T, J = _pose_and_jacobian(q, self.params.geometry)
@@ -281,7 +273,7 @@ class TouchDriver:
 
     def handle_twist(self, q, qd) -> np.ndarray:
         """Twist ``[v; w]`` (6,) (m/s, rad/s) of the handle: ``J(q) qd``."""
-        return self._pose_and_jacobian(q)[1] @ _check_vector(qd, 'qd', 6)
+        return self._pose_and_jacobian(q)[1] @ as_finite_vector(qd, 'qd', 6)
 
     def force_to_currents(self, q, force) -> np.ndarray:
         """Motor currents (3,) (A) that make ``force`` (3,) (N) at the handle, saturated.
@@ -296,7 +288,7 @@ class TouchDriver:
         """
         p = self.params
         (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._pose_and_jacobian(q)[1][:3, :3].tolist()
-        f0, f1, f2 = _check_vector(force, 'force', 3).tolist()
+        f0, f1, f2 = as_finite_vector(force, 'force', 3).tolist()
         # Written out on three floats: numpy calls on 3-vectors cost the loop more.
         norm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
         if norm > p.peak_force:
@@ -319,7 +311,7 @@ class TouchDriver:
         """Handle force (3,) (N) that motor ``currents`` (3,) (A) make statically at ``q`` (6,):
         ``F = J_v^-T tau`` (the inverse of :meth:`force_to_currents` below saturation)."""
         p = self.params
-        J = positional_jacobian(_check_vector(q, 'q', 6)[:3], p.geometry)
+        J = positional_jacobian(as_finite_vector(q, 'q', 6)[:3], p.geometry)
         tau = (as_finite_array(currents, 'currents', (3,)) * p.motor.k_t * self._gain
                * p.transmission_efficiency)
         return np.linalg.solve(J.T, tau)

@@ -50,7 +50,12 @@ import numpy as np
 
 from robo_teleop.core.dc_motor import CurrentAmplifier, DCMotor
 from robo_teleop.core.potentiometer import Potentiometer
-from robo_teleop.core.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.validation import (
+    all_finite,
+    as_finite_array,
+    as_finite_scalar,
+    as_finite_vector,
+)
 
 __all__ = [
     'JOINT_NAMES',
@@ -139,13 +144,6 @@ def _positional_jacobian(q1: float, q2: float, q3: float, g: DeviceGeometry) -> 
                      [0.0, r, dz3]])
 
 
-def _check_q(q, n: int) -> np.ndarray:
-    # Cheap path for the 1 kHz loop: a float array of the right shape needs only a finiteness test.
-    if isinstance(q, np.ndarray) and q.shape == (n,) and q.dtype == np.float64 \
-            and math.isfinite(q.sum()):
-        return q
-    return as_finite_array(q, 'q', (n,))
-
 
 def handle_position(q, geometry: DeviceGeometry) -> np.ndarray:
     """Handle point (3,) (m) in ``master_base`` for the actuated joints ``q`` (3,) (rad).
@@ -154,7 +152,7 @@ def handle_position(q, geometry: DeviceGeometry) -> np.ndarray:
     >>> handle_position([0.0, 0.0, 0.0], g)
     array([0.2, 0. , 0.1])
     """
-    q = _check_q(q, 3)
+    q = as_finite_vector(q, 'q', 3)
     return _position(q[0], q[1], q[2], geometry)
 
 
@@ -167,7 +165,7 @@ def handle_pose(q, geometry: DeviceGeometry) -> np.ndarray:
     >>> bool(np.allclose(T[:3, :3], np.eye(3))), T[:3, 3].round(4)
     (True, array([0.1881, 0.    , 0.13  ]))
     """
-    q = _check_q(q, 6)
+    q = as_finite_vector(q, 'q', 6)
     T = np.eye(4)
     T[:3, :3] = (_forearm_rotation(q[0], q[1], q[2]) @ geometry._home_align
                  @ _gimbal_rotation(q[3], q[4], q[5]))
@@ -184,7 +182,7 @@ def positional_jacobian(q, geometry: DeviceGeometry) -> np.ndarray:
            [0.2, 0. , 0. ],
            [0. , 0.2, 0.1]])
     """
-    q = _check_q(q, 3)
+    q = as_finite_vector(q, 'q', 3)
     return _positional_jacobian(q[0], q[1], q[2], geometry)
 
 
@@ -203,7 +201,7 @@ def handle_jacobian(q, geometry: DeviceGeometry) -> np.ndarray:
            [ 0., -1., -1.,  0.,  1.,  0.],
            [ 1.,  0.,  0.,  1.,  0.,  0.]])
     """
-    return _jacobian(_check_q(q, 6), geometry)
+    return _jacobian(as_finite_vector(q, 'q', 6), geometry)
 
 
 def _jacobian(q: np.ndarray, geometry: DeviceGeometry) -> np.ndarray:
@@ -526,7 +524,7 @@ class DeviceDynamics:
         the same arrays are returned until :attr:`q` changes)."""
         key = self.q.tobytes()
         if key != self._kinematics_key:
-            if not math.isfinite(self.q.sum()):
+            if not all_finite(self.q):
                 raise ValueError(f'q contains NaN or Inf: {self.q}')
             T, J = _pose_and_jacobian(self.q, self.params.geometry)
             T.setflags(write=False)

@@ -7,13 +7,11 @@ forces, axes) with the rotation only.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from robo_teleop.core.quaternions import quat_to_rot, rot_to_quat
 from robo_teleop.core.rotations import _as_floats, _as_rotation, rot_x, rot_y, rot_z
-from robo_teleop.core.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.validation import all_finite, as_finite_array, as_finite_scalar
 
 __all__ = [
     'check_transform',
@@ -53,7 +51,7 @@ def check_transform(T, name: str = 'T', *, tol: float = 1e-6) -> np.ndarray:
         M = np.asarray(T, dtype=float)
     except (TypeError, ValueError):
         M = None
-    if M is None or M.shape != (4, 4) or not math.isfinite(float(M.sum())):
+    if M is None or M.shape != (4, 4) or not all_finite(M):
         M = as_finite_array(T, name, (4, 4))
     last = M[3].tolist()
     if max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0)) > tol:

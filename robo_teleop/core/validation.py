@@ -13,11 +13,47 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
+    'all_finite',
     'as_count',
     'as_finite_array',
     'as_finite_scalar',
+    'as_finite_vector',
     'check_rotation',
 ]
+
+#: Up to this many elements, a sum of Python floats is the cheapest finiteness test.
+_SMALL = 64
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """True when the float array ``a`` holds no NaN or Inf. Up to 64 elements (a 1 kHz
+    message's) by one sum of Python floats, which NaN or Inf anywhere makes non-finite
+    (values so large that their sum overflows, over 1e308, count as not finite): a
+    quarter of the cost of a numpy reduction.
+
+    >>> all_finite(np.array([1.0, 2.0])), all_finite(np.array([[0.0], [np.nan]]))
+    (True, False)
+    """
+    if a.size <= _SMALL:
+        return math.isfinite(sum(a.ravel().tolist()))
+    return bool(np.isfinite(a).all())
+
+
+def as_finite_vector(value, name: str, n: int) -> np.ndarray:
+    """``as_finite_array(value, name, (n,))`` with a fast path for the 1 kHz loop: a
+    float64 array of shape (n,) is returned as it is (not copied) once found finite.
+
+    >>> as_finite_vector(np.zeros(3), 'f', 3)
+    array([0., 0., 0.])
+    >>> as_finite_vector([0.0, float('inf')], 'f', 2)
+    Traceback (most recent call last):
+    ...
+    ValueError: f contains NaN or Inf: [ 0. inf]
+    """
+    if (isinstance(value, np.ndarray) and value.shape == (n,) and value.dtype == np.float64
+            and all_finite(value)):
+        return value
+    return as_finite_array(value, name, (n,))
 
 
 def as_finite_array(value, name: str, shape: Sequence[int | None] | None = None,

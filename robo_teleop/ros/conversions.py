@@ -20,6 +20,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from robo_teleop.core.quaternions import quat_to_rot, rot_to_quat
+from robo_teleop.core.validation import all_finite
 
 UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit is refused
 
@@ -137,7 +138,7 @@ def joint_state_to_arrays(msg: JointState, names: Sequence[str], *,
         arr = np.array(values, dtype=float)
         if index is not None:
             arr = arr[index]
-        if not math.isfinite(arr.sum()):   # one reduction: NaN or Inf anywhere shows
+        if not all_finite(arr):
             raise ValueError(f'{field} contains NaN or Inf: {arr}')
         out.append(arr)
     return out[0], out[1], out[2]
@@ -323,7 +324,7 @@ class JointStateDecoder:
                     if count != n:
                         raise ValueError(f'{field} has {count} values for {n} names')
                     arr, off = _doubles(raw, _align(off, 8), count)
-                    if not math.isfinite(arr.sum()):
+                    if not all_finite(arr):
                         raise ValueError(f'{field} contains NaN or Inf: {arr}')
                     fields.append(arr.copy())
                 return (stamp, *fields)
@@ -346,7 +347,7 @@ def decode_pose_stamped(raw: bytes) -> tuple[float, np.ndarray, np.ndarray]:
         return (stamp_to_sec(msg.header.stamp), *pose_to_arrays(msg.pose))
     stamp, off = _header_end(raw)
     v, _ = _doubles(raw, _align(off, 8), 7)          # x y z, then qx qy qz qw
-    if not math.isfinite(v.sum()):
+    if not all_finite(v):
         raise ValueError(f'pose contains NaN or Inf: position {v[:3]}, orientation {v[3:]}')
     quat = np.array([v[6], v[3], v[4], v[5]])
     norm = math.sqrt(float(quat @ quat))
@@ -365,7 +366,7 @@ def decode_wrench_stamped(raw: bytes) -> tuple[float, str, np.ndarray, np.ndarra
     (length,) = struct.unpack_from('<I', raw, 12)
     frame_id = raw[16:16 + length - 1].decode()
     v, _ = _doubles(raw, _align(off, 8), 6)
-    if not math.isfinite(v.sum()):
+    if not all_finite(v):
         raise ValueError(f'wrench contains NaN or Inf: force {v[:3]}, torque {v[3:]}')
     return stamp, frame_id, v[:3].copy(), v[3:].copy()
 

@@ -14,7 +14,7 @@ from robo_teleop.core.cartesian_path import (
     limited_time_scaling,
     line_poses,
 )
-from robo_teleop.core.ik import ik_closest
+from robo_teleop.core.ik import ik_closest, ik_decoupled
 from robo_teleop.core.profiles import PROFILES
 from robo_teleop.core.quaternions import quat_slerp, quat_to_rot, rot_to_quat
 from robo_teleop.core.rotations import rotation_distance, rpy_to_rot
@@ -54,7 +54,13 @@ def test_the_executed_line_stays_within_1e6_m_of_the_line(dp, rpy, profile):
         dp = dp + [0.01, 0.0, 0.0]
     T0, Tf = _goal(HOME, dp, rpy)
     out = cartesian_trajectory(PUMA, T0, Tf, HOME, profile=profile, **LIMITS)
-    assert out.success, out.reason
+    if not out.success:
+        # Refused only when, independently, the start's branch cannot hold the goal in limits
+        # (a lower, tilted goal drives joint 5 past its limit on the home branch).
+        branch = ik_closest(PUMA, T0, HOME).branch
+        goal = next(sol for sol in ik_decoupled(PUMA, Tf) if sol.branch == branch)
+        assert not goal.within_limits, out.reason
+        return
     traj = out.trajectory
     # at the knots and between them, interpolated as the controller does (quintic Hermite)
     t = np.linspace(traj.t0, traj.tf, 20 * len(traj.times))
