@@ -43,7 +43,8 @@ from robo_teleop.report import compute_metrics, load_series  # noqa: E402
 
 BIN = Path(sys.executable).parent
 LOOP_TOPICS = ['/master/pose', '/master/force_feedback', '/slave/joint_command',
-               '/slave/joint_states', '/slave/ee_pose']
+               '/slave/joint_states', '/slave/ee_pose',
+               '/teleop/status']   # 10 Hz: slave_sim's latency figures
 
 PEER = r'''
 import sys, time, rclpy, json
@@ -177,7 +178,9 @@ def main() -> int:
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',
-            'latency_p50_ms', 'latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm')},
+            'latency_p50_ms', 'latency_p99_ms', 'slave_command_latency_p50_ms',
+            'slave_command_latency_p99_ms', 'slave_state_latency_p50_ms',
+            'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm')},
         'rates_hz': metrics.get('rates_hz'),
         'peer_bare_1khz_timer': peer_stats,
         'machine_stalls_busy_loop_alone': stalls,
@@ -189,8 +192,12 @@ def main() -> int:
     rows = [('rate [Hz]', 'loop_rate_hz', 'rate_hz', '>= 950'),
             ('period p99 [ms]', 'loop_period_p99_ms', 'period_p99_ms', ''),
             ('period max [ms]', 'loop_period_max_ms', 'period_max_ms', '<= 5'),
-            ('latency p50 [ms]', 'latency_p50_ms', None, '<= 1'),
-            ('latency p99 [ms]', 'latency_p99_ms', None, '<= 2.5'),
+            ('latency p50 [ms], recorder', 'latency_p50_ms', None, '<= 1'),
+            ('latency p99 [ms], recorder', 'latency_p99_ms', None, '<= 2.5'),
+            ('latency p50 [ms], slave_sim', 'slave_command_latency_p50_ms', None, '<= 1'),
+            ('latency p99 [ms], slave_sim', 'slave_command_latency_p99_ms', None, '<= 2.5'),
+            ('-> joint state p50 [ms]', 'slave_state_latency_p50_ms', None, ''),
+            ('-> joint state p99 [ms]', 'slave_state_latency_p99_ms', None, ''),
             ('tracking RMS [mm]', 'tracking_rms_mm', None, '<= 2')]
     for label, ours, peer_key, target in rows:
         value = result['loop'].get(ours)
@@ -198,6 +205,8 @@ def main() -> int:
         ours_s = '-' if value is None else f'{value:.3f}'
         peer_s = '' if peer_value is None else f'{peer_value:.3f}'
         print(f'{label:28s} {ours_s:>10s} {peer_s:>11s} {target:>8s}')
+    print('latency: master stamp -> command received by the recorder, by slave_sim, and '
+          '-> the stamp of the first slave joint state computed with it')
     print(f'machine alone (busy loop, {stalls["seconds"]:.0f} s before the nodes): '
           f'{stalls["lost_percent"]:.1f} % of wall time lost in stalls over 2 ms, '
           f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')

@@ -13,7 +13,10 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
   counted as ``tracking_contact_samples``);
 - latency master -> command: a command's receive time minus its header stamp,
   which the controller copies from the master pose it was computed from;
-- loop period: the spacing of the commands' receive times.
+- loop period: the spacing of the commands' receive times;
+- latency master -> command at the slave and -> the slave joint state
+  computed with it: slave_sim's own run-long figures, from its last
+  /teleop/status in the bag (``slave_command_latency_*``, ``slave_state_latency_*``).
 """
 from __future__ import annotations
 
@@ -45,6 +48,7 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
     """The arrays the report needs, per topic: receive times and values."""
     raw: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     counts: dict[str, int] = defaultdict(int)
+    slave_status: dict[str, str] = {}
     for topic, msg, t_ns in read_bag(bag, truncated_ok=True):
         counts[topic] += 1
         t = t_ns * 1e-9
@@ -74,9 +78,14 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
             f = msg.wrench.force
             raw[topic]['t'].append(t)
             raw[topic]['f'].append((f.x, f.y, f.z))
+        elif topic == '/teleop/status':
+            for st in msg.status:
+                if st.name.rsplit('/', 1)[-1] == 'slave_sim':
+                    slave_status = {kv.key: kv.value for kv in st.values}
     series = {topic: {k: (np.asarray(v) if k != 'names' else v) for k, v in d.items()}
               for topic, d in raw.items()}
     series['_counts'] = dict(counts)
+    series['_slave_status'] = slave_status
     return series
 
 
@@ -93,7 +102,7 @@ def _nearest(t_query: np.ndarray, t_ref: np.ndarray) -> np.ndarray:
 def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
     """metrics.json's content (SI in the names: _mm, _ms, _hz, _n)."""
     counts = series['_counts']
-    times = [d['t'] for k, d in series.items() if k != '_counts' and len(d.get('t', []))]
+    times = [d['t'] for k, d in series.items() if not k.startswith('_') and len(d.get('t', []))]
     t0 = min(t[0] for t in times) if times else 0.0
     t1 = max(t[-1] for t in times) if times else 0.0
     m: dict = {'duration_s': t1 - t0, 'message_counts': counts,
@@ -140,6 +149,11 @@ def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
                          tracking_max_mm=float(err.max() * 1e3),
                          tracking_p95_mm=float(np.percentile(err, 95) * 1e3))
             series['_tracking'] = {'t': cmd['t'][near], 'err': err, 'x_cmd': x_cmd}
+    for name in ('command', 'state'):         # slave_sim's figures over the whole run
+        for q in (50, 99):
+            value = series.get('_slave_status', {}).get(f'{name}_latency_ms_p{q}')
+            if value is not None:
+                m[f'slave_{name}_latency_p{q}_ms'] = float(value)
     ff = series.get('/master/force_feedback')
     if ff is not None and len(ff['t']):
         norm = np.linalg.norm(ff['f'], axis=1)

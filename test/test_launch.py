@@ -154,6 +154,8 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
                 'latency.png'):
         assert (report / png).stat().st_size > 5000, png
     assert metrics['message_counts']['/slave/joint_command'] > 1000
+    # master -> slave joint state, slave_sim's own figure, carried by its status in the bag
+    assert 0.0 < metrics['slave_command_latency_p50_ms'] <= metrics['slave_state_latency_p99_ms']
     assert f'report in {report.resolve()}' in output
 
 

@@ -66,3 +66,12 @@ def test_tracking_is_judged_in_free_space_not_against_a_wall():
     m = compute_metrics(series)
     assert m['tracking_contact_samples'] == 1000 and m['tracking_samples'] == 1000
     assert m['tracking_rms_mm'] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_slave_latencies_are_slave_sims_own_from_its_last_status():
+    series = _series()
+    series['_slave_status'] = {'command_latency_ms_p50': '0.85', 'command_latency_ms_p99': '2.1',
+                               'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3'}
+    m = compute_metrics(series)
+    assert (m['slave_command_latency_p50_ms'], m['slave_state_latency_p99_ms']) == (0.85, 3.3)
+    assert 'slave_state_latency_p50_ms' not in compute_metrics(_series())

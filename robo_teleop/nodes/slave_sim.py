@@ -38,6 +38,12 @@ Topics (DESIGN.md section 2):
 Service ``~/reset`` (std_srvs/Trigger, i.e. ``/slave_sim/reset``): back to
 ``home_q`` at rest, and hold there until the next command.
 
+Latency on ``teleop/status``, over the whole run (a histogram of 50 us bins):
+``command_latency_ms_p50/p99``, a command's header stamp (for
+bilateral_controller's, the master pose's it came from) to its arrival here,
+and ``state_latency_ms_p50/p99``, that stamp to the publication of the first
+joint state computed with the command: the master -> slave joint state latency.
+
 Timing: a steady-clock timer at ``rate_hz``; each tick runs as many fixed
 physics steps as wall time has advanced (at most ``MAX_CATCH_UP_S`` worth;
 beyond that the simulator slips behind wall time and counts the dropped
@@ -64,6 +70,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from robo_teleop.core.joint_servo import EncoderModel, JointServo
 from robo_teleop.core.quaternions import rot_to_quat
 from robo_teleop.core.scene import Box, Scene
+from robo_teleop.core.timing import LatencyHistogram
 from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain, load_home_q
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
@@ -72,6 +79,7 @@ from robo_teleop.ros.conversions import (
     JointStateEncoder,
     WrenchStampedEncoder,
     encode_clock,
+    raw_stamp_ns,
     sec_to_stamp,
 )
 from robo_teleop.ros.params import Param, joint_array_reason
@@ -167,6 +175,9 @@ class SlaveSim(TeleopNode):
 
         # Counters for /teleop/status.
         self.commands = 0
+        self._command_latency = LatencyHistogram()
+        self._state_latency = LatencyHistogram()
+        self._command_stamp_ns = 0      # of the newest command not yet in a joint state
         self.late_ticks = 0
         self.dropped_steps = 0
         self.max_tick_s = 0.0
@@ -264,6 +275,11 @@ class SlaveSim(TeleopNode):
             self.reject('joint_command', str(exc))
             return
         self.commands += 1
+        stamp_ns = raw_stamp_ns(raw)
+        if stamp_ns > 0:                  # an unstamped command has no latency
+            self._command_latency.add(
+                (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
+            self._command_stamp_ns = stamp_ns
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
@@ -309,7 +325,13 @@ class SlaveSim(TeleopNode):
             self.q_measured = self.encoder.read(sim.q)
             # Every physics step is published, stamped with the instant it stands
             # for: the steps of a late tick are not all "now", and stamps never go back.
-            self._publish_state(self._step_stamp())
+            stamp_ns = self._step_stamp()
+            self._publish_state(stamp_ns)
+            if self._command_stamp_ns:    # on the clock, not the step's stamp: a late
+                # tick's catch-up steps stand for instants before the command came
+                self._state_latency.add(
+                    (self.get_clock().now().nanoseconds - self._command_stamp_ns) * 1e-9)
+                self._command_stamp_ns = 0
         self.max_tick_s = max(self.max_tick_s, time.monotonic() - start)
 
     def _step_stamp(self) -> int:
@@ -364,7 +386,10 @@ class SlaveSim(TeleopNode):
             'gravity_compensation': self.gravity_compensation,
             'contact_force_n': float(np.linalg.norm(contact)),
             'wrist_force_n': float(np.linalg.norm(force)),
-        }
+        } | {f'{name}_latency_ms_p{q}': 1e3 * h.percentile(q)
+             for name, h in (('command', self._command_latency),
+                             ('state', self._state_latency))
+             for q in (50, 99) if h.count}
 
     def status_level(self) -> tuple[int, str]:
         if self._n is None or not hasattr(self, 'servo'):

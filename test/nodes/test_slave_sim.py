@@ -186,6 +186,30 @@ def test_command_timeout_holds_where_the_arm_is(slave):
     assert 'holding' in level_msg_seen
 
 
+def test_latency_from_the_command_stamp_to_arrival_and_to_the_joint_state(slave):
+    node, probe = slave()
+    age_s = 0.020          # commands stamped 20 ms before they are sent: a known latency
+    for _ in range(200):
+        stamp = probe.node.get_clock().now().nanoseconds - round(age_s * 1e9)
+        msg = make_joint_state(NAMES, HOME)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
+        probe.publish(msg, repeat=1)
+    values, _ = probe.slave_status(after=time.monotonic() + 0.2)
+    arrival = [float(values[f'command_latency_ms_p{q}']) for q in (50, 99)]
+    state = [float(values[f'state_latency_ms_p{q}']) for q in (50, 99)]
+    # arrival: 20 ms plus DDS; the joint state goes out at the next step after that
+    assert 20.0 < arrival[0] < 25.0 and arrival[1] >= arrival[0], values
+    assert arrival[0] - 0.1 <= state[0] < arrival[0] + 3.0 and state[1] >= state[0], values
+
+
+def test_an_unstamped_command_has_no_latency_figure(slave):
+    node, probe = slave()
+    probe.command(HOME, repeat=20)
+    values, _ = probe.slave_status(after=time.monotonic() + 0.2)
+    assert int(values['commands']) >= 15
+    assert 'command_latency_ms_p50' not in values and 'state_latency_ms_p50' not in values
+
+
 # -- the wrist F/T sensor ---------------------------------------------------------------------
 
 def test_pushing_into_the_wall_gives_the_contact_force_on_the_wrench_topic(slave):

@@ -1,0 +1,41 @@
+"""core.timing: a run-long latency histogram, against numpy's exact percentiles."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from robo_teleop.core.timing import LatencyHistogram
+
+RES = 5e-5
+
+
+@given(st.lists(st.floats(0.0, 0.4), min_size=1, max_size=500),
+       st.sampled_from([0.0, 1.0, 50.0, 90.0, 99.0, 100.0]))
+def test_a_percentile_is_the_upper_edge_of_the_bin_holding_it(samples, q):
+    h = LatencyHistogram(resolution_s=RES, max_s=0.5)
+    for x in samples:
+        h.add(x)
+    exact = float(np.percentile(samples, q, method='inverted_cdf'))
+    got = h.percentile(q)
+    assert exact <= got + 1e-12 and got - exact <= RES + 1e-12, (exact, got)
+    assert h.count == len(samples) and h.over == 0
+
+
+def test_samples_past_the_range_are_counted_as_over_and_land_in_the_last_bin():
+    h = LatencyHistogram(resolution_s=1e-3, max_s=0.01)
+    for x in (0.0005, 0.02, math.nan, -0.001):
+        h.add(x)
+    assert h.count == 4 and h.over == 2
+    assert h.percentile(0) == pytest.approx(1e-3) and h.percentile(100) == pytest.approx(0.01)
+
+
+def test_no_samples_no_percentile_and_bad_arguments_are_refused():
+    assert math.isnan(LatencyHistogram().percentile(50))
+    with pytest.raises(ValueError, match='q must be within'):
+        LatencyHistogram().percentile(101)
+    with pytest.raises(ValueError, match='resolution_s < max_s'):
+        LatencyHistogram(resolution_s=1.0, max_s=0.5)
