@@ -53,7 +53,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--nodes', default=','.join(NODES),
                    help=f'comma-separated nodes to start (default: all: {",".join(NODES)})')
     p.add_argument('--duration', type=float, default=None, metavar='SECONDS',
-                   help='stop by itself after this long (exit 0 if all went well)')
+                   help='stop by itself this long after the operator started (after the '
+                        'graph did, without master_device; exit 0 if all went well)')
     p.add_argument('--out', type=Path, default=None, metavar='DIR',
                    help='record to DIR/bag/ and write the report to DIR/report/')
     p.add_argument('--params', action='append', default=[], metavar='NODE=FILE',
@@ -274,6 +275,13 @@ class StatusMonitor:
         while not self._stop.is_set() and self._context.ok():
             self._executor.spin_once(timeout_sec=0.05)
 
+    def operator_started(self) -> bool:
+        """Has master_device's operator clock started (its status says so)?"""
+        try:
+            return float(self.latest.get('master_device', {}).get('session_time_s', 0)) > 0.0
+        except ValueError:
+            return False
+
     def _get(self, node: str, key: str, fmt: str = '{}') -> str:
         value = self.latest.get(node, {}).get(key)
         if value is None:
@@ -396,11 +404,20 @@ def main(argv=None) -> int:
           f'(ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")})', flush=True)
 
     start = time.monotonic()
-    deadline = None if duration is None else start + duration
+    # The run's clock starts with the operator's (the master says so on its status), not
+    # with the master's process: on a slow machine its start-up would eat the session.
+    waiting = 'master_device' in graph.procs and monitor is not None
+    deadline = None if duration is None or waiting else start + duration
     next_line = start + StatusMonitor.PERIOD_S
     failed: list[tuple[str, int]] = []
     while not stop_requested.is_set():
         now = time.monotonic()
+        if waiting and (monitor.operator_started() or now - start > STARTUP_TIMEOUT_S):
+            if not monitor.operator_started():
+                print(f'launch: master_device\'s operator has not started after '
+                      f'{STARTUP_TIMEOUT_S:.0f} s; the run\'s clock starts anyway', flush=True)
+            waiting = False
+            deadline = None if duration is None else now + duration
         if deadline is not None and now >= deadline:
             break
         failed = graph.dead()

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'scripts' / 'launch_teleop.py'
@@ -200,6 +202,9 @@ def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_p
     assert (tmp_path / 'o' / 'report' / 'metrics.json').exists()
 
 
+FROZEN_S = 0.1   # a gap this long in the loop's streams: the VM froze a process
+
+
 def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     from robo_teleop.bag import read_bag
     from robo_teleop.robot_config import load_chain
@@ -223,17 +228,41 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
         t_s, q = stamped(bag, '/slave/joint_states', lambda m: tuple(m.position))
         x_s = chain.fk_batch(q)[:, :3, 3]
         x0 = x_s[np.searchsorted(t_s, t_go - 0.1)]
-        return t_s - t_go, x_s - x0
+        # The longest gap in the master's poses and the controller's commands (stamped
+        # with the poses') over the compared motion.
+        frozen = max(np.diff(t[(t >= t_go - 0.1) & (t <= t_go + 3.0)], prepend=t_go).max()
+                     for t in (t_m, stamped(bag, '/slave/joint_command', lambda m: 0)[0]))
+        return t_s - t_go, x_s - x0, frozen
 
-    args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status')
+    # Two runs of the loop compared: the streams it does not read go every 10th cycle (the
+    # small-machine option), and a VM stall of the master (60-160 ms seen) is ridden through
+    # rather than held for (the stale-input rule has its own test); the recorder keeps what
+    # the replay and this comparison read. What differs then is the replay, not the load.
+    def params(node, **values):
+        table = yaml.safe_load((ROOT / f'config/nodes/{node}.yaml').read_text())
+        table[node]['ros__parameters'].update(values)
+        (tmp_path / f'{node}.yaml').write_text(yaml.safe_dump(table))
+        return f'{node}={tmp_path / f"{node}.yaml"}'
+
+    args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status',
+            '--aux-divisor', '10',
+            '--params', params('bilateral_controller', master_timeout_s=0.25),
+            '--params', params('recorder', topics=['/master/pose', '/master/buttons',
+                                                   '/slave/joint_states',
+                                                   '/slave/joint_command']))
     code, out = run(*args, '--session', str(session), '--out', str(tmp_path / 'a'),
                     timeout=120)
     assert code == 0, out[-3000:]
     code, out = run(*args, '--replay-bag', str(tmp_path / 'a' / 'bag'), '--duration', '9',
                     '--out', str(tmp_path / 'b'), timeout=120)
     assert code == 0, out[-3000:]
-    t_a, x_a = tool_path(tmp_path / 'a' / 'bag')
-    t_b, x_b = tool_path(tmp_path / 'b' / 'bag')
+    t_a, x_a, frozen_a = tool_path(tmp_path / 'a' / 'bag')
+    t_b, x_b, frozen_b = tool_path(tmp_path / 'b' / 'bag')
+    if max(frozen_a, frozen_b) > FROZEN_S:
+        # A process frozen for longer (0.3-1 s seen on a VM 4x slower than usual) parts
+        # the two runs whatever the replay does: then there is nothing to judge here.
+        pytest.skip(f'the VM froze the loop for {max(frozen_a, frozen_b) * 1e3:.0f} ms '
+                    'during the compared motion')
     span = min(t_a[-1], t_b[-1], 3.0)
     grid = np.linspace(0.0, span, 300)
     a = np.column_stack([np.interp(grid, t_a, x_a[:, i]) for i in range(3)])

@@ -42,6 +42,8 @@ from robo_teleop.core.serial_chain import SerialChain
 __all__ = ['MODES', 'FEEDBACK', 'StepResult', 'TeleopConfig', 'TeleopController']
 
 MODES = ('position', 'rate', 'trajectory', 'hold')
+CLUTCH_HISTORY = 2048     # master poses kept by stamp for the clutch (2 s at 1 kHz)
+CLUTCH_MATCH_S = 0.05     # a clutch stamp farther than this from every kept pose: the newest
 FEEDBACK = ('bilateral_pd', 'force_reflection', 'none')
 
 
@@ -140,14 +142,26 @@ class TeleopController:
         self._rejoin_gap: np.ndarray | None = None
         self._master_last: float | None = None
         self._force_frame = 'slave_base'
+        # Recent master positions by stamp: a clutch event takes the hand where it was at
+        # the press, however late its message is handled (see update_clutch).
+        self._history_t = np.full(CLUTCH_HISTORY, -np.inf)
+        self._history_x = np.zeros((CLUTCH_HISTORY, 3))
+        self._history_n = 0
 
     # -- inputs -----------------------------------------------------------------
-    def update_master(self, T, v, now: float) -> None:
+    def update_master(self, T, v, now: float, *, stamp: float | None = None) -> None:
         """The handle pose (4, 4) and linear velocity (3,) m/s, received at ``now``.
 
         With ``v`` None the velocity is differentiated from successive poses
         over the measured dt and low-passed at ``master_velocity_filter_hz``.
+        ``stamp`` (s, the pose's header stamp) lets a later :meth:`update_clutch`
+        find where the hand was at its press.
         """
+        if stamp is not None:
+            k = self._history_n % CLUTCH_HISTORY
+            self._history_t[k] = stamp
+            self._history_x[k] = T[:3, 3]
+            self._history_n += 1
         if v is None:
             last = self._master_last
             if last is not None and self.master_T is not None and now > last:
@@ -162,8 +176,38 @@ class TeleopController:
         self._master_last = now
         self.master_watchdog.feed(now)
 
-    def update_clutch(self, pressed: bool) -> None:
-        self.clutch = bool(pressed)
+    def update_clutch(self, pressed: bool, *, stamp: float | None = None) -> None:
+        """The clutch, pressed or not, as of ``stamp`` (s, the master's clock).
+
+        A change takes effect at the hand position of the master pose nearest
+        ``stamp``, not at the newest pose: the button and the pose travel on
+        different topics, and a controller starved for a moment handles the
+        newest pose (best effort, depth 1) before a queued press (reliable), so
+        the slave would have followed the first part of the reposition. Without
+        a stamp (a service call), or one outside the recent poses, the newest.
+        """
+        pressed = bool(pressed)
+        x = self._master_position_at(stamp)
+        if (x is not None and pressed != self._clutch_prev and self.engaged
+                and self.mode == 'position'):
+            # At once, so that a press and its release handled before the next cycle
+            # still add the reposition between them to the offset.
+            if pressed:
+                self.mapping.press_clutch(x)
+            else:
+                self.mapping.release_clutch(x)
+            self._clutch_prev = pressed
+        self.clutch = pressed
+
+    def _master_position_at(self, stamp: float | None) -> np.ndarray | None:
+        n = min(self._history_n, CLUTCH_HISTORY)
+        if stamp is None or n == 0:
+            return None
+        t = self._history_t
+        k = int(np.argmin(np.abs(t - stamp)))
+        if abs(t[k] - stamp) > CLUTCH_MATCH_S:
+            return None
+        return self._history_x[k].copy()
 
     def update_wrench(self, force, *, frame: str = 'slave_base') -> None:
         """The contact force (3,) N on the tool, in ``frame`` ('slave_base' or 'slave_ee')."""

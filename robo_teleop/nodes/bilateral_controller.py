@@ -39,6 +39,7 @@ from robo_teleop.ros.conversions import (
     decode_wrench_stamped,
     joint_trajectory_to_arrays,
     raw_stamp_ns,
+    stamp_to_sec,
 )
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
@@ -197,7 +198,7 @@ class BilateralController(TeleopNode):
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = quat_to_rot(quat), position
         self._master_stamp = stamp
-        self.controller.update_master(T, None, now)
+        self.controller.update_master(T, None, now, stamp=stamp)
         if self.controller.mode in ('position', 'rate'):
             self._cycle(now, raw_stamp_ns(raw))
             if self._loop_on:
@@ -210,7 +211,9 @@ class BilateralController(TeleopNode):
             self.reject('master/buttons', f'no button {index} in {len(msg.buttons)} buttons')
             return
         self._clutch_button = bool(msg.buttons[index])
-        self.controller.update_clutch(self._clutch_button or self._clutch_service)
+        # At the press's own instant: the poses may have run ahead of this message.
+        self.controller.update_clutch(self._clutch_button or self._clutch_service,
+                                      stamp=stamp_to_sec(msg.header.stamp))
 
     def _on_joint_states(self, raw: bytes) -> None:
         try:

@@ -79,6 +79,57 @@ def test_clutch_reengagement_moves_the_tool_less_than_a_millimetre():
     np.testing.assert_allclose(rig.tool() - held, [0, 0.02, 0], atol=2e-4)
 
 
+def test_a_clutch_handled_late_takes_effect_where_the_hand_was_at_its_stamp():
+    # The controller handles poses stamped with the master's clock; the press (stamped at
+    # 0.10 s) and the release (0.40 s) are handled only after the hand has moved on: the
+    # reposition between their stamps goes into the offset, as if handled at once.
+    rig = Rig(mu=2.0)
+    stamps = []
+
+    def step_at(y):
+        rig.T_m[1, 3] = y
+        rig.t += DT
+        rig.c.update_master(rig.T_m.copy(), np.zeros(3), rig.t, stamp=rig.t)
+        stamps.append(rig.t)
+        r = rig.c.step(rig.t, DT)
+        rig.qd, rig.q = (r.q - rig.q) / DT, r.q
+        rig.c.update_slave(rig.q, rig.qd)
+
+    for _ in range(100):                       # 0.1 s still: the press comes at 0.10 s
+        step_at(0.0)
+    x_press = rig.tool()
+    for k in range(300):                       # the hand repositions 3 cm by 0.40 s ...
+        step_at(0.03 * (k + 1) / 300)
+    for _ in range(100):                       # ... and holds till 0.50 s
+        step_at(0.03)
+    rig.c.update_clutch(True, stamp=0.100)     # both messages handled now, late
+    rig.c.update_clutch(False, stamp=0.400)
+    for _ in range(600):                       # the slave goes back where it was at the press
+        step_at(0.03)
+    np.testing.assert_allclose(rig.tool(), x_press, atol=5e-4)
+    for k in range(100):                       # and follows from there
+        step_at(0.03 + 0.01 * (k + 1) / 100)
+    for _ in range(300):
+        step_at(0.04)
+    np.testing.assert_allclose(rig.tool() - x_press, [0, 0.02, 0], atol=5e-4)
+
+
+def test_a_clutch_without_a_stamp_takes_effect_at_the_newest_pose():
+    rig = Rig(mu=2.0)
+    for _ in range(50):
+        rig.step()
+    rig.T_m[1, 3] = 0.01
+    for _ in range(200):
+        rig.step()
+    rig.c.update_clutch(True, stamp=123.0)     # no pose near this stamp: the newest
+    rig.step()
+    held = rig.tool()
+    for k in range(100):
+        rig.T_m[1, 3] = 0.01 + 0.02 * (k + 1) / 100
+        rig.step()
+    np.testing.assert_allclose(rig.tool(), held, atol=1e-9)
+
+
 def test_stale_master_holds_within_two_cycles_and_zeroes_the_force():
     rig = Rig(master_timeout=0.05)
     for _ in range(100):

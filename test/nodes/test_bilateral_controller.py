@@ -179,26 +179,33 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     command = Collector(probe, JointState, '/slave/joint_command', DEEP_SENSOR_QOS, raw=True)
     status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
     spin(probe)
-    node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml')
+    # The streams the loop does not read (slave wrench, master twist and joint states) go
+    # every 10th cycle, the small-machine option: the three processes share two cores.
+    node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml', '-p', 'wrench_divisor:=10')
     # A stall of the master's process longer than the 50 ms default would make the
     # controller hold and then glide back at 5 cm/s: what is measured here is tracking,
     # not the stale-input rule (its own test below), so short stalls are ridden through.
     node_process(*CONTROLLER, '-p', f'scale:={mu}', '-p', 'master_timeout_s:=0.25')
     slave.wait_for(200, 30.0)
+    # The operator starts once the controller and this probe read its poses (on a slow
+    # machine discovery and start-up take seconds); the session holds 4 s first, so the
+    # square is seen whole; it is done after 7.3 s.
     node_process('master_device', '--ros-args', '--params-file',
-                 'config/nodes/master_device.yaml', '-p', f'session:={session}')
-    # Discovery may take a few seconds (Fast DDS re-announces every 3 s): the session
-    # holds 4 s first, so the square is seen whole; it is done after 7.3 s.
+                 'config/nodes/master_device.yaml', '-p', f'session:={session}',
+                 '-p', 'wait_for_subscribers:=2', '-p', 'aux_divisor:=10')
     assert wait_until(lambda: len(master) > 0 and raw_stamp(master.messages[-1]).sec
                       - raw_stamp(master.messages[0]).sec > 8, 40.0), len(master)
     decoder = JointStateDecoder(NAMES)
     t_m, x_m = stamped(master, decode_pose_stamped, lambda d: d[1])
     t_s, x_s = stamped(slave, decoder.decode, lambda d: CHAIN.fk_fast(d[1])[:3, 3])
     # The square: from the hand's first departure from the initial hold, 3.3 s long.
-    x_hold = x_m[0]                      # the initial hold (discovery is quicker than 4 s)
-    gone = np.flatnonzero(np.linalg.norm(x_m - x_hold, axis=1) > 5e-4)
-    assert len(gone), 'the master did not move'
-    t_go = t_m[gone[0]]
+    # The hand holds at the session's start 4 s (jittering by a few 0.1 mm), then leaves
+    # it for the square's first corner, 3 cm away: the square starts at the last moment
+    # it was at the start before it was 3 mm away.
+    off = np.linalg.norm(x_m - np.array([0.1881, 0.0, 0.130]), axis=1)
+    away = np.flatnonzero(off > 3e-3)
+    assert len(away), 'the master did not move'
+    t_go = t_m[np.flatnonzero(off[:away[0]] <= 5e-4)[-1]]
     x_m0 = x_m[np.searchsorted(t_m, t_go - 0.1)]
     x_s0 = x_s[np.searchsorted(t_s, t_go - 0.1)]
     window = (t_s >= t_go) & (t_s <= t_go + 3.3)
