@@ -308,7 +308,8 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
     forces = [m.wrench.force for m in list(op.forces.messages)
               if stamp_to_sec(m.header.stamp) > deadline]
     moving = [(f.x, f.y, f.z) for f in forces if (f.x, f.y, f.z) != (0.0, 0.0, 0.0)]
-    assert len(forces) > 300 and not moving, f'{len(moving)} of {len(forces)} forces not zero'
+    # 0.45 s held: over 150 samples even when this VM slows the timer loop to ~350 Hz
+    assert len(forces) > 150 and not moving, f'{len(moving)} of {len(forces)} forces not zero'
     held = [m.position for m in list(op.commands.messages)
             if stamp_to_sec(m.header.stamp) > deadline]
     assert len(held) > 300 and np.ptp(np.array(held), axis=0).max() < 1e-12

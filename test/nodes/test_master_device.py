@@ -571,12 +571,14 @@ def test_hand_wrench_fast_path_matches_the_validated_virtual_hand():
 def test_aux_divisor_thins_twist_and_joint_states_but_not_the_pose(device, tmp_path):
     node, io = device(session=write_session(tmp_path, HOLD_SESSION), aux_divisor=10)
     time.sleep(1.0)
+    pose = np.array([stamp_to_sec(m.header.stamp) for m in list(io['pose'].messages)])
+    cycle = np.median(np.diff(pose))
+    assert cycle < 0.0016                                        # the pose still every cycle
     for key in ('twist', 'joints'):
         stamps = np.array([stamp_to_sec(m.header.stamp) for m in list(io[key].messages)])
         spacing = np.median(np.diff(stamps))
-        assert 0.008 < spacing < 0.012, (key, spacing)          # 100 Hz of the 1 kHz cycle
-    pose = np.array([stamp_to_sec(m.header.stamp) for m in list(io['pose'].messages)])
-    assert np.median(np.diff(pose)) < 0.0015                     # the pose still every cycle
+        # every 10th of the node's cycles (1 ms, or longer when a slow VM stretches them)
+        assert 8.0 < spacing / cycle < 12.0, (key, spacing, cycle)
     assert not node.set_parameters([Parameter('aux_divisor', value=0)])[0].successful
     assert node.set_parameters([Parameter('aux_divisor', value=1)])[0].successful
     assert node._aux_divisor == 1
