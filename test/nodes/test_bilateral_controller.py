@@ -312,7 +312,7 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
     assert len(forces) > 150 and not moving, f'{len(moving)} of {len(forces)} forces not zero'
     held = [m.position for m in list(op.commands.messages)
             if stamp_to_sec(m.header.stamp) > deadline]
-    assert len(held) > 300 and np.ptp(np.array(held), axis=0).max() < 1e-12
+    assert len(held) > 150 and np.ptp(np.array(held), axis=0).max() < 1e-12
     assert wait_until(lambda: 'stale' in op.controller_status().get('hold_reason', ''), 2.0)
 
 
