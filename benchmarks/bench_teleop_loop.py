@@ -206,7 +206,7 @@ def main() -> int:
         peer_s = '' if peer_value is None else f'{peer_value:.3f}'
         print(f'{label:28s} {ours_s:>10s} {peer_s:>11s} {target:>8s}')
     print('latency: master stamp -> command received by the recorder, by slave_sim, and '
-          '-> the stamp of the first slave joint state computed with it')
+          '-> the publication of the first slave joint state computed with it')
     print(f'machine alone (busy loop, {stalls["seconds"]:.0f} s before the nodes): '
           f'{stalls["lost_percent"]:.1f} % of wall time lost in stalls over 2 ms, '
           f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')
