@@ -12,8 +12,10 @@ a temporary bag (the recorder always runs; with ``--nodes loop`` it records
 only the loop's own topics). ``--nodes controller`` runs the controller
 alone between a light 1 kHz stand-in for the master and an ideal slave (see
 FEEDER): the controller's own figures when the machine has room. Figures
-come from the bag (robo_teleop.report):
-command rate and period, master stamp -> command latency, tracking error.
+come from the bag (robo_teleop.report): the controller's own run-long cycle
+rate, period and latency (its last /teleop/status), the command rate and
+spacing as the recorder received them, master stamp -> command latency at
+the recorder and at slave_sim, tracking error.
 CPU per process comes from psutil.
 
 The peer in the same run: a bare rclpy process with a 1 kHz timer and nothing
@@ -153,6 +155,7 @@ def main() -> int:
                                        stderr=subprocess.DEVNULL)
         time.sleep(0.3)
     time.sleep(4.0)                                   # discovery and settling
+    measured_from = time.time()     # the bag's receive clock: the recorder's system time
     peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, text=True)
     handles = {n: psutil.Process(p.pid) for n, p in procs.items()}
@@ -166,7 +169,7 @@ def main() -> int:
         procs[name].send_signal(2)
         procs[name].wait(timeout=30)
     series = load_series(bag)
-    metrics = compute_metrics(series)
+    metrics = compute_metrics(series, since=measured_from)
     if args.nodes == 'controller':
         # The stand-in slave is not a servo: tool tracking is not a figure of this run.
         for key in ('tracking_rms_mm', 'tracking_max_mm'):
@@ -178,6 +181,9 @@ def main() -> int:
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',
+            'controller_rate_hz', 'controller_period_p50_ms', 'controller_period_p99_ms',
+            'controller_period_max_ms', 'controller_periods_over_5ms',
+            'controller_latency_p50_ms', 'controller_latency_p99_ms',
             'latency_p50_ms', 'latency_p99_ms', 'slave_command_latency_p50_ms',
             'slave_command_latency_p99_ms', 'slave_state_latency_p50_ms',
             'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm')},
@@ -189,9 +195,16 @@ def main() -> int:
     print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, {args.seconds:.0f} s, '
           f'{psutil.cpu_count()} cores, load {os.getloadavg()[0]:.2f}')
     print(f'{"figure":28s} {"ours":>10s} {"bare timer":>11s} {"target":>8s}')
-    rows = [('rate [Hz]', 'loop_rate_hz', 'rate_hz', '>= 950'),
-            ('period p99 [ms]', 'loop_period_p99_ms', 'period_p99_ms', ''),
-            ('period max [ms]', 'loop_period_max_ms', 'period_max_ms', '<= 5'),
+    rows = [('rate [Hz], own clock', 'controller_rate_hz', 'rate_hz', '>= 950'),
+            ('period p99 [ms], own clock', 'controller_period_p99_ms', 'period_p99_ms', ''),
+            ('period max [ms], own clock', 'controller_period_max_ms', 'period_max_ms', '<= 5'),
+            ('cycles over 5 ms, own clock', 'controller_periods_over_5ms', 'periods_over_5ms',
+             '0'),
+            ('rate [Hz], recorder', 'loop_rate_hz', None, ''),
+            ('period p99 [ms], recorder', 'loop_period_p99_ms', None, ''),
+            ('period max [ms], recorder', 'loop_period_max_ms', None, ''),
+            ('latency p50 [ms], sent', 'controller_latency_p50_ms', None, ''),
+            ('latency p99 [ms], sent', 'controller_latency_p99_ms', None, ''),
             ('latency p50 [ms], recorder', 'latency_p50_ms', None, '<= 1'),
             ('latency p99 [ms], recorder', 'latency_p99_ms', None, '<= 2.5'),
             ('latency p50 [ms], slave_sim', 'slave_command_latency_p50_ms', None, '<= 1'),
@@ -205,8 +218,11 @@ def main() -> int:
         ours_s = '-' if value is None else f'{value:.3f}'
         peer_s = '' if peer_value is None else f'{peer_value:.3f}'
         print(f'{label:28s} {ours_s:>10s} {peer_s:>11s} {target:>8s}')
-    print('latency: master stamp -> command received by the recorder, by slave_sim, and '
-          '-> the publication of the first slave joint state computed with it')
+    print('own clock: the controller\'s cycles over its whole life (start-up included), '
+          'the bare timer\'s over the run; recorder: the spacing of the commands it received '
+          'during the run')
+    print('latency: master stamp -> command sent by the controller, received by the recorder, '
+          'by slave_sim, and -> the publication of the first slave joint state computed with it')
     print(f'machine alone (busy loop, {stalls["seconds"]:.0f} s before the nodes): '
           f'{stalls["lost_percent"]:.1f} % of wall time lost in stalls over 2 ms, '
           f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')

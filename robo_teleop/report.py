@@ -13,10 +13,18 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
   counted as ``tracking_contact_samples``);
 - latency master -> command: a command's receive time minus its header stamp,
   which the controller copies from the master pose it was computed from;
-- loop period: the spacing of the commands' receive times;
+- loop period: the spacing of the commands' receive times (the recorder's
+  view: a starved recorder widens it);
+- the loop is judged from ``SETTLE_S`` after the last of its streams
+  (/master/pose, /slave/joint_command, /slave/joint_states) first arrives: the
+  nodes' start-up (imports, discovery, the master joining last) is not
+  teleoperation (``judged_from_s`` says where, from the bag's first message);
+- the controller's own cycle over the whole run, on its clock
+  (``controller_rate_hz``, ``controller_period_*``, ``controller_latency_*``:
+  master stamp -> command sent), from its last /teleop/status in the bag;
 - latency master -> command at the slave and -> the slave joint state
-  computed with it: slave_sim's own run-long figures, from its last
-  /teleop/status in the bag (``slave_command_latency_*``, ``slave_state_latency_*``).
+  computed with it: slave_sim's own run-long figures, likewise
+  (``slave_command_latency_*``, ``slave_state_latency_*``).
 """
 from __future__ import annotations
 
@@ -37,6 +45,8 @@ TARGETS = {
     'latency_p99_ms': 2.5,
     'loop_period_max_ms': 5.0,
     'loop_rate_hz_min': 950.0,
+    'controller_period_max_ms': 5.0,
+    'controller_rate_hz_min': 950.0,
 }
 
 
@@ -48,7 +58,7 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
     """The arrays the report needs, per topic: receive times and values."""
     raw: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     counts: dict[str, int] = defaultdict(int)
-    slave_status: dict[str, str] = {}
+    node_status: dict[str, dict[str, str]] = {}      # each node's last status values
     for topic, msg, t_ns in read_bag(bag, truncated_ok=True):
         counts[topic] += 1
         t = t_ns * 1e-9
@@ -80,17 +90,32 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
             raw[topic]['f'].append((f.x, f.y, f.z))
         elif topic == '/teleop/status':
             for st in msg.status:
-                if st.name.rsplit('/', 1)[-1] == 'slave_sim':
-                    slave_status = {kv.key: kv.value for kv in st.values}
+                node_status[st.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in st.values}
     series = {topic: {k: (np.asarray(v) if k != 'names' else v) for k, v in d.items()}
               for topic, d in raw.items()}
     series['_counts'] = dict(counts)
-    series['_slave_status'] = slave_status
+    series['_status'] = node_status
     return series
 
 
 MATCH_WINDOW_S = 0.02   # a command and a tool sample farther apart than this are not compared
 CONTACT_N = 1.0         # a wrist force above this is contact: no free-space tracking there
+
+
+# metrics.json key <- (node, its run-long /teleop/status key)
+RUN_LONG_STATUS = (
+    ('slave_command_latency_p50_ms', 'slave_sim', 'command_latency_ms_p50'),
+    ('slave_command_latency_p99_ms', 'slave_sim', 'command_latency_ms_p99'),
+    ('slave_state_latency_p50_ms', 'slave_sim', 'state_latency_ms_p50'),
+    ('slave_state_latency_p99_ms', 'slave_sim', 'state_latency_ms_p99'),
+    ('controller_rate_hz', 'bilateral_controller', 'run_rate_hz'),
+    ('controller_period_p50_ms', 'bilateral_controller', 'run_period_ms_p50'),
+    ('controller_period_p99_ms', 'bilateral_controller', 'run_period_ms_p99'),
+    ('controller_period_max_ms', 'bilateral_controller', 'run_period_ms_max'),
+    ('controller_periods_over_5ms', 'bilateral_controller', 'run_periods_over_5ms'),
+    ('controller_latency_p50_ms', 'bilateral_controller', 'run_latency_ms_p50'),
+    ('controller_latency_p99_ms', 'bilateral_controller', 'run_latency_ms_p99'),
+)
 
 
 def _nearest(t_query: np.ndarray, t_ref: np.ndarray) -> np.ndarray:
@@ -99,8 +124,26 @@ def _nearest(t_query: np.ndarray, t_ref: np.ndarray) -> np.ndarray:
     return np.where(np.abs(t_ref[i - 1] - t_query) <= np.abs(t_ref[i] - t_query), i - 1, i)
 
 
-def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
-    """metrics.json's content (SI in the names: _mm, _ms, _hz, _n)."""
+LOOP_STREAMS = ('/master/pose', '/slave/joint_command', '/slave/joint_states')
+SETTLE_S = 1.0
+
+
+def loop_start(series: dict) -> float | None:
+    """Receive time (s) from which the loop is judged: ``SETTLE_S`` after the last of
+    its recorded streams began; None with none of them recorded."""
+    firsts = [series[k]['t'][0] for k in LOOP_STREAMS
+              if k in series and len(series[k].get('t', []))]
+    return max(firsts) + SETTLE_S if firsts else None
+
+
+def compute_metrics(series: dict, *, robot: str = 'puma560',
+                    since: float | None = None) -> dict:
+    """metrics.json's content (SI in the names: _mm, _ms, _hz, _n).
+
+    The loop's figures (period, latency, tracking) cover commands received at or
+    after ``since`` (s, the bag's receive clock; default :func:`loop_start`), or
+    all of them when fewer than a second's worth come after it.
+    """
     counts = series['_counts']
     times = [d['t'] for k, d in series.items() if not k.startswith('_') and len(d.get('t', []))]
     t0 = min(t[0] for t in times) if times else 0.0
@@ -108,6 +151,12 @@ def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
     m: dict = {'duration_s': t1 - t0, 'message_counts': counts,
                'rates_hz': {k: v / (t1 - t0) for k, v in counts.items()} if t1 > t0 else {}}
     cmd, ee = series.get('/slave/joint_command'), series.get('/slave/ee_pose')
+    since = loop_start(series) if since is None else since
+    if cmd is not None and since is not None:
+        keep = cmd['t'] >= since
+        if keep.sum() >= 1000:
+            cmd = {k: (v[keep] if k != 'names' else v) for k, v in cmd.items()}
+            m['judged_from_s'] = float(since - t0)
     if cmd is not None and len(cmd['t']) > 10:
         period = np.diff(cmd['t'])
         m.update(loop_rate_hz=float(1.0 / period.mean()),
@@ -149,11 +198,12 @@ def compute_metrics(series: dict, *, robot: str = 'puma560') -> dict:
                          tracking_max_mm=float(err.max() * 1e3),
                          tracking_p95_mm=float(np.percentile(err, 95) * 1e3))
             series['_tracking'] = {'t': cmd['t'][near], 'err': err, 'x_cmd': x_cmd}
-    for name in ('command', 'state'):         # slave_sim's figures over the whole run
-        for q in (50, 99):
-            value = series.get('_slave_status', {}).get(f'{name}_latency_ms_p{q}')
-            if value is not None:
-                m[f'slave_{name}_latency_p{q}_ms'] = float(value)
+    # The nodes' own figures over the whole run, from their last status.
+    status = series.get('_status', {})
+    for metric, node, key in RUN_LONG_STATUS:
+        value = status.get(node, {}).get(key)
+        if value is not None:
+            m[metric] = float(value)
     ff = series.get('/master/force_feedback')
     if ff is not None and len(ff['t']):
         norm = np.linalg.norm(ff['f'], axis=1)

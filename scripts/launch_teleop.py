@@ -358,13 +358,15 @@ def write_report(out: Path) -> None:
     metrics = report(bag, out / 'report')
     print('launch: report:', flush=True)
     for key in ('duration_s', 'loop_rate_hz', 'loop_period_p99_ms', 'loop_period_max_ms',
-                'latency_p50_ms', 'latency_p99_ms', 'slave_state_latency_p50_ms',
+                'controller_rate_hz', 'controller_period_p99_ms', 'controller_period_max_ms',
+                'latency_p50_ms', 'latency_p99_ms', 'controller_latency_p99_ms',
+                'slave_command_latency_p99_ms', 'slave_state_latency_p50_ms',
                 'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm',
                 'force_feedback_max_n'):
         if key in metrics:
             print(f'  {key:26s} {metrics[key]:10.3f}', flush=True)
     for key, check in metrics.get('targets', {}).items():
-        print(f'  target {key:15s} {"ok" if check["ok"] else "MISSED"} '
+        print(f'  target {key:24s} {"ok" if check["ok"] else "MISSED"} '
               f'({check["value"]:.3f} vs {check["bound"]})', flush=True)
     print(f'launch: bag in {bag.resolve()}, report in {(out / "report").resolve()}', flush=True)
 

@@ -158,6 +158,9 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     assert metrics['message_counts']['/slave/joint_command'] > 1000
     # master -> slave joint state, slave_sim's own figure, carried by its status in the bag
     assert 0.0 < metrics['slave_command_latency_p50_ms'] <= metrics['slave_state_latency_p99_ms']
+    # the controller's own run-long cycle, likewise: every cycle of the run counted
+    assert metrics['controller_period_max_ms'] >= metrics['controller_period_p99_ms'] > 0.0
+    assert 'controller_period_max_ms' in metrics['targets']
     assert f'report in {report.resolve()}' in output
 
 

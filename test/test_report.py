@@ -68,10 +68,36 @@ def test_tracking_is_judged_in_free_space_not_against_a_wall():
     assert m['tracking_rms_mm'] == pytest.approx(0.0, abs=1e-9)
 
 
-def test_the_slave_latencies_are_slave_sims_own_from_its_last_status():
+def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
     series = _series()
-    series['_slave_status'] = {'command_latency_ms_p50': '0.85', 'command_latency_ms_p99': '2.1',
-                               'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3'}
+    series['_status'] = {
+        'slave_sim': {'command_latency_ms_p50': '0.85', 'command_latency_ms_p99': '2.1',
+                      'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3'},
+        'bilateral_controller': {'run_rate_hz': '912.5', 'run_period_ms_max': '7.25',
+                                 'run_periods_over_5ms': '3', 'run_latency_ms_p99': '1.9'}}
     m = compute_metrics(series)
     assert (m['slave_command_latency_p50_ms'], m['slave_state_latency_p99_ms']) == (0.85, 3.3)
-    assert 'slave_state_latency_p50_ms' not in compute_metrics(_series())
+    assert (m['controller_rate_hz'], m['controller_period_max_ms'],
+            m['controller_periods_over_5ms'], m['controller_latency_p99_ms']) == (912.5, 7.25, 3, 1.9)
+    # the controller's own cycle is judged against the teleop targets, and here misses them
+    assert m['targets']['controller_period_max_ms'] == {'value': 7.25, 'bound': 5.0, 'ok': False}
+    assert m['targets']['controller_rate_hz_min']['ok'] is False
+    bare = compute_metrics(_series())
+    assert 'slave_state_latency_p50_ms' not in bare and 'controller_rate_hz' not in bare
+
+
+def test_the_loop_is_judged_from_a_second_after_its_streams_all_flow():
+    # 3 s of commands with a 300 ms start-up gap at 0.4 s (the master joining, say);
+    # the master's poses begin at 0.2 s, so the loop is judged from 1.2 s on.
+    t = np.concatenate([np.arange(400), np.arange(700, 3000)]) * 1e-3
+    q = np.tile(HOME, (len(t), 1))
+    series = {'/slave/joint_command': {'t': t, 'stamp': t - 5e-4, 'q': q, 'names': NAMES},
+              '/slave/joint_states': {'t': t + 1e-4, 'q': q, 'names': NAMES},
+              '/master/pose': {'t': t[t >= 0.2], 'p': np.zeros((int((t >= 0.2).sum()), 3))},
+              '_counts': {}}
+    m = compute_metrics(series)
+    assert m['judged_from_s'] == pytest.approx(1.2)
+    assert m['loop_period_max_ms'] == pytest.approx(1.0, abs=1e-6)
+    assert m['loop_rate_hz'] == pytest.approx(1000.0, rel=1e-6)
+    # judged from the start, the gap is there
+    assert compute_metrics(series, since=0.0)['loop_period_max_ms'] == pytest.approx(301.0)

@@ -9,6 +9,7 @@ bin.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -23,13 +24,17 @@ class LatencyHistogram:
     Samples at or over ``max_s`` land in the last bin (their count stays
     known: :attr:`over`); negative ones (a clock stepped back) in the first.
     Percentiles are the upper edge of the bin holding them: never under the
-    true value, at most one bin over it.
+    true value, at most one bin over it. The largest sample is kept exactly
+    (:attr:`maximum`), as is the count at or over a bin edge
+    (:meth:`count_at_least`): "no cycle over 5 ms" is a count, not a percentile.
 
     >>> h = LatencyHistogram(resolution_s=1e-4, max_s=0.1)
     >>> for ms in (0.2, 0.4, 0.4, 3.0):
     ...     h.add(ms * 1e-3)
     >>> h.count, round(h.percentile(50) * 1e3, 1), round(h.percentile(100) * 1e3, 1)
     (4, 0.5, 3.1)
+    >>> round(h.maximum * 1e3, 1), h.count_at_least(1e-3)
+    (3.0, 1)
     """
 
     def __init__(self, *, resolution_s: float = 5e-5, max_s: float = 0.5) -> None:
@@ -37,11 +42,15 @@ class LatencyHistogram:
         max_s = as_finite_scalar(max_s, 'max_s')
         if not 0.0 < self.resolution_s < max_s:
             raise ValueError(f'need 0 < resolution_s < max_s, got {resolution_s}, {max_s}')
-        self._bins = [0] * as_count(math.ceil(max_s / self.resolution_s), 'bins', 1)
+        # A numpy array: an increment costs ~0.3 us against a list's ~0.04, but a
+        # status read sums 10,000 bins in ~30 us against a list's ~350 (10 Hz, twice).
+        self._bins = np.zeros(as_count(math.ceil(max_s / self.resolution_s), 'bins', 1),
+                              dtype=np.int64)
         self._scale = 1.0 / self.resolution_s
         self._last = len(self._bins) - 1
         self.count = 0
         self.over = 0
+        self.maximum = math.nan
 
     def add(self, seconds: float) -> None:
         """Count one duration (s); no validation (the hot path): NaN counts as over."""
@@ -53,14 +62,28 @@ class LatencyHistogram:
             k = 0
         self._bins[k] += 1
         self.count += 1
+        if seconds == seconds and not seconds <= self.maximum:   # NaN: the first one
+            self.maximum = seconds
+
+    def percentiles(self, qs: Sequence[float]) -> list[float]:
+        """The ``qs``-th percentiles (each 0..100) of the durations (s), in one pass;
+        NaN for each with none counted."""
+        qs = [as_finite_scalar(q, 'q') for q in qs]
+        for q in qs:
+            if not 0.0 <= q <= 100.0:
+                raise ValueError(f'q must be within [0, 100], got {q}')
+        if self.count == 0:
+            return [math.nan] * len(qs)
+        cumulative = np.cumsum(self._bins)
+        ranks = np.maximum(1.0, np.asarray(qs) / 100.0 * self.count)
+        return [(int(k) + 1) * self.resolution_s for k in np.searchsorted(cumulative, ranks)]
 
     def percentile(self, q: float) -> float:
         """The ``q``-th percentile (0..100) of the durations (s); NaN with none counted."""
-        q = as_finite_scalar(q, 'q')
-        if not 0.0 <= q <= 100.0:
-            raise ValueError(f'q must be within [0, 100], got {q}')
-        if self.count == 0:
-            return math.nan
-        cumulative = np.cumsum(self._bins)
-        k = int(np.searchsorted(cumulative, max(1.0, q / 100.0 * self.count)))
-        return (k + 1) * self.resolution_s
+        return self.percentiles([q])[0]
+
+    def count_at_least(self, seconds: float) -> int:
+        """How many durations were at or over ``seconds``, rounded down to a bin edge
+        (exact for a multiple of ``resolution_s``); samples over the range included."""
+        k = int(math.floor(as_finite_scalar(seconds, 'seconds') * self._scale + 1e-9))
+        return int(self._bins[max(k, 0):].sum()) if k <= self._last else self.over

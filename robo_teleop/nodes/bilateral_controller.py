@@ -12,6 +12,10 @@ All the control lives in :class:`robo_teleop.core.teleop_controller.TeleopContro
 
 The command's header stamp is the stamp of the master pose it was computed
 from, so the master -> command latency can be read off any recording.
+Status carries the last 1000 cycles' rate, jitter and latency and, run-long on
+the node's own clock, ``run_rate_hz``, ``run_period_ms_p50/p99/max``,
+``run_periods_over_5ms`` and ``run_latency_ms_p50/p99`` (master stamp -> the
+command sent): the loop's own figures, whatever a starved subscriber receives.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ from trajectory_msgs.msg import JointTrajectory
 from robo_teleop.core.multi_axis import knots_to_trajectory
 from robo_teleop.core.quaternions import quat_to_rot
 from robo_teleop.core.teleop_controller import FEEDBACK, MODES, TeleopConfig, TeleopController
+from robo_teleop.core.timing import LatencyHistogram
 from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
@@ -47,6 +52,7 @@ from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'bilateral_controller'
 STATS_WINDOW = 1000          # cycles kept for the rate, jitter and latency figures
+RUN_LONG_CYCLE_S = 0.005     # the teleop issue's "no cycle over 5 ms", counted over the run
 ZERO3 = np.zeros(3)
 WATCH_PERIOD_S = 0.005       # how soon a silent master hands the cycle to the loop timer
 
@@ -113,6 +119,11 @@ class BilateralController(TeleopNode):
         self._last_step = None              # monotonic time of the last cycle
         self._periods = deque(maxlen=STATS_WINDOW)
         self._latencies = deque(maxlen=STATS_WINDOW)
+        # Run-long, on the node's own clock: the loop's true cycle, not the spacing
+        # a subscriber (itself starved now and then) happens to receive.
+        self._run_periods = LatencyHistogram(max_s=1.0)
+        self._run_period_sum = 0.0
+        self._run_latency = LatencyHistogram()
         self._last = None                   # last StepResult
         self._held_cycles = 0
         self._clutch_button = self._clutch_service = False
@@ -306,6 +317,8 @@ class BilateralController(TeleopNode):
         dt = self._period if self._last_step is None else now - self._last_step
         if self._last_step is not None:
             self._periods.append(dt)
+            self._run_periods.add(dt)
+            self._run_period_sum += dt
         self._last_step = now
         result = self.controller.step(now, dt)
         if result is None:
@@ -319,7 +332,9 @@ class BilateralController(TeleopNode):
         self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
         if master_stamp_ns is not None:
             # On the node's clock, which is the master's too (sim time with use_sim_time).
-            self._latencies.append(self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp)
+            latency = self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp
+            self._latencies.append(latency)
+            self._run_latency.add(latency)
 
     # -- status -----------------------------------------------------------------------
     def status_level(self) -> tuple[int, str]:
@@ -344,6 +359,15 @@ class BilateralController(TeleopNode):
             lat = np.asarray(self._latencies) * 1e3
             values.update(latency_p50_ms=np.percentile(lat, 50),
                           latency_p99_ms=np.percentile(lat, 99))
+        if (h := self._run_periods).count:
+            p50, p99 = h.percentiles((50, 99))
+            values.update(run_cycles=h.count, run_rate_hz=h.count / self._run_period_sum,
+                          run_period_ms_p50=p50 * 1e3, run_period_ms_p99=p99 * 1e3,
+                          run_period_ms_max=h.maximum * 1e3,
+                          run_periods_over_5ms=h.count_at_least(RUN_LONG_CYCLE_S))
+        if (h := self._run_latency).count:
+            p50, p99 = h.percentiles((50, 99))
+            values.update(run_latency_ms_p50=p50 * 1e3, run_latency_ms_p99=p99 * 1e3)
         if r is not None:
             values.update(tracking_error_mm=r.tracking_error * 1e3, condition=r.condition,
                           hold_reason=r.hold_reason or 'none',

@@ -386,10 +386,10 @@ class SlaveSim(TeleopNode):
             'gravity_compensation': self.gravity_compensation,
             'contact_force_n': float(np.linalg.norm(contact)),
             'wrist_force_n': float(np.linalg.norm(force)),
-        } | {f'{name}_latency_ms_p{q}': 1e3 * h.percentile(q)
+        } | {f'{name}_latency_ms_p{q}': 1e3 * value
              for name, h in (('command', self._command_latency),
-                             ('state', self._state_latency))
-             for q in (50, 99) if h.count}
+                             ('state', self._state_latency)) if h.count
+             for q, value in zip((50, 99), h.percentiles((50, 99)))}
 
     def status_level(self) -> tuple[int, str]:
         if self._n is None or not hasattr(self, 'servo'):

@@ -8,6 +8,8 @@ a scripted function of time and /master/buttons, and watches
 from __future__ import annotations
 
 import math
+import os
+import signal
 import threading
 import time
 
@@ -118,7 +120,7 @@ def loop(ros_context, spin, node_process):
         op = Operator(node)
         started['spinner'] = spin(node)
         node_process(*SLAVE, '-p', f'scene:={scene}', *slave)
-        node_process(*CONTROLLER, *controller)
+        op.controller_process = node_process(*CONTROLLER, *controller)
         op.node = node
         op.joints.wait_for(50, 30.0)
         op.commands.wait_for(200, 30.0)
@@ -277,6 +279,28 @@ def test_rate_mode_inside_the_deadband_commands_zero_velocity(loop):
     op.follow(lambda t: (np.array([0.015, 0.0, 0.0]), np.eye(3)))
     time.sleep(0.5)
     assert np.abs(op.commands.messages[-1].velocity).max() > 1e-3
+
+
+def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_clock(loop):
+    op = loop()
+    op.follow(circle(0.02, 0.05))
+    # Past the 1000-cycle window of the other figures: these count every cycle of the run.
+    assert wait_until(lambda: int(op.controller_status().get('run_cycles', 0)) > 2500, 15.0), \
+        op.controller_status()
+    before = op.controller_status()
+    pid = op.controller_process.proc.pid
+    os.kill(pid, signal.SIGSTOP)        # a 40 ms stall of the controller itself
+    time.sleep(0.04)
+    os.kill(pid, signal.SIGCONT)
+    assert wait_until(lambda: float(op.controller_status().get('run_period_ms_max', 0)) >= 40.0,
+                      3.0), op.controller_status()
+    s = {k: float(v) for k, v in op.controller_status().items()
+         if k.startswith('run_') or k == 'period_max_ms'}
+    assert s['run_periods_over_5ms'] >= float(before['run_periods_over_5ms']) + 1
+    assert 0.0 < s['run_period_ms_p50'] <= s['run_period_ms_p99'] <= s['run_period_ms_max']
+    assert s['run_period_ms_max'] >= s['period_max_ms'] - 1e-6     # the window is in the run
+    assert 0.0 < s['run_latency_ms_p50'] <= s['run_latency_ms_p99']
+    assert 100.0 < s['run_rate_hz'] < 1100.0
 
 
 def test_pressing_into_the_wall_pushes_the_hand_back(loop):
