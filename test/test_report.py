@@ -78,7 +78,8 @@ def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
     m = compute_metrics(series)
     assert (m['slave_command_latency_p50_ms'], m['slave_state_latency_p99_ms']) == (0.85, 3.3)
     assert (m['controller_rate_hz'], m['controller_period_max_ms'],
-            m['controller_periods_over_5ms'], m['controller_latency_p99_ms']) == (912.5, 7.25, 3, 1.9)
+            m['controller_periods_over_5ms'], m['controller_latency_p99_ms']) == \
+        (912.5, 7.25, 3, 1.9)
     # the controller's own cycle is judged against the teleop targets, and here misses them
     assert m['targets']['controller_period_max_ms'] == {'value': 7.25, 'bound': 5.0, 'ok': False}
     assert m['targets']['controller_rate_hz_min']['ok'] is False
