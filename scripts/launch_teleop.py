@@ -238,6 +238,35 @@ class Graph:
         return codes
 
 
+def status_line(latest: dict[str, dict[str, str]], elapsed: float) -> str:
+    """The live line from each node's latest status values ('-' for one not heard yet)."""
+    def g(node: str, key: str, fmt: str = '{}') -> str:
+        value = latest.get(node, {}).get(key)
+        if value is None:
+            return '-'
+        try:
+            return fmt.format(float(value))
+        except ValueError:
+            return value
+
+    def ctrl(key: str, fmt: str = '{}') -> str:
+        return g('bilateral_controller', key, fmt)
+
+    parts = [f'{elapsed:6.1f} s',
+             f'ctrl {ctrl("loop_rate_hz", "{:.0f}")} Hz '
+             f'p99 {ctrl("period_p99_ms", "{:.2f}")} ms',
+             f'{ctrl("mode")} clutch={ctrl("clutch")}',
+             f'err {ctrl("tracking_error_mm", "{:.2f}")} mm',
+             f'F {ctrl("force_n", "{:.2f}")} N',
+             f'slave x{g("slave_sim", "real_time_factor", "{:.2f}")} real time',
+             f'master {g("master_device", "rate_hz", "{:.0f}")} Hz',
+             f'rec {g("recorder", "written", "{:.0f}")}']
+    hold = ctrl('hold_reason')
+    if hold not in ('-', 'none'):
+        parts.append(f'HOLD: {hold}')
+    return ' | '.join(parts)
+
+
 class StatusMonitor:
     """Reads /teleop/status in this process and prints one line about twice a second."""
 
@@ -282,34 +311,8 @@ class StatusMonitor:
         except ValueError:
             return False
 
-    def _get(self, node: str, key: str, fmt: str = '{}') -> str:
-        value = self.latest.get(node, {}).get(key)
-        if value is None:
-            return '-'
-        try:
-            return fmt.format(float(value))
-        except ValueError:
-            return value
-
     def line(self, elapsed: float) -> str:
-        g = self._get
-
-        def ctrl(key: str, fmt: str = '{}') -> str:
-            return g('bilateral_controller', key, fmt)
-
-        parts = [f'{elapsed:6.1f} s',
-                 f'ctrl {ctrl("loop_rate_hz", "{:.0f}")} Hz '
-                 f'p99 {ctrl("period_p99_ms", "{:.2f}")} ms',
-                 f'{ctrl("mode")} clutch={ctrl("clutch")}',
-                 f'err {ctrl("tracking_error_mm", "{:.2f}")} mm',
-                 f'F {ctrl("force_n", "{:.2f}")} N',
-                 f'slave {g("slave_sim", "rate_hz", "{:.0f}")} Hz',
-                 f'master {g("master_device", "rate_hz", "{:.0f}")} Hz',
-                 f'rec {g("recorder", "written", "{:.0f}")}']
-        hold = ctrl('hold_reason')
-        if hold not in ('-', 'none'):
-            parts.append(f'HOLD: {hold}')
-        return ' | '.join(parts)
+        return status_line(self.latest, elapsed)
 
     def summary(self) -> str:
         lines = ['launch: last status of each node:']
@@ -364,7 +367,7 @@ def write_report(out: Path) -> None:
                 'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm',
                 'force_feedback_max_n'):
         if key in metrics:
-            print(f'  {key:26s} {metrics[key]:10.3f}', flush=True)
+            print(f'  {key:30s} {metrics[key]:10.3f}', flush=True)
     for key, check in metrics.get('targets', {}).items():
         print(f'  target {key:24s} {"ok" if check["ok"] else "MISSED"} '
               f'({check["value"]:.3f} vs {check["bound"]})', flush=True)

@@ -22,6 +22,33 @@ def launch(*args: str, **kw) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
 
 
+def launch_module():
+    """scripts/launch_teleop.py as a module (it starts nothing on import)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location('launch_teleop', LAUNCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_live_line_shows_every_node_figure_it_names_and_a_hold():
+    status_line = launch_module().status_line
+    latest = {
+        'bilateral_controller': {'loop_rate_hz': '905.77', 'period_p99_ms': '2.4566',
+                                 'mode': 'position', 'clutch': 'False',
+                                 'tracking_error_mm': '0.17', 'force_n': '0.013',
+                                 'hold_reason': 'none'},
+        'slave_sim': {'real_time_factor': '1.00114'},
+        'master_device': {'rate_hz': '968.07'},
+        'recorder': {'written': '236390'}}
+    line = status_line(latest, 12.34)
+    assert line == ('  12.3 s | ctrl 906 Hz p99 2.46 ms | position clutch=False | err 0.17 mm'
+                    ' | F 0.01 N | slave x1.00 real time | master 968 Hz | rec 236390')
+    latest['bilateral_controller']['hold_reason'] = 'stale master input'
+    assert status_line(latest, 1.0).endswith('| HOLD: stale master input')
+    assert 'slave x- real time' in status_line({}, 0.0)          # not heard yet
+
+
 def run(*args: str, timeout: float = 60) -> tuple[int, str]:
     proc = launch(*args)
     out, _ = proc.communicate(timeout=timeout)
