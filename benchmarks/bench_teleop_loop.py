@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -116,6 +117,25 @@ def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
             'max_gap_ms': 1e3 * max(gaps, default=0.0)}
 
 
+def reset_statistics(nodes: list[str]) -> list[str]:
+    """Call ``/<node>/reset_statistics`` on each: their run-long figures then cover the
+    measured run only, not the start-up. The nodes that answered."""
+    import rclpy
+    from std_srvs.srv import Trigger
+    rclpy.init()
+    try:
+        client_node = rclpy.create_node('bench_teleop_loop')
+        clients = {n: client_node.create_client(Trigger, f'/{n}/reset_statistics')
+                   for n in nodes}
+        futures = {n: c.call_async(Trigger.Request()) for n, c in clients.items()
+                   if c.wait_for_service(timeout_sec=5.0)}
+        for future in futures.values():
+            rclpy.spin_until_future_complete(client_node, future, timeout_sec=5.0)
+        return [n for n, f in futures.items() if f.done() and f.result().success]
+    finally:
+        rclpy.try_shutdown()
+
+
 def node(exe: str, *args: str) -> list[str]:
     return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *args]
 
@@ -155,6 +175,8 @@ def main() -> int:
                                        stderr=subprocess.DEVNULL)
         time.sleep(0.3)
     time.sleep(4.0)                                   # discovery and settling
+    os.environ.update(env)
+    reset = reset_statistics([n for n in ('bilateral_controller', 'slave_sim') if n in procs])
     measured_from = time.time()     # the bag's receive clock: the recorder's system time
     peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, text=True)
@@ -169,6 +191,7 @@ def main() -> int:
         procs[name].send_signal(2)
         procs[name].wait(timeout=30)
     series = load_series(bag)
+    shutil.rmtree(work)
     metrics = compute_metrics(series, since=measured_from)
     if args.nodes == 'controller':
         # The stand-in slave is not a servo: tool tracking is not a figure of this run.
@@ -177,6 +200,7 @@ def main() -> int:
         (metrics.get('targets') or {}).pop('tracking_rms_mm', None)
     result = {
         'seconds': args.seconds, 'nodes': args.nodes, 'aux_divisor': args.aux_divisor,
+        'statistics_restarted': reset,
         'cpu_percent': cpu,
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
         'loop': {k: metrics.get(k) for k in (
@@ -218,7 +242,8 @@ def main() -> int:
         ours_s = '-' if value is None else f'{value:.3f}'
         peer_s = '' if peer_value is None else f'{peer_value:.3f}'
         print(f'{label:28s} {ours_s:>10s} {peer_s:>11s} {target:>8s}')
-    print('own clock: the controller\'s cycles over its whole life (start-up included), '
+    print(f'own clock: the controller\'s cycles, '
+          f'{"over the run" if "bilateral_controller" in reset else "over its whole life"}, '
           'the bare timer\'s over the run; recorder: the spacing of the commands it received '
           'during the run')
     print('latency: master stamp -> command sent by the controller, received by the recorder, '

@@ -15,7 +15,8 @@ from, so the master -> command latency can be read off any recording.
 Status carries the last 1000 cycles' rate, jitter and latency and, run-long on
 the node's own clock, ``run_rate_hz``, ``run_period_ms_p50/p99/max``,
 ``run_periods_over_5ms`` and ``run_latency_ms_p50/p99`` (master stamp -> the
-command sent): the loop's own figures, whatever a starved subscriber receives.
+command sent): the loop's own figures, whatever a starved subscriber receives;
+``~/reset_statistics`` (std_srvs/Trigger) restarts them, to measure one phase.
 """
 from __future__ import annotations
 
@@ -117,13 +118,7 @@ class BilateralController(TeleopNode):
         self.names = list(self.chain.joint_names)
         self._master_stamp = 0.0
         self._last_step = None              # monotonic time of the last cycle
-        self._periods = deque(maxlen=STATS_WINDOW)
-        self._latencies = deque(maxlen=STATS_WINDOW)
-        # Run-long, on the node's own clock: the loop's true cycle, not the spacing
-        # a subscriber (itself starved now and then) happens to receive.
-        self._run_periods = LatencyHistogram(max_s=1.0)
-        self._run_period_sum = 0.0
-        self._run_latency = LatencyHistogram()
+        self._reset_statistics()
         self._last = None                   # last StepResult
         self._held_cycles = 0
         self._clutch_button = self._clutch_service = False
@@ -149,6 +144,7 @@ class BilateralController(TeleopNode):
         self.create_service(SetBool, '~/clutch', self._srv_clutch)
         self.create_service(Trigger, '~/estop', self._srv_estop)
         self.create_service(Trigger, '~/reset', self._srv_reset)
+        self.create_service(Trigger, '~/reset_statistics', self._srv_reset_statistics)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._period = 1.0 / self.param('rate_hz')
         # The loop timer runs the cycle when master poses do not (trajectory and hold
@@ -295,6 +291,20 @@ class BilateralController(TeleopNode):
         self.controller.engaged = False
         response.success, response.message = True, 'emergency stop cleared'
         return response
+
+    def _srv_reset_statistics(self, request, response):
+        self._reset_statistics()
+        response.success, response.message = True, 'timing statistics restarted'
+        return response
+
+    def _reset_statistics(self) -> None:
+        self._periods = deque(maxlen=STATS_WINDOW)
+        self._latencies = deque(maxlen=STATS_WINDOW)
+        # Run-long, on the node's own clock: the loop's true cycle, not the spacing
+        # a subscriber (itself starved now and then) happens to receive.
+        self._run_periods = LatencyHistogram(max_s=1.0)
+        self._run_period_sum = 0.0
+        self._run_latency = LatencyHistogram()
 
     # -- the cycle --------------------------------------------------------------------
     def _on_watch(self) -> None:

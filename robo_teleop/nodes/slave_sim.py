@@ -43,6 +43,8 @@ Latency on ``teleop/status``, over the whole run (a histogram of 50 us bins):
 bilateral_controller's, the master pose's it came from) to its arrival here,
 and ``state_latency_ms_p50/p99``, that stamp to the publication of the first
 joint state computed with the command: the master -> slave joint state latency.
+``~/reset_statistics`` (std_srvs/Trigger) restarts them, with ``late_ticks``,
+``dropped_steps`` and ``max_tick_ms``, to measure one phase of a run.
 
 Timing: a steady-clock timer at ``rate_hz``; each tick runs as many fixed
 physics steps as wall time has advanced (at most ``MAX_CATCH_UP_S`` worth;
@@ -175,12 +177,8 @@ class SlaveSim(TeleopNode):
 
         # Counters for /teleop/status.
         self.commands = 0
-        self._command_latency = LatencyHistogram()
-        self._state_latency = LatencyHistogram()
         self._command_stamp_ns = 0      # of the newest command not yet in a joint state
-        self.late_ticks = 0
-        self.dropped_steps = 0
-        self.max_tick_s = 0.0
+        self._reset_statistics()
         self._rtf = 0.0
         self._rtf_mark = (time.monotonic(), self.sim.steps)
 
@@ -203,6 +201,7 @@ class SlaveSim(TeleopNode):
         self.create_subscription(JointState, 'slave/joint_command', self._on_command, SENSOR_QOS,
                                  raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/reset_statistics', self._on_reset_statistics)
         self._wrench_divisor = self.param('wrench_divisor')
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # Physics runs on the steady clock: with use_sim_time the node's own
@@ -288,6 +287,19 @@ class SlaveSim(TeleopNode):
         response.message = f'reset to home_q {np.round(self.param("home_q"), 4).tolist()} rad'
         self.get_logger().info(response.message)
         return response
+
+    def _on_reset_statistics(self, request: Trigger.Request, response: Trigger.Response
+                             ) -> Trigger.Response:
+        self._reset_statistics()
+        response.success, response.message = True, 'timing statistics restarted'
+        return response
+
+    def _reset_statistics(self) -> None:
+        self._command_latency = LatencyHistogram()
+        self._state_latency = LatencyHistogram()
+        self.late_ticks = 0
+        self.dropped_steps = 0
+        self.max_tick_s = 0.0
 
     # -- the physics loop -------------------------------------------------------------
     def _tick(self) -> None:

@@ -292,15 +292,26 @@ def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_cloc
     os.kill(pid, signal.SIGSTOP)        # a 40 ms stall of the controller itself
     time.sleep(0.04)
     os.kill(pid, signal.SIGCONT)
-    assert wait_until(lambda: float(op.controller_status().get('run_period_ms_max', 0)) >= 40.0,
-                      3.0), op.controller_status()
+
+    def seen(status):
+        return (float(status.get('run_period_ms_max', 0)) >= 40.0
+                and int(status.get('run_periods_over_5ms', 0))
+                >= int(before['run_periods_over_5ms']) + 1)
+    assert wait_until(lambda: seen(op.controller_status()), 3.0), op.controller_status()
     s = {k: float(v) for k, v in op.controller_status().items()
          if k.startswith('run_') or k == 'period_max_ms'}
-    assert s['run_periods_over_5ms'] >= float(before['run_periods_over_5ms']) + 1
     assert 0.0 < s['run_period_ms_p50'] <= s['run_period_ms_p99'] <= s['run_period_ms_max']
     assert s['run_period_ms_max'] >= s['period_max_ms'] - 1e-6     # the window is in the run
     assert 0.0 < s['run_latency_ms_p50'] <= s['run_latency_ms_p99']
     assert 100.0 < s['run_rate_hz'] < 1100.0
+    # ~/reset_statistics starts the run-long figures again: the stall is forgotten
+    client = op.node.create_client(Trigger, '/bilateral_controller/reset_statistics')
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert wait_until(future.done, 5.0) and future.result().success
+    assert wait_until(lambda: int(op.controller_status().get('run_cycles', 1e9))
+                      < s['run_cycles'] / 2, 3.0), op.controller_status()
+    assert float(op.controller_status()['run_period_ms_max']) < 40.0
 
 
 def test_pressing_into_the_wall_pushes_the_hand_back(loop):

@@ -202,6 +202,25 @@ def test_latency_from_the_command_stamp_to_arrival_and_to_the_joint_state(slave)
     assert arrival[0] - 0.1 <= state[0] < arrival[0] + 3.0 and state[1] >= state[0], values
 
 
+def test_reset_statistics_restarts_the_latency_figures(slave):
+    node, probe = slave()
+    for age_s in (0.020, 0.0):          # 20 ms-old commands, then a restart, then fresh ones
+        for _ in range(100):
+            stamp = probe.node.get_clock().now().nanoseconds - round(age_s * 1e9)
+            msg = make_joint_state(NAMES, HOME)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
+            probe.publish(msg, repeat=1)
+        values, _ = probe.slave_status(after=time.monotonic() + 0.2)
+        if age_s:
+            assert float(values['command_latency_ms_p50']) > 20.0, values
+            client = probe.node.create_client(Trigger, '/slave_sim/reset_statistics')
+            assert client.wait_for_service(timeout_sec=5.0)
+            future = client.call_async(Trigger.Request())
+            assert wait_until(future.done, 5.0) and future.result().success
+    # only the fresh commands count now: the 20 ms ones are gone from p99 too
+    assert float(values['command_latency_ms_p99']) < 15.0, values
+
+
 def test_an_unstamped_command_has_no_latency_figure(slave):
     node, probe = slave()
     probe.command(HOME, repeat=20)
