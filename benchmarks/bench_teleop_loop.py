@@ -117,23 +117,17 @@ def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
             'max_gap_ms': 1e3 * max(gaps, default=0.0)}
 
 
-def reset_statistics(nodes: list[str]) -> list[str]:
+def reset_statistics(client_node, nodes: list[str]) -> list[str]:
     """Call ``/<node>/reset_statistics`` on each: their run-long figures then cover the
     measured run only, not the start-up. The nodes that answered."""
     import rclpy
     from std_srvs.srv import Trigger
-    rclpy.init()
-    try:
-        client_node = rclpy.create_node('bench_teleop_loop')
-        clients = {n: client_node.create_client(Trigger, f'/{n}/reset_statistics')
-                   for n in nodes}
-        futures = {n: c.call_async(Trigger.Request()) for n, c in clients.items()
-                   if c.wait_for_service(timeout_sec=5.0)}
-        for future in futures.values():
-            rclpy.spin_until_future_complete(client_node, future, timeout_sec=5.0)
-        return [n for n, f in futures.items() if f.done() and f.result().success]
-    finally:
-        rclpy.try_shutdown()
+    clients = {n: client_node.create_client(Trigger, f'/{n}/reset_statistics') for n in nodes}
+    futures = {n: c.call_async(Trigger.Request()) for n, c in clients.items()
+               if c.wait_for_service(timeout_sec=5.0)}
+    for future in futures.values():
+        rclpy.spin_until_future_complete(client_node, future, timeout_sec=5.0)
+    return [n for n, f in futures.items() if f.done() and f.result().success]
 
 
 def node(exe: str, *args: str) -> list[str]:
@@ -176,7 +170,13 @@ def main() -> int:
         time.sleep(0.3)
     time.sleep(4.0)                                   # discovery and settling
     os.environ.update(env)
-    reset = reset_statistics([n for n in ('bilateral_controller', 'slave_sim') if n in procs])
+    import rclpy
+    rclpy.init()
+    # This process's participant stays until the run is over: one leaving the domain
+    # stalls a 1 kHz publisher elsewhere for ~0.33 s now and then (measured, README).
+    client_node = rclpy.create_node('bench_teleop_loop')
+    reset = reset_statistics(client_node, [n for n in ('bilateral_controller', 'slave_sim')
+                                           if n in procs])
     measured_from = time.time()     # the bag's receive clock: the recorder's system time
     peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, text=True)
@@ -186,13 +186,16 @@ def main() -> int:
         h.cpu_percent(None)
     time.sleep(args.seconds)
     cpu = {n: h.cpu_percent(None) for n, h in handles.items()}
+    measured_until = time.time()
     peer_stats = json.loads(peer.communicate(timeout=30)[0].strip().splitlines()[-1])
+    client_node.destroy_node()
+    rclpy.try_shutdown()
     for name in reversed(list(procs)):               # the recorder last: a complete bag
         procs[name].send_signal(2)
         procs[name].wait(timeout=30)
     series = load_series(bag)
     shutil.rmtree(work)
-    metrics = compute_metrics(series, since=measured_from)
+    metrics = compute_metrics(series, since=measured_from, until=measured_until)
     if args.nodes == 'controller':
         # The stand-in slave is not a servo: tool tracking is not a figure of this run.
         for key in ('tracking_rms_mm', 'tracking_max_mm'):

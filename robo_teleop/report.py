@@ -58,7 +58,8 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
     """The arrays the report needs, per topic: receive times and values."""
     raw: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     counts: dict[str, int] = defaultdict(int)
-    node_status: dict[str, dict[str, str]] = {}      # each node's last status values
+    # each node's status values over the run: (receive time, values)
+    node_status: dict[str, list[tuple[float, dict[str, str]]]] = defaultdict(list)
     for topic, msg, t_ns in read_bag(bag, truncated_ok=True):
         counts[topic] += 1
         t = t_ns * 1e-9
@@ -90,11 +91,13 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
             raw[topic]['f'].append((f.x, f.y, f.z))
         elif topic == '/teleop/status':
             for st in msg.status:
-                node_status[st.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in st.values}
+                node_status[st.name.rsplit('/', 1)[-1]].append(
+                    (t, {kv.key: kv.value for kv in st.values}))
     series = {topic: {k: (np.asarray(v) if k != 'names' else v) for k, v in d.items()}
               for topic, d in raw.items()}
     series['_counts'] = dict(counts)
-    series['_status'] = node_status
+    series['_status_history'] = dict(node_status)
+    series['_status'] = {node: history[-1][1] for node, history in node_status.items()}
     return series
 
 
@@ -137,12 +140,13 @@ def loop_start(series: dict) -> float | None:
 
 
 def compute_metrics(series: dict, *, robot: str = 'puma560',
-                    since: float | None = None) -> dict:
+                    since: float | None = None, until: float | None = None) -> dict:
     """metrics.json's content (SI in the names: _mm, _ms, _hz, _n).
 
-    The loop's figures (period, latency, tracking) cover commands received at or
-    after ``since`` (s, the bag's receive clock; default :func:`loop_start`), or
-    all of them when fewer than a second's worth come after it.
+    The loop's figures (period, latency, tracking) cover commands received from
+    ``since`` (s, the bag's receive clock; default :func:`loop_start`) to ``until``
+    (default: the end), or all of them when fewer than a second's worth fall
+    between; the nodes' run-long figures are their last status up to ``until``.
     """
     counts = series['_counts']
     times = [d['t'] for k, d in series.items() if not k.startswith('_') and len(d.get('t', []))]
@@ -152,11 +156,13 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
                'rates_hz': {k: v / (t1 - t0) for k, v in counts.items()} if t1 > t0 else {}}
     cmd, ee = series.get('/slave/joint_command'), series.get('/slave/ee_pose')
     since = loop_start(series) if since is None else since
-    if cmd is not None and since is not None:
-        keep = cmd['t'] >= since
+    if cmd is not None and (since is not None or until is not None):
+        keep = ((cmd['t'] >= (-np.inf if since is None else since))
+                & (cmd['t'] <= (np.inf if until is None else until)))
         if keep.sum() >= 1000:
             cmd = {k: (v[keep] if k != 'names' else v) for k, v in cmd.items()}
-            m['judged_from_s'] = float(since - t0)
+            if since is not None:
+                m['judged_from_s'] = float(since - t0)
     if cmd is not None and len(cmd['t']) > 10:
         period = np.diff(cmd['t'])
         m.update(loop_rate_hz=float(1.0 / period.mean()),
@@ -200,6 +206,10 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
             series['_tracking'] = {'t': cmd['t'][near], 'err': err, 'x_cmd': x_cmd}
     # The nodes' own figures over the whole run, from their last status.
     status = series.get('_status', {})
+    if until is not None:
+        status = {node: values for node, history in series.get('_status_history', {}).items()
+                  for values in [next((v for t, v in reversed(history) if t <= until), None)]
+                  if values is not None}
     for metric, node, key in RUN_LONG_STATUS:
         value = status.get(node, {}).get(key)
         if value is not None:

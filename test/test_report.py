@@ -102,3 +102,18 @@ def test_the_loop_is_judged_from_a_second_after_its_streams_all_flow():
     assert m['loop_rate_hz'] == pytest.approx(1000.0, rel=1e-6)
     # judged from the start, the gap is there
     assert compute_metrics(series, since=0.0)['loop_period_max_ms'] == pytest.approx(301.0)
+
+
+def test_a_window_with_an_end_judges_the_commands_and_the_statuses_up_to_it():
+    t = np.concatenate([np.arange(2500), np.arange(2800, 3000)]) * 1e-3   # a gap at 2.5 s
+    q = np.tile(HOME, (len(t), 1))
+    series = {'/slave/joint_command': {'t': t, 'stamp': t - 5e-4, 'q': q, 'names': NAMES},
+              '/slave/joint_states': {'t': t + 1e-4, 'q': q, 'names': NAMES},
+              '_counts': {},
+              '_status_history': {'bilateral_controller': [(1.0, {'run_period_ms_max': '1.2'}),
+                                                           (2.9, {'run_period_ms_max': '301'})]}}
+    series['_status'] = {'bilateral_controller': {'run_period_ms_max': '301'}}
+    m = compute_metrics(series, since=0.5, until=2.4)
+    assert m['loop_period_max_ms'] == pytest.approx(1.0, abs=1e-6)
+    assert m['controller_period_max_ms'] == 1.2          # the status before the end
+    assert compute_metrics(series, since=0.5)['controller_period_max_ms'] == 301.0
