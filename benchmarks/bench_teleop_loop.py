@@ -54,7 +54,13 @@ import sys, time, rclpy, json
 from rclpy.experimental import EventsExecutor
 rclpy.init(); node = rclpy.create_node('bench_peer_timer'); stamps = []
 node.create_timer(0.001, lambda: stamps.append(time.monotonic()))
-ex = EventsExecutor(); ex.add_node(node); end = time.monotonic() + float(sys.argv[1])
+ex = EventsExecutor(); ex.add_node(node)
+settle = time.monotonic() + 2.0             # joined and discovered before the run
+while time.monotonic() < settle:
+    ex.spin_once(timeout_sec=0.05)
+stamps.clear()
+print('ready', flush=True)
+end = time.monotonic() + float(sys.argv[1])
 while time.monotonic() < end:
     ex.spin_once(timeout_sec=0.05)
 import numpy as np
@@ -142,12 +148,14 @@ def main() -> int:
                     help='publish the streams the loop does not read (master twist and joint '
                          'states, slave wrench, ee pose) every Nth cycle (1: DESIGN rates)')
     ap.add_argument('--json', type=Path, default=None)
+    ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
+                    help='record into DIR (a new folder) and keep it; default: a temporary one')
     args = ap.parse_args()
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '142')}
     stalls = machine_stalls()
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
-    bag = work / 'bag'
+    bag = args.keep_bag or work / 'bag'
     topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
     commands = {'recorder': node('recorder', '-p', f'output:={bag}', '-p',
                                  f'topics:=[{",".join(topics)}]')}
@@ -168,18 +176,20 @@ def main() -> int:
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                                        stderr=subprocess.DEVNULL)
         time.sleep(0.3)
-    time.sleep(4.0)                                   # discovery and settling
+    # Every participant joins before the run and leaves after it: one joining or
+    # leaving the domain now and then stalls a node for ~0.33 s (measured, README).
     os.environ.update(env)
     import rclpy
     rclpy.init()
-    # This process's participant stays until the run is over: one leaving the domain
-    # stalls a 1 kHz publisher elsewhere for ~0.33 s now and then (measured, README).
     client_node = rclpy.create_node('bench_teleop_loop')
+    peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, text=True)
+    time.sleep(4.0)                                   # discovery and settling
+    if peer.stdout.readline().strip() != 'ready':
+        raise SystemExit('the bare-timer peer did not start')
     reset = reset_statistics(client_node, [n for n in ('bilateral_controller', 'slave_sim')
                                            if n in procs])
     measured_from = time.time()     # the bag's receive clock: the recorder's system time
-    peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, text=True)
     handles = {n: psutil.Process(p.pid) for n, p in procs.items()}
     handles['peer_timer'] = psutil.Process(peer.pid)
     for h in handles.values():
@@ -195,6 +205,9 @@ def main() -> int:
         procs[name].wait(timeout=30)
     series = load_series(bag)
     shutil.rmtree(work)
+    if args.keep_bag:
+        print(f'bag kept in {bag}; run from {measured_from:.3f} to {measured_until:.3f} '
+              '(receive clock)')
     metrics = compute_metrics(series, since=measured_from, until=measured_until)
     if args.nodes == 'controller':
         # The stand-in slave is not a servo: tool tracking is not a figure of this run.
