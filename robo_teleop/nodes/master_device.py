@@ -196,6 +196,7 @@ class MasterDevice(TeleopNode):
         self.stalled_s = 0.0         # the time they lost beyond one period each
         self._period = 1.0 / self.param('rate_hz')
         self._q = np.array(p.geometry.home_joints)
+        self._qd = np.zeros_like(self._q)
         self._target = self.operator.start.copy()
         self._hand_force = np.zeros(3)
         self._buttons: tuple[bool, ...] = (False,) * len(BUTTON_NAMES)
@@ -209,7 +210,6 @@ class MasterDevice(TeleopNode):
         self._pose_enc = PoseStampedEncoder(BASE_FRAME)
         self._twist_enc = TwistStampedEncoder(BASE_FRAME)
         self._joint_enc = JointStateEncoder(JOINT_NAMES)
-        self._raw = (b'', b'', b'')
         self._buttons_msg = Joy()
         self._buttons_msg.header.frame_id = BASE_FRAME
 
@@ -359,9 +359,9 @@ class MasterDevice(TeleopNode):
         elif self._force_time is not None:
             self._watchdog = WATCHDOG_OK
 
-        self._compute(dt, stamp_ns)
-        pose_raw, twist_raw, joint_raw = self._raw
-        self.pose_pub.publish(pose_raw)
+        # The pose goes out as soon as it is known: the loop waits on it, not on the rest.
+        self.pose_pub.publish(self._sample(dt, stamp_ns))
+        twist_raw, joint_raw = self._finish(stamp_ns)
         if self.cycles % self._aux_divisor == 0:
             self.twist_pub.publish(twist_raw)
             self.joint_pub.publish(joint_raw)
@@ -375,9 +375,9 @@ class MasterDevice(TeleopNode):
         self.cycles += 1
         self._costs.append(time.perf_counter() - start)
 
-    def _compute(self, dt: float, stamp_ns: int) -> None:
-        """The cycle's work short of publishing: the world ``dt`` s on, the driver's reading
-        and force command, the three messages encoded (stamped ``stamp_ns``)."""
+    def _sample(self, dt: float, stamp_ns: int) -> bytes:
+        """The world ``dt`` s on and the driver's reading of it: the pose message
+        (stamped ``stamp_ns``), encoded."""
         # The world: a late cycle is integrated in steps, the hand pulling at each of them
         # (the amplifiers hold the driver's last command, as hardware would).
         steps = max(1, math.ceil(dt / self._max_step - 1e-9))
@@ -391,7 +391,13 @@ class MasterDevice(TeleopNode):
         raw, adc = backend.read_encoder_counts(), backend.read_pot_adc()
         q, qd = driver.update(raw, adc, t)
         self._q = q
-        pose = driver.handle_pose(q)
+        self._qd = qd
+        return self._pose_enc.encode_transform(stamp_ns, driver.handle_pose(q))
+
+    def _finish(self, stamp_ns: int) -> tuple[bytes, bytes]:
+        """The rest of the cycle at the sampled state: the driver's force command and the
+        twist and joint-state messages, encoded."""
+        driver, q, qd = self.driver, self._q, self._qd
         v = driver.handle_twist(q, qd)
         if self._watchdog == WATCHDOG_OK and self._force_cmd.any():
             self._volts = driver.force_to_amplifier_commands(q, self._force_cmd)
@@ -400,9 +406,8 @@ class MasterDevice(TeleopNode):
             self._volts = np.zeros(3)
             self._effort[:3] = 0.0
 
-        self._raw = (self._pose_enc.encode_transform(stamp_ns, pose),
-                     self._twist_enc.encode(stamp_ns, v[:3], v[3:]),
-                     self._joint_enc.encode(stamp_ns, q, qd, self._effort))
+        return (self._twist_enc.encode(stamp_ns, v[:3], v[3:]),
+                self._joint_enc.encode(stamp_ns, q, qd, self._effort))
 
     def _world_step(self, t: float) -> None:
         """The operator's hand and the device from the last step to ``t`` (s)."""
