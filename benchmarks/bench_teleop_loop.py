@@ -43,6 +43,7 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from robo_teleop.report import compute_metrics, load_series  # noqa: E402
+from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
 
 BIN = Path(sys.executable).parent
 LOOP_TOPICS = ['/master/pose', '/master/force_feedback', '/slave/joint_command',
@@ -153,6 +154,7 @@ def main() -> int:
     args = ap.parse_args()
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '142')}
+    use_fastdds_profile(env)       # the peer, the feeder and this process as the nodes
     stalls = machine_stalls()
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
     bag = args.keep_bag or work / 'bag'

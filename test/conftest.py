@@ -20,6 +20,8 @@ from ros_harness import (  # noqa: E402
     init_context,
 )
 
+from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
+
 os.environ['ROS_DOMAIN_ID'] = str(claim_domain_id())
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
@@ -27,6 +29,8 @@ os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ['PYTHONUNBUFFERED'] = '1'
 os.environ['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
 os.environ.pop('DISPLAY', None)
+# The test's own participants on the nodes' Fast DDS profile too (ros/runner.py).
+use_fastdds_profile()
 
 
 @pytest.fixture

@@ -13,6 +13,7 @@ words (hold the slave, zero the force) before it goes. Then it exits 0.
 from __future__ import annotations
 
 import gc
+import os
 import signal
 from collections.abc import Callable
 
@@ -24,10 +25,20 @@ from rclpy.logging import get_logger
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from robo_teleop.paths import config_dir
 from robo_teleop.ros.base_node import StartupError, TeleopNode
 
 SPIN_TIMEOUT_S = 0.05
 EXIT_OK, EXIT_STARTUP_FAILED = 0, 1
+
+
+FASTDDS_PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+
+def use_fastdds_profile(environ=os.environ) -> str:
+    """Point Fast DDS at ``config/fastdds_profile.xml`` (why: that file) unless the user
+    named a profile of their own; the profile in effect. Before the first participant."""
+    return environ.setdefault(FASTDDS_PROFILE_ENV, str(config_dir() / 'fastdds_profile.xml'))
 
 
 class _StopRequest:
@@ -40,6 +51,7 @@ class _StopRequest:
 
 def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
     """Create the node, spin it until SIGINT/SIGTERM or shutdown, clean up; the exit code."""
+    use_fastdds_profile()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}

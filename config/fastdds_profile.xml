@@ -1,0 +1,38 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  Fast DDS participant profile for every robo_teleop node (ros/runner.py sets
+  FASTRTPS_DEFAULT_PROFILES_FILE to this file unless it is already set).
+
+  Why: each shared-memory listener thread waits on its port with a timeout of
+  healthy_check_timeout_ms / 3 (1000 ms by default, so 333 ms). When a wake-up
+  is missed as ports open and close while participants join or leave, the data
+  waits in the port until that timeout: a 1 kHz node stalled for 333-335 ms in
+  3 of 14 30-s bench runs with the default, never in 14 runs with 100 ms here
+  (one stall of 33.6 ms instead: 100 / 3). 100 ms keeps the listeners' idle
+  wake-ups rare (30 a second each) and a starved listener well inside the
+  health check. The transports are Fast DDS's builtin pair, SHM then UDPv4.
+-->
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>robo_teleop_shm</transport_id>
+        <type>SHM</type>
+        <healthy_check_timeout_ms>100</healthy_check_timeout_ms>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>robo_teleop_udp</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="robo_teleop" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>robo_teleop_shm</transport_id>
+          <transport_id>robo_teleop_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
