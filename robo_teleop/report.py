@@ -97,7 +97,6 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
               for topic, d in raw.items()}
     series['_counts'] = dict(counts)
     series['_status_history'] = dict(node_status)
-    series['_status'] = {node: history[-1][1] for node, history in node_status.items()}
     return series
 
 
@@ -131,6 +130,16 @@ LOOP_STREAMS = ('/master/pose', '/slave/joint_command', '/slave/joint_states')
 SETTLE_S = 1.0
 
 
+def last_status(series: dict, until: float = np.inf) -> dict[str, dict[str, str]]:
+    """Each node's last status values received at or before ``until`` (s)."""
+    last = {}
+    for node, history in series.get('_status_history', {}).items():
+        before = [values for t, values in history if t <= until]
+        if before:
+            last[node] = before[-1]
+    return last
+
+
 def loop_start(series: dict) -> float | None:
     """Receive time (s) from which the loop is judged: ``SETTLE_S`` after the last of
     its recorded streams began; None with none of them recorded."""
@@ -156,9 +165,10 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
                'rates_hz': {k: v / (t1 - t0) for k, v in counts.items()} if t1 > t0 else {}}
     cmd, ee = series.get('/slave/joint_command'), series.get('/slave/ee_pose')
     since = loop_start(series) if since is None else since
-    if cmd is not None and (since is not None or until is not None):
-        keep = ((cmd['t'] >= (-np.inf if since is None else since))
-                & (cmd['t'] <= (np.inf if until is None else until)))
+    lo = -np.inf if since is None else since
+    hi = np.inf if until is None else until
+    if cmd is not None:
+        keep = (cmd['t'] >= lo) & (cmd['t'] <= hi)
         if keep.sum() >= 1000:
             cmd = {k: (v[keep] if k != 'names' else v) for k, v in cmd.items()}
             if since is not None:
@@ -205,11 +215,7 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
                          tracking_p95_mm=float(np.percentile(err, 95) * 1e3))
             series['_tracking'] = {'t': cmd['t'][near], 'err': err, 'x_cmd': x_cmd}
     # The nodes' own figures over the whole run, from their last status.
-    status = series.get('_status', {})
-    if until is not None:
-        status = {node: values for node, history in series.get('_status_history', {}).items()
-                  for values in [next((v for t, v in reversed(history) if t <= until), None)]
-                  if values is not None}
+    status = last_status(series, hi)
     for metric, node, key in RUN_LONG_STATUS:
         value = status.get(node, {}).get(key)
         if value is not None:

@@ -70,11 +70,13 @@ def test_tracking_is_judged_in_free_space_not_against_a_wall():
 
 def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
     series = _series()
-    series['_status'] = {
-        'slave_sim': {'command_latency_ms_p50': '0.85', 'command_latency_ms_p99': '2.1',
-                      'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3'},
-        'bilateral_controller': {'run_rate_hz': '912.5', 'run_period_ms_max': '7.25',
-                                 'run_periods_over_5ms': '3', 'run_latency_ms_p99': '1.9'}}
+    series['_status_history'] = {
+        'slave_sim': [(0.5, {'command_latency_ms_p50': '9.9'}),       # an older status
+                      (1.5, {'command_latency_ms_p50': '0.85', 'command_latency_ms_p99': '2.1',
+                             'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3'})],
+        'bilateral_controller': [(1.5, {'run_rate_hz': '912.5', 'run_period_ms_max': '7.25',
+                                        'run_periods_over_5ms': '3',
+                                        'run_latency_ms_p99': '1.9'})]}
     m = compute_metrics(series)
     assert (m['slave_command_latency_p50_ms'], m['slave_state_latency_p99_ms']) == (0.85, 3.3)
     assert (m['controller_rate_hz'], m['controller_period_max_ms'],
@@ -112,7 +114,6 @@ def test_a_window_with_an_end_judges_the_commands_and_the_statuses_up_to_it():
               '_counts': {},
               '_status_history': {'bilateral_controller': [(1.0, {'run_period_ms_max': '1.2'}),
                                                            (2.9, {'run_period_ms_max': '301'})]}}
-    series['_status'] = {'bilateral_controller': {'run_period_ms_max': '301'}}
     m = compute_metrics(series, since=0.5, until=2.4)
     assert m['loop_period_max_ms'] == pytest.approx(1.0, abs=1e-6)
     assert m['controller_period_max_ms'] == 1.2          # the status before the end

@@ -118,7 +118,7 @@ class BilateralController(TeleopNode):
         self.names = list(self.chain.joint_names)
         self._master_stamp = 0.0
         self._last_step = None              # monotonic time of the last cycle
-        self._reset_statistics()
+        self.reset_statistics()
         self._last = None                   # last StepResult
         self._held_cycles = 0
         self._clutch_button = self._clutch_service = False
@@ -144,7 +144,6 @@ class BilateralController(TeleopNode):
         self.create_service(SetBool, '~/clutch', self._srv_clutch)
         self.create_service(Trigger, '~/estop', self._srv_estop)
         self.create_service(Trigger, '~/reset', self._srv_reset)
-        self.create_service(Trigger, '~/reset_statistics', self._srv_reset_statistics)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._period = 1.0 / self.param('rate_hz')
         # The loop timer runs the cycle when master poses do not (trajectory and hold
@@ -292,12 +291,7 @@ class BilateralController(TeleopNode):
         response.success, response.message = True, 'emergency stop cleared'
         return response
 
-    def _srv_reset_statistics(self, request, response):
-        self._reset_statistics()
-        response.success, response.message = True, 'timing statistics restarted'
-        return response
-
-    def _reset_statistics(self) -> None:
+    def reset_statistics(self) -> None:
         self._periods = deque(maxlen=STATS_WINDOW)
         self._latencies = deque(maxlen=STATS_WINDOW)
         # Run-long, on the node's own clock: the loop's true cycle, not the spacing

@@ -178,7 +178,7 @@ class SlaveSim(TeleopNode):
         # Counters for /teleop/status.
         self.commands = 0
         self._command_stamp_ns = 0      # of the newest command not yet in a joint state
-        self._reset_statistics()
+        self.reset_statistics()
         self._rtf = 0.0
         self._rtf_mark = (time.monotonic(), self.sim.steps)
 
@@ -201,7 +201,6 @@ class SlaveSim(TeleopNode):
         self.create_subscription(JointState, 'slave/joint_command', self._on_command, SENSOR_QOS,
                                  raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_service(Trigger, '~/reset_statistics', self._on_reset_statistics)
         self._wrench_divisor = self.param('wrench_divisor')
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # Physics runs on the steady clock: with use_sim_time the node's own
@@ -288,13 +287,7 @@ class SlaveSim(TeleopNode):
         self.get_logger().info(response.message)
         return response
 
-    def _on_reset_statistics(self, request: Trigger.Request, response: Trigger.Response
-                             ) -> Trigger.Response:
-        self._reset_statistics()
-        response.success, response.message = True, 'timing statistics restarted'
-        return response
-
-    def _reset_statistics(self) -> None:
+    def reset_statistics(self) -> None:
         self._command_latency = LatencyHistogram()
         self._state_latency = LatencyHistogram()
         self.late_ticks = 0

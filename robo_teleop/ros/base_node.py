@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
 
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.qos import RELIABLE_QOS
@@ -48,6 +49,8 @@ class TeleopNode(Node):
         declare_parameters(self, self.PARAMETERS)
         self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, RELIABLE_QOS)
         self._status_timer = self.create_timer(STATUS_PERIOD_S, self._publish_status)
+        if type(self).reset_statistics is not TeleopNode.reset_statistics:
+            self.create_service(Trigger, '~/reset_statistics', self._srv_reset_statistics)
 
     # -- parameters ---------------------------------------------------------
     def param(self, name: str):
@@ -68,6 +71,17 @@ class TeleopNode(Node):
     def validate_parameter(self, name: str, value) -> str | None:
         """Node-specific check of a new parameter value; the reason it is refused, or None."""
         return None
+
+    # -- run-long statistics ------------------------------------------------
+    def reset_statistics(self) -> None:
+        """Restart the node's run-long timing figures. A node that keeps such figures
+        overrides it, and then offers ``~/reset_statistics`` (std_srvs/Trigger)."""
+
+    def _srv_reset_statistics(self, request: Trigger.Request, response: Trigger.Response
+                              ) -> Trigger.Response:
+        self.reset_statistics()
+        response.success, response.message = True, 'timing statistics restarted'
+        return response
 
     # -- bad input ----------------------------------------------------------
     def reject(self, source: str, reason: str) -> None:

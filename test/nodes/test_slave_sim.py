@@ -52,6 +52,14 @@ class Probe:
             self.command_pub.publish(make_joint_state(names, position, velocity, effort))
             time.sleep(0.002)
 
+    def command_aged(self, age_s: float, count: int) -> None:
+        """``count`` home commands, each stamped ``age_s`` before it is sent."""
+        for _ in range(count):
+            stamp = self.node.get_clock().now().nanoseconds - round(age_s * 1e9)
+            msg = make_joint_state(NAMES, HOME)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
+            self.publish(msg, repeat=1)
+
     def publish(self, msg: JointState, repeat=3) -> None:
         for _ in range(repeat):
             self.command_pub.publish(msg)
@@ -188,12 +196,7 @@ def test_command_timeout_holds_where_the_arm_is(slave):
 
 def test_latency_from_the_command_stamp_to_arrival_and_to_the_joint_state(slave):
     node, probe = slave()
-    age_s = 0.020          # commands stamped 20 ms before they are sent: a known latency
-    for _ in range(200):
-        stamp = probe.node.get_clock().now().nanoseconds - round(age_s * 1e9)
-        msg = make_joint_state(NAMES, HOME)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
-        probe.publish(msg, repeat=1)
+    probe.command_aged(0.020, 200)       # stamped 20 ms before they are sent: a known latency
     values, _ = probe.slave_status(after=time.monotonic() + 0.2)
     arrival = [float(values[f'command_latency_ms_p{q}']) for q in (50, 99)]
     state = [float(values[f'state_latency_ms_p{q}']) for q in (50, 99)]
@@ -204,19 +207,15 @@ def test_latency_from_the_command_stamp_to_arrival_and_to_the_joint_state(slave)
 
 def test_reset_statistics_restarts_the_latency_figures(slave):
     node, probe = slave()
-    for age_s in (0.020, 0.0):          # 20 ms-old commands, then a restart, then fresh ones
-        for _ in range(100):
-            stamp = probe.node.get_clock().now().nanoseconds - round(age_s * 1e9)
-            msg = make_joint_state(NAMES, HOME)
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
-            probe.publish(msg, repeat=1)
-        values, _ = probe.slave_status(after=time.monotonic() + 0.2)
-        if age_s:
-            assert float(values['command_latency_ms_p50']) > 20.0, values
-            client = probe.node.create_client(Trigger, '/slave_sim/reset_statistics')
-            assert client.wait_for_service(timeout_sec=5.0)
-            future = client.call_async(Trigger.Request())
-            assert wait_until(future.done, 5.0) and future.result().success
+    probe.command_aged(0.020, 100)        # 20 ms-old commands, then a restart, then fresh ones
+    values, _ = probe.slave_status(after=time.monotonic() + 0.2)
+    assert float(values['command_latency_ms_p50']) > 20.0, values
+    client = probe.node.create_client(Trigger, '/slave_sim/reset_statistics')
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert wait_until(future.done, 5.0) and future.result().success
+    probe.command_aged(0.0, 100)
+    values, _ = probe.slave_status(after=time.monotonic() + 0.2)
     # only the fresh commands count now: the 20 ms ones are gone from p99 too
     assert float(values['command_latency_ms_p99']) < 15.0, values
 
