@@ -12,7 +12,8 @@ All the control lives in :class:`robo_teleop.core.teleop_controller.TeleopContro
 
 The command's header stamp is the stamp of the master pose it was computed
 from, so the master -> command latency can be read off any recording.
-Status carries the last 1000 cycles' rate, jitter and latency and, run-long on
+Status carries the last 1000 cycles' rate, jitter, latency and cost (the wall
+time of the cycle's own work, ``cycle_cost_us_p50/p99``) and, run-long on
 the node's own clock, ``run_rate_hz``, ``run_period_ms_p50/p99/max``,
 ``run_periods_over_5ms`` and ``run_latency_ms_p50/p99`` (master stamp -> the
 command sent): the loop's own figures, whatever a starved subscriber receives;
@@ -294,6 +295,7 @@ class BilateralController(TeleopNode):
     def reset_statistics(self) -> None:
         self._periods = deque(maxlen=STATS_WINDOW)
         self._latencies = deque(maxlen=STATS_WINDOW)
+        self._costs = deque(maxlen=STATS_WINDOW)     # wall time of the cycle's own work
         # Run-long, on the node's own clock: the loop's true cycle, not the spacing
         # a subscriber (itself starved now and then) happens to receive.
         self._run_periods = LatencyHistogram(max_s=1.0)
@@ -318,6 +320,7 @@ class BilateralController(TeleopNode):
             self._cycle(time.monotonic(), None)
 
     def _cycle(self, now: float, master_stamp_ns: int | None) -> None:
+        started = time.perf_counter()
         dt = self._period if self._last_step is None else now - self._last_step
         if self._last_step is not None:
             self._periods.append(dt)
@@ -339,6 +342,7 @@ class BilateralController(TeleopNode):
             latency = self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp
             self._latencies.append(latency)
             self._run_latency.add(latency)
+        self._costs.append(time.perf_counter() - started)
 
     # -- status -----------------------------------------------------------------------
     def status_level(self) -> tuple[int, str]:
@@ -359,6 +363,9 @@ class BilateralController(TeleopNode):
             p = np.asarray(self._periods)
             values.update(loop_rate_hz=1.0 / p.mean(), period_p99_ms=np.percentile(p, 99) * 1e3,
                           period_max_ms=p.max() * 1e3)
+        if self._costs:
+            p50, p99 = np.percentile(np.asarray(self._costs) * 1e6, (50, 99))
+            values.update(cycle_cost_us_p50=p50, cycle_cost_us_p99=p99)
         if self._latencies:
             lat = np.asarray(self._latencies) * 1e3
             values.update(latency_p50_ms=np.percentile(lat, 50),

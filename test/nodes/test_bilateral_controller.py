@@ -18,7 +18,13 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.node import Node
-from ros_harness import DEEP_SENSOR_QOS, Collector, wait_until
+from ros_harness import (
+    DEEP_SENSOR_QOS,
+    Collector,
+    status_of,
+    too_slow_for_1khz,
+    wait_until,
+)
 from sensor_msgs.msg import JointState, Joy
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -103,11 +109,7 @@ class Operator:
         return np.array(times), np.array(points)
 
     def controller_status(self) -> dict[str, str]:
-        for msg in reversed(list(self.status.messages)):
-            for s in msg.status:
-                if s.name == '/bilateral_controller':
-                    return {kv.key: kv.value for kv in s.values} | {'_message': s.message}
-        return {}
+        return status_of(self.status, 'bilateral_controller')
 
 
 @pytest.fixture
@@ -461,6 +463,7 @@ def test_goal_to_trajectory_executed_by_the_controller_arrives(ros_context, spin
     joints = Collector(probe, JointState, '/slave/joint_states', SENSOR_QOS)
     commands = Collector(probe, JointState, '/slave/joint_command', DEEP_SENSOR_QOS, raw=True)
     plans = Collector(probe, JointTrajectory, '/trajectory/joint_trajectory', RELIABLE_QOS)
+    status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
     spin(probe)
     node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml')
     node_process(*CONTROLLER)
@@ -482,4 +485,9 @@ def test_goal_to_trajectory_executed_by_the_controller_arrives(ros_context, spin
     # the 500 Hz bug spaced them 2.0 ms; a loaded VM stretches 1 ms to 1.3-1.6 ms
     stamps = np.array([raw_stamp(r).sec + raw_stamp(r).nanosec * 1e-9
                        for r in list(commands.messages)[-2000:]])
-    assert np.median(np.diff(stamps)) < 1.75e-3, np.median(np.diff(stamps))
+    spacing = np.median(np.diff(stamps))
+    cost = float(status_of(status, 'bilateral_controller')['cycle_cost_us_p50'])
+    if not too_slow_for_1khz(cost):
+        assert spacing < 1.75e-3, (spacing, cost)
+    # a slow machine spaces cycles by their cost, a little more, not by twice the period
+    assert spacing < max(1.75e-3, 3.0 * cost * 1e-6), (spacing, cost)

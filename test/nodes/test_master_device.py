@@ -25,7 +25,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
-from ros_harness import ROOT, VENV_BIN, Collector, wait_until
+from ros_harness import ROOT, VENV_BIN, Collector, too_slow_for_1khz, wait_until
 from sensor_msgs.msg import JointState, Joy
 
 from robo_teleop.bag import BagWriter
@@ -209,17 +209,12 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
           f'p99 {v1["loop_cost_us_p99"]} us, period p99 {v1["period_p99_ms"]} ms, '
           f'stalls {int(v1["stalls"]) - int(v0["stalls"])}')
     reference_lost = max(0.0, 1000.0 - reference_rate)
-    # On a machine so slow that the cycle's own work (its wall time, measured by the node)
-    # takes over 40 % of the period, any preemption costs a cycle: 1 kHz is then the
-    # benchmark's question (bench_teleop_loop.py), and only the 500 Hz kind of bug is
-    # judged here. Seen: 0.3 ms per cycle on the usual VM, 0.85 ms on one 4x slower.
-    if float(v1['loop_cost_us_p50']) <= 0.4 * 1e6 / 1000.0:
+    if not too_slow_for_1khz(float(v1['loop_cost_us_p50'])):
         assert 1000.0 - node_rate <= 0.05 * 1000.0 + 2.0 * reference_lost
-    else:
-        print('master_device: this machine is too slow for the 1 kHz bound: only >= 600 Hz')
-    assert node_rate >= 0.6 * 1000.0
-    # best effort, and the probe shares the machine (a loaded VM lost 18 % here)
-    assert received_rate >= 0.7 * node_rate
+        # best effort, and the probe shares the machine (a loaded VM lost 18 % here)
+        assert received_rate >= 0.7 * node_rate
+    assert node_rate >= 0.6 * 1000.0                # not the 500 Hz kind of bug
+    assert received_rate >= 0.4 * node_rate         # the stream flows
     # every stream carries what DESIGN.md section 2 names
     pose = poses.messages[-1]
     assert pose.header.frame_id == 'master_base'

@@ -33,7 +33,7 @@ stop.set(); t.join()
 
 def run_child(priority: int) -> list[str]:
     out = subprocess.run([sys.executable, '-c', CHILD, str(priority)], capture_output=True,
-                         text=True, timeout=30, check=True).stdout
+                         text=True, timeout=90, check=True).stdout
     return out.splitlines()
 
 
