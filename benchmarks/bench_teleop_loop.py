@@ -127,6 +127,24 @@ def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
             'max_gap_ms': 1e3 * max(gaps, default=0.0)}
 
 
+README_FK_US = 2.9   # the README's kinematics figure, on the VM of its teleop table
+
+
+def machine_speed() -> dict[str, float]:
+    """How fast this machine runs our Python at the moment: one forward kinematics
+    of the PUMA (best of 7 x 2000), against the README's figure. A VM that is
+    3x slower today makes every node's cycle 3x longer, whatever the code."""
+    import timeit
+
+    import numpy as np
+
+    from robo_teleop.robot_config import load_chain
+    chain = load_chain(config_path('robots/puma560.yaml'))
+    q = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
+    fk_us = min(timeit.repeat(lambda: chain.fk(q), number=2000, repeat=7)) / 2000 * 1e6
+    return {'fk_us': fk_us, 'slower_than_readme': fk_us / README_FK_US}
+
+
 def reset_statistics(client_node, nodes: list[str]) -> list[str]:
     """Call ``/<node>/reset_statistics`` on each: their run-long figures then cover the
     measured run only, not the start-up. The nodes that answered."""
@@ -167,6 +185,7 @@ def main() -> int:
            'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '142')}
     use_fastdds_profile(env)       # the peer, the feeder and this process as the nodes
     stalls = machine_stalls()
+    speed = machine_speed()
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
     bag = args.keep_bag or work / 'bag'
     topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
@@ -245,6 +264,7 @@ def main() -> int:
         'rates_hz': metrics.get('rates_hz'),
         'peer_bare_1khz_timer': peer_stats,
         'machine_stalls_busy_loop_alone': stalls,
+        'machine_speed': speed,
         'targets': metrics.get('targets'),
     }
     print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, '
@@ -283,6 +303,8 @@ def main() -> int:
     print(f'machine alone (busy loop, {stalls["seconds"]:.0f} s before the nodes): '
           f'{stalls["lost_percent"]:.1f} % of wall time lost in stalls over 2 ms, '
           f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')
+    print(f'machine speed: one FK {speed["fk_us"]:.1f} us, {speed["slower_than_readme"]:.1f}x '
+          f"the README's {README_FK_US} us")
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
     print(f'CPU total {result["cpu_total_percent"]:.0f} % of {100 * psutil.cpu_count()} %')
     for key, check in (metrics.get('targets') or {}).items():
