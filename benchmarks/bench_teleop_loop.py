@@ -42,7 +42,7 @@ import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from robo_teleop.paths import config_path, load_yaml_dict  # noqa: E402
+from robo_teleop.paths import config_path  # noqa: E402
 from robo_teleop.report import compute_metrics, load_series  # noqa: E402
 from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
 
@@ -54,11 +54,9 @@ LOOP_TOPICS = ['/master/pose', '/master/force_feedback', '/slave/joint_command',
 PEER = r'''
 import sys, time, rclpy, json
 from rclpy.experimental import EventsExecutor
-from robo_teleop.ros.realtime import set_process_priority
 rclpy.init(); node = rclpy.create_node('bench_peer_timer'); stamps = []
 node.create_timer(0.001, lambda: stamps.append(time.monotonic()))
 ex = EventsExecutor(); ex.add_node(node)
-set_process_priority(int(sys.argv[2]))       # as the controller: a fair floor
 settle = time.monotonic() + 2.0             # joined and discovered before the run
 while time.monotonic() < settle:
     ex.spin_once(timeout_sec=0.05)
@@ -169,18 +167,10 @@ def main() -> int:
     ap.add_argument('--aux-divisor', type=int, default=1,
                     help='publish the streams the loop does not read (master twist and joint '
                          'states, slave wrench, ee pose) every Nth cycle (1: DESIGN rates)')
-    ap.add_argument('--realtime-priority', type=int, default=None, metavar='N',
-                    help="SCHED_FIFO priority of the loop's nodes and the bare-timer peer "
-                         '(0: the normal scheduler; default: config/nodes/)')
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
     args = ap.parse_args()
-    if args.realtime_priority is None:
-        _, params = load_yaml_dict(config_path('nodes/bilateral_controller.yaml'))
-        args.realtime_priority = params['bilateral_controller']['ros__parameters'].get(
-            'realtime_priority', 0)
-    rt = ('-p', f'realtime_priority:={args.realtime_priority}')
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '142')}
     use_fastdds_profile(env)       # the peer, the feeder and this process as the nodes
@@ -192,17 +182,17 @@ def main() -> int:
     commands = {'recorder': node('recorder', '-p', f'output:={bag}', '-p',
                                  f'topics:=[{",".join(topics)}]')}
     if args.nodes == 'controller':
-        commands['bilateral_controller'] = node('bilateral_controller', *rt)
+        commands['bilateral_controller'] = node('bilateral_controller')
         commands['feeder'] = [sys.executable, '-c', FEEDER]
     else:
         n = args.aux_divisor
         commands['slave_sim'] = node('slave_sim', '-p', 'scene:=scenes/empty.yaml',
-                                     '-p', f'wrench_divisor:={n}', *rt)
-        commands['bilateral_controller'] = node('bilateral_controller', *rt)
+                                     '-p', f'wrench_divisor:={n}')
+        commands['bilateral_controller'] = node('bilateral_controller')
         if args.nodes == 'graph':
             commands['kinematics'] = node('kinematics', '-p', f'ee_pose_divisor:={n}')
         commands['master_device'] = node('master_device', '-p', 'loop_session:=true',
-                                         '-p', f'aux_divisor:={n}', *rt)
+                                         '-p', f'aux_divisor:={n}')
     procs = {}
     for name, cmd in commands.items():
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
@@ -214,8 +204,7 @@ def main() -> int:
     import rclpy
     rclpy.init()
     client_node = rclpy.create_node('bench_teleop_loop')
-    peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds),
-                             str(args.realtime_priority)], cwd=ROOT, env=env,
+    peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, text=True)
     time.sleep(4.0)                                   # discovery and settling
     if peer.stdout.readline().strip() != 'ready':
@@ -249,7 +238,6 @@ def main() -> int:
         (metrics.get('targets') or {}).pop('tracking_rms_mm', None)
     result = {
         'seconds': args.seconds, 'nodes': args.nodes, 'aux_divisor': args.aux_divisor,
-        'realtime_priority': args.realtime_priority,
         'statistics_restarted': reset,
         'cpu_percent': cpu,
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
@@ -267,8 +255,7 @@ def main() -> int:
         'machine_speed': speed,
         'targets': metrics.get('targets'),
     }
-    print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, '
-          f'SCHED_FIFO {args.realtime_priority or "off"}, {args.seconds:.0f} s, '
+    print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, {args.seconds:.0f} s, '
           f'{psutil.cpu_count()} cores, load {os.getloadavg()[0]:.2f}')
     print(f'{"figure":28s} {"ours":>10s} {"bare timer":>11s} {"target":>8s}')
     rows = [('rate [Hz], own clock', 'controller_rate_hz', 'rate_hz', '>= 950'),

@@ -41,8 +41,6 @@ STOP_TIMEOUT_S = 10.0
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
-LOOP_NODES = ('master_device', 'bilateral_controller', 'slave_sim')   # --realtime-priority
-FIFO_MAX = 98               # robo_teleop.ros.realtime.FIFO_MAX (this script imports no rclpy)
 PR_SET_PDEATHSIG = 1
 
 
@@ -77,10 +75,6 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'joint states, slave wrench, ee pose) every Nth cycle; for small '
                         'machines (default: every cycle, DESIGN.md rates). The controller '
                         'reads /slave/wrench only with feedback force_reflection')
-    p.add_argument('--realtime-priority', type=int, default=None, metavar='N',
-                   help='run the loop (master_device, bilateral_controller, slave_sim) under '
-                        'SCHED_FIFO at N, 1-98, as ros2_control does (needs root or '
-                        '`ulimit -r`); the other nodes get what the loop leaves')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
@@ -148,12 +142,6 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('master_device', 'aux_divisor', args.aux_divisor)
         put('slave_sim', 'wrench_divisor', args.aux_divisor)
         put('kinematics', 'ee_pose_divisor', args.aux_divisor)
-    if args.realtime_priority is not None:
-        if not 0 <= args.realtime_priority <= FIFO_MAX:
-            raise LaunchError(f'--realtime-priority must be 0 to {FIFO_MAX}, '
-                              f'got {args.realtime_priority}')
-        for node in LOOP_NODES:
-            put(node, 'realtime_priority', args.realtime_priority)
     # The operator's clock starts when the pose has its readers: the whole session in the
     # bag and in front of the controller, however slowly the nodes came up.
     put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))

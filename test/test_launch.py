@@ -104,20 +104,6 @@ def test_unwritable_out_folder_is_named(tmp_path):
     assert f'--out folder {blocker / "sub"} is not writable' in out and 'started' not in out
 
 
-def test_realtime_priority_goes_to_the_loop_nodes_only_and_a_bad_one_is_named():
-    from robo_teleop.ros.realtime import FIFO_MAX
-
-    m = launch_module()
-    assert m.FIFO_MAX == FIFO_MAX
-    commands = dict(m.plan(m.parse_args(['--realtime-priority', '50'])))
-    for node, cmd in commands.items():
-        assert ('realtime_priority:=50' in cmd) == (node in m.LOOP_NODES), node
-    assert set(m.LOOP_NODES) <= set(commands)
-    code, out = run('--nodes', 'kinematics', '--realtime-priority', '99')
-    assert code == 2 and '--realtime-priority must be 0 to 98, got 99' in out
-    assert 'started' not in out
-
-
 def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
     from rosbags.rosbag2 import Reader
 

@@ -2,7 +2,6 @@
 bilateral_controller:
   ros__parameters:
     rate_hz: 1000.0            # control loop rate [Hz]
-    realtime_priority: 0       # SCHED_FIFO priority (ros2_control uses 50); 0: normal scheduler (README)
     mode: position             # position | rate | trajectory | hold
     scale: 2.0                 # mu: slave motion per unit master motion
     feedback: bilateral_pd     # bilateral_pd | force_reflection | none

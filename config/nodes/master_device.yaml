@@ -3,7 +3,6 @@
 master_device:
   ros__parameters:
     rate_hz: 1000.0            # device loop and publishing rate [Hz]
-    realtime_priority: 0       # SCHED_FIFO priority (ros2_control uses 50); 0: normal scheduler (README)
     device: devices/touch.yaml # device data table, relative to config/
     operator: scripted         # scripted | replay | keyboard | joy
     session: sessions/default.yaml   # operator scripted: session file, relative to config/

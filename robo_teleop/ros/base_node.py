@@ -20,21 +20,12 @@ from std_srvs.srv import Trigger
 
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.qos import RELIABLE_QOS
-from robo_teleop.ros.realtime import FIFO_MAX, scheduling_of, set_process_priority
 
 STATUS_TOPIC = 'teleop/status'
 STATUS_PERIOD_S = 0.1   # 10 Hz, DESIGN.md section 2
 BURST_S = 1.0           # a rejection burst is logged once per this interval
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-
-# Declared by every node, before its own PARAMETERS.
-COMMON_PARAMETERS = (
-    Param('realtime_priority', 0,
-          "SCHED_FIFO priority of the process's threads, set when it starts under "
-          'ros2 run (0: the normal scheduler; see robo_teleop.ros.realtime)', '',
-          range=(0, FIFO_MAX), read_only=True),
-)
 
 
 class StartupError(RuntimeError):
@@ -48,15 +39,14 @@ class TeleopNode(Node):
 
     def __init__(self, node_name: str, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        params = (*COMMON_PARAMETERS, *self.PARAMETERS)
-        self._param_specs = {p.name: p for p in params}
+        self._param_specs = {p.name: p for p in self.PARAMETERS}
         self.rejections: Counter[str] = Counter()
         self._last_logged: dict[str, float] = {}
         self._suppressed: Counter[str] = Counter()
         self._last_reason = ''
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        declare_parameters(self, params)
+        declare_parameters(self, self.PARAMETERS)
         self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, RELIABLE_QOS)
         self._status_timer = self.create_timer(STATUS_PERIOD_S, self._publish_status)
         if type(self).reset_statistics is not TeleopNode.reset_statistics:
@@ -81,17 +71,6 @@ class TeleopNode(Node):
     def validate_parameter(self, name: str, value) -> str | None:
         """Node-specific check of a new parameter value; the reason it is refused, or None."""
         return None
-
-    # -- scheduling -------------------------------------------------------------
-    def apply_scheduling(self) -> None:
-        """Schedule the whole process as ``realtime_priority`` asks (the runner calls
-        it once the executor's threads exist); a refusal is logged, not fatal."""
-        priority = self.param('realtime_priority')
-        reason = set_process_priority(priority) if priority else None
-        if reason:
-            self.get_logger().warning(f'{reason}: running under the normal scheduler')
-        elif priority:
-            self.get_logger().info(f'scheduling: SCHED_FIFO {priority}')
 
     # -- run-long statistics ------------------------------------------------
     def reset_statistics(self) -> None:
@@ -129,7 +108,7 @@ class TeleopNode(Node):
 
     def _publish_status(self) -> None:
         level, message = self.status_level()
-        values = {**self.status_values(), 'scheduling': scheduling_of(),
+        values = {**self.status_values(),
                   'rejected_total': sum(self.rejections.values())}
         values.update({f'rejected.{k}': v for k, v in self.rejections.items()})
         if self._last_reason:
