@@ -11,6 +11,16 @@
   (one stall of 33.6 ms instead: 100 / 3). 100 ms keeps the listeners' idle
   wake-ups rare (30 a second each) and a starved listener well inside the
   health check. The transports are Fast DDS's builtin pair, SHM then UDPv4.
+
+  port_queue_capacity: a participant's shared-memory port holds 512 messages by
+  default, shared by all of its readers; the recorder takes 8 topics at 1 kHz,
+  so a stall of its listener longer than 64 ms (this VM stalls processes for
+  20-150 ms) overflowed the port and the writers dropped the rest. A reader
+  stopped 200 ms every second, 4 topics at 1 kHz: 3.6-5.2 % lost with 512, none
+  in 5 runs with 8192 (about 1 s of the recorder's traffic).
+  segment_size: each writer's buffers wait in its segment (512 KB by default)
+  until every reader has taken them; master_device writes ~0.9 MB/s, so 2 MB
+  holds about 2 s of it for a stalled reader.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -19,6 +29,8 @@
         <transport_id>robo_teleop_shm</transport_id>
         <type>SHM</type>
         <healthy_check_timeout_ms>100</healthy_check_timeout_ms>
+        <port_queue_capacity>8192</port_queue_capacity>
+        <segment_size>2097152</segment_size>
       </transport_descriptor>
       <transport_descriptor>
         <transport_id>robo_teleop_udp</transport_id>

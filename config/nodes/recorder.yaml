@@ -6,5 +6,5 @@ recorder:
     exclude_regex: ''          # e.g. '/visualization/.*' to leave markers out
     compression: none          # MCAP chunk compression: none (rosbag2's default), lz4, zstd
     chunk_size: 786432         # bytes per MCAP chunk (rosbag2's default); a SIGKILL loses at most one
-    queue_depth: 100           # keep-last depth of each subscription
+    queue_depth: 1000          # keep-last depth of each subscription: 1 s of a 1 kHz topic
     discovery_period: 0.5      # s between looks at the graph (and flushes of completed chunks)

@@ -1,12 +1,20 @@
-"""ros.runner's Fast DDS profile: where it points, that a user's own wins, what it sets."""
+"""ros.runner's Fast DDS profile: where it points, that a user's own wins, what it sets,
+and what that does over real shared memory."""
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from robo_teleop.ros.runner import FASTDDS_PROFILE_ENV, use_fastdds_profile
 
 NS = {'dds': 'http://www.eprosima.com'}
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_the_profile_is_the_config_file_unless_the_user_named_one():
@@ -31,3 +39,93 @@ def test_the_profile_shortens_the_shared_memory_listeners_wait_and_keeps_both_tr
     used = [t.text for t in participant.iterfind('.//dds:userTransports/dds:transport_id', NS)]
     assert used and set(used) <= set(descriptors)
     assert participant.findtext('.//dds:useBuiltinTransports', namespaces=NS) == 'false'
+
+
+def test_the_profile_widens_the_shared_memory_port_and_segment():
+    shm = next(d for d in ET.parse(use_fastdds_profile({})).getroot().iterfind(
+        './/dds:transport_descriptor', NS) if d.findtext('dds:type', namespaces=NS) == 'SHM')
+    assert int(shm.findtext('dds:port_queue_capacity', namespaces=NS)) >= 4096   # default 512
+    assert int(shm.findtext('dds:segment_size', namespaces=NS)) >= 2 * 2**20     # 512 KB
+
+
+PUBLISHER = r'''
+import sys, time, rclpy, numpy as np
+from rclpy.experimental import EventsExecutor
+from sensor_msgs.msg import JointState
+from robo_teleop.ros.conversions import JointStateEncoder
+from robo_teleop.ros.qos import SENSOR_QOS
+rclpy.init(); node = rclpy.create_node('burst_publisher')
+enc = JointStateEncoder([f'joint_{i}' for i in range(1, 7)])
+pubs = [node.create_publisher(JointState, f'burst/t{k}', SENSOR_QOS) for k in range(4)]
+ex = EventsExecutor(); ex.add_node(node)
+while any(p.get_subscription_count() == 0 for p in pubs):
+    ex.spin_once(timeout_sec=0.01)
+settle = time.monotonic() + 1.0
+while time.monotonic() < settle:
+    ex.spin_once(timeout_sec=0.01)
+count = [0]
+def tick():
+    b = enc.encode(node.get_clock().now().nanoseconds, np.zeros(6), np.zeros(6), None)
+    for p in pubs:
+        p.publish(b)
+    count[0] += 1
+node.create_timer(0.001, tick)
+print('publishing', flush=True)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+print(count[0], flush=True)
+'''
+SUBSCRIBER = r'''
+import sys, time, json, rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+rclpy.init(); node = rclpy.create_node('burst_subscriber'); got = [0] * 4
+qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)   # as deep as a stall
+for k in range(4):
+    node.create_subscription(JointState, f'burst/t{k}',
+                             lambda raw, k=k: got.__setitem__(k, got[k] + 1), qos, raw=True)
+ex = EventsExecutor(); ex.add_node(node)
+print('ready', flush=True)
+end = time.monotonic() + float(sys.argv[1])
+try:
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+except KeyboardInterrupt:          # the test's SIGINT: done
+    pass
+print(json.dumps(got), flush=True)
+'''
+
+
+def test_a_reader_stalled_200_ms_loses_nothing_of_four_1khz_topics():
+    """The recorder's case (8 topics at 1 kHz into one port), measured, not assumed: 800
+    messages wait in the port during each stall; the default port (512) dropped 3.6-5.2 %."""
+    seconds, stalls, stall_s = 10.0, 7, 0.2
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    sub = subprocess.Popen([sys.executable, '-c', SUBSCRIBER, str(seconds + 20)], env=env,
+                           stdout=subprocess.PIPE, text=True)
+    pub = None
+    try:
+        assert sub.stdout.readline().strip() == 'ready'
+        pub = subprocess.Popen([sys.executable, '-c', PUBLISHER, str(seconds)], env=env,
+                               stdout=subprocess.PIPE, text=True)
+        assert pub.stdout.readline().strip() == 'publishing'
+        time.sleep(1.0)
+        for _ in range(stalls):          # SIGSTOP: its DDS listener threads stop too
+            os.kill(sub.pid, signal.SIGSTOP)
+            time.sleep(stall_s)
+            os.kill(sub.pid, signal.SIGCONT)
+            time.sleep(1.0 - stall_s)
+        published = int(pub.communicate(timeout=60)[0].split()[-1])
+        time.sleep(0.5)
+        sub.send_signal(signal.SIGINT)
+        got = json.loads(sub.communicate(timeout=60)[0].splitlines()[-1])
+    finally:
+        for proc in (sub, pub):
+            if proc is not None and proc.poll() is None:
+                os.kill(proc.pid, signal.SIGCONT)
+                proc.kill()
+    assert published > 0.6 * seconds * 1000
+    lost = [published - n for n in got]
+    assert max(lost) <= 0.002 * published, (published, lost)
