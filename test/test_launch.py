@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ros_harness import too_slow_for_1khz
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'scripts' / 'launch_teleop.py'
@@ -167,23 +166,16 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
             for _ in reader.iter_decoded_messages():
                 decoded += 1
     assert decoded == sum(counts.values())
-    # What the recorder received it wrote. DDS itself loses some best-effort samples when
-    # the whole graph saturates the two cores (0.3-2.2 % measured; issue #8 asks for 1 %,
-    # which holds only when the machine keeps up): bound it at 5 % here. Messages
-    # published before the recorder discovered a topic are not counted as lost.
+    # What the recorder received it wrote, and DDS lost at most 1 % on the way (issue #8).
+    # Messages published before the recorder discovered a topic are not counted as lost.
+    # Measured: 0.3-2.2 % lost, and 9-26 % on a VM 4x slower, until the Fast DDS profile
+    # widened the shared-memory port the recorder's 8 topics share (then 0 on that VM).
     summary = output[output.index('launch: last status of each node:'):]
-
-    def last_status(node: str) -> dict[str, str]:
-        line = next(line for line in summary.splitlines() if line.startswith(f'  {node}:'))
-        return dict(kv.split('=', 1) for kv in line.split('; ', 1)[1].split(', ') if '=' in kv)
-
-    recorder = last_status('recorder')
+    recorder = dict(kv.split('=', 1) for kv in next(
+        line for line in summary.splitlines() if line.startswith('  recorder:')
+    ).split('; ', 1)[1].split(', ') if '=' in kv)
     assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
-    # On a machine too slow for the 1 kHz graph (26 % lost on 2026-12-18, master cycles
-    # of 1-1.8 ms) the recorder only has to receive most of it.
-    slow = too_slow_for_1khz(float(last_status('master_device')['loop_cost_us_p50']))
-    lost_bound = 0.5 if slow else 0.05
-    assert int(recorder['dds_lost']) <= lost_bound * int(recorder['received']), recorder
+    assert int(recorder['dds_lost']) <= 0.01 * int(recorder['received']), recorder
     assert int(recorder['written']) <= sum(counts.values())   # its last status came before the end
     report = out / 'report'
     metrics = json.loads((report / 'metrics.json').read_text())
