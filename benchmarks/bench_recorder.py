@@ -32,6 +32,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
+
 RATE_HZ = 1000.0
 WARMUP_S = 6.0        # process start (about 1.5 s) plus discovery (up to 3 s measured)
 DRAIN_S = 1.0
@@ -112,7 +115,7 @@ def run_counter(end: float) -> None:
 
     rclpy.init()
     node = Node('bench_raw_counter')
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,   # the recorder's depth
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,  # the recorder's depth
                      reliability=ReliabilityPolicy.BEST_EFFORT)
     counts = dict.fromkeys(TOPICS, 0)
     nbytes = dict.fromkeys(TOPICS, 0)
@@ -176,6 +179,7 @@ def main(argv=None) -> int:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(150, 230)))
     os.environ['PYTHONUNBUFFERED'] = '1'
+    use_fastdds_profile()      # every participant on the nodes' profile (ros/runner.py)
     start = time.time() + WARMUP_S
     end = start + args.duration
     bag = Path(tempfile.mkdtemp(prefix='bench_recorder_')) / 'bag'

@@ -38,6 +38,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
+
 VENV_BIN = Path(sys.executable).parent
 WARM_UP_S = 3.0
 HOME_DEG = (0.0, -55.0, 50.0, 0.0, -75.0, 0.0)
@@ -240,6 +242,7 @@ def main() -> int:
         return 0
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
+    use_fastdds_profile()      # every participant on the nodes' profile (ros/runner.py)
 
     peer = run_peer(args.seconds, args.rate)
     node = run_node(args.seconds, args.rate)
