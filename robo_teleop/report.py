@@ -38,11 +38,16 @@ import numpy as np
 from robo_teleop.bag import read_bag
 from robo_teleop.robot_config import load_chain
 
-# Targets the report checks (DESIGN.md section 7 and the teleop issue).
+# Targets the report checks (DESIGN.md section 7 and the teleop issue). Latency, master
+# stamp -> command, is judged where the loop sends it and where the slave receives it;
+# the recorder's receive times are shown, not judged: it buffers up to 1 s of traffic
+# rather than lose it, and a starved recorder is no slower loop.
 TARGETS = {
     'tracking_rms_mm': 2.0,
-    'latency_p50_ms': 1.0,
-    'latency_p99_ms': 2.5,
+    'controller_latency_p50_ms': 1.0,
+    'controller_latency_p99_ms': 2.5,
+    'slave_command_latency_p50_ms': 1.0,
+    'slave_command_latency_p99_ms': 2.5,
     'loop_period_max_ms': 5.0,
     'loop_rate_hz_min': 950.0,
     'controller_period_max_ms': 5.0,

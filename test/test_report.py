@@ -85,6 +85,11 @@ def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
     # the controller's own cycle is judged against the teleop targets, and here misses them
     assert m['targets']['controller_period_max_ms'] == {'value': 7.25, 'bound': 5.0, 'ok': False}
     assert m['targets']['controller_rate_hz_min']['ok'] is False
+    # latency is judged where the loop sends and the slave receives, not at the recorder
+    assert m['targets']['slave_command_latency_p50_ms'] == {'value': 0.85, 'bound': 1.0,
+                                                            'ok': True}
+    assert m['targets']['controller_latency_p99_ms']['ok'] is True
+    assert 'latency_p50_ms' in m and 'latency_p50_ms' not in m['targets']
     bare = compute_metrics(_series())
     assert 'slave_state_latency_p50_ms' not in bare and 'controller_rate_hz' not in bare
 
