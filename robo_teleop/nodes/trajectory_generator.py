@@ -51,12 +51,15 @@ Bad input (DESIGN.md section 6) is refused with the reason logged and on
 goal outside the joint limits or unreachable, the goal equal to the current
 state (t0 = tf), an infeasible LSPB speed or too short a duration, a start
 or goal in collision, a planner that finds no path within its budget.
-Planning runs in the callback: a PRM plan may hold the node for a second or
-two (status pauses meanwhile).
+Goals are planned off the executor thread, one at a time: a PRM plan takes a
+second or two, and meanwhile the node keeps its status, parameters and
+services. A goal (or ``~/home``) that arrives while one is being planned is
+refused (goals are not queued; status ``planning`` names the one in hand).
 """
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -205,6 +208,10 @@ class TrajectoryGenerator(TeleopNode):
         self._last_plan = 'none yet'
         self._last_refusal = ''
         self._last_failed = False
+        # The goal being planned (its source), or None; the planner thread's lifetime.
+        self._planning: str | None = None
+        self._plan_lock = threading.Lock()
+        self._closing = False
 
         self._traj_pub = self.create_publisher(JointTrajectory, 'trajectory/joint_trajectory',
                                                RELIABLE_QOS)
@@ -233,6 +240,7 @@ class TrajectoryGenerator(TeleopNode):
         return {'planner': self.param('planner'), 'profile': self.param('profile'),
                 'plans_published': self.plans_ok, 'plans_refused': self.plans_refused,
                 'last_plan': self._last_plan, 'last_refusal': self._last_refusal,
+                'planning': self._planning or 'idle',
                 'joint_state_age_s': age if math.isfinite(age) else 'none'}
 
     def status_level(self) -> tuple[int, str]:
@@ -262,10 +270,37 @@ class TrajectoryGenerator(TeleopNode):
         return q
 
     def _on_goal(self, msg: JointState) -> None:
-        self._handle('trajectory/goal', lambda: self._plan_to_joints(self._goal_joints(msg)))
+        self._plan_in_background(
+            'trajectory/goal', lambda: self._plan_to_joints(self._goal_joints(msg)))
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
-        self._handle('trajectory/goal_pose', lambda: self._plan_to_pose(self._goal_pose(msg)))
+        self._plan_in_background(
+            'trajectory/goal_pose', lambda: self._plan_to_pose(self._goal_pose(msg)))
+
+    # -- one plan at a time, off the executor thread --------------------------------------
+    def _claim(self, source: str) -> bool:
+        """Take the planner for ``source``; False (and refused) while it plans another."""
+        with self._plan_lock:
+            busy = self._planning
+            if busy is None:
+                self._planning = source
+        if busy is not None:
+            self._refuse(source, f'still planning the goal from {busy} (goals are not queued)')
+        return busy is None
+
+    def _plan_in_background(self, source: str, plan) -> None:
+        if self._claim(source):
+            threading.Thread(target=self._plan_worker, args=(source, plan),
+                             name='planner', daemon=True).start()
+
+    def _plan_worker(self, source: str, plan) -> None:
+        try:
+            self._handle(source, plan)
+        except Exception:
+            if not self._closing:    # a node destroyed under a running plan: nothing to say
+                raise
+        finally:
+            self._planning = None
 
     def _goal_joints(self, msg: JointState) -> np.ndarray:
         try:
@@ -299,10 +334,9 @@ class TrajectoryGenerator(TeleopNode):
             traj, planner = plan()
             msg = self._to_msg(traj)
         except (Refused, ValueError) as exc:
-            self.plans_refused += 1
-            self._last_refusal = str(exc)
-            self._last_failed = True
-            self.reject(source, str(exc))
+            self._refuse(source, str(exc))
+            return False
+        if self._closing:
             return False
         self._traj_pub.publish(msg)
         self.plans_ok += 1
@@ -312,6 +346,12 @@ class TrajectoryGenerator(TeleopNode):
                            f'{len(msg.points)} points, planned in {elapsed * 1e3:.0f} ms')
         self.get_logger().info(f'published a trajectory: {self._last_plan}')
         return True
+
+    def _refuse(self, source: str, reason: str) -> None:
+        self.plans_refused += 1
+        self._last_refusal = reason if source != 'plan' else f'plan: {reason}'
+        self._last_failed = True
+        self.reject(source, reason)
 
     # -- planning ------------------------------------------------------------------------
     def _limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -451,11 +491,18 @@ class TrajectoryGenerator(TeleopNode):
 
     # -- services ---------------------------------------------------------------------------
     def _srv_home(self, request, response):
+        # Answered when planned (the caller learns the outcome), so on the executor thread.
         planner = self.param('planner')
         home = np.asarray(self.param('home_q'), dtype=float)
-        response.success = self._handle(
-            'home', lambda: self._plan_to_joints(home, 'direct' if planner == 'cartesian'
-                                                 else planner))
+        if not self._claim('home'):
+            response.success, response.message = False, f'refused: {self._last_refusal}'
+            return response
+        try:
+            response.success = self._handle(
+                'home', lambda: self._plan_to_joints(home, 'direct' if planner == 'cartesian'
+                                                     else planner))
+        finally:
+            self._planning = None
         response.message = (f'trajectory to home_q {np.round(home, 4).tolist()} rad published'
                             if response.success else f'refused: {self._last_refusal}')
         return response
@@ -467,10 +514,7 @@ class TrajectoryGenerator(TeleopNode):
         try:
             poses = self._plan_line(request.start, request.goal)
         except (Refused, ValueError) as exc:
-            self.plans_refused += 1
-            self._last_refusal = f'plan: {exc}'
-            self._last_failed = True
-            self.reject('plan', str(exc))
+            self._refuse('plan', str(exc))
             return response
         for T in poses:
             ps = PoseStamped()
@@ -506,6 +550,7 @@ class TrajectoryGenerator(TeleopNode):
         return path.poses
 
     def on_shutdown(self) -> None:
+        self._closing = True         # a plan still running publishes nothing
         self._state = None
 
 

@@ -8,6 +8,7 @@ status topic, nothing changed).
 """
 from __future__ import annotations
 
+import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -44,6 +45,8 @@ class TeleopNode(Node):
         self._last_logged: dict[str, float] = {}
         self._suppressed: Counter[str] = Counter()
         self._last_reason = ''
+        # reject() may be called from a worker thread (trajectory_generator's planner).
+        self._reject_lock = threading.Lock()
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_parameters(self, self.PARAMETERS)
@@ -86,6 +89,10 @@ class TeleopNode(Node):
     # -- bad input ----------------------------------------------------------
     def reject(self, source: str, reason: str) -> None:
         """Count and report one refused input; log the first of each burst."""
+        with self._reject_lock:
+            self._count_rejection(source, reason)
+
+    def _count_rejection(self, source: str, reason: str) -> None:
         self.rejections[source] += 1
         self._last_reason = f'{source}: {reason}'
         now = time.monotonic()
@@ -108,9 +115,10 @@ class TeleopNode(Node):
 
     def _publish_status(self) -> None:
         level, message = self.status_level()
-        values = {**self.status_values(),
-                  'rejected_total': sum(self.rejections.values())}
-        values.update({f'rejected.{k}': v for k, v in self.rejections.items()})
+        with self._reject_lock:
+            rejections = dict(self.rejections)
+        values = {**self.status_values(), 'rejected_total': sum(rejections.values())}
+        values.update({f'rejected.{k}': v for k, v in rejections.items()})
         if self._last_reason:
             values['last_rejection'] = self._last_reason
         status = DiagnosticStatus(

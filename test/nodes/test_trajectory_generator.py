@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import signal
 import time
 
 import numpy as np
@@ -297,3 +298,64 @@ def test_bad_parameters_are_refused(ros_context, spin):
     assert not results[0].successful and 'must have 6 values' in results[0].reason
     results = rig.node.set_parameters([Parameter('planner', value='rrt')])
     assert not results[0].successful
+
+
+def test_a_long_plan_runs_off_the_executor_and_a_goal_meanwhile_is_refused(ros_context, spin):
+    # a fine collision check makes the PRM plan take seconds
+    rig = Rig(ros_context, spin, planner='prm', check_resolution=0.005, prm_samples=400)
+    start = np.radians([-60.0, -20.0, -40.0, 0.0, -45.0, 0.0])
+    goal = np.radians([60.0, -20.0, -40.0, 0.0, -45.0, 0.0])
+    rig.publish_state(start)
+
+    def planning() -> str:
+        for m in reversed(rig.status.messages[-3:]):
+            for s in m.status:
+                if s.name == '/trajectory_generator':
+                    return {kv.key: kv.value for kv in s.values}.get('planning', '')
+        return ''
+
+    rig.send_goal(goal)
+    assert wait_until(lambda: planning() == 'trajectory/goal', 5.0), 'no status while planning'
+    before = len(rig.status.messages)
+    time.sleep(0.5)                            # the status keeps its 10 Hz while it plans
+    assert len(rig.status.messages) - before >= 3
+    refused = rig.node.plans_refused
+    rig.send_goal(start)                       # a second goal is refused, not queued
+    assert wait_until(lambda: rig.node.plans_refused > refused, 5.0)
+    assert 'still planning the goal from trajectory/goal' in rig.node._last_refusal
+    assert rig.home.wait_for_service(timeout_sec=10.0)
+    future = rig.home.call_async(Trigger.Request())   # services answer meanwhile too
+    assert wait_until(future.done, 5.0)
+    assert not future.result().success and 'still planning' in future.result().message
+    msg = rig.trajectories.wait_for(1, 120.0)[0]       # the first goal's plan, still whole
+    _check_trajectory(msg, start, goal)
+    print(rig.node._last_plan)
+    assert wait_until(lambda: planning() == 'idle', 5.0)
+    time.sleep(NO_TRAJECTORY_WAIT_S)
+    assert len(rig.trajectories) == 1 and rig.node.plans_ok == 1
+
+
+def test_sigint_in_the_middle_of_a_plan_stops_cleanly_and_publishes_nothing(
+        ros_context, spin, node_process):
+    user = Node('user', context=ros_context)
+    joints = user.create_publisher(JointState, '/slave/joint_states', SENSOR_QOS)
+    goal = user.create_publisher(JointState, '/trajectory/goal', RELIABLE_QOS)
+    status = Collector(user, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+    trajectories = Collector(user, JointTrajectory, '/trajectory/joint_trajectory', RELIABLE_QOS)
+    start = np.radians([-60.0, -20.0, -40.0, 0.0, -45.0, 0.0])
+    state = make_joint_state(NAMES, start, np.zeros(6), np.zeros(6))
+    user.create_timer(0.02, lambda: joints.publish(state))
+    spin(user)
+    proc = node_process('trajectory_generator', '--ros-args', '-p', 'planner:=prm',
+                        '-p', 'check_resolution:=0.005', '-p', 'prm_samples:=400')
+    assert wait_until(lambda: goal.get_subscription_count() == 1, 20.0)
+    time.sleep(1.0)                                    # its joint state is current
+    goal.publish(make_joint_state(NAMES, np.radians([60.0, -20.0, -40.0, 0.0, -45.0, 0.0])))
+
+    def planning() -> bool:
+        return any(s.name == '/trajectory_generator' and any(
+            kv.key == 'planning' and kv.value == 'trajectory/goal' for kv in s.values)
+            for m in status.messages[-3:] for s in m.status)
+    assert wait_until(planning, 10.0)
+    proc.stop_cleanly(signal.SIGINT)                   # exit 0, no traceback from the planner
+    assert len(trajectories) == 0
