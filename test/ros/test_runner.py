@@ -122,10 +122,16 @@ def test_a_reader_stalled_200_ms_loses_nothing_of_four_1khz_topics():
         sub.send_signal(signal.SIGINT)
         got = json.loads(sub.communicate(timeout=60)[0].splitlines()[-1])
     finally:
+        # Never leave one stopped or SIGKILLed: a process killed while it holds its
+        # shared-memory port's lock leaves the port locked for whoever opens it next.
         for proc in (sub, pub):
             if proc is not None and proc.poll() is None:
                 os.kill(proc.pid, signal.SIGCONT)
-                proc.kill()
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
     assert published > 0.6 * seconds * 1000
     lost = [published - n for n in got]
     assert max(lost) <= 0.002 * published, (published, lost)
