@@ -49,6 +49,18 @@ def test_the_live_line_shows_every_node_figure_it_names_and_a_hold():
     assert 'slave x- real time' in status_line({}, 0.0)          # not heard yet
 
 
+def failure_context(output: str, tail: int = 4000) -> str:
+    """What a failed run said: every traceback and error line, then the tail."""
+    lines = output.splitlines()
+    picked = []
+    for i, line in enumerate(lines):
+        if 'Traceback' in line:
+            picked += lines[i:i + 25]
+        elif any(word in line for word in ('ERROR', 'FATAL', 'Error:', 'exited with code')):
+            picked.append(line)
+    return '\n'.join(picked) + '\n...\n' + output[-tail:]
+
+
 def run(*args: str, timeout: float = 60) -> tuple[int, str]:
     proc = launch(*args)
     out, _ = proc.communicate(timeout=timeout)
@@ -144,7 +156,7 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     out = tmp_path / 'run'
     code, output = run('--session', str(session), '--out', str(out), '--no-status',
                        timeout=180)
-    assert code == 0, output[-4000:]
+    assert code == 0, failure_context(output)
     # the master came last and its operator began once the controller and recorder listened
     assert '2 subscribers on master/pose: the operator starts' in output, output[-4000:]
     bag = out / 'bag'

@@ -215,9 +215,12 @@ class Recorder(TeleopNode):
     def _follow_publishers(self, recorded: RecordedTopic) -> None:
         """Weaken the subscription's QoS if a publisher that needs it has joined."""
         count = self.count_publishers(recorded.name)
-        if count == recorded.publishers:
-            return
+        joined = count > recorded.publishers
         recorded.publishers = count
+        if not joined:
+            # One left (the graph shutting down): the subscription still matches the rest.
+            # Remaking it then, for no publisher at all, dropped the messages it had queued.
+            return
         qos = [i.qos_profile for i in self.get_publishers_info_by_topic(recorded.name)]
         wanted = adapted_qos(qos, self._depth)
         if ((wanted.reliability == ReliabilityPolicy.BEST_EFFORT and recorded.reliable)

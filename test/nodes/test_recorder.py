@@ -231,11 +231,11 @@ def test_new_topics_are_found_while_running_and_qos_follows_the_publishers(
         graph.wait_for_recorder()
         reliable = late.create_publisher(String, '/trajectory/late', RELIABLE_QOS)
         assert wait_until(lambda: reliable.get_subscription_count() >= 1, 10.0)
-        assert recorder.node.topics['/trajectory/late'].reliable
+        late_topic = recorder.node.topics['/trajectory/late']
+        assert late_topic.reliable
         reliable.publish(String(data='reliable'))
         # A best-effort publisher joins: a reliable subscription would not hear it.
         weak = late.create_publisher(String, '/trajectory/late', SENSOR_QOS)
-        late_topic = recorder.node.topics['/trajectory/late']
         assert wait_until(lambda: not late_topic.reliable
                           and weak.get_subscription_count() >= 1
                           and late_topic.subscription.get_publisher_count() >= 2, 10.0)
@@ -251,6 +251,27 @@ def test_new_topics_are_found_while_running_and_qos_follows_the_publishers(
         late.destroy_node()
     data = [m.msg.data for m in read_bag(tmp_path / 'bag') if m.topic == '/trajectory/late']
     assert data == ['reliable'] + ['best effort'] * 5
+
+
+def test_publishers_leaving_keep_the_subscription(ros_context, graph, tmp_path):
+    # The graph shutting down: remaking a subscription for no publisher at all dropped what
+    # it had queued (and, 3 s behind on a slow VM, the recorder exited 1).
+    recorder = RecorderThread(ros_context, output=str(tmp_path / 'bag'),
+                              discovery_period=0.1)
+    late = Node('leaving_publisher', context=ros_context)
+    try:
+        graph.wait_for_recorder()
+        pub = late.create_publisher(String, '/trajectory/leaving', RELIABLE_QOS)
+        assert wait_until(lambda: pub.get_subscription_count() >= 1, 10.0)
+        topic = recorder.node.topics['/trajectory/leaving']
+        subscription = topic.subscription
+        late.destroy_publisher(pub)
+        assert wait_until(lambda: topic.publishers == 0, 10.0)
+        threading.Event().wait(0.5)                       # several discovery periods
+        assert topic.reliable and topic.subscription is subscription
+    finally:
+        recorder.stop()
+        late.destroy_node()
 
 
 def test_topic_list_and_exclude_regex_select_what_is_recorded(ros_context, graph, tmp_path):
