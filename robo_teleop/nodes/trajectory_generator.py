@@ -299,8 +299,6 @@ class TrajectoryGenerator(TeleopNode):
         except Exception:
             if not self._closing:    # a node destroyed under a running plan: nothing to say
                 raise
-        finally:
-            self._planning = None
 
     def _goal_joints(self, msg: JointState) -> np.ndarray:
         try:
@@ -328,11 +326,16 @@ class TrajectoryGenerator(TeleopNode):
             raise Refused(f'{what} is outside the joint limits: {"; ".join(outside)} rad')
 
     def _handle(self, source: str, plan) -> bool:
-        """Plan, check and publish; a refusal is reported and publishes nothing."""
+        """Plan (under the claim of :meth:`_claim`), check and publish; a refusal is
+        reported and publishes nothing. The planner is free again before the outcome is
+        told, so a goal sent on hearing it is not refused as 'still planning'."""
         started = time.perf_counter()
         try:
-            traj, planner = plan()
-            msg = self._to_msg(traj)
+            try:
+                traj, planner = plan()
+                msg = self._to_msg(traj)
+            finally:
+                self._planning = None
         except (Refused, ValueError) as exc:
             self._refuse(source, str(exc))
             return False
@@ -494,15 +497,11 @@ class TrajectoryGenerator(TeleopNode):
         # Answered when planned (the caller learns the outcome), so on the executor thread.
         planner = self.param('planner')
         home = np.asarray(self.param('home_q'), dtype=float)
-        if not self._claim('home'):
-            response.success, response.message = False, f'refused: {self._last_refusal}'
-            return response
-        try:
+        response.success = False
+        if self._claim('home'):
             response.success = self._handle(
-                'home', lambda: self._plan_to_joints(home, 'direct' if planner == 'cartesian'
-                                                     else planner))
-        finally:
-            self._planning = None
+                'home', lambda: self._plan_to_joints(
+                    home, 'direct' if planner == 'cartesian' else planner))
         response.message = (f'trajectory to home_q {np.round(home, 4).tolist()} rad published'
                             if response.success else f'refused: {self._last_refusal}')
         return response
