@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import signal
 import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -222,13 +223,24 @@ def test_sigkill_leaves_complete_chunks_that_recover_into_a_bag(graph, node_proc
         assert reader.message_count == kept
 
 
-def test_new_topics_are_found_while_running_and_qos_follows_the_publishers(
-        ros_context, graph, tmp_path):
+@contextmanager
+def recorder_and_late_node(ros_context, graph, tmp_path):
+    """A recorder looking at the graph every 0.1 s, and a node for publishers that come
+    (and go) while it runs."""
     recorder = RecorderThread(ros_context, output=str(tmp_path / 'bag'),
                               discovery_period=0.1)
     late = Node('late_publishers', context=ros_context)
     try:
         graph.wait_for_recorder()
+        yield recorder, late
+    finally:
+        recorder.stop()
+        late.destroy_node()
+
+
+def test_new_topics_are_found_while_running_and_qos_follows_the_publishers(
+        ros_context, graph, tmp_path):
+    with recorder_and_late_node(ros_context, graph, tmp_path) as (recorder, late):
         reliable = late.create_publisher(String, '/trajectory/late', RELIABLE_QOS)
         assert wait_until(lambda: reliable.get_subscription_count() >= 1, 10.0)
         late_topic = recorder.node.topics['/trajectory/late']
@@ -246,9 +258,6 @@ def test_new_topics_are_found_while_running_and_qos_follows_the_publishers(
         assert wait_until(lambda: late_topic.received >= 6, 10.0)
         assert recorder.node.topics['/robot_description'].transient_local
         assert not recorder.node.topics['/slave/joint_states'].reliable
-    finally:
-        recorder.stop()
-        late.destroy_node()
     data = [m.msg.data for m in read_bag(tmp_path / 'bag') if m.topic == '/trajectory/late']
     assert data == ['reliable'] + ['best effort'] * 5
 
@@ -256,11 +265,7 @@ def test_new_topics_are_found_while_running_and_qos_follows_the_publishers(
 def test_publishers_leaving_keep_the_subscription(ros_context, graph, tmp_path):
     # The graph shutting down: remaking a subscription for no publisher at all dropped what
     # it had queued (and, 3 s behind on a slow VM, the recorder exited 1).
-    recorder = RecorderThread(ros_context, output=str(tmp_path / 'bag'),
-                              discovery_period=0.1)
-    late = Node('leaving_publisher', context=ros_context)
-    try:
-        graph.wait_for_recorder()
+    with recorder_and_late_node(ros_context, graph, tmp_path) as (recorder, late):
         pub = late.create_publisher(String, '/trajectory/leaving', RELIABLE_QOS)
         assert wait_until(lambda: pub.get_subscription_count() >= 1, 10.0)
         topic = recorder.node.topics['/trajectory/leaving']
@@ -269,9 +274,6 @@ def test_publishers_leaving_keep_the_subscription(ros_context, graph, tmp_path):
         assert wait_until(lambda: topic.publishers == 0, 10.0)
         threading.Event().wait(0.5)                       # several discovery periods
         assert topic.reliable and topic.subscription is subscription
-    finally:
-        recorder.stop()
-        late.destroy_node()
 
 
 def test_topic_list_and_exclude_regex_select_what_is_recorded(ros_context, graph, tmp_path):

@@ -12,7 +12,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_harness import Collector, wait_until
+from ros_harness import Collector, status_of, wait_until
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -308,11 +308,7 @@ def test_a_long_plan_runs_off_the_executor_and_a_goal_meanwhile_is_refused(ros_c
     rig.publish_state(start)
 
     def planning() -> str:
-        for m in reversed(rig.status.messages[-3:]):
-            for s in m.status:
-                if s.name == '/trajectory_generator':
-                    return {kv.key: kv.value for kv in s.values}.get('planning', '')
-        return ''
+        return status_of(rig.status, 'trajectory_generator').get('planning', '')
 
     rig.send_goal(goal)
     assert wait_until(lambda: planning() == 'trajectory/goal', 5.0), 'no status while planning'
@@ -352,10 +348,16 @@ def test_sigint_in_the_middle_of_a_plan_stops_cleanly_and_publishes_nothing(
     time.sleep(1.0)                                    # its joint state is current
     goal.publish(make_joint_state(NAMES, np.radians([60.0, -20.0, -40.0, 0.0, -45.0, 0.0])))
 
-    def planning() -> bool:
-        return any(s.name == '/trajectory_generator' and any(
-            kv.key == 'planning' and kv.value == 'trajectory/goal' for kv in s.values)
-            for m in status.messages[-3:] for s in m.status)
-    assert wait_until(planning, 10.0)
+    assert wait_until(lambda: status_of(status, 'trajectory_generator').get('planning')
+                      == 'trajectory/goal', 10.0)
     proc.stop_cleanly(signal.SIGINT)                   # exit 0, no traceback from the planner
     assert len(trajectories) == 0
+
+
+def test_a_goal_sent_on_hearing_the_last_outcome_is_planned_not_refused(ros_context, spin):
+    rig = Rig(ros_context, spin)
+    rig.publish_state(Q_NOW)
+    for k in range(1, 21):           # each goal the moment the previous trajectory arrives
+        rig.send_goal(Q_NOW + np.radians([2.0 * k, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        rig.trajectories.wait_for(k, 15.0)
+    assert rig.node.plans_ok == 20 and rig.node.plans_refused == 0, rig.node._last_refusal
