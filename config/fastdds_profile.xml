@@ -21,6 +21,13 @@
   segment_size: each writer's buffers wait in its segment (512 KB by default)
   until every reader has taken them; master_device writes ~0.9 MB/s, so 2 MB
   holds about 2 s of it for a stalled reader.
+
+  leaseAnnouncement: a participant announces itself 5 times in its first 0.5 s,
+  then every 3 s by default. Now and then (after other participants have just
+  left, e.g. a node SIGKILLed) the first burst is lost and two participants
+  find each other only at the next announcement: 3.1 s in 1 of 8 trials here,
+  longer than ros_introspect's 3-s listen. Every 1 s bounds that at ~1 s, for
+  a few hundred bytes a second per participant. The lease (20 s) is unchanged.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -44,6 +51,13 @@
           <transport_id>robo_teleop_udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement>
+              <sec>1</sec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
   </profiles>

@@ -38,6 +38,12 @@ from robo_teleop.nodes.recorder import adapted_qos, message_class
 
 # Measured on localhost: a publisher is found after 0.1 to 3 s (Fast DDS re-announces every 3 s).
 LIST_WAIT_S = 3.0             # list/info: listen this long, then print the graph
+# Node names come later, on ros_discovery_info (reliable, transient local): when its first
+# delivery to a new reader is lost (seen after a participant was SIGKILLed, its shared-memory
+# port reused), the writer resends on its next heartbeat, 3 s on. list/info wait for the names
+# of every endpoint seen, this much longer at most.
+NAMES_WAIT_S = 10.0
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'    # rmw_dds_common's name for a node not yet announced
 TOPIC_WAIT_S = 10.0           # hz/echo: give up if the topic has no publisher by then
 QUEUE_DEPTH = 100
 TRUNCATE = 128                # like ros2 topic echo: longer strings and arrays are cut
@@ -152,6 +158,20 @@ class Introspector:
         while rclpy.ok() and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
 
+    def unnamed_endpoints(self) -> int:
+        """How many endpoints of the graph belong to a node whose name has not arrived."""
+        return sum(info.node_name == UNKNOWN_NODE
+                   for topic, _ in self.node.get_topic_names_and_types()
+                   for info in (*self.node.get_publishers_info_by_topic(topic),
+                                *self.node.get_subscriptions_info_by_topic(topic)))
+
+    def listen(self, wait: float, names_wait: float = NAMES_WAIT_S) -> None:
+        """Spin ``wait`` s, then up to ``names_wait`` s more until every endpoint's node is named."""
+        self.spin_for(wait)
+        deadline = time.monotonic() + names_wait
+        while self.unnamed_endpoints() and time.monotonic() < deadline:
+            self.spin_for(0.1)
+
     def topic_type(self, topic: str, wait: float) -> str:
         """The topic's type, waiting up to ``wait`` s for it; SystemExit(1) if absent."""
         deadline = time.monotonic() + wait
@@ -178,7 +198,7 @@ class Introspector:
 
 
 def cmd_list(tool: Introspector, args) -> None:
-    tool.spin_for(args.wait)
+    tool.listen(args.wait)
     me = tool.node.get_fully_qualified_name()
     nodes = sorted(ns.rstrip('/') + '/' + name
                    for name, ns in tool.node.get_node_names_and_namespaces())
@@ -202,7 +222,7 @@ def _endpoint(info) -> str:
 
 def cmd_info(tool: Introspector, args) -> None:
     type_name = tool.topic_type(args.topic, args.wait)
-    tool.spin_for(args.wait)    # node names arrive after the endpoints
+    tool.listen(args.wait)
     pubs = tool.node.get_publishers_info_by_topic(args.topic)
     subs = tool.node.get_subscriptions_info_by_topic(args.topic)
     print(f'topic: {args.topic}\ntype: {type_name}\npublishers: {len(pubs)}')
@@ -274,7 +294,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     listing, subscribing = (argparse.ArgumentParser(add_help=False) for _ in range(2))
     listing.add_argument('--wait', type=_positive, default=LIST_WAIT_S, metavar='S',
-                         help=f'seconds to listen for the graph (default {LIST_WAIT_S:g})')
+                         help=f'seconds to listen for the graph (default {LIST_WAIT_S:g}), '
+                              f'then up to {NAMES_WAIT_S:g} s more for node names not yet '
+                              'announced')
     subscribing.add_argument('--wait', type=_positive, default=TOPIC_WAIT_S, metavar='S',
                              help='seconds to wait for a publisher of the topic '
                                   f'(default {TOPIC_WAIT_S:g})')

@@ -68,6 +68,11 @@ def node_process():
         return proc
 
     yield start
-    for proc in started:
-        if proc.alive():
-            proc.stop_cleanly()
+    try:
+        for proc in started:
+            if proc.alive():
+                proc.stop_cleanly()
+    finally:
+        for proc in started:
+            if not proc.alive():
+                proc.discard_log()

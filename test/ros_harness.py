@@ -194,6 +194,11 @@ class NodeProcess:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
+    def discard_log(self) -> None:
+        """Remove the output file (a run of the suite left ~500 in /tmp)."""
+        self._log.close()
+        Path(self._log.name).unlink(missing_ok=True)
+
     def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
         """Signal the process and wait; the exit code (kills it if it does not stop)."""
         if self.proc.poll() is None:

@@ -54,3 +54,4 @@ def test_colcon_build_installs_what_ros2_run_needs(tmp_path, ros_context, spin):
                                       for s in m.status), 30.0), proc.output
     finally:
         proc.stop_cleanly()
+        proc.discard_log()

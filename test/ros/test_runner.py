@@ -48,6 +48,29 @@ def test_the_profile_widens_the_shared_memory_port_and_segment():
     assert int(shm.findtext('dds:segment_size', namespaces=NS)) >= 2 * 2**20     # 512 KB
 
 
+def test_the_profile_announces_each_participant_every_second():
+    # A lost first burst of announcements then costs ~1 s of discovery, not 3 s: well
+    # inside ros_introspect's listen (LIST_WAIT_S = 3 s).
+    participant = ET.parse(use_fastdds_profile({})).getroot().find('.//dds:participant', NS)
+    period = participant.find('.//dds:discovery_config/dds:leaseAnnouncement', NS)
+    assert int(period.findtext('dds:sec', namespaces=NS)) == 1
+    assert participant.find('.//dds:discovery_config/dds:leaseDuration', NS) is None  # 20 s
+
+
+def test_fast_dds_reads_the_profile_without_an_error(tmp_path):
+    # Fast DDS only logs (to stdout) a profile it cannot parse, then runs on its defaults.
+    env = {**os.environ, FASTDDS_PROFILE_ENV: use_fastdds_profile({})}
+    bad = tmp_path / 'bad.xml'
+    bad.write_text(Path(env[FASTDDS_PROFILE_ENV]).read_text().replace(
+        '<sec>1</sec>', '<sec>one</sec>'))
+    probe = [sys.executable, '-c', 'import rclpy; rclpy.init(); rclpy.create_node("p")']
+    for profile, errors in ((env[FASTDDS_PROFILE_ENV], False), (str(bad), True)):
+        proc = subprocess.run(probe, env={**env, FASTDDS_PROFILE_ENV: profile},
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0, proc.stderr
+        assert ('XMLPARSER' in proc.stdout + proc.stderr) == errors, proc.stdout
+
+
 PUBLISHER = r'''
 import sys, time, rclpy, numpy as np
 from rclpy.experimental import EventsExecutor
