@@ -274,8 +274,9 @@ def test_rate_mode_inside_the_deadband_commands_zero_velocity(loop):
     time.sleep(1.0)
     qd = np.array([m.velocity for m in op.commands.messages])
     q = np.array([m.position for m in op.commands.messages])
-    # A cycle per pose: this busy test process publishes its poses at ~600 Hz, not 1 kHz.
-    assert len(qd) > 300
+    # A cycle per pose: this busy test process publishes its poses at 290-600 Hz, not
+    # 1 kHz (290 with a core taken by other work); 100 cycles still show it holds.
+    assert len(qd) > 100
     assert np.abs(qd).max() < 1e-9 and np.ptp(q, axis=0).max() < 1e-12
     # and past the deadband it moves
     op.follow(lambda t: (np.array([0.015, 0.0, 0.0]), np.eye(3)))
@@ -376,8 +377,10 @@ def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop)
     np.testing.assert_allclose(q_now, q_near, atol=1e-3)
     z4 = CHAIN.fk_all(q_near)[4][:3, 2]            # q5 turns the tool about z4
     # +0.5 rad about z4 takes q5 from -0.26 rad through 0 to +0.24 rad
-    op.follow(lambda t: (np.zeros(3), axis_angle_to_rot(z4, 0.5 * min(max(t - 0.5, 0), 1.0))))
+    # In position mode first: the turn must start after the controller engages (a slow
+    # parameter call on a loaded VM once let the hand finish turning before it did).
     _set_mode(op.node, 'position')
+    op.follow(lambda t: (np.zeros(3), axis_angle_to_rot(z4, 0.5 * min(max(t - 0.5, 0), 1.0))))
     op.commands.clear()
     time.sleep(2.5)
     q = np.array([m.position for m in op.commands.messages])
