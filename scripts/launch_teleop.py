@@ -14,7 +14,9 @@ controller, the recorder): a slow machine's start-up delays the session, it
 does not cut it. A status line about twice a second shows loop rates, mode, clutch and
 tracking error. Ctrl-C or SIGTERM stops all nodes in reverse start order (the
 recorder, started first, stops last, so the bag is complete) and waits for
-them. A node that dies on its own is named and the run exits non-zero. With
+them. A node that dies on its own is named and the run exits non-zero; if one
+died of a signal, Fast DDS's ``fastdds shm clean`` then removes the shared
+memory it could not (2.4 MB a node, kept until reboot otherwise). With
 ``--out DIR`` the run is recorded to DIR/bag/ and DIR/report/ gets the plots
 and metrics.json.
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -180,6 +183,24 @@ def executable(node: str) -> list[str]:
     """The node's console script next to this Python, or the module as a fallback."""
     exe = Path(sys.executable).parent / node
     return [str(exe)] if exe.exists() else [sys.executable, '-m', f'robo_teleop.nodes.{node}']
+
+
+def clean_shared_memory() -> str:
+    """Run ``fastdds shm clean`` (it removes only files no live process holds a lock on):
+    a node killed by a signal leaves its Fast DDS segments and ports in /dev/shm. What it
+    said, or why it did not run."""
+    tool = Path(sys.executable).parent / 'fastdds'
+    if not tool.exists():
+        tool = shutil.which('fastdds')
+        if tool is None:
+            return 'fastdds not found'
+    try:
+        done = subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, text=True,
+                              timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f'fastdds shm clean failed: {exc}'
+    return ', '.join(line.strip() for line in done.stdout.splitlines()
+                     if 'zombie' in line) or done.stdout.strip() or done.stderr.strip()
 
 
 def _die_with_parent() -> None:
@@ -434,6 +455,8 @@ def main(argv=None) -> int:
         stop_requested.wait(0.1)
 
     codes = graph.stop()
+    if any(code < 0 for code in codes.values()):
+        print(f'launch: a node was killed; shared memory: {clean_shared_memory()}', flush=True)
     if monitor is not None:
         print(monitor.summary(), flush=True)
         monitor.close()

@@ -166,7 +166,7 @@ class Introspector:
                                 *self.node.get_subscriptions_info_by_topic(topic)))
 
     def listen(self, wait: float, names_wait: float = NAMES_WAIT_S) -> None:
-        """Spin ``wait`` s, then up to ``names_wait`` s more until every endpoint's node is named."""
+        """Spin ``wait`` s, then up to ``names_wait`` s more till every endpoint's node is named."""
         self.spin_for(wait)
         deadline = time.monotonic() + names_wait
         while self.unnamed_endpoints() and time.monotonic() < deadline:

@@ -221,6 +221,21 @@ def test_sigint_mid_run_leaves_a_complete_bag(tmp_path):
     assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 1000
 
 
+def zombie_segments() -> list[str]:
+    """Fast DDS segments in /dev/shm whose lock file no live process holds."""
+    import fcntl
+    zombies = []
+    for lock in Path('/dev/shm').glob('fastrtps_????????????????_el'):
+        with open(lock, 'ab') as fd:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue            # held: its participant is alive
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            zombies.append(lock.name[:-3])
+    return zombies
+
+
 def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_path):
     import psutil
     from rosbags.rosbag2 import Reader
@@ -236,6 +251,8 @@ def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_p
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 1, out[-3000:]
     assert 'launch: slave_sim died unexpectedly with exit code -9' in out, out[-3000:]
+    assert 'zombie segments cleaned' in out, out[-3000:]
+    assert zombie_segments() == [], 'slave_sim left its Fast DDS shared memory behind'
     bag = tmp_path / 'o' / 'bag'
     assert all(has_footer(f) for f in bag.glob('*.mcap'))
     with Reader(bag) as reader:
