@@ -239,8 +239,10 @@ def test_shutdown_zeroes_the_amplifiers(device, tmp_path):
     assert wait_until(lambda: np.any(node._volts != 0.0), 5.0)
     assert np.abs(node.backend.currents).max() > 0.05
     node.on_shutdown()
-    time.sleep(0.05)                          # the current loops settle (L/R = 80 us)
-    assert np.allclose(node.backend.currents, 0.0, atol=1e-6)
+    # The current loops settle in ~80 us (L/R) of the model's steps, which the node's timer
+    # takes: a fixed 50 ms wait failed when a loaded VM held the timer back.
+    assert wait_until(lambda: np.allclose(node.backend.currents, 0.0, atol=1e-6), 2.0), \
+        node.backend.currents
 
 
 # -- the scripted operator ----------------------------------------------------------------
@@ -298,7 +300,9 @@ def test_the_operator_starts_anyway_after_the_wait_timeout(device, tmp_path):
     path = write_session(tmp_path, PATH_SESSION)
     node, io = device(session=path, wait_for_subscribers=5, wait_timeout_s=0.5)
     assert wait_until(lambda: node.session_time() > 0.0, 5.0)
-    assert node._t < 3.0 and node._t - node.session_time() >= 0.45
+    # Its world time when the session started: after the 0.5 s timeout, long before the
+    # 5 s the subscribers were awaited (the world time now also counts the test's delays).
+    assert 0.45 <= node._session_start < 3.0
 
 
 def test_malformed_session_names_the_field_and_entry(device, ros_context, tmp_path):
