@@ -35,13 +35,14 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from robo_teleop.nodes.recorder import adapted_qos, message_class
+from robo_teleop.ros.runner import use_fastdds_profile
 
-# Measured on localhost: a publisher is found after 0.1 to 3 s (Fast DDS re-announces every 3 s).
+# Measured on localhost: a publisher is found after 0.1 to 0.4 s, or after the next announcement
+# when the first ones are lost (every 1 s in config/fastdds_profile.xml, 3 s by Fast DDS default).
 LIST_WAIT_S = 3.0             # list/info: listen this long, then print the graph
-# Node names come later, on ros_discovery_info (reliable, transient local): when its first
-# delivery to a new reader is lost (seen after a participant was SIGKILLed, its shared-memory
-# port reused), the writer resends on its next heartbeat, 3 s on. list/info wait for the names
-# of every endpoint seen, this much longer at most.
+# Node names come later, on ros_discovery_info (reliable, transient local): a lost first delivery
+# (CI once printed the endpoints but no node) is resent on the writer's next heartbeat, 3 s on.
+# list/info wait for the names of every endpoint seen, this much longer at most.
 NAMES_WAIT_S = 10.0
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'    # rmw_dds_common's name for a node not yet announced
 TOPIC_WAIT_S = 10.0           # hz/echo: give up if the topic has no publisher by then
@@ -334,6 +335,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     # Read by rcl at init, so this is early enough.
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    use_fastdds_profile()       # the nodes' profile: its 1-s announcements shorten discovery
     tool = Introspector()
     try:
         COMMANDS[args.command](tool, args)

@@ -68,11 +68,16 @@ def node_process():
         return proc
 
     yield start
-    try:
-        for proc in started:
-            if proc.alive():
+    # Every one is stopped even when one fails to stop cleanly: a 1 kHz node left
+    # running takes a third of a core from every test after it.
+    failures = []
+    for proc in started:
+        if proc.alive():
+            try:
                 proc.stop_cleanly()
-    finally:
-        for proc in started:
-            if not proc.alive():
-                proc.discard_log()
+            except AssertionError as exc:
+                failures.append(exc)
+        if not proc.alive():
+            proc.discard_log()
+    if failures:
+        raise failures[0]

@@ -323,7 +323,15 @@ def test_pressing_into_the_wall_pushes_the_hand_back(loop):
     # stale-input rule has its own test below)
     op = loop(scene='scenes/default.yaml', controller=('-p', 'master_timeout_s:=0.25'))
     op.follow(lambda t: (np.array([min(0.03 * t, 0.09), 0.0, 0.0]), np.eye(3)))
-    time.sleep(3.5)
+    started = time.monotonic()
+
+    def at_rest() -> bool:
+        # The hand stops at 3 s; a slave whose physics runs behind real time on a loaded
+        # VM gets to the wall later (CI once judged a force still building, -0.65 N).
+        _, tool = op.tool_positions(time.monotonic() - 0.3)
+        return (time.monotonic() - started > 3.5 and len(tool) > 10
+                and np.ptp(tool[:, 0]) < 3e-4)
+    assert wait_until(at_rest, 15.0), 'the tool did not come to rest against the wall'
     forces = [m.wrench.force for m in op.forces.messages]
     fx = np.array([f.x for f in forces[-200:]])
     norms = np.array([math.hypot(f.x, f.y, f.z) for f in forces])
