@@ -68,10 +68,11 @@ def node_process():
         return proc
 
     yield start
-    # Every one is stopped even when one fails to stop cleanly: a 1 kHz node left
-    # running takes a third of a core from every test after it.
+    # In reverse start order, as the launch script does (a controller stops before the
+    # slave it commands); every one even when one fails to stop cleanly: a 1 kHz node
+    # left running takes a third of a core from every test after it.
     failures = []
-    for proc in started:
+    for proc in reversed(started):
         if proc.alive():
             try:
                 proc.stop_cleanly()
