@@ -61,6 +61,13 @@ def failure_context(output: str, tail: int = 4000) -> str:
     return '\n'.join(picked) + '\n...\n' + output[-tail:]
 
 
+def summary_status(output: str, node: str) -> dict[str, str]:
+    """A node's key=value figures from the launch script's closing summary."""
+    summary = output[output.index('launch: last status of each node:'):]
+    line = next(line for line in summary.splitlines() if line.startswith(f'  {node}:'))
+    return dict(kv.split('=', 1) for kv in line.split('; ', 1)[1].split(', ') if '=' in kv)
+
+
 def run(*args: str, timeout: float = 60) -> tuple[int, str]:
     proc = launch(*args)
     out, _ = proc.communicate(timeout=timeout)
@@ -182,10 +189,7 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     # Messages published before the recorder discovered a topic are not counted as lost.
     # Measured: 0.3-2.2 % lost, and 9-26 % on a VM 4x slower, until the Fast DDS profile
     # widened the shared-memory port the recorder's 8 topics share (then 0 on that VM).
-    summary = output[output.index('launch: last status of each node:'):]
-    recorder = dict(kv.split('=', 1) for kv in next(
-        line for line in summary.splitlines() if line.startswith('  recorder:')
-    ).split('; ', 1)[1].split(', ') if '=' in kv)
+    recorder = summary_status(output, 'recorder')
     assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
     assert int(recorder['dds_lost']) <= 0.01 * int(recorder['received']), recorder
     assert int(recorder['written']) <= sum(counts.values())   # its last status came before the end

@@ -350,9 +350,10 @@ class TrajectoryGenerator(TeleopNode):
         self.get_logger().info(f'published a trajectory: {self._last_plan}')
         return True
 
-    def _refuse(self, source: str, reason: str) -> None:
+    def _refuse(self, source: str, reason: str, *, label: str = '') -> None:
+        """Count and report a refused goal or request; ``label`` heads its status line."""
         self.plans_refused += 1
-        self._last_refusal = reason if source != 'plan' else f'plan: {reason}'
+        self._last_refusal = label + reason
         self._last_failed = True
         self.reject(source, reason)
 
@@ -513,7 +514,7 @@ class TrajectoryGenerator(TeleopNode):
         try:
             poses = self._plan_line(request.start, request.goal)
         except (Refused, ValueError) as exc:
-            self._refuse('plan', str(exc))
+            self._refuse('plan', str(exc), label='plan: ')
             return response
         for T in poses:
             ps = PoseStamped()

@@ -90,19 +90,16 @@ class TeleopNode(Node):
     def reject(self, source: str, reason: str) -> None:
         """Count and report one refused input; log the first of each burst."""
         with self._reject_lock:
-            self._count_rejection(source, reason)
-
-    def _count_rejection(self, source: str, reason: str) -> None:
-        self.rejections[source] += 1
-        self._last_reason = f'{source}: {reason}'
-        now = time.monotonic()
-        if now - self._last_logged.get(source, -1e9) >= BURST_S:
-            more = self._suppressed.pop(source, 0)
-            tail = f' ({more} more since the last report)' if more else ''
-            self.get_logger().warning(f'rejected {source}: {reason}{tail}')
-            self._last_logged[source] = now
-        else:
-            self._suppressed[source] += 1
+            self.rejections[source] += 1
+            self._last_reason = f'{source}: {reason}'
+            now = time.monotonic()
+            if now - self._last_logged.get(source, -1e9) >= BURST_S:
+                more = self._suppressed.pop(source, 0)
+                tail = f' ({more} more since the last report)' if more else ''
+                self.get_logger().warning(f'rejected {source}: {reason}{tail}')
+                self._last_logged[source] = now
+            else:
+                self._suppressed[source] += 1
 
     # -- status -------------------------------------------------------------
     def status_values(self) -> dict[str, object]:
