@@ -55,7 +55,7 @@ PEER = r'''
 import sys, time, rclpy, json
 from rclpy.experimental import EventsExecutor
 rclpy.init(); node = rclpy.create_node('bench_peer_timer'); stamps = []
-node.create_timer(0.001, lambda: stamps.append(time.monotonic()))
+node.create_timer(1.0 / float(sys.argv[2]), lambda: stamps.append(time.monotonic()))
 ex = EventsExecutor(); ex.add_node(node)
 settle = time.monotonic() + 2.0             # joined and discovered before the run
 while time.monotonic() < settle:
@@ -68,7 +68,8 @@ while time.monotonic() < end:
 import numpy as np
 p = np.diff(stamps) * 1e3
 print(json.dumps({'rate_hz': 1e3 / p.mean(), 'period_p99_ms': float(np.percentile(p, 99)),
-                  'period_max_ms': float(p.max()), 'periods_over_5ms': int((p > 5).sum())}))
+                  'period_max_ms': float(p.max()),
+                  'periods_over_5ms': int((p > 5 * 1e3 / float(sys.argv[2])).sum())}))
 '''
 
 # --nodes controller: the controller alone, between a light stand-in for the
@@ -101,7 +102,7 @@ def tick():
     now = node.get_clock().now().nanoseconds
     pose_pub.publish(pose_enc.encode(now, p, unit))
     joint_pub.publish(joint_enc.encode(now, state['q'], np.zeros(6), None))
-node.create_timer(0.001, tick)
+node.create_timer(1.0 / float(sys.argv[1]), tick)
 ex = EventsExecutor(); ex.add_node(node)
 try:
     while rclpy.ok():
@@ -167,6 +168,10 @@ def main() -> int:
     ap.add_argument('--aux-divisor', type=int, default=1,
                     help='publish the streams the loop does not read (master twist and joint '
                          'states, slave wrench, ee pose) every Nth cycle (1: DESIGN rates)')
+    ap.add_argument('--rate-hz', type=float, default=1000.0,
+                    help="every loop node's rate (master, controller, slave, the peer timer); "
+                         'the targets are judged at 1000 only. On a VM N times slower than '
+                         "the README's, 1000/N Hz loads each cycle as 1 kHz loads it there")
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
@@ -181,18 +186,19 @@ def main() -> int:
     topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
     commands = {'recorder': node('recorder', '-p', f'output:={bag}', '-p',
                                  f'topics:=[{",".join(topics)}]')}
+    rate = ('-p', f'rate_hz:={args.rate_hz}')
     if args.nodes == 'controller':
-        commands['bilateral_controller'] = node('bilateral_controller')
-        commands['feeder'] = [sys.executable, '-c', FEEDER]
+        commands['bilateral_controller'] = node('bilateral_controller', *rate)
+        commands['feeder'] = [sys.executable, '-c', FEEDER, str(args.rate_hz)]
     else:
         n = args.aux_divisor
         commands['slave_sim'] = node('slave_sim', '-p', 'scene:=scenes/empty.yaml',
-                                     '-p', f'wrench_divisor:={n}')
-        commands['bilateral_controller'] = node('bilateral_controller')
+                                     '-p', f'wrench_divisor:={n}', *rate)
+        commands['bilateral_controller'] = node('bilateral_controller', *rate)
         if args.nodes == 'graph':
             commands['kinematics'] = node('kinematics', '-p', f'ee_pose_divisor:={n}')
         commands['master_device'] = node('master_device', '-p', 'loop_session:=true',
-                                         '-p', f'aux_divisor:={n}')
+                                         '-p', f'aux_divisor:={n}', *rate)
     procs = {}
     for name, cmd in commands.items():
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
@@ -204,7 +210,8 @@ def main() -> int:
     import rclpy
     rclpy.init()
     client_node = rclpy.create_node('bench_teleop_loop')
-    peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds)], cwd=ROOT, env=env,
+    peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds), str(args.rate_hz)],
+                            cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, text=True)
     time.sleep(4.0)                                   # discovery and settling
     if peer.stdout.readline().strip() != 'ready':
@@ -236,8 +243,13 @@ def main() -> int:
         for key in ('tracking_rms_mm', 'tracking_max_mm'):
             metrics.pop(key, None)
         (metrics.get('targets') or {}).pop('tracking_rms_mm', None)
+    # What decides whether 1 kHz fits: CPU time per cycle, summed over the loop's processes.
+    loop_hz = metrics.get('controller_rate_hz')
+    cycle_us = {n: c * 1e4 / loop_hz for n, c in cpu.items()
+                if n not in ('peer_timer', 'feeder')} if loop_hz else {}
     result = {
         'seconds': args.seconds, 'nodes': args.nodes, 'aux_divisor': args.aux_divisor,
+        'rate_hz': args.rate_hz, 'cpu_us_per_cycle': cycle_us,
         'statistics_restarted': reset,
         'cpu_percent': cpu,
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
@@ -294,7 +306,13 @@ def main() -> int:
           f"the README's {README_FK_US} us")
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
     print(f'CPU total {result["cpu_total_percent"]:.0f} % of {100 * psutil.cpu_count()} %')
-    for key, check in (metrics.get('targets') or {}).items():
+    if cycle_us:
+        print(f'CPU per loop cycle [us] at {result["loop"]["controller_rate_hz"]:.0f} Hz: '
+              + ', '.join(f'{n} {us:.0f}' for n, us in cycle_us.items())
+              + f', loop {sum(cycle_us.values()):.0f} (1 kHz on 2 cores: at most 2000)')
+    if args.rate_hz != 1000.0:
+        print(f'targets not judged: they are for 1 kHz, this run is {args.rate_hz:g} Hz')
+    for key, check in (metrics.get('targets') or {}).items() if args.rate_hz == 1000.0 else ():
         print(f'  {"PASS" if check["ok"] else "FAIL"} {key}: {check["value"]:.3f} '
               f'(bound {check["bound"]})')
     print(json.dumps(result, indent=2, default=float))
