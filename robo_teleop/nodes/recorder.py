@@ -15,11 +15,13 @@ What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
 - ``raw=True`` subscriptions: the CDR bytes are written as the wire carried
   them, never re-serialized (DESIGN.md section 5: Fast CDR 2's padding after an
   empty trailing sequence is real traffic).
-- log_time is the receive time on the node's clock (sim time when
-  ``use_sim_time``), as rosbag2 does. rosbag2 takes publish_time from the
-  middleware's source timestamp; the EventsExecutor of this wheel cannot pass
-  MessageInfo to a callback (measured: SystemError), so publish_time is the
-  receive time too.
+- The subscriptions are polled (``ros.polled``): DDS queues each topic's
+  messages (``queue_depth``) and every ``drain_period`` the node takes them
+  all, merges the topics in receive order and writes them. An executor
+  callback per message cost the recorder most of its CPU (8 topics at 1 kHz).
+- log_time is the middleware's receive time of each message (system clock;
+  with ``use_sim_time``, shifted onto the node's clock at the drain), and
+  publish_time the publisher's source timestamp, as rosbag2 does.
 - counts per topic messages received and written; ``dropped`` = received but
   not written (a failed write), ``dds_lost`` = samples the middleware reports
   lost (QoS message-lost event). Samples a full subscription queue overwrites
@@ -34,7 +36,9 @@ import importlib
 import re
 import time
 from dataclasses import dataclass
+from operator import itemgetter
 
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.logging import get_logger
@@ -111,6 +115,8 @@ class Recorder(TeleopNode):
               range=(1, 10000), read_only=True),
         Param('discovery_period', 0.5, 'how often the graph is polled for new topics', 's',
               range=(0.05, 10.0), read_only=True),
+        Param('drain_period', 0.01, 'how often the queued messages are written', 's',
+              range=(0.001, 0.2), read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -134,10 +140,13 @@ class Recorder(TeleopNode):
                                       compression=self.param('compression'))
             except ValueError as exc:
                 raise StartupError(f'output: {exc}') from None
-        clock = self.get_clock()
-        self._now_ns = (lambda: clock.now().nanoseconds) \
-            if self.get_parameter('use_sim_time').value else time.time_ns
-        self._discovery_timer = self.create_timer(self.param('discovery_period'), self._discover)
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        # On the steady clock: a paused or slow simulated clock must not stop the recording.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._discovery_timer = self.create_timer(self.param('discovery_period'), self._discover,
+                                                  clock=steady)
+        self._drain_timer = self.create_timer(self.param('drain_period'), self._drain,
+                                              clock=steady)
         where = self._bag.folder if self._bag else '(nowhere: counting only)'
         self.get_logger().info(f'recording to {where}')
         self._discover()
@@ -208,8 +217,8 @@ class Recorder(TeleopNode):
         def on_lost(info) -> None:
             recorded.dds_lost += info.total_count_change
 
-        recorded.subscription = self.create_subscription(
-            msg_type, recorded.name, self._callback(recorded), qos, raw=True,
+        recorded.subscription = self.create_polled_subscription(
+            msg_type, recorded.name, qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
 
     def _follow_publishers(self, recorded: RecordedTopic) -> None:
@@ -229,33 +238,41 @@ class Recorder(TeleopNode):
             self.get_logger().info(
                 f'{recorded.name}: a publisher offers weaker QoS, resubscribing '
                 f'{wanted.reliability.name.lower()} {wanted.durability.name.lower()}')
-            self.destroy_subscription(recorded.subscription)
+            self._drain()     # what the old subscription has queued
+            self.destroy_polled_subscription(recorded.subscription)
             self._subscribe(recorded, message_class(recorded.type_name), qos)
 
     # -- the hot path -----------------------------------------------------------------------
-    def _callback(self, recorded: RecordedTopic):
-        bag, now_ns, channel = self._bag, self._now_ns, recorded.channel
-
-        def on_message(data: bytes) -> None:
-            recorded.received += 1
-            recorded.bytes += len(data)
-            if bag is None or self._write_error or self._closed:
-                return
+    def _drain(self) -> None:
+        """Take every queued message of every topic and write them in receive order."""
+        if self._closed:
+            return
+        batch = []
+        for recorded in self.topics.values():
+            taken = recorded.subscription.take_all()
+            if not taken:
+                continue
+            recorded.received += len(taken)
+            recorded.bytes += sum(len(data) for data, _ in taken)
+            batch.extend((info['received_timestamp'], info['source_timestamp'], recorded, data)
+                         for data, info in taken)
+        if self._bag is None or self._write_error or not batch:
+            return
+        batch.sort(key=itemgetter(0))
+        # The receive stamps are system time; with sim time they move onto the node's clock.
+        shift = self.get_clock().now().nanoseconds - time.time_ns() if self._sim_time else 0
+        bag = self._bag
+        for received_ns, sent_ns, recorded, data in batch:
             try:
-                bag.write(channel, data, now_ns())
+                # max: before a simulated clock starts it reads 0, and MCAP times are unsigned
+                bag.write(recorded.channel, data, max(received_ns + shift, 0),
+                          max(sent_ns + shift, 0))
             except Exception as exc:   # disk full, I/O error: say it once, count the rest
                 self._write_error = f'{type(exc).__name__}: {exc}'
                 self.get_logger().error(
                     f'writing {bag.path} failed, recording stopped: {self._write_error}')
                 return
             recorded.written += 1
-
-        if bag is None:
-            def count_only(data: bytes) -> None:
-                recorded.received += 1
-                recorded.bytes += len(data)
-            return count_only
-        return on_message
 
     # -- status -----------------------------------------------------------------------------
     def totals(self) -> dict[str, int]:
@@ -294,6 +311,7 @@ class Recorder(TeleopNode):
         """Close the bag: last chunk, summary, footer, metadata.yaml."""
         if self._closed:
             return
+        self._drain()
         self._closed = True
         totals = self.totals()
         # The context is shut down by now: a logger that is not the node's does not try /rosout.

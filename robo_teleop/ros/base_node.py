@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
+from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import RELIABLE_QOS
 
 STATUS_TOPIC = 'teleop/status'
@@ -47,6 +48,7 @@ class TeleopNode(Node):
         self._last_reason = ''
         # reject() may be called from a worker thread (trajectory_generator's planner).
         self._reject_lock = threading.Lock()
+        self._polled: list[PolledSubscription] = []
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_parameters(self, self.PARAMETERS)
@@ -74,6 +76,24 @@ class TeleopNode(Node):
     def validate_parameter(self, name: str, value) -> str | None:
         """Node-specific check of a new parameter value; the reason it is refused, or None."""
         return None
+
+    # -- inputs -------------------------------------------------------------
+    def create_polled_subscription(self, msg_type, topic: str, qos, **kwargs
+                                   ) -> PolledSubscription:
+        """A subscription this node takes from itself (ros.polled), raw by default."""
+        polled = PolledSubscription(self, msg_type, topic, qos, **kwargs)
+        self._polled.append(polled)
+        return polled
+
+    def destroy_polled_subscription(self, polled: PolledSubscription) -> None:
+        self._polled.remove(polled)
+        polled.destroy()
+
+    def destroy_node(self) -> None:
+        for polled in self._polled:   # not on the node's own list, so not destroyed by it
+            polled.destroy()
+        self._polled.clear()
+        super().destroy_node()
 
     # -- run-long statistics ------------------------------------------------
     def reset_statistics(self) -> None:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import signal
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_harness import Collector, wait_until
 from rosbags.rosbag2 import Reader
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -182,6 +184,11 @@ def test_in_process_recording_is_exact_and_status_says_nothing_dropped(ros_conte
                                            '/master/pose': N_POSE, '/robot_description': 1})
     check_values(decoded)
     assert decoded['/teleop/status'], 'the graph status is recorded too'
+    # As rosbag2: publish_time is the publisher's source timestamp, log_time the receipt.
+    with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as f:
+        times = [(m.publish_time, m.log_time) for _, _, m in make_reader(f).iter_messages()]
+    assert all(sent <= received for sent, received in times)
+    assert sum(sent < received for sent, received in times) > len(times) // 2
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
@@ -292,6 +299,60 @@ def test_topic_list_and_exclude_regex_select_what_is_recorded(ros_context, graph
     finally:
         excluded.stop()
     assert not any(t.startswith(('/slave/', '/master/')) for t in excluded.node.topics)
+
+
+def test_with_sim_time_log_times_are_on_the_simulated_clock(ros_context, graph, tmp_path):
+    sim_start = 1000.0                      # far from wall time: a mix-up cannot pass
+    clock_pub = graph.node.create_publisher(Clock, '/clock', RELIABLE_QOS)
+    wall_start, stop = time.monotonic(), threading.Event()
+
+    def run_clock() -> None:                # a simulator at real-time speed
+        while not stop.is_set():
+            tick = Clock()
+            tick.clock.sec, tick.clock.nanosec = divmod(
+                round((sim_start + time.monotonic() - wall_start) * 1e9), 10**9)
+            clock_pub.publish(tick)
+            stop.wait(0.005)
+
+    clock_thread = threading.Thread(target=run_clock, daemon=True)
+    clock_thread.start()
+    recorder = RecorderThread(ros_context, output=str(tmp_path / 'bag'), use_sim_time=True)
+    try:
+        assert wait_until(lambda: recorder.node.get_clock().now().nanoseconds > sim_start * 1e9,
+                          10.0)
+        graph.wait_for_recorder()
+        published_from = sim_start + time.monotonic() - wall_start
+        graph.publish(n_joint=20, n_pose=0)
+        published_until = sim_start + time.monotonic() - wall_start
+        graph.wait_until_recorded({'/slave/joint_states': 20})
+    finally:
+        recorder.stop()
+        stop.set()
+        clock_thread.join()
+    with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as f:
+        times = [m.log_time * 1e-9 for _, c, m in make_reader(f).iter_messages()
+                 if c.topic == '/slave/joint_states']
+    assert len(times) == 20
+    # The clock's own steps (5 ms) and the drain's shift allow a little either way.
+    assert all(published_from - 0.05 < t < published_until + 0.05 for t in times), \
+        (published_from, published_until, times)
+
+
+def test_a_paused_simulated_clock_does_not_stop_the_recording(ros_context, graph, tmp_path):
+    clock_pub = graph.node.create_publisher(Clock, '/clock', RELIABLE_QOS)
+    paused = Clock()
+    paused.clock.sec = 42
+    recorder = RecorderThread(ros_context, output=str(tmp_path / 'bag'), use_sim_time=True)
+    try:
+        assert wait_until(lambda: clock_pub.publish(paused)
+                          or recorder.node.get_clock().now().nanoseconds == 42 * 10**9, 10.0)
+        graph.wait_for_recorder()
+        graph.publish(n_joint=20, n_pose=0)
+        # Read in-process: the node's 10 Hz status runs on the paused clock too.
+        assert wait_until(lambda: recorder.node.topics['/slave/joint_states'].written == 20,
+                          10.0)
+    finally:
+        recorder.stop()
 
 
 def test_empty_output_counts_without_writing(ros_context, graph, tmp_path, monkeypatch):
