@@ -8,6 +8,8 @@ PD damping is differentiated from its poses (low-passed at 20 Hz, as the
 Touch driver does), which spares a 1 kHz /master/twist subscription.
 The cycle runs as soon as a master pose arrives (lowest latency); a timer at
 ``rate_hz`` runs it when no pose comes (hold, trajectory mode, stale master).
+The slave's joint states (and wrench) are polled (ros.polled): each cycle
+takes those that came since the last, so only the pose wakes the node.
 All the control lives in :class:`robo_teleop.core.teleop_controller.TeleopController`.
 
 The command's header stamp is the stamp of the master pose it was computed
@@ -135,8 +137,10 @@ class BilateralController(TeleopNode):
         self.create_subscription(PoseStamped, 'master/pose', self._on_master_pose, SENSOR_QOS,
                                  raw=True)
         self.create_subscription(Joy, 'master/buttons', self._on_buttons, RELIABLE_QOS)
-        self.create_subscription(JointState, 'slave/joint_states', self._on_joint_states,
-                                 SENSOR_QOS, raw=True)
+        # Sampled, not dispatched: each cycle takes the joint states (and wrench) that came
+        # since the last (ros.polled); only the master pose wakes the node.
+        self._joint_sub = self.create_polled_subscription(JointState, 'slave/joint_states',
+                                                          SENSOR_QOS)
         self._wrench_sub = None
         self._subscribe_wrench(self.param('feedback') == 'force_reflection')
         self.create_subscription(JointTrajectory, 'trajectory/joint_trajectory',
@@ -189,10 +193,10 @@ class BilateralController(TeleopNode):
     def _subscribe_wrench(self, wanted: bool) -> None:
         # Only force reflection reads the wrist sensor: 1 kHz it need not pay for otherwise.
         if wanted and self._wrench_sub is None:
-            self._wrench_sub = self.create_subscription(
-                WrenchStamped, 'slave/wrench', self._on_wrench, SENSOR_QOS, raw=True)
+            self._wrench_sub = self.create_polled_subscription(WrenchStamped, 'slave/wrench',
+                                                               SENSOR_QOS)
         elif not wanted and self._wrench_sub is not None:
-            self.destroy_subscription(self._wrench_sub)
+            self.destroy_polled_subscription(self._wrench_sub)
             self._wrench_sub = None
 
     def _on_master_pose(self, raw: bytes) -> None:
@@ -319,8 +323,16 @@ class BilateralController(TeleopNode):
         if self._loop_on:
             self._cycle(time.monotonic(), None)
 
+    def _take_inputs(self) -> None:
+        for raw, _ in self._joint_sub.take_all():
+            self._on_joint_states(raw)
+        if self._wrench_sub is not None:
+            for raw, _ in self._wrench_sub.take_all():
+                self._on_wrench(raw)
+
     def _cycle(self, now: float, master_stamp_ns: int | None) -> None:
         started = time.perf_counter()
+        self._take_inputs()
         dt = self._period if self._last_step is None else now - self._last_step
         if self._last_step is not None:
             self._periods.append(dt)

@@ -217,9 +217,10 @@ class MasterDevice(TeleopNode):
         self.twist_pub = self.create_publisher(TwistStamped, 'master/twist', SENSOR_QOS)
         self.joint_pub = self.create_publisher(JointState, 'master/joint_states', SENSOR_QOS)
         self.buttons_pub = self.create_publisher(Joy, 'master/buttons', RELIABLE_QOS)
-        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path).
-        self.create_subscription(WrenchStamped, 'master/force_feedback', self._on_force,
-                                 SENSOR_QOS, raw=True)
+        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path), and
+        # polled: each device tick takes what came since the last (ros.polled).
+        self._force_sub = self.create_polled_subscription(WrenchStamped, 'master/force_feedback',
+                                                          SENSOR_QOS)
         if isinstance(self.operator, JoyOperator):
             self.create_subscription(Joy, self.param('joy_topic'), self._on_joy, JOY_QOS)
         if isinstance(self.operator, KeyboardOperator):
@@ -338,6 +339,8 @@ class MasterDevice(TeleopNode):
         dt = now - self._t0 - self._t
         if dt <= 0.0:
             return   # the driver needs time to move on
+        for raw, _ in self._force_sub.take_all():
+            self._on_force(raw)
         start = time.perf_counter()
         if self._last_cycle is not None:
             period = now - self._last_cycle

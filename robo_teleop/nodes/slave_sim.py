@@ -196,10 +196,12 @@ class SlaveSim(TeleopNode):
         self._wrench_enc = WrenchStampedEncoder(TOOL_LINK)
         self._scene_markers = _scene_markers(scene)
 
-        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path).
+        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path), and
+        # polled: each physics tick takes what came since the last (ros.polled), which
+        # spares a wake-up and an executor dispatch per command.
         self._command_decoder = JointStateDecoder(self.joint_names, strict=True)
-        self.create_subscription(JointState, 'slave/joint_command', self._on_command, SENSOR_QOS,
-                                 raw=True)
+        self._command_sub = self.create_polled_subscription(JointState, 'slave/joint_command',
+                                                            SENSOR_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._wrench_divisor = self.param('wrench_divisor')
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -261,7 +263,8 @@ class SlaveSim(TeleopNode):
                                        noise_std=self.param('position_noise_std'))
 
     # -- input --------------------------------------------------------------------
-    def _on_command(self, raw: bytes) -> None:
+    def _on_command(self, raw: bytes, received_ns: int | None = None) -> None:
+        """One command; ``received_ns``: when the middleware received it (system clock)."""
         try:
             _, position, velocity, effort = self._command_decoder.decode(raw)
             chain = self._chain
@@ -275,8 +278,10 @@ class SlaveSim(TeleopNode):
         self.commands += 1
         stamp_ns = raw_stamp_ns(raw)
         if stamp_ns > 0:                  # an unstamped command has no latency
-            self._command_latency.add(
-                (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
+            # Its arrival, not this tick: DDS's receive time shares the stamps' system clock.
+            arrived = (received_ns if received_ns and not self.use_sim_time
+                       else self.get_clock().now().nanoseconds)
+            self._command_latency.add((arrived - stamp_ns) * 1e-9)
             self._command_stamp_ns = stamp_ns
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
@@ -297,6 +302,8 @@ class SlaveSim(TeleopNode):
     # -- the physics loop -------------------------------------------------------------
     def _tick(self) -> None:
         start = time.monotonic()
+        for raw, info in self._command_sub.take_all():
+            self._on_command(raw, info['received_timestamp'])
         if self._wall0 is None:   # anchor real time at the first tick, not at construction
             self._wall0, self._steps0 = start - self.dt, self.sim.steps
             self._ros0_ns = self.get_clock().now().nanoseconds - round(self.dt * 1e9)

@@ -384,13 +384,20 @@ def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop)
     q_now = np.array(op.commands.messages[-1].position)
     np.testing.assert_allclose(q_now, q_near, atol=1e-3)
     z4 = CHAIN.fk_all(q_near)[4][:3, 2]            # q5 turns the tool about z4
-    # +0.5 rad about z4 takes q5 from -0.26 rad through 0 to +0.24 rad
+    # +0.7 rad about z4 takes q5 from -0.26 rad through 0 to +0.44 rad. Motion towards
+    # the singularity stops at condition_stop (q5 about -0.2); it resumes once the target
+    # is past it and better conditioned than the arm. A target of +0.24 (a 0.5-rad turn)
+    # was barely that, and an arm stopped at -0.23 stayed there (seen on a slow VM).
     # In position mode first: the turn must start after the controller engages (a slow
     # parameter call on a loaded VM once let the hand finish turning before it did).
     _set_mode(op.node, 'position')
-    op.follow(lambda t: (np.zeros(3), axis_angle_to_rot(z4, 0.5 * min(max(t - 0.5, 0), 1.0))))
+    op.follow(lambda t: (np.zeros(3), axis_angle_to_rot(z4, 0.7 * min(max(t - 0.5, 0), 1.0))))
     op.commands.clear()
-    time.sleep(2.5)
+    # Until the wrist is well past q5 = 0 (8 s at most): this test process, starved on a
+    # slow VM, publishes its poses late, and the controller holds until they come.
+    wait_until(lambda: max((m.position[4] for m in list(op.commands.messages)),
+                           default=-1.0) > 0.3, 8.0)
+    time.sleep(0.3)
     q = np.array([m.position for m in op.commands.messages])
     qd = np.array([m.velocity for m in op.commands.messages])
     assert q[:, 4].min() < -0.1 and q[:, 4].max() > 0.1, 'the path did not cross q5 = 0'
