@@ -202,7 +202,9 @@ class TrajectoryGenerator(TeleopNode):
 
         self._state: bytes | None = None     # the latest raw joint state, read on demand
         self._state_decoder = JointStateDecoder(self.names)
-        self._state_time = -math.inf
+        self._state_received_ns = 0          # its arrival (DDS receive time, system clock)
+        # Taken from the executor's thread (status) and the planner's (goals).
+        self._state_lock = threading.Lock()
         self.plans_ok = 0
         self.plans_refused = 0
         self._last_plan = 'none yet'
@@ -215,8 +217,10 @@ class TrajectoryGenerator(TeleopNode):
 
         self._traj_pub = self.create_publisher(JointTrajectory, 'trajectory/joint_trajectory',
                                                RELIABLE_QOS)
-        self.create_subscription(JointState, 'slave/joint_states', self._on_state, SENSOR_QOS,
-                                 raw=True)
+        # 1 kHz, read only when a goal or the status needs it: polled (ros.polled), so no
+        # message wakes this node; the newest is taken then and the rest discarded.
+        self._state_sub = self.create_polled_subscription(JointState, 'slave/joint_states',
+                                                          SENSOR_QOS)
         self.create_subscription(JointState, 'trajectory/goal', self._on_goal, RELIABLE_QOS)
         self.create_subscription(PoseStamped, 'trajectory/goal_pose', self._on_goal_pose,
                                  RELIABLE_QOS)
@@ -236,7 +240,7 @@ class TrajectoryGenerator(TeleopNode):
 
     # -- status ----------------------------------------------------------------------
     def status_values(self) -> dict[str, object]:
-        age = time.monotonic() - self._state_time
+        _, age = self._latest_state()
         return {'planner': self.param('planner'), 'profile': self.param('profile'),
                 'plans_published': self.plans_ok, 'plans_refused': self.plans_refused,
                 'last_plan': self._last_plan, 'last_refusal': self._last_refusal,
@@ -249,22 +253,28 @@ class TrajectoryGenerator(TeleopNode):
         return OK, 'ready' if self.plans_ok == 0 else 'trajectory published'
 
     # -- inputs ---------------------------------------------------------------------------
-    def _on_state(self, raw: bytes) -> None:
-        # Kept as CDR bytes and read only when a goal needs it: this arrives at 1 kHz, and
-        # turning each into a message object would cost ~7 % of a core for nothing.
-        self._state = raw
-        self._state_time = time.monotonic()
+    def _latest_state(self) -> tuple[bytes | None, float]:
+        """The newest joint state (CDR bytes, or None) and its age in s."""
+        with self._state_lock:
+            taken = self._state_sub.take_latest() if not self._closing else None
+            if taken is not None:
+                self._state, info = taken
+                self._state_received_ns = info['received_timestamp']
+            state, received_ns = self._state, self._state_received_ns
+        if state is None:
+            return None, math.inf
+        return state, (time.time_ns() - received_ns) * 1e-9
 
     def _current_q(self) -> np.ndarray:
-        if self._state is None:
+        state, age = self._latest_state()
+        if state is None:
             raise Refused('no joint state on slave/joint_states yet: the start of a '
                           'trajectory is the current state')
-        age = time.monotonic() - self._state_time
         if age > self.param('joint_state_timeout_s'):
             raise Refused(f'the joint state is {age:.2f} s old (joint_state_timeout_s = '
                           f'{self.param("joint_state_timeout_s"):g} s)')
         try:
-            _, q, _, _ = self._state_decoder.decode(self._state)
+            _, q, _, _ = self._state_decoder.decode(state)
         except ValueError as exc:
             raise Refused(f'current joint state: {exc}') from None
         return q
@@ -550,8 +560,9 @@ class TrajectoryGenerator(TeleopNode):
         return path.poses
 
     def on_shutdown(self) -> None:
-        self._closing = True         # a plan still running publishes nothing
-        self._state = None
+        with self._state_lock:
+            self._closing = True     # a plan still running publishes nothing
+            self._state = None
 
 
 def main(args=None) -> int:

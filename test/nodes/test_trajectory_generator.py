@@ -21,6 +21,7 @@ from robo_teleop.core.collision import ArmModel, Obstacles, arm_clearance, inter
 from robo_teleop.nodes.trajectory_generator import (
     DEFAULT_A_MAX,
     DEFAULT_LINK_RADII,
+    Refused,
     TrajectoryGenerator,
 )
 from robo_teleop.paths import config_path
@@ -84,8 +85,12 @@ class Rig:
                 0.02, lambda: self.joints.publish(self._state_msg))
         self._state_msg = msg
         self.joints.publish(msg)
-        assert wait_until(lambda: self.node._state is not None
-                          and np.allclose(self.node._current_q(), q), 5.0)
+        def current():
+            try:
+                return self.node._current_q()
+            except Refused:
+                return None
+        assert wait_until(lambda: (now := current()) is not None and np.allclose(now, q), 5.0)
 
     def send_goal(self, q, names=NAMES):
         self.goal.publish(make_joint_state(names, q))
@@ -253,6 +258,19 @@ def test_bad_goals_are_refused_with_the_reason_on_status(ros_context, spin):
     rig.refused("frame_id 'master_base'", n)
     # the status level says the last goal was refused
     assert rig.node.status_level()[1].startswith('last goal refused')
+
+
+def test_a_stale_joint_state_is_refused_as_a_start_and_its_age_is_on_status(ros_context,
+                                                                              spin):
+    rig = Rig(ros_context, spin, joint_state_timeout_s=0.3)
+    rig.publish_state(Q_NOW)
+    rig.user.destroy_timer(rig._state_timer)          # slave_sim goes silent
+    time.sleep(0.6)
+    rig.send_goal(HOME)
+    reason = rig.refused('s old (joint_state_timeout_s = 0.3 s)', 0)
+    assert float(reason.split('the joint state is ')[1].split(' s old')[0]) >= 0.6
+    age = float(rig.node.status_values()['joint_state_age_s'])
+    assert 0.6 < age < 30.0
 
 
 def test_infeasible_lspb_speed_and_too_short_durations_are_refused(ros_context, spin):
