@@ -8,3 +8,4 @@ recorder:
     chunk_size: 786432         # bytes per MCAP chunk (rosbag2's default); a SIGKILL loses at most one
     queue_depth: 1000          # keep-last depth of each subscription: 1 s of a 1 kHz topic
     discovery_period: 0.5      # s between looks at the graph (and flushes of completed chunks)
+    drain_period: 0.01         # s between takes of every queue into the bag (well under queue_depth's 1 s)
