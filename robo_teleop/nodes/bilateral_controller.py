@@ -371,6 +371,10 @@ class BilateralController(TeleopNode):
         values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch,
                                      'enabled': c.enabled, 'estop': c.estopped,
                                      'held_cycles': self._held_cycles}
+        # How long since the last master pose arrived (what the stale-input watchdog reads):
+        # the status's stamp minus it is when that pose was received.
+        if (age := c.master_watchdog.age(time.monotonic())) < float('inf'):
+            values['master_age_ms'] = age * 1e3
         if self._periods:
             p = np.asarray(self._periods)
             values.update(loop_rate_hz=1.0 / p.mean(), period_p99_ms=np.percentile(p, 99) * 1e3,

@@ -206,8 +206,8 @@ class Recorder(TeleopNode):
         except ValueError as exc:
             self._refuse(name, str(exc))
             return
-        self.topics[name] = recorded
         self._subscribe(recorded, msg_type, [i.qos_profile for i in infos])
+        self.topics[name] = recorded      # listed once it has its subscription
 
     def _subscribe(self, recorded: RecordedTopic, msg_type, publisher_qos: list) -> None:
         qos = adapted_qos(publisher_qos, self._depth)

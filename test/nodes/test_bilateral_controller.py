@@ -352,14 +352,18 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
     time.sleep(1.0)
     op.publishing = False
     time.sleep(0.5)
-    with op.lock:
-        t_last = op.last_stamp
+    # The watchdog counts from the last pose's arrival at the controller, which its status
+    # tells: stamp minus master_age_ms (a status sent after the stream stopped).
+    assert wait_until(lambda: float(op.controller_status().get('master_age_ms', 0)) > 100,
+                      5.0)
+    status = last_status(op.status, 'bilateral_controller')
+    received = stamp_to_sec(status.header.stamp) - float(
+        {kv.key: kv.value for kv in status.status[0].values}['master_age_ms']) * 1e-3
     # Judged on the stamps the controller writes (a cycle of its own carries its clock's
     # now, the system clock as this process's): what is timed is the controller's
     # reaction, not this busy process's receive lag. Every message it stamped later
-    # than two 1 ms cycles past the timeout (plus the last pose's DDS hop, which the
-    # controller's watchdog counts from) holds with zero force.
-    deadline = t_last + 0.05 + 0.002 + 0.003
+    # than two 1 ms cycles past the timeout holds with zero force.
+    deadline = received + 0.05 + 0.002
     forces = [m.wrench.force for m in list(op.forces.messages)
               if stamp_to_sec(m.header.stamp) > deadline]
     moving = [(f.x, f.y, f.z) for f in forces if (f.x, f.y, f.z) != (0.0, 0.0, 0.0)]
@@ -403,6 +407,14 @@ def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop)
     assert q[:, 4].min() < -0.1 and q[:, 4].max() > 0.1, 'the path did not cross q5 = 0'
     assert np.ptp(q[:, 3]) < 0.5 and np.ptp(q[:, 5]) < 0.5, 'the wrist flipped'
     assert np.all(np.abs(qd) <= CHAIN.velocity_limit * 0.5 + 1e-6)
+
+
+def last_status(collector: Collector, node_name: str) -> DiagnosticArray:
+    """The newest /teleop/status message of ``node_name`` (its stamp and values)."""
+    for msg in reversed(list(collector.messages)):
+        if any(s.name == f'/{node_name}' for s in msg.status):
+            return msg
+    raise AssertionError(f'no status from {node_name}')
 
 
 def _set_mode(node: Node, mode: str) -> None:

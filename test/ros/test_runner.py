@@ -101,6 +101,7 @@ print(count[0], flush=True)
 '''
 SUBSCRIBER = r'''
 import sys, time, json, rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -115,8 +116,8 @@ end = time.monotonic() + float(sys.argv[1])
 try:
     while time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
-except KeyboardInterrupt:          # the test's SIGINT: done
-    pass
+except (KeyboardInterrupt, ExternalShutdownException):   # the test's SIGINT: done
+    pass   # (rclpy's own handler may have shut the context down first)
 print(json.dumps(got), flush=True)
 '''
 
