@@ -24,8 +24,11 @@ What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
   publish_time the publisher's source timestamp, as rosbag2 does.
 - counts per topic messages received and written; ``dropped`` = received but
   not written (a failed write), ``dds_lost`` = samples the middleware reports
-  lost (QoS message-lost event). Samples a full subscription queue overwrites
-  are not reported by DDS; ``queue_depth`` keeps that unlikely.
+  lost (QoS message-lost event), ``missed`` = gaps in a publisher's sequence
+  numbers (topics with one publisher): samples it wrote that never reached the
+  bag, lost on the way or overwritten in a full queue (which DDS does not
+  report; ``queue_depth`` keeps that unlikely). Counted from the first sample
+  received, so what was published before the recorder subscribed is not.
 - SIGINT/SIGTERM close the bag: last chunk, summary, footer, metadata.yaml.
   A SIGKILL leaves the completed chunks (flushed every discovery period)
   without footer and metadata.yaml: ``robo_teleop.bag.recover_bag`` repairs it.
@@ -68,6 +71,8 @@ class RecordedTopic:
     written: int = 0
     bytes: int = 0
     dds_lost: int = 0
+    missed: int = 0
+    last_sequence: int = 0
 
 
 def adapted_qos(publisher_qos: list, depth: int) -> QoSProfile:
@@ -254,6 +259,7 @@ class Recorder(TeleopNode):
                 continue
             recorded.received += len(taken)
             recorded.bytes += sum(len(data) for data, _ in taken)
+            self._count_missed(recorded, taken)
             batch.extend((info['received_timestamp'], info['source_timestamp'], recorded, data)
                          for data, info in taken)
         if self._bag is None or self._write_error or not batch:
@@ -274,14 +280,32 @@ class Recorder(TeleopNode):
                 return
             recorded.written += 1
 
+    @staticmethod
+    def _count_missed(recorded: RecordedTopic, taken: list) -> None:
+        # A writer numbers its samples 1, 2, 3, ...: with a single publisher, a gap is a
+        # sample that never got here. With several, their numbers interleave: not counted.
+        if recorded.subscription.get_publisher_count() != 1:
+            recorded.last_sequence = 0
+            return
+        last = recorded.last_sequence
+        for _, info in taken:
+            sequence = info['publication_sequence_number']
+            if sequence is None:
+                continue
+            if last and sequence > last + 1:
+                recorded.missed += sequence - last - 1
+            last = sequence      # lower: a new writer (a restarted node) counts from 1 again
+        recorded.last_sequence = last
+
     # -- status -----------------------------------------------------------------------------
     def totals(self) -> dict[str, int]:
-        """received, written, dropped (received, not written) and dds_lost over all topics."""
+        """received, written, dropped (received, not written), dds_lost and missed."""
         received = sum(t.received for t in self.topics.values())
         written = sum(t.written for t in self.topics.values())
         return {'received': received, 'written': written,
                 'dropped': received - written if self._bag is not None else 0,
-                'dds_lost': sum(t.dds_lost for t in self.topics.values())}
+                'dds_lost': sum(t.dds_lost for t in self.topics.values()),
+                'missed': sum(t.missed for t in self.topics.values())}
 
     def status_values(self) -> dict[str, object]:
         values: dict[str, object] = {
@@ -293,6 +317,8 @@ class Recorder(TeleopNode):
             values[f'received.{t.name}'] = t.received
             if self._bag is not None and t.received != t.written:
                 values[f'dropped.{t.name}'] = t.received - t.written
+            if t.missed:
+                values[f'missed.{t.name}'] = t.missed
         if self._write_error:
             values['write_error'] = self._write_error
         return values
@@ -301,9 +327,9 @@ class Recorder(TeleopNode):
         if self._write_error:
             return ERROR, f'writing the bag failed: {self._write_error}'
         totals = self.totals()
-        if totals['dropped'] or totals['dds_lost']:
+        if totals['dropped'] or totals['dds_lost'] or totals['missed']:
             return WARN, (f"{totals['dropped']} messages dropped, "
-                          f"{totals['dds_lost']} lost by DDS")
+                          f"{totals['dds_lost']} lost by DDS, {totals['missed']} missed")
         verb = 'recording' if self._bag else 'counting'
         return OK, f'{verb} {len(self.topics)} topics'
 
@@ -325,10 +351,10 @@ class Recorder(TeleopNode):
         except Exception as exc:
             log.error(f'closing {self._bag.path} failed: {exc}')
             return
-        level = log.warning if totals['dropped'] else log.info
+        level = log.warning if totals['dropped'] or totals['missed'] else log.info
         level(f"bag {self._bag.folder} closed: {totals['written']} of {totals['received']} "
               f"messages on {len(self.topics)} topics written, {totals['dropped']} dropped, "
-              f"{totals['dds_lost']} lost by DDS")
+              f"{totals['dds_lost']} lost by DDS, {totals['missed']} missed (sequence gaps)")
 
 
 def main(args=None) -> int:

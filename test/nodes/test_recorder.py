@@ -355,6 +355,30 @@ def test_a_paused_simulated_clock_does_not_stop_the_recording(ros_context, graph
         recorder.stop()
 
 
+def test_samples_a_full_queue_overwrote_are_counted_as_missed(ros_context, graph, tmp_path):
+    # A 5-deep queue taken every 0.2 s, 100 samples in 0.1 s: most are overwritten before
+    # the drain, which DDS does not report; the publisher's sequence numbers do.
+    recorder = RecorderThread(ros_context, output=str(tmp_path / 'bag'), queue_depth=5,
+                              drain_period=0.2)
+    try:
+        graph.wait_for_recorder()
+        graph.publish(n_joint=1, n_pose=0)     # the first one sets where counting starts
+        topic = recorder.node.topics['/slave/joint_states']
+        assert wait_until(lambda: topic.received == 1, 10.0)
+        for i in range(1, 100):
+            graph.joints.publish(joint_state(i))
+            threading.Event().wait(0.001)
+        assert wait_until(lambda: topic.received + topic.missed == 100, 10.0), \
+            (topic.received, topic.missed)
+        assert topic.missed > 30 and topic.written == topic.received
+        assert recorder.node.status_level()[1].endswith(f'{topic.missed} missed')
+    finally:
+        recorder.stop()
+    stamps = [m.msg.header.stamp.sec for m in read_bag(tmp_path / 'bag')
+              if m.topic == '/slave/joint_states']
+    assert len(stamps) == topic.received and stamps == sorted(stamps)
+
+
 def test_empty_output_counts_without_writing(ros_context, graph, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     recorder = RecorderThread(ros_context, output='')
