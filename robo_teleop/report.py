@@ -40,8 +40,8 @@ from robo_teleop.robot_config import load_chain
 
 # Targets the report checks (DESIGN.md section 7 and the teleop issue). Latency, master
 # stamp -> command, is judged where the loop sends it and where the slave receives it;
-# the recorder's receive times are shown, not judged: it buffers up to 1 s of traffic
-# rather than lose it, and a starved recorder is no slower loop.
+# the recorder's receive times (its middleware's, ahead of its queue) are shown, not
+# judged: a starved recorder's listener is late too, and a starved recorder is no slower loop.
 TARGETS = {
     'tracking_rms_mm': 2.0,
     'controller_latency_p50_ms': 1.0,

@@ -332,6 +332,10 @@ class BilateralController(TeleopNode):
 
     def _cycle(self, now: float, master_stamp_ns: int | None) -> None:
         started = time.perf_counter()
+        # A cycle of its own is stamped with the instant it computes for, taken with `now`:
+        # a cycle preempted halfway must not send a decision stamped as younger than it is.
+        stamp = (master_stamp_ns if master_stamp_ns is not None
+                 else self.get_clock().now().nanoseconds)
         self._take_inputs()
         dt = self._period if self._last_step is None else now - self._last_step
         if self._last_step is not None:
@@ -345,8 +349,6 @@ class BilateralController(TeleopNode):
         self._last = result
         if result.hold_reason:
             self._held_cycles += 1
-        stamp = (master_stamp_ns if master_stamp_ns is not None
-                 else self.get_clock().now().nanoseconds)
         self.cmd_pub.publish(self._cmd_enc.encode(stamp, result.q, result.qd, result.effort))
         self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
         if master_stamp_ns is not None:

@@ -249,7 +249,9 @@ def test_new_topics_are_found_while_running_and_qos_follows_the_publishers(
         ros_context, graph, tmp_path):
     with recorder_and_late_node(ros_context, graph, tmp_path) as (recorder, late):
         reliable = late.create_publisher(String, '/trajectory/late', RELIABLE_QOS)
-        assert wait_until(lambda: reliable.get_subscription_count() >= 1, 10.0)
+        # Matched in DDS a moment before the recorder's thread lists the topic.
+        assert wait_until(lambda: reliable.get_subscription_count() >= 1
+                          and '/trajectory/late' in recorder.node.topics, 10.0)
         late_topic = recorder.node.topics['/trajectory/late']
         assert late_topic.reliable
         reliable.publish(String(data='reliable'))
@@ -274,7 +276,8 @@ def test_publishers_leaving_keep_the_subscription(ros_context, graph, tmp_path):
     # it had queued (and, 3 s behind on a slow VM, the recorder exited 1).
     with recorder_and_late_node(ros_context, graph, tmp_path) as (recorder, late):
         pub = late.create_publisher(String, '/trajectory/leaving', RELIABLE_QOS)
-        assert wait_until(lambda: pub.get_subscription_count() >= 1, 10.0)
+        assert wait_until(lambda: pub.get_subscription_count() >= 1
+                          and '/trajectory/leaving' in recorder.node.topics, 10.0)
         topic = recorder.node.topics['/trajectory/leaving']
         subscription = topic.subscription
         late.destroy_publisher(pub)
