@@ -351,7 +351,7 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
     op.follow(circle(0.02, 0.05, start=0.0))
     time.sleep(1.0)
     op.publishing = False
-    time.sleep(0.5)
+    time.sleep(1.0)
     # The watchdog counts from the last pose's arrival at the controller, which its status
     # tells: stamp minus master_age_ms (a status sent after the stream stopped).
     assert wait_until(lambda: float(op.controller_status().get('master_age_ms', 0)) > 100,
@@ -367,7 +367,7 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
     forces = [m.wrench.force for m in list(op.forces.messages)
               if stamp_to_sec(m.header.stamp) > deadline]
     moving = [(f.x, f.y, f.z) for f in forces if (f.x, f.y, f.z) != (0.0, 0.0, 0.0)]
-    # 0.45 s held: over 150 samples even when this VM slows the timer loop to ~350 Hz
+    # ~0.95 s held: over 150 samples even when this VM slows the timer loop to ~200 Hz
     assert len(forces) > 150 and not moving, f'{len(moving)} of {len(forces)} forces not zero'
     held = [m.position for m in list(op.commands.messages)
             if stamp_to_sec(m.header.stamp) > deadline]
