@@ -310,9 +310,10 @@ def main() -> int:
         print(f'CPU per loop cycle [us] at {result["loop"]["controller_rate_hz"]:.0f} Hz: '
               + ', '.join(f'{n} {us:.0f}' for n, us in cycle_us.items())
               + f', loop {sum(cycle_us.values()):.0f} (1 kHz on 2 cores: at most 2000)')
-    if args.rate_hz != 1000.0:
+    judged = args.rate_hz == 1000.0
+    if not judged:
         print(f'targets not judged: they are for 1 kHz, this run is {args.rate_hz:g} Hz')
-    for key, check in (metrics.get('targets') or {}).items() if args.rate_hz == 1000.0 else ():
+    for key, check in (metrics.get('targets') or {}).items() if judged else ():
         print(f'  {"PASS" if check["ok"] else "FAIL"} {key}: {check["value"]:.3f} '
               f'(bound {check["bound"]})')
     print(json.dumps(result, indent=2, default=float))

@@ -263,7 +263,7 @@ class SlaveSim(TeleopNode):
                                        noise_std=self.param('position_noise_std'))
 
     # -- input --------------------------------------------------------------------
-    def _on_command(self, raw: bytes, received_ns: int | None = None) -> None:
+    def _on_command(self, raw: bytes, received_ns: int) -> None:
         """One command; ``received_ns``: when the middleware received it (system clock)."""
         try:
             _, position, velocity, effort = self._command_decoder.decode(raw)
@@ -279,8 +279,8 @@ class SlaveSim(TeleopNode):
         stamp_ns = raw_stamp_ns(raw)
         if stamp_ns > 0:                  # an unstamped command has no latency
             # Its arrival, not this tick: DDS's receive time shares the stamps' system clock.
-            arrived = (received_ns if received_ns and not self.use_sim_time
-                       else self.get_clock().now().nanoseconds)
+            arrived = (self.get_clock().now().nanoseconds if self.use_sim_time
+                       else received_ns)
             self._command_latency.add((arrived - stamp_ns) * 1e-9)
             self._command_stamp_ns = stamp_ns
 

@@ -56,11 +56,8 @@ class PolledSubscription:
 
     def take_latest(self) -> Taken | None:
         """The newest queued message (older ones are discarded), or None."""
-        latest = None
-        with self._handle:
-            while (taken := self._handle.take_message(self.msg_type, self.raw)) is not None:
-                latest = taken
-        return latest
+        taken = self.take_all()
+        return taken[-1] if taken else None
 
     def take_all(self) -> list[Taken]:
         """Every queued message, oldest first."""

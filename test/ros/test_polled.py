@@ -24,7 +24,10 @@ def make_pair(ros_context, spin, *, spun: bool = True):
     node = TeleopNode('polled_test_reader', context=ros_context)
     polled = node.create_polled_subscription(String, TOPIC, QOS)
     # The spinner raises at the end of the test if its executor ever dispatched it.
-    spin(publisher_node, node) if spun else spin(publisher_node)
+    if spun:
+        spin(publisher_node, node)
+    else:
+        spin(publisher_node)
     pub = publisher_node.create_publisher(String, TOPIC, QOS)
     assert wait_until(lambda: pub.get_subscription_count() == 1
                       and polled.get_publisher_count() == 1, 10.0)
