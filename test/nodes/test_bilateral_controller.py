@@ -325,25 +325,37 @@ def test_pressing_into_the_wall_pushes_the_hand_back(loop):
     op.follow(lambda t: (np.array([min(0.03 * t, 0.09), 0.0, 0.0]), np.eye(3)))
     started = time.monotonic()
 
+    rest: dict[str, np.ndarray] = {}
+
     def at_rest() -> bool:
         # The hand stops at 3 s; a slave whose physics runs behind real time on a loaded
         # VM gets to the wall later (CI once judged a force still building, -0.65 N).
-        _, tool = op.tool_positions(time.monotonic() - 0.3)
-        return (time.monotonic() - started > 3.5 and len(tool) > 10
-                and np.ptp(tool[:, 0]) < 3e-4)
+        # Judged on fresh joint states only: a stall of this test process leaves a still,
+        # old window that looks at rest (CI then found no sample in the last 0.2 s).
+        now = time.monotonic()
+        times, tool = op.tool_positions(now - 0.3)
+        if not (now - started > 3.5 and len(tool) > 10 and now - times[-1] < 0.05
+                and np.ptp(tool[:, 0]) < 3e-4):
+            return False
+        rest['tool'] = tool
+        return True
     assert wait_until(at_rest, 15.0), 'the tool did not come to rest against the wall'
-    forces = [m.wrench.force for m in op.forces.messages]
-    fx = np.array([f.x for f in forces[-200:]])
-    norms = np.array([math.hypot(f.x, f.y, f.z) for f in forces])
-    _, tool = op.tool_positions(time.monotonic() - 0.2)
     # The hand's 9 cm ask the tool for x = 0.404 + 0.18: the soft wall (5 kN/m) at 0.55
     # holds it well short of that.
-    assert tool[:, 0].max() < 0.575
+    assert rest['tool'][:, 0].max() < 0.575
+
+    def latest_fx() -> np.ndarray:
+        return np.array([m.wrench.force.x for m in list(op.forces.messages)[-200:]])
+
     # Opposing the push: a stall of this test's own 1 kHz publisher now and then makes the
-    # controller hold (force exactly 0) for a few cycles, so judge 90 % of the samples.
+    # controller hold (force exactly 0) for a few cycles, so judge 90 % of the samples,
+    # and give a window that a longer stall held a few seconds to be judged again.
+    wait_until(lambda: np.mean(latest_fx() < -1.0) > 0.9, 5.0)
+    fx = latest_fx()
     assert np.mean(fx < -1.0) > 0.9, f'master force x {fx.min():.2f}..{fx.max():.2f} N'
-    assert np.all(fx <= 0.0)
-    assert norms.max() <= 3.3 + 1e-9
+    forces = [m.wrench.force for m in list(op.forces.messages)]
+    assert np.all(np.array([f.x for f in forces[-200:]]) <= 0.0)
+    assert max(math.hypot(f.x, f.y, f.z) for f in forces) <= 3.3 + 1e-9
 
 
 def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
