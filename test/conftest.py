@@ -5,6 +5,7 @@ in-process nodes and every subprocess this session starts share the domain.
 """
 from __future__ import annotations
 
+import faulthandler
 import os
 import sys
 from pathlib import Path
@@ -31,6 +32,30 @@ os.environ['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
 os.environ.pop('DISPLAY', None)
 # The test's own participants on the nodes' Fast DDS profile too (ros/runner.py).
 use_fastdds_profile()
+
+
+# pytest-timeout (pytest.ini) interrupts a test with SIGALRM, which Python only acts on
+# between bytecodes: a thread stuck in C holding the GIL never gets there. faulthandler's
+# watchdog is a C thread: it prints every stack and ends the run, which then fails with
+# the place it hung instead of taking CI's whole time limit.
+HARD_LIMIT_S = 720.0
+_real_stderr = None
+
+
+def pytest_configure(config):
+    # Capture is off while pytest configures: fd 2 is the terminal (or CI's log) here,
+    # not the capture file that an exiting process would take with it.
+    global _real_stderr
+    _real_stderr = os.fdopen(os.dup(2), 'w')
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    faulthandler.dump_traceback_later(HARD_LIMIT_S, exit=True, file=_real_stderr)
+    try:
+        return (yield)
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 @pytest.fixture
