@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -206,12 +207,29 @@ class NodeProcess:
             try:
                 self.proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
+                where = self.stacks()
                 self.proc.kill()
                 self.proc.wait()
                 raise AssertionError(
                     f'{self.executable} ignored {signal.Signals(sig).name} for {timeout} s:\n'
-                    + self.output) from None
+                    + self.output + where) from None
         return self.proc.returncode
+
+    def stacks(self) -> str:
+        """Where a process that does not stop is: its Python stacks go to its output
+        (runner.py's SIGUSR1), its native ones come from gdb where there is one."""
+        self.proc.send_signal(signal.SIGUSR1)
+        time.sleep(0.5)
+        gdb = shutil.which('gdb')
+        if gdb is None:
+            return ''
+        try:
+            native = subprocess.run(
+                [gdb, '-p', str(self.proc.pid), '-batch', '-ex', 'thread apply all bt 30'],
+                capture_output=True, text=True, timeout=60).stdout
+        except subprocess.TimeoutExpired:
+            return '\n(gdb took over 60 s)'
+        return '\nnative stacks (gdb):\n' + native
 
     def stop_cleanly(self, sig: int = signal.SIGINT) -> None:
         """Stop it and assert what a user expects of Ctrl-C: exit 0, no traceback."""

@@ -8,6 +8,7 @@ status topic, nothing changed).
 """
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections import Counter
@@ -39,8 +40,40 @@ class TeleopNode(Node):
 
     PARAMETERS: Sequence[Param] = ()
 
+    def __init_subclass__(cls, **kwargs) -> None:
+        # A node that refuses to start (StartupError, a bad parameter) has a live rcl node,
+        # publishers and timers by then: in a process of its own that ends with it, but
+        # in-process (tests, several nodes in one process) it would linger in the graph and
+        # be destroyed by the collector whenever, maybe after its context is shut down.
+        super().__init_subclass__(**kwargs)
+        init = cls.__dict__.get('__init__')
+        if init is None:
+            return
+
+        @functools.wraps(init)
+        def destroyed_on_failure(self, *args, **kw) -> None:
+            try:
+                init(self, *args, **kw)
+            except BaseException:
+                self._destroy_after_failed_start()
+                raise
+
+        cls.__init__ = destroyed_on_failure
+
+    def _destroy_after_failed_start(self) -> None:
+        # Once, from the innermost constructor that failed; nothing to destroy if the
+        # rcl node itself was never made.
+        if self.__dict__.get('_start_failed') or not self.__dict__.get('_rcl_node_made'):
+            return
+        self._start_failed = True
+        try:
+            self.destroy_node()
+        except Exception:   # noqa: BLE001 - the start's own error is the one to report
+            pass
+
     def __init__(self, node_name: str, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        self._rcl_node_made = True
         self._param_specs = {p.name: p for p in self.PARAMETERS}
         self.rejections: Counter[str] = Counter()
         self._last_logged: dict[str, float] = {}
@@ -90,9 +123,10 @@ class TeleopNode(Node):
         polled.destroy()
 
     def destroy_node(self) -> None:
-        for polled in self._polled:   # not on the node's own list, so not destroyed by it
+        # Not on the node's own list, so not destroyed by it (none yet if the start failed).
+        for polled in getattr(self, '_polled', ()):
             polled.destroy()
-        self._polled.clear()
+        self._polled = []
         super().destroy_node()
 
     # -- run-long statistics ------------------------------------------------

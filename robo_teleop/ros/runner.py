@@ -9,9 +9,13 @@ Unlike rclpy's own signal handling (which shuts the context down first), our
 SIGINT/SIGTERM handlers only ask the loop to stop: the context is still valid
 when :meth:`TeleopNode.on_shutdown` runs, so a node can publish its last
 words (hold the slave, zero the force) before it goes. Then it exits 0.
+
+``kill -USR1 <pid>`` prints every thread's Python stack to stderr and the node
+goes on: what a node that does not stop, or stalls, is doing.
 """
 from __future__ import annotations
 
+import faulthandler
 import gc
 import os
 import signal
@@ -52,6 +56,8 @@ class _StopRequest:
 def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
     """Create the node, spin it until SIGINT/SIGTERM or shutdown, clean up; the exit code."""
     use_fastdds_profile()
+    # A C-level handler: it prints even when a thread is stuck in C holding the GIL.
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -42,6 +42,20 @@ def test_sigterm_also_stops_cleanly(ros_context, spin, node_process):
     proc.stop_cleanly(signal.SIGTERM)
 
 
+def test_sigusr1_prints_every_threads_stack_and_the_node_goes_on(ros_context, spin, node_process):
+    probe = Node('probe', context=ros_context)
+    status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+    spin(probe)
+    proc = node_process('kinematics')
+    _wait_for_status_from(status, 'kinematics', timeout=20.0)
+    proc.proc.send_signal(signal.SIGUSR1)
+    assert wait_until(lambda: 'Current thread' in proc.output, 5.0), proc.output
+    assert 'robo_teleop/ros/runner.py' in proc.output
+    status.clear()
+    _wait_for_status_from(status, 'kinematics', timeout=5.0)   # still running
+    proc.stop_cleanly(signal.SIGINT)
+
+
 def test_out_of_range_parameter_refuses_to_start(node_process):
     proc = node_process('bilateral_controller', '--ros-args', '-p', 'rate_hz:=1e6')
     assert proc.proc.wait(timeout=20) == 1
