@@ -35,6 +35,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from robo_teleop.nodes.recorder import adapted_qos, message_class
+from robo_teleop.ros.fastdds_shm import clear_orphaned_shm_ports
 from robo_teleop.ros.runner import use_fastdds_profile
 
 # Measured on localhost: a publisher is found after 0.1 to 0.4 s, or after the next announcement
@@ -336,6 +337,7 @@ def main(argv=None) -> int:
     # Read by rcl at init, so this is early enough.
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     use_fastdds_profile()       # the nodes' profile: its 1-s announcements shorten discovery
+    clear_orphaned_shm_ports()  # one a killed node left half-made would hang Introspector()
     tool = Introspector()
     try:
         COMMANDS[args.command](tool, args)

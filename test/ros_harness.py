@@ -26,6 +26,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from robo_teleop.ros.fastdds_shm import clear_orphaned_shm_ports
+
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 # Best effort like the 1 kHz publishers, but a deep queue: a busy test process must not
@@ -210,6 +212,10 @@ class NodeProcess:
                 where = self.stacks()
                 self.proc.kill()
                 self.proc.wait()
+                # Killed while it was still starting, it may have left a half-made port
+                # that the next participant (the next test's) would wait on forever.
+                time.sleep(1.0)
+                clear_orphaned_shm_ports(min_age_s=1.0)
                 raise AssertionError(
                     f'{self.executable} ignored {signal.Signals(sig).name} for {timeout} s:\n'
                     + self.output + where) from None
@@ -240,6 +246,7 @@ class NodeProcess:
 
 
 def init_context() -> Context:
+    clear_orphaned_shm_ports()     # as run_node does: a half-made port would hang this process
     context = Context()
     rclpy.init(context=context)
     return context

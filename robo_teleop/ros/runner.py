@@ -31,6 +31,7 @@ from rclpy.task import Future
 
 from robo_teleop.paths import config_dir
 from robo_teleop.ros.base_node import StartupError, TeleopNode
+from robo_teleop.ros.fastdds_shm import clear_orphaned_shm_ports
 
 SPIN_TIMEOUT_S = 0.05
 EXIT_OK, EXIT_STARTUP_FAILED = 0, 1
@@ -59,6 +60,10 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
     # A C-level handler: it prints even when a thread is stuck in C holding the GIL.
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    # Before the participant: one a killed process left half-made would hang it (ros.fastdds_shm).
+    for port in clear_orphaned_shm_ports():
+        get_logger(name).warning(f'removed /dev/shm/{port}: a Fast DDS port a killed process '
+                                 'left half-made (a participant given it would wait forever)')
     stop = _StopRequest()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
