@@ -2,8 +2,9 @@
 
 DESIGN.md section 5: the EventsExecutor is what makes 1 kHz possible on two
 cores, and its ``spin()`` ignores SIGINT/SIGTERM in the Jazzy wheel, so we
-spin it in slices (``spin_until_future_complete`` on a Future that never
-completes, with a timeout) and look at our stop flag between them.
+spin it in slices (``spin_until_future_complete`` with a timeout) on a Future
+that our SIGINT/SIGTERM handler completes, and look at our stop flag between
+them.
 
 Unlike rclpy's own signal handling (which shuts the context down first), our
 SIGINT/SIGTERM handlers only ask the loop to stop: the context is still valid
@@ -47,11 +48,24 @@ def use_fastdds_profile(environ=os.environ) -> str:
 
 
 class _StopRequest:
+    """SIGINT/SIGTERM handler: sets the flag and completes the Future the spin waits on.
+
+    The Future is what ends a slice at once. The slice's own timeout does not: while the
+    node is overloaded (its 1 kHz callbacks take over 1 ms, e.g. on a starved core) the
+    EventsExecutor never runs out of ready work and never returns from
+    ``spin_until_future_complete(timeout_sec=0.05)`` (measured: not in 60 s), so a flag
+    alone left Ctrl-C unheard. Completed from the handler, which Python runs between two
+    callbacks, the spin returned 2 ms after SIGINT.
+    """
+
     def __init__(self) -> None:
         self.requested = False
+        self.future = Future()
 
     def __call__(self, signum, _frame) -> None:
         self.requested = True
+        if not self.future.done():
+            self.future.set_result(signum)
 
 
 def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
@@ -76,11 +90,10 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
         executor.add_node(node)
         # Events are handled inside the executor (C++) for SPIN_TIMEOUT_S at a time: a
         # spin_once per event costs a third more CPU per message here (measured: 38-45
-        # against 52-60 us at 3.4 k messages/s). The Future never completes; between
-        # slices the loop looks at the stop flag, so SIGINT/SIGTERM act within 50 ms.
-        never = Future()
+        # against 52-60 us at 3.4 k messages/s). SIGINT/SIGTERM complete stop.future,
+        # which ends the slice (_StopRequest says why the timeout alone does not).
         while not stop.requested and rclpy.ok():
-            executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT_S)
+            executor.spin_until_future_complete(stop.future, timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (StartupError, ParameterException, InvalidParameterValueException,

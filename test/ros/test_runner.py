@@ -159,3 +159,47 @@ def test_a_reader_stalled_200_ms_loses_nothing_of_four_1khz_topics():
     assert published > 0.6 * seconds * 1000
     lost = [published - n for n in got]
     assert max(lost) <= 0.002 * published, (published, lost)
+
+
+OVERLOADED = r'''
+import time
+from robo_teleop.ros.base_node import TeleopNode
+from robo_teleop.ros.runner import run_node
+
+class Overloaded(TeleopNode):
+    def __init__(self):
+        super().__init__('overloaded')
+        self.create_timer(0.001, self._tick)    # 1 kHz of 1.5-ms callbacks: never idle
+        self.ticks = 0
+
+    def _tick(self):
+        self.ticks += 1
+        if self.ticks == 100:
+            print('overloaded', flush=True)
+        start = time.perf_counter()
+        while time.perf_counter() - start < 0.0015:
+            pass
+
+raise SystemExit(run_node(Overloaded, 'overloaded'))
+'''
+
+
+def test_an_overloaded_node_still_stops_on_sigint():
+    # Its executor always has ready work, so a spin slice never times out: before the
+    # stop Future, this node ignored SIGINT (the CI runs' "ignored SIGINT for 15 s").
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    proc = subprocess.Popen([sys.executable, '-c', OVERLOADED], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip().endswith('overloaded')
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        start = time.monotonic()
+        assert proc.wait(timeout=10) == 0
+        assert time.monotonic() - start < 5.0
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGUSR1)   # where it is, in its output
+            time.sleep(0.5)
+            proc.kill()
+            print(proc.communicate()[0])
