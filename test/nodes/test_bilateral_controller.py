@@ -284,6 +284,9 @@ def test_rate_mode_inside_the_deadband_commands_zero_velocity(loop):
     assert np.abs(op.commands.messages[-1].velocity).max() > 1e-3
 
 
+STATUS_STALL_S = 0.5
+
+
 def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_clock(loop):
     op = loop()
     op.follow(circle(0.02, 0.05))
@@ -292,12 +295,14 @@ def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_cloc
         op.controller_status()
     before = op.controller_status()
     pid = op.controller_process.proc.pid
-    os.kill(pid, signal.SIGSTOP)        # a 40 ms stall of the controller itself
-    time.sleep(0.04)
+    # A stall of the controller itself, longer than any this machine makes by itself (one
+    # core shared by the loop and this test stalled it 186 ms): forgotten after the reset.
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(STATUS_STALL_S)
     os.kill(pid, signal.SIGCONT)
 
     def seen(status):
-        return (float(status.get('run_period_ms_max', 0)) >= 40.0
+        return (float(status.get('run_period_ms_max', 0)) >= STATUS_STALL_S * 1e3
                 and int(status.get('run_periods_over_5ms', 0))
                 >= int(before['run_periods_over_5ms']) + 1)
     assert wait_until(lambda: seen(op.controller_status()), 3.0), op.controller_status()
@@ -314,7 +319,7 @@ def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_cloc
     assert wait_until(future.done, 5.0) and future.result().success
     assert wait_until(lambda: int(op.controller_status().get('run_cycles', 1e9))
                       < s['run_cycles'] / 2, 3.0), op.controller_status()
-    assert float(op.controller_status()['run_period_ms_max']) < 40.0
+    assert float(op.controller_status()['run_period_ms_max']) < STATUS_STALL_S * 1e3
 
 
 def test_pressing_into_the_wall_pushes_the_hand_back(loop):

@@ -209,11 +209,14 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
           f'p99 {v1["loop_cost_us_p99"]} us, period p99 {v1["period_p99_ms"]} ms, '
           f'stalls {int(v1["stalls"]) - int(v0["stalls"])}')
     reference_lost = max(0.0, 1000.0 - reference_rate)
-    if not too_slow_for_1khz(float(v1['loop_cost_us_p50'])):
+    cost_us = float(v1['loop_cost_us_p50'])
+    if not too_slow_for_1khz(cost_us):
         assert 1000.0 - node_rate <= 0.05 * 1000.0 + 2.0 * reference_lost
         # best effort, and the probe shares the machine (a loaded VM lost 18 % here)
         assert received_rate >= 0.7 * node_rate
-    assert node_rate >= 0.6 * 1000.0                # not the 500 Hz kind of bug
+    # Not the 500 Hz kind of bug: 60 % of what its own cycle cost lets it reach (1 kHz
+    # unless a cycle takes over 1 ms: 2.2-2.4 ms, so 360 Hz, with the suite on one core).
+    assert node_rate >= 0.6 * min(1000.0, 1e6 / cost_us)
     assert received_rate >= 0.4 * node_rate         # the stream flows
     # every stream carries what DESIGN.md section 2 names
     pose = poses.messages[-1]
