@@ -33,21 +33,23 @@ def test_executable_starts_reports_status_and_stops_on_sigint(
     proc.stop_cleanly(signal.SIGINT)
 
 
-def test_sigterm_also_stops_cleanly(ros_context, spin, node_process):
+def _running_kinematics(ros_context, spin, node_process):
+    """The kinematics executable, once its status arrives, and that status's collector."""
     probe = Node('probe', context=ros_context)
     status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
     spin(probe)
     proc = node_process('kinematics')
     _wait_for_status_from(status, 'kinematics', timeout=20.0)
+    return proc, status
+
+
+def test_sigterm_also_stops_cleanly(ros_context, spin, node_process):
+    proc, _ = _running_kinematics(ros_context, spin, node_process)
     proc.stop_cleanly(signal.SIGTERM)
 
 
 def test_sigusr1_prints_every_threads_stack_and_the_node_goes_on(ros_context, spin, node_process):
-    probe = Node('probe', context=ros_context)
-    status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
-    spin(probe)
-    proc = node_process('kinematics')
-    _wait_for_status_from(status, 'kinematics', timeout=20.0)
+    proc, status = _running_kinematics(ros_context, spin, node_process)
     proc.proc.send_signal(signal.SIGUSR1)
     assert wait_until(lambda: 'Current thread' in proc.output, 5.0), proc.output
     assert 'robo_teleop/ros/runner.py' in proc.output
