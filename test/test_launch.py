@@ -265,7 +265,12 @@ def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_p
     assert (tmp_path / 'o' / 'report' / 'metrics.json').exists()
 
 
-FROZEN_S = 0.1   # a gap this long in the loop's streams: the VM froze a process
+# A gap this long in a stream the comparison reads means the VM held a process up (a
+# stall); the slave needs SETTLE_S after one to be back on the path. Only the rest is
+# judged: a stall parts the two runs whatever the replay does.
+STALL_S = 0.02
+SETTLE_S = 0.3
+MIN_JUDGED_S = 1.5   # of the 3 s compared; less: nothing to judge on this machine
 
 
 def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
@@ -282,7 +287,9 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
         return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
 
     def tool_path(bag):
-        """The slave tool's motion (FK of /slave/joint_states), from the hand's first move."""
+        """The slave tool's motion (FK of /slave/joint_states) from the hand's first move,
+        and the stalls (start, end) in the master's poses, the controller's commands
+        (stamped with the poses') and the slave's joint states, on the same clock."""
         t_m, x_m = stamped(bag, '/master/pose', lambda m: (m.pose.position.x, m.pose.position.y,
                                                            m.pose.position.z))
         gone = np.flatnonzero(np.linalg.norm(x_m - x_m[0], axis=1) > 2e-3)
@@ -291,16 +298,19 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
         t_s, q = stamped(bag, '/slave/joint_states', lambda m: tuple(m.position))
         x_s = chain.fk_batch(q)[:, :3, 3]
         x0 = x_s[np.searchsorted(t_s, t_go - 0.1)]
-        # The longest gap in the master's poses and the controller's commands (stamped
-        # with the poses') over the compared motion.
-        frozen = max(np.diff(t[(t >= t_go - 0.1) & (t <= t_go + 3.0)], prepend=t_go).max()
-                     for t in (t_m, stamped(bag, '/slave/joint_command', lambda m: 0)[0]))
-        return t_s - t_go, x_s - x0, frozen
+        stalls = []
+        for t in (t_m, stamped(bag, '/slave/joint_command', lambda m: 0)[0], t_s):
+            t = t - t_go
+            gap = np.flatnonzero(np.diff(t) > STALL_S)
+            stalls += [(t[i], t[i + 1]) for i in gap]
+        return t_s - t_go, x_s - x0, stalls
 
     # Two runs of the loop compared: the streams it does not read go every 10th cycle (the
-    # small-machine option), and a VM stall of the master (60-160 ms seen) is ridden through
-    # rather than held for (the stale-input rule has its own test); the recorder keeps what
-    # the replay and this comparison read. What differs then is the replay, not the load.
+    # small-machine option), the master and the controller run at 250 Hz (the replay is
+    # judged here, 1 kHz by the bench: at 1 kHz a VM 2-3x slower than usual saturates both
+    # cores and stalls the loop most of the time), and a stall of the master is ridden
+    # through rather than held for (the stale-input rule has its own test); the recorder
+    # keeps what the replay and this comparison read. What differs then is the replay.
     def params(node, **values):
         table = yaml.safe_load((ROOT / f'config/nodes/{node}.yaml').read_text())
         table[node]['ros__parameters'].update(values)
@@ -309,7 +319,8 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
 
     args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status',
             '--aux-divisor', '10',
-            '--params', params('bilateral_controller', master_timeout_s=0.25),
+            '--params', params('bilateral_controller', master_timeout_s=0.25, rate_hz=250.0),
+            '--params', params('master_device', rate_hz=250.0),
             '--params', params('recorder', topics=['/master/pose', '/master/buttons',
                                                    '/slave/joint_states',
                                                    '/slave/joint_command']))
@@ -319,17 +330,20 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     code, out = run(*args, '--replay-bag', str(tmp_path / 'a' / 'bag'), '--duration', '9',
                     '--out', str(tmp_path / 'b'), timeout=120)
     assert code == 0, out[-3000:]
-    t_a, x_a, frozen_a = tool_path(tmp_path / 'a' / 'bag')
-    t_b, x_b, frozen_b = tool_path(tmp_path / 'b' / 'bag')
-    if max(frozen_a, frozen_b) > FROZEN_S:
-        # A process frozen for longer (0.3-1 s seen on a VM 4x slower than usual) parts
-        # the two runs whatever the replay does: then there is nothing to judge here.
-        pytest.skip(f'the VM froze the loop for {max(frozen_a, frozen_b) * 1e3:.0f} ms '
-                    'during the compared motion')
+    t_a, x_a, stalls_a = tool_path(tmp_path / 'a' / 'bag')
+    t_b, x_b, stalls_b = tool_path(tmp_path / 'b' / 'bag')
     span = min(t_a[-1], t_b[-1], 3.0)
     grid = np.linspace(0.0, span, 300)
+    judged = np.ones(grid.shape, bool)
+    for start, end in stalls_a + stalls_b:
+        judged &= (grid < start) | (grid > end + SETTLE_S)
     a = np.column_stack([np.interp(grid, t_a, x_a[:, i]) for i in range(3)])
     b = np.column_stack([np.interp(grid, t_b, x_b[:, i]) for i in range(3)])
     assert np.ptp(a, axis=0).max() > 0.03           # a real path: several centimetres
-    err = np.linalg.norm(a - b, axis=1)
+    if judged.mean() * span < MIN_JUDGED_S:
+        longest = max(end - start for start, end in stalls_a + stalls_b)
+        pytest.skip(f'the VM stalled the loop {len(stalls_a + stalls_b)} times (longest '
+                    f'{longest * 1e3:.0f} ms): {judged.mean() * span:.2f} s of the motion '
+                    'left to judge')
+    err = np.linalg.norm(a - b, axis=1)[judged]
     assert np.sqrt(np.mean(err ** 2)) < 5e-3, f'replay differs by {err.max() * 1e3:.1f} mm max'
