@@ -58,6 +58,25 @@ def pytest_runtest_protocol(item, nextitem):
         faulthandler.cancel_dump_traceback_later()
 
 
+# CI keeps only the log, and a test that passes on its rerun shows there as one RERUN
+# line: why its first attempt failed is the one clue to a flake, so it is printed too.
+RERUN_REASON_LINES = 12
+_rerun_reasons: list[tuple[str, str]] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.outcome == 'rerun' and report.longrepr is not None:
+        lines = [line for line in report.longreprtext.splitlines() if line.strip()]
+        _rerun_reasons.append((report.nodeid, '\n'.join(lines[-RERUN_REASON_LINES:])))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _rerun_reasons:
+        terminalreporter.section('why the reruns failed first')
+        for nodeid, reason in _rerun_reasons:
+            terminalreporter.write_line(f'{nodeid}:\n{reason}\n')
+
+
 @pytest.fixture
 def ros_context():
     """A private rclpy Context for in-process nodes, shut down after the test."""
