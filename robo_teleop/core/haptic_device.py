@@ -498,6 +498,17 @@ class DeviceDynamics:
     State: joint angles :attr:`q` (6,) (rad) and rates :attr:`qd` (6,) (rad/s).
     Steps longer than ``max_step`` are split (the hand force and motor
     torques are held over the step).
+
+    >>> from robo_teleop.device_config import load_device_config
+    >>> dev = DeviceDynamics(load_device_config())     # at home, at rest
+    >>> x0 = dev.handle_pose()[:3, 3].copy()
+    >>> dev.step(0.1)                                  # no force: it stays (counterbalanced)
+    >>> bool(np.allclose(dev.handle_pose()[:3, 3], x0))
+    True
+    >>> dev.step(0.1, hand_force=[0.0, 1.0, 0.0])      # the hand pushes 1 N along y for 0.1 s
+    >>> dy = dev.handle_pose()[1, 3] - x0[1]
+    >>> bool(0.05 < dy < 0.15)                         # m: the handle is light
+    True
     """
 
     def __init__(self, params: TouchParameters, q=None, *, max_step: float | None = None) -> None:

@@ -106,6 +106,20 @@ class TeleopController:
 
     Feed it with the ``update_*`` methods as messages arrive, then call
     :meth:`step` with the current time and the measured dt.
+
+    >>> from robo_teleop.robot_config import load_chain
+    >>> chain = load_chain('puma560')
+    >>> ctl = TeleopController(chain)                  # position mode, mu = 2
+    >>> ctl.update_slave(np.radians([0, -55, 50, 0, -75, 0]))
+    >>> T = np.eye(4); T[:3, 3] = [0.19, 0.0, 0.13]    # the handle, in master_base (m)
+    >>> ctl.update_master(T, None, now=0.0)
+    >>> x0 = chain.fk(ctl.step(0.001, 0.001).q)[:3, 3]  # engaged where the slave is: no jump
+    >>> T[1, 3] += 0.001                                # the hand moves 1 mm along y
+    >>> for k in range(2, 200):
+    ...     ctl.update_master(T, None, now=k * 1e-3)
+    ...     ctl.update_slave(ctl.step(k * 1e-3, 0.001).q)    # an ideal slave
+    >>> ((chain.fk(ctl.q_cmd)[:3, 3] - x0) * 1e3).round(3) + 0.0   # the tool: 2 mm (mm)
+    array([0., 2., 0.])
     """
 
     def __init__(self, chain: SerialChain, config: TeleopConfig | None = None) -> None:
