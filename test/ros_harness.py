@@ -81,6 +81,11 @@ def status_of(collector: Collector, node_name: str) -> dict[str, str]:
     return {}
 
 
+def has_status_from(collector: Collector, node_name: str) -> bool:
+    """Whether ``collector`` (of ``/teleop/status``) holds a status of ``/<node_name>``."""
+    return any(s.name == f'/{node_name}' for m in collector.messages for s in m.status)
+
+
 def wait_until(predicate: Callable[[], bool], timeout: float, period: float = 0.02) -> bool:
     """Poll ``predicate`` until it is true or ``timeout`` seconds pass."""
     deadline = time.monotonic() + timeout

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from ros_harness import Collector, NodeProcess, wait_until
+from ros_harness import Collector, NodeProcess, has_status_from, wait_until
 
 from robo_teleop.ros.qos import RELIABLE_QOS
 
@@ -50,8 +50,7 @@ def test_colcon_build_installs_what_ros2_run_needs(tmp_path, ros_context, spin):
     spin(probe)
     proc = NodeProcess(str(prefix / 'lib' / 'robo_teleop' / 'kinematics'), env=run_env)
     try:
-        assert wait_until(lambda: any(s.name == '/kinematics' for m in status.messages
-                                      for s in m.status), 30.0), proc.output
+        assert wait_until(lambda: has_status_from(status, 'kinematics'), 30.0), proc.output
     finally:
         proc.stop_cleanly()
         proc.discard_log()

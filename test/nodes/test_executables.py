@@ -6,7 +6,7 @@ import signal
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from ros_harness import Collector, wait_until
+from ros_harness import Collector, has_status_from, wait_until
 
 from robo_teleop.ros.qos import RELIABLE_QOS
 
@@ -15,9 +15,8 @@ EXECUTABLES = ('master_device', 'slave_sim', 'kinematics', 'trajectory_generator
 
 
 def _wait_for_status_from(collector: Collector, node_name: str, timeout: float) -> None:
-    def seen():
-        return any(s.name == f'/{node_name}' for m in collector.messages for s in m.status)
-    assert wait_until(seen, timeout), f'no /teleop/status from /{node_name} in {timeout} s'
+    assert wait_until(lambda: has_status_from(collector, node_name), timeout), \
+        f'no /teleop/status from /{node_name} in {timeout} s'
 
 
 @pytest.mark.parametrize('executable', EXECUTABLES)

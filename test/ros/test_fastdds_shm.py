@@ -9,7 +9,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.node import Node
-from ros_harness import Collector, Spinner, wait_until
+from ros_harness import Collector, Spinner, has_status_from, wait_until
 
 from robo_teleop.ros.fastdds_shm import SHM_DIR, clear_orphaned_shm_ports, orphaned_shm_ports
 from robo_teleop.ros.qos import RELIABLE_QOS
@@ -61,8 +61,7 @@ def test_a_node_starts_although_a_killed_process_left_its_port_half_made(node_pr
         status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
         spinner.add(probe)
         spinner.start()
-        assert wait_until(lambda: any(s.name == '/kinematics' for m in status.messages
-                                      for s in m.status), 20.0), proc.output
+        assert wait_until(lambda: has_status_from(status, 'kinematics'), 20.0), proc.output
     finally:
         spinner.stop()
         context.try_shutdown()
