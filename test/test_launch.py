@@ -281,25 +281,26 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     session = tmp_path / 'short.yaml'
     session.write_text(SHORT_SESSION)
 
-    def stamped(bag, topic, value):
+    def stamped(messages, topic, value):
         rows = sorted((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, value(m))
-                      for name, m, _ in read_bag(bag) if name == topic)
+                      for name, m, _ in messages if name == topic)
         return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
 
     def tool_path(bag):
         """The slave tool's motion (FK of /slave/joint_states) from the hand's first move,
         and the stalls (start, end) in the master's poses, the controller's commands
         (stamped with the poses') and the slave's joint states, on the same clock."""
-        t_m, x_m = stamped(bag, '/master/pose', lambda m: (m.pose.position.x, m.pose.position.y,
-                                                           m.pose.position.z))
+        messages = list(read_bag(bag))      # decoded once, read for three topics
+        t_m, x_m = stamped(messages, '/master/pose',
+                           lambda m: (m.pose.position.x, m.pose.position.y, m.pose.position.z))
         gone = np.flatnonzero(np.linalg.norm(x_m - x_m[0], axis=1) > 2e-3)
         assert len(gone), 'the hand never moved'
         t_go = t_m[gone[0]]
-        t_s, q = stamped(bag, '/slave/joint_states', lambda m: tuple(m.position))
+        t_s, q = stamped(messages, '/slave/joint_states', lambda m: tuple(m.position))
         x_s = chain.fk_batch(q)[:, :3, 3]
         x0 = x_s[np.searchsorted(t_s, t_go - 0.1)]
         stalls = []
-        for t in (t_m, stamped(bag, '/slave/joint_command', lambda m: 0)[0], t_s):
+        for t in (t_m, stamped(messages, '/slave/joint_command', lambda m: 0)[0], t_s):
             t = t - t_go
             gap = np.flatnonzero(np.diff(t) > STALL_S)
             stalls += [(t[i], t[i + 1]) for i in gap]
