@@ -24,7 +24,11 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
   master stamp -> command sent), from its last /teleop/status in the bag;
 - latency master -> command at the slave and -> the slave joint state
   computed with it: slave_sim's own run-long figures, likewise
-  (``slave_command_latency_*``, ``slave_state_latency_*``).
+  (``slave_command_latency_*``, ``slave_state_latency_*``);
+- ``targets``: each figure against the teleop targets (``TARGETS``). The timing
+  ones are for a 1 kHz loop: when the controller was set to another rate
+  (``loop_rate_set_hz``), only tracking is judged and the others are listed
+  under ``targets_not_judged`` with the reason.
 """
 from __future__ import annotations
 
@@ -53,6 +57,10 @@ TARGETS = {
     'controller_period_max_ms': 5.0,
     'controller_rate_hz_min': 950.0,
 }
+# The timing targets are for a 1 kHz loop. A run whose loop was set slower (the launch
+# script's --loop-rate-hz, for small machines) is judged on tracking alone.
+JUDGED_RATE_HZ = 1000.0
+UNTIMED_TARGETS = ('tracking_rms_mm',)
 
 
 def _stamp(header) -> float:
@@ -230,13 +238,23 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
         norm = np.linalg.norm(ff['f'], axis=1)
         m.update(force_feedback_max_n=float(norm.max()),
                  force_feedback_mean_n=float(norm.mean()))
-    checks = {}
+    if (set_hz := status.get('bilateral_controller', {}).get('rate_set_hz')) is not None:
+        m['loop_rate_set_hz'] = float(set_hz)
+    timed = abs(m.get('loop_rate_set_hz', JUDGED_RATE_HZ) - JUDGED_RATE_HZ) < 0.5
+    checks, not_judged = {}, {}
     for key, bound in TARGETS.items():
         metric = key.removesuffix('_min')
-        if metric in m:
-            ok = m[metric] >= bound if key.endswith('_min') else m[metric] <= bound
-            checks[key] = {'value': m[metric], 'bound': bound, 'ok': bool(ok)}
+        if metric not in m:
+            continue
+        if not timed and key not in UNTIMED_TARGETS:
+            not_judged[key] = (f'for a {JUDGED_RATE_HZ:.0f} Hz loop; this one was set to '
+                               f'{m["loop_rate_set_hz"]:g} Hz')
+            continue
+        ok = m[metric] >= bound if key.endswith('_min') else m[metric] <= bound
+        checks[key] = {'value': m[metric], 'bound': bound, 'ok': bool(ok)}
     m['targets'] = checks
+    if not_judged:
+        m['targets_not_judged'] = not_judged
     return m
 
 

@@ -44,6 +44,9 @@ STOP_TIMEOUT_S = 10.0
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
+# --loop-rate-hz: no faster than DESIGN.md's 1 kHz; no slower than 50 Hz, where a pose
+# comes every 20 ms, well inside the controller's 50 ms stale-master timeout.
+LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
 PR_SET_PDEATHSIG = 1
 
 
@@ -78,6 +81,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'joint states, slave wrench, ee pose) every Nth cycle; for small '
                         'machines (default: every cycle, DESIGN.md rates). The controller '
                         'reads /slave/wrench only with feedback force_reflection')
+    p.add_argument('--loop-rate-hz', type=float, default=None, metavar='HZ',
+                   help=f'run the teleop loop (master_device and bilateral_controller) at HZ, '
+                        f'{LOOP_RATE_RANGE_HZ[0]:g} to {LOOP_RATE_RANGE_HZ[1]:g}, for a machine '
+                        'too slow for 1 kHz; the physics keeps its own rate, and the report '
+                        'then judges tracking only (the timing targets are for 1 kHz)')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
@@ -145,6 +153,12 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('master_device', 'aux_divisor', args.aux_divisor)
         put('slave_sim', 'wrench_divisor', args.aux_divisor)
         put('kinematics', 'ee_pose_divisor', args.aux_divisor)
+    if args.loop_rate_hz is not None:
+        lo, hi = LOOP_RATE_RANGE_HZ
+        if not lo <= args.loop_rate_hz <= hi:
+            raise LaunchError(f'--loop-rate-hz must be {lo:g} to {hi:g}, got {args.loop_rate_hz:g}')
+        put('master_device', 'rate_hz', args.loop_rate_hz)
+        put('bilateral_controller', 'rate_hz', args.loop_rate_hz)
     # The operator's clock starts when the pose has its readers: the whole session in the
     # bag and in front of the controller, however slowly the nodes came up.
     put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))
@@ -392,6 +406,11 @@ def write_report(out: Path) -> None:
     for key, check in metrics.get('targets', {}).items():
         print(f'  target {key:24s} {"ok" if check["ok"] else "MISSED"} '
               f'({check["value"]:.3f} vs {check["bound"]})', flush=True)
+    by_reason: dict[str, list[str]] = {}
+    for key, why in metrics.get('targets_not_judged', {}).items():
+        by_reason.setdefault(why, []).append(key)
+    for why, keys in by_reason.items():
+        print(f'  targets not judged, {why}: {", ".join(keys)}', flush=True)
     print(f'launch: bag in {bag.resolve()}, report in {(out / "report").resolve()}', flush=True)
 
 

@@ -122,6 +122,14 @@ def test_unwritable_out_folder_is_named(tmp_path):
     assert f'--out folder {blocker / "sub"} is not writable' in out and 'started' not in out
 
 
+@pytest.mark.parametrize('rate', ['0', '20', '1500', 'fast'])
+def test_a_loop_rate_out_of_range_starts_nothing(rate):
+    code, out = run('--nodes', 'kinematics', '--loop-rate-hz', rate)
+    assert code == 2 and 'started' not in out
+    assert ('--loop-rate-hz must be 50 to 1000' in out if rate != 'fast'
+            else "invalid float value: 'fast'" in out)
+
+
 def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
     from rosbags.rosbag2 import Reader
 
@@ -307,7 +315,7 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
         return t_s - t_go, x_s - x0, stalls
 
     # Two runs of the loop compared: the streams it does not read go every 10th cycle (the
-    # small-machine option), the master and the controller run at 250 Hz (the replay is
+    # small-machine options), the master and the controller run at 250 Hz (the replay is
     # judged here, 1 kHz by the bench: at 1 kHz a VM 2-3x slower than usual saturates both
     # cores and stalls the loop most of the time), and a stall of the master is ridden
     # through rather than held for (the stale-input rule has its own test); the recorder
@@ -319,15 +327,20 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
         return f'{node}={tmp_path / f"{node}.yaml"}'
 
     args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status',
-            '--aux-divisor', '10',
-            '--params', params('bilateral_controller', master_timeout_s=0.25, rate_hz=250.0),
-            '--params', params('master_device', rate_hz=250.0),
+            '--aux-divisor', '10', '--loop-rate-hz', '250',
+            '--params', params('bilateral_controller', master_timeout_s=0.25),
             '--params', params('recorder', topics=['/master/pose', '/master/buttons',
                                                    '/slave/joint_states',
-                                                   '/slave/joint_command']))
+                                                   '/slave/joint_command', '/teleop/status']))
     code, out = run(*args, '--session', str(session), '--out', str(tmp_path / 'a'),
                     timeout=120)
     assert code == 0, out[-3000:]
+    # at 250 Hz the report judges the tracking, and says why not the 1 kHz timing targets
+    metrics = json.loads((tmp_path / 'a' / 'report' / 'metrics.json').read_text())
+    assert metrics['loop_rate_set_hz'] == 250.0 and 'tracking_rms_mm' in metrics['targets']
+    assert 'controller_rate_hz_min' not in metrics['targets']
+    assert ('targets not judged, for a 1000 Hz loop; this one was set to 250 Hz: '
+            'controller_latency_p50_ms, ') in out
     code, out = run(*args, '--replay-bag', str(tmp_path / 'a' / 'bag'), '--duration', '9',
                     '--out', str(tmp_path / 'b'), timeout=120)
     assert code == 0, out[-3000:]

@@ -94,6 +94,26 @@ def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
     assert 'slave_state_latency_p50_ms' not in bare and 'controller_rate_hz' not in bare
 
 
+def test_a_loop_set_below_1_khz_is_judged_on_tracking_alone():
+    series = _series(offset=1e-3)
+    status = {'run_rate_hz': '248.1', 'run_period_ms_max': '7.25', 'run_latency_ms_p99': '3.1'}
+    series['_status_history'] = {'bilateral_controller': [(1.5, dict(status,
+                                                                     rate_set_hz='250.0'))]}
+    m = compute_metrics(series)
+    assert m['loop_rate_set_hz'] == 250.0
+    assert list(m['targets']) == ['tracking_rms_mm'] and m['targets']['tracking_rms_mm']['ok']
+    assert m['targets_not_judged']['controller_rate_hz_min'] == \
+        'for a 1000 Hz loop; this one was set to 250 Hz'
+    assert {'controller_period_max_ms', 'controller_latency_p99_ms',
+            'loop_period_max_ms'} <= set(m['targets_not_judged'])
+    # set to 1 kHz, the same figures are judged (and missed)
+    series['_status_history'] = {'bilateral_controller': [(1.5, dict(status,
+                                                                     rate_set_hz='1000.0'))]}
+    m = compute_metrics(series)
+    assert m['targets']['controller_rate_hz_min']['ok'] is False
+    assert 'targets_not_judged' not in m
+
+
 def test_the_loop_is_judged_from_a_second_after_its_streams_all_flow():
     # 3 s of commands with a 300 ms start-up gap at 0.4 s (the master joining, say);
     # the master's poses begin at 0.2 s, so the loop is judged from 1.2 s on.

@@ -372,7 +372,8 @@ class BilateralController(TeleopNode):
         c, r = self.controller, self._last
         values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch,
                                      'enabled': c.enabled, 'estop': c.estopped,
-                                     'held_cycles': self._held_cycles}
+                                     'held_cycles': self._held_cycles,
+                                     'rate_set_hz': 1.0 / self._period}
         # How long since the last master pose arrived (what the stale-input watchdog reads):
         # the status's stamp minus it is when that pose was received.
         if (age := c.master_watchdog.age(time.monotonic())) < float('inf'):
