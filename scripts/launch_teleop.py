@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import math
 import os
 import shutil
 import signal
@@ -47,6 +48,7 @@ POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/p
 # --loop-rate-hz: no faster than DESIGN.md's 1 kHz; no slower than 50 Hz, where a pose
 # comes every 20 ms, well inside the controller's 50 ms stale-master timeout.
 LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
+SHORT_OF_RATE = 0.9          # a loop below this fraction of its set rate: say what to try
 PR_SET_PDEATHSIG = 1
 
 
@@ -386,6 +388,21 @@ def wait_until_up(graph: Graph, monitor: StatusMonitor | None,
         stop_requested.wait(0.05)
 
 
+def slow_machine_hint(metrics: dict) -> str | None:
+    """What to try when the loop fell well short of its set rate (a machine short of CPU)."""
+    rate, set_hz = metrics.get('controller_rate_hz'), metrics.get('loop_rate_set_hz')
+    if rate is None or set_hz is None or rate >= SHORT_OF_RATE * set_hz:
+        return None
+    lo = LOOP_RATE_RANGE_HZ[0]
+    if set_hz <= lo:
+        return f'the loop ran at {rate:.0f} Hz of the {set_hz:g} Hz it was set to'
+    # a round rate with a fifth in hand below what this machine reached
+    suggest = max(lo, math.floor(0.8 * rate / lo) * lo)
+    return (f'the loop ran at {rate:.0f} Hz of the {set_hz:g} Hz it was set to: this machine '
+            f'is short of CPU for it; --loop-rate-hz {suggest:g} runs it slower, and '
+            '--aux-divisor 10 thins the streams the loop does not read')
+
+
 def write_report(out: Path) -> None:
     bag = out / 'bag'
     if not bag.is_dir():
@@ -411,6 +428,8 @@ def write_report(out: Path) -> None:
         by_reason.setdefault(why, []).append(key)
     for why, keys in by_reason.items():
         print(f'  targets not judged, {why}: {", ".join(keys)}', flush=True)
+    if hint := slow_machine_hint(metrics):
+        print(f'launch: {hint}', flush=True)
     print(f'launch: bag in {bag.resolve()}, report in {(out / "report").resolve()}', flush=True)
 
 

@@ -49,6 +49,19 @@ def test_the_live_line_shows_every_node_figure_it_names_and_a_hold():
     assert 'slave x- real time' in status_line({}, 0.0)          # not heard yet
 
 
+def test_a_loop_well_short_of_its_rate_gets_a_hint_what_to_try():
+    hint = launch_module().slow_machine_hint
+    assert hint({'controller_rate_hz': 960.0, 'loop_rate_set_hz': 1000.0}) is None
+    assert hint({'controller_rate_hz': 457.3, 'loop_rate_set_hz': 1000.0}) == (
+        'the loop ran at 457 Hz of the 1000 Hz it was set to: this machine is short of CPU '
+        'for it; --loop-rate-hz 350 runs it slower, and --aux-divisor 10 thins the streams '
+        'the loop does not read')
+    assert '--loop-rate-hz 50 ' in hint({'controller_rate_hz': 60.0, 'loop_rate_set_hz': 250.0})
+    assert hint({'controller_rate_hz': 30.0, 'loop_rate_set_hz': 50.0}) == \
+        'the loop ran at 30 Hz of the 50 Hz it was set to'
+    assert hint({'controller_rate_hz': 457.3}) is None       # a bag without the set rate
+
+
 def failure_context(output: str, tail: int = 4000) -> str:
     """What a failed run said: every traceback and error line, then the tail."""
     lines = output.splitlines()
