@@ -328,9 +328,11 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
         return t_s - t_go, x_s - x0, stalls
 
     # Two runs of the loop compared: the streams it does not read go every 10th cycle (the
-    # small-machine options), the master and the controller run at 250 Hz (the replay is
-    # judged here, 1 kHz by the bench: at 1 kHz a VM 2-3x slower than usual saturates both
-    # cores and stalls the loop most of the time), and a stall of the master is ridden
+    # small-machine options), the master, the controller and the physics run at 250 Hz (the
+    # replay is judged here, 1 kHz by the bench: at 1 kHz a VM 2-3x slower than usual
+    # saturates both cores and stalls the loop most of the time; on one 5x slower, physics
+    # at 1 kHz alone takes most of a core: 1 pass, 1 skip there, against 3 passes, 2 skips
+    # with physics at 250 Hz), and a stall of the master is ridden
     # through rather than held for (the stale-input rule has its own test); the recorder
     # keeps what the replay and this comparison read. What differs then is the replay.
     def params(node, **values):
@@ -342,13 +344,14 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status',
             '--aux-divisor', '10', '--loop-rate-hz', '250',
             '--params', params('bilateral_controller', master_timeout_s=0.25),
+            '--params', params('slave_sim', rate_hz=250.0),
             '--params', params('recorder', topics=['/master/pose', '/master/buttons',
                                                    '/slave/joint_states',
                                                    '/slave/joint_command', '/teleop/status']))
     code, out = run(*args, '--session', str(session), '--out', str(tmp_path / 'a'),
                     timeout=120)
     assert code == 0, out[-3000:]
-    # at 250 Hz the report judges the tracking, and says why not the 1 kHz timing targets
+    # below 1 kHz the report judges the tracking, and says why not the timing targets
     metrics = json.loads((tmp_path / 'a' / 'report' / 'metrics.json').read_text())
     assert metrics['loop_rate_set_hz'] == 250.0 and 'tracking_rms_mm' in metrics['targets']
     assert 'controller_rate_hz_min' not in metrics['targets']
