@@ -213,6 +213,9 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     recorder = summary_status(output, 'recorder')
     assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
     assert int(recorder['dds_lost']) <= 0.01 * int(recorder['received']), recorder
+    # and the gaps in each publisher's sequence numbers (what was published and never came,
+    # a full queue's overwrites too) are as few: 0 of 33,056 on a VM 5x slower than usual
+    assert int(recorder['missed']) <= 0.01 * int(recorder['received']), recorder
     assert int(recorder['written']) <= sum(counts.values())   # its last status came before the end
     report = out / 'report'
     metrics = json.loads((report / 'metrics.json').read_text())
