@@ -388,22 +388,25 @@ def wait_until_up(graph: Graph, monitor: StatusMonitor | None,
         stop_requested.wait(0.05)
 
 
-def slow_machine_hint(metrics: dict) -> str | None:
+def slow_machine_hint(metrics: dict, *, aux_divisor: int | None = None) -> str | None:
     """What to try when the loop fell well short of its set rate (a machine short of CPU)."""
     rate, set_hz = metrics.get('controller_rate_hz'), metrics.get('loop_rate_set_hz')
     if rate is None or set_hz is None or rate >= SHORT_OF_RATE * set_hz:
         return None
+    said = f'the loop ran at {rate:.0f} Hz of the {set_hz:g} Hz it was set to'
     lo = LOOP_RATE_RANGE_HZ[0]
     if set_hz <= lo:
-        return f'the loop ran at {rate:.0f} Hz of the {set_hz:g} Hz it was set to'
+        return said
     # a round rate with a fifth in hand below what this machine reached
-    suggest = max(lo, math.floor(0.8 * rate / lo) * lo)
-    return (f'the loop ran at {rate:.0f} Hz of the {set_hz:g} Hz it was set to: this machine '
-            f'is short of CPU for it; --loop-rate-hz {suggest:g} runs it slower, and '
-            '--aux-divisor 10 thins the streams the loop does not read')
+    step = 50.0 if 0.8 * rate >= 200.0 else 10.0
+    suggest = max(lo, math.floor(0.8 * rate / step) * step)
+    thin = (', and --aux-divisor 10 thins the streams the loop does not read'
+            if (aux_divisor or 1) < 10 else '')
+    return f'{said}: this machine is short of CPU for it; --loop-rate-hz {suggest:g} runs it ' \
+           f'slower{thin}'
 
 
-def write_report(out: Path) -> None:
+def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
     bag = out / 'bag'
     if not bag.is_dir():
         print(f'launch: no bag in {bag}: no report', flush=True)
@@ -428,7 +431,7 @@ def write_report(out: Path) -> None:
         by_reason.setdefault(why, []).append(key)
     for why, keys in by_reason.items():
         print(f'  targets not judged, {why}: {", ".join(keys)}', flush=True)
-    if hint := slow_machine_hint(metrics):
+    if hint := slow_machine_hint(metrics, aux_divisor=aux_divisor):
         print(f'launch: {hint}', flush=True)
     print(f'launch: bag in {bag.resolve()}, report in {(out / "report").resolve()}', flush=True)
 
@@ -500,7 +503,7 @@ def main(argv=None) -> int:
         monitor.close()
     if args.out is not None:
         try:
-            write_report(args.out)
+            write_report(args.out, aux_divisor=args.aux_divisor)
         except Exception as exc:   # a report failure must not hide the run's outcome
             print(f'launch: report failed: {exc!r}', flush=True)
     for node, code in failed:

@@ -56,7 +56,10 @@ def test_a_loop_well_short_of_its_rate_gets_a_hint_what_to_try():
         'the loop ran at 457 Hz of the 1000 Hz it was set to: this machine is short of CPU '
         'for it; --loop-rate-hz 350 runs it slower, and --aux-divisor 10 thins the streams '
         'the loop does not read')
-    assert '--loop-rate-hz 50 ' in hint({'controller_rate_hz': 60.0, 'loop_rate_set_hz': 250.0})
+    assert hint({'controller_rate_hz': 187.3, 'loop_rate_set_hz': 250.0}, aux_divisor=10) == (
+        'the loop ran at 187 Hz of the 250 Hz it was set to: this machine is short of CPU '
+        'for it; --loop-rate-hz 140 runs it slower')
+    assert '--loop-rate-hz 50 runs' in hint({'controller_rate_hz': 60.0, 'loop_rate_set_hz': 250.0})
     assert hint({'controller_rate_hz': 30.0, 'loop_rate_set_hz': 50.0}) == \
         'the loop ran at 30 Hz of the 50 Hz it was set to'
     assert hint({'controller_rate_hz': 457.3}) is None       # a bag without the set rate
