@@ -5,6 +5,7 @@
     .venv/bin/python scripts/launch_teleop.py --duration 30 --out runs/demo
     .venv/bin/python scripts/launch_teleop.py --operator keyboard --mode rate
     .venv/bin/python scripts/launch_teleop.py --nodes slave_sim,kinematics
+    .venv/bin/python scripts/launch_teleop.py --loop-rate-hz 250 --aux-divisor 10   # slow machine
 
 Every node gets ``--ros-args --params-file config/nodes/<node>.yaml`` (plus the
 overrides the options imply); its output is printed with the node's name in
@@ -46,7 +47,7 @@ SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
 # --loop-rate-hz: no faster than DESIGN.md's 1 kHz; no slower than 50 Hz, where a pose
-# comes every 20 ms, well inside the controller's 50 ms stale-master timeout.
+# comes every 20 ms, inside the controller's 50 ms stale-master timeout.
 LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
 SHORT_OF_RATE = 0.9          # a loop below this fraction of its set rate: say what to try
 PR_SET_PDEATHSIG = 1
