@@ -24,7 +24,11 @@ this machine allows any 1 kHz Python loop at that moment. Before the nodes
 start, a busy loop alone measures the machine's own stalls (a VM that
 deschedules a process for tens of milliseconds now and then): the time it
 lost in gaps over 2 ms and its longest gap, the floor under "no cycle over
-5 ms" that no process here can beat.
+5 ms" that no process here can beat. Two figures say how fast the machine is
+at the moment: one FK (the interpreter's speed, against the README's) and a
+JointState round trip between two fresh rclpy processes (a wake-up across
+processes, against DESIGN.md section 5's 0.22 ms): the loop's cost per cycle
+follows the second more than the first.
 """
 from __future__ import annotations
 
@@ -71,6 +75,71 @@ print(json.dumps({'rate_hz': 1e3 / p.mean(), 'period_p99_ms': float(np.percentil
                   'period_max_ms': float(p.max()),
                   'periods_over_5ms': int((p > 5 * 1e3 / float(sys.argv[2])).sum())}))
 '''
+
+# The machine's cost of a wake-up across processes, before any node runs: a JointState
+# round trip between two rclpy processes (EventsExecutor, CDR bytes, as the nodes), which
+# DESIGN.md section 5 measured at 0.22 ms median, 0.55 ms p99 when the project began.
+ECHO = r'''
+import rclpy
+from rclpy.experimental import EventsExecutor
+from sensor_msgs.msg import JointState
+from robo_teleop.ros.qos import SENSOR_QOS
+rclpy.init(); node = rclpy.create_node('bench_echo')
+pong = node.create_publisher(JointState, 'bench/pong', SENSOR_QOS)
+node.create_subscription(JointState, 'bench/ping', pong.publish, SENSOR_QOS, raw=True)
+ex = EventsExecutor(); ex.add_node(node)
+try:
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.05)
+except KeyboardInterrupt:
+    pass
+'''
+PING = r'''
+import json, sys, time, numpy as np, rclpy
+from rclpy.experimental import EventsExecutor
+from sensor_msgs.msg import JointState
+from robo_teleop.ros.conversions import JointStateEncoder
+from robo_teleop.ros.qos import SENSOR_QOS
+rclpy.init(); node = rclpy.create_node('bench_ping')
+ping = node.create_publisher(JointState, 'bench/ping', SENSOR_QOS)
+back = []
+node.create_subscription(JointState, 'bench/pong', lambda raw: back.append(time.perf_counter()),
+                         SENSOR_QOS, raw=True)
+ex = EventsExecutor(); ex.add_node(node)
+enc = JointStateEncoder([f'joint_{i}' for i in range(1, 7)])
+q = np.zeros(6)
+end = time.monotonic() + 10.0
+while time.monotonic() < end and not (ping.get_subscription_count() and back):
+    ping.publish(enc.encode(0, q, q, q))        # until the echo answers: discovered
+    ex.spin_once(timeout_sec=0.05)
+rtt = []
+for _ in range(int(sys.argv[1])):
+    back.clear(); sent = time.perf_counter()
+    ping.publish(enc.encode(0, q, q, q))
+    while not back and time.perf_counter() - sent < 0.1:
+        ex.spin_once(timeout_sec=0.01)
+    if back:
+        rtt.append(back[0] - sent)
+    time.sleep(0.005)
+r = np.asarray(rtt) * 1e3
+print(json.dumps({'samples': len(r), 'median_ms': float(np.median(r)) if len(r) else None,
+                  'p99_ms': float(np.percentile(r, 99)) if len(r) else None}))
+'''
+DESIGN_ROUND_TRIP_MS = (0.22, 0.55)     # median, p99: DESIGN.md section 5
+
+
+def machine_round_trip(env: dict, pings: int = 500) -> dict:
+    """The JointState round trip between two fresh rclpy processes (see ECHO, PING)."""
+    echo = subprocess.Popen([sys.executable, '-c', ECHO], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run([sys.executable, '-c', PING, str(pings)], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=60).stdout
+    finally:
+        echo.send_signal(2)
+        echo.wait(timeout=30)
+    return json.loads(out.strip().splitlines()[-1])
+
 
 # --nodes controller: the controller alone, between a light stand-in for the
 # master (a 1 kHz circle of poses) and an ideal slave (its joint states are the
@@ -181,6 +250,7 @@ def main() -> int:
     use_fastdds_profile(env)       # the peer, the feeder and this process as the nodes
     stalls = machine_stalls()
     speed = machine_speed()
+    speed['round_trip'] = machine_round_trip(env)
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
     bag = args.keep_bag or work / 'bag'
     topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
@@ -304,6 +374,11 @@ def main() -> int:
           f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')
     print(f'machine speed: one FK {speed["fk_us"]:.1f} us, {speed["slower_than_readme"]:.1f}x '
           f"the README's {README_FK_US} us")
+    if (rt := speed['round_trip'])['samples']:
+        print(f'machine wake-ups: JointState round trip between two processes, before the '
+              f'nodes, median {rt["median_ms"]:.2f} ms, p99 {rt["p99_ms"]:.2f} ms '
+              f'({rt["samples"]} pings; DESIGN.md section 5: {DESIGN_ROUND_TRIP_MS[0]} / '
+              f'{DESIGN_ROUND_TRIP_MS[1]} ms)')
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
     print(f'CPU total {result["cpu_total_percent"]:.0f} % of {100 * psutil.cpu_count()} %')
     if cycle_us:
