@@ -15,38 +15,79 @@ and the prismatic one z_{j-1} . W_j: O(n), no Jacobians built.
 """
 from __future__ import annotations
 
-import weakref
+import math
+from collections.abc import Callable
 
 import numpy as np
 
-from robo_teleop.core.serial_chain import SerialChain
+from robo_teleop.core.serial_chain import (
+    SerialChain,
+    _add,
+    _code,
+    _compile,
+    _const,
+    _Emitter,
+    _mul,
+    _scale,
+    _symbolic_frames,
+    _var,
+)
 from robo_teleop.core.validation import as_finite_array
 
 __all__ = ['STANDARD_GRAVITY', 'gravity_torques']
 
 STANDARD_GRAVITY = (0.0, 0.0, -9.80665)   # m/s^2 in slave_base (REP 103: z up)
 
-# Per chain, its links as plain floats (mass, centre of mass, prismatic?): reading
-# them from numpy arrays on every call cost more than the arithmetic.
-_LINKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+def _cross(a, b):
+    return [_add(_mul(a[1], b[2]), _scale(_mul(a[2], b[1]), -1.0)),
+            _add(_mul(a[2], b[0]), _scale(_mul(a[0], b[2]), -1.0)),
+            _add(_mul(a[0], b[1]), _scale(_mul(a[1], b[0]), -1.0))]
 
 
-def _links(chain: SerialChain) -> tuple[tuple[float, float, float, float, bool], ...]:
-    links = _LINKS.get(chain)
-    if links is None:
-        links = _LINKS[chain] = tuple(
-            (float(chain.mass[k]), *chain.com[k].tolist(), chain.joint_types[k] == 'prismatic')
-            for k in range(chain.n))
-    return links
+def _gravity_kernel(chain: SerialChain) -> Callable:
+    """The chain's compiled ``f(q, g) -> g(q)`` (n,): the suffix sums above as
+    straight-line scalar code (like the FK and Jacobian kernels), built once."""
+    kernel = chain._kernels.get('gravity')
+    if kernel is not None:
+        return kernel
+    em = _Emitter()
+    frames = _symbolic_frames(chain, em, with_tool=False)     # frames 0..n in the base
+    g = [_var('gx'), _var('gy'), _var('gz')]
+    W = [{}, {}, {}]                                           # sum of F_k beyond joint j
+    M = [{}, {}, {}]                                           # sum of p_k x F_k
+    tau = [''] * chain.n
+    for k in range(chain.n - 1, -1, -1):                       # link k + 1, tool inwards
+        R, o = frames[k + 1]
+        c = [_const(float(x)) for x in chain.com[k]]
+        p = [em.keep(_add(*(_mul(R[i][j], c[j]) for j in range(3)), o[i])) for i in range(3)]
+        F = [_scale(gi, -float(chain.mass[k])) for gi in g]    # F_k = -m_k g0
+        W = [em.keep(_add(W[i], F[i])) for i in range(3)]
+        pxF = _cross(p, F)
+        M = [em.keep(_add(M[i], pxF[i])) for i in range(3)]
+        R0, o0 = frames[k]                                     # frame k = joint k+1's axis
+        z = [R0[i][2] for i in range(3)]
+        if chain.joint_types[k] == 'prismatic':
+            tau[k] = _code(_add(*(_mul(z[i], W[i]) for i in range(3))))
+        else:
+            oxW = _cross(o0, W)
+            tau[k] = _code(_add(*(_mul(z[i], _add(M[i], _scale(oxW[i], -1.0)))
+                                  for i in range(3))))
+    args = ', '.join(f'q{i}' for i in range(chain.n))
+    source = '\n'.join(['def gravity(q, g):', f'    {args}, = q', '    gx, gy, gz = g',
+                        *(f'    {line}' for line in em.lines),
+                        f'    return array([{", ".join(tau)}])']) + '\n'
+    kernel = _compile(source, 'gravity', {'cos': math.cos, 'sin': math.sin, 'array': np.array})
+    chain._kernels['gravity'] = kernel
+    return kernel
 
 
 def gravity_torques(chain: SerialChain, q, *, gravity=STANDARD_GRAVITY) -> np.ndarray:
     """g(q) (n,) in N m (N for prismatic joints): the torques that hold ``q`` still.
 
-    ``gravity`` (3,) m/s^2 is expressed in the chain's base frame. Scalar
-    arithmetic from the tool back to the base (the suffix sums above): on 6
-    joints it is four times faster than the same sums as numpy arrays, and
-    the bilateral controller calls it every cycle.
+    ``gravity`` (3,) m/s^2 is expressed in the chain's base frame. The suffix
+    sums above, compiled per chain into straight-line scalar code: on 6 joints
+    about as fast as one FK, and the bilateral controller calls it every cycle.
 
     >>> chain = SerialChain.from_dict({'name': 'pendulum', 'joints': [
     ...     {'name': 'j1', 'type': 'revolute', 'dh': {'a': 1.0, 'd': 0.0, 'alpha': 0.0},
@@ -55,27 +96,6 @@ def gravity_torques(chain: SerialChain, q, *, gravity=STANDARD_GRAVITY) -> np.nd
     >>> float(gravity_torques(chain, [0.0], gravity=[0.0, -9.81, 0.0])[0])  # 2 kg at 0.5 m
     9.81
     """
-    frames = chain.fk_all(q).tolist()     # validates q; frames 0..n in the base
-    gx, gy, gz = (STANDARD_GRAVITY if gravity is STANDARD_GRAVITY
-                  else as_finite_array(gravity, 'gravity', (3,)).tolist())
-    links = _links(chain)
-    n = chain.n
-    tau = [0.0] * n
-    Wx = Wy = Wz = Mx = My = Mz = 0.0
-    for k in range(n - 1, -1, -1):        # link k + 1, from the tool inwards
-        r0, r1, r2 = frames[k + 1][:3]
-        m, cx, cy, cz, prismatic = links[k]
-        px = r0[0] * cx + r0[1] * cy + r0[2] * cz + r0[3]     # centre of mass in the base
-        py = r1[0] * cx + r1[1] * cy + r1[2] * cz + r1[3]
-        pz = r2[0] * cx + r2[1] * cy + r2[2] * cz + r2[3]
-        fx, fy, fz = -m * gx, -m * gy, -m * gz                 # F_k = -m_k g0
-        Wx, Wy, Wz = Wx + fx, Wy + fy, Wz + fz
-        Mx, My, Mz = Mx + py * fz - pz * fy, My + pz * fx - px * fz, Mz + px * fy - py * fx
-        s0, s1, s2 = frames[k][:3]                             # frame k = joint k+1's axis
-        zx, zy, zz, ox, oy, oz = s0[2], s1[2], s2[2], s0[3], s1[3], s2[3]
-        if prismatic:
-            tau[k] = zx * Wx + zy * Wy + zz * Wz
-        else:
-            tau[k] = (zx * (Mx - (oy * Wz - oz * Wy)) + zy * (My - (oz * Wx - ox * Wz))
-                      + zz * (Mz - (ox * Wy - oy * Wx)))
-    return np.array(tau)
+    g = (STANDARD_GRAVITY if gravity is STANDARD_GRAVITY
+         else as_finite_array(gravity, 'gravity', (3,)).tolist())
+    return _gravity_kernel(chain)(chain.check_q(q), g)

@@ -1,21 +1,44 @@
 """Gravity torques: the gradient of the potential energy, checked by finite differences."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robo_teleop.core.dynamics import STANDARD_GRAVITY, gravity_torques
+from robo_teleop.core.serial_chain import SerialChain
 from robo_teleop.robot_config import load_chain
 
 CHAIN = load_chain('puma560')
 
 
-def potential_energy(q) -> float:
-    frames = CHAIN.fk_all(q)
-    p = np.einsum('kij,kj->ki', frames[1:, :3, :3], CHAIN.com) + frames[1:, :3, 3]
-    return float(-np.sum(CHAIN.mass * (p @ np.array(STANDARD_GRAVITY))))
+def potential_energy(q, chain: SerialChain = CHAIN, gravity=STANDARD_GRAVITY) -> float:
+    frames = chain.fk_all(q)
+    p = np.einsum('kij,kj->ki', frames[1:, :3, :3], chain.com) + frames[1:, :3, 3]
+    return float(-np.sum(chain.mass * (p @ np.asarray(gravity))))
+
+
+def mixed_chain() -> SerialChain:
+    """Generic alphas and offsets, a prismatic joint, a tilted base, off-axis masses."""
+    rows = [('revolute', 0.1, 0.2, 0.3, 0.4, 1.5, [0.05, -0.02, 0.1]),
+            ('prismatic', 0.0, 0.3, -1.1, 0.2, 2.0, [0.0, 0.1, -0.05]),
+            ('revolute', 0.25, -0.05, math.pi / 2, -0.7, 0.7, [-0.1, 0.0, 0.02]),
+            ('revolute', 0.0, 0.1, 0.0, 0.0, 0.3, [0.01, 0.02, 0.03])]
+    return SerialChain.from_dict({
+        'name': 'mixed',
+        'joints': [{'name': f'j{i}', 'type': t,
+                    'dh': {'a': a, 'd': d, 'alpha': al, 'theta_offset': off},
+                    'limits': {'lower': -2.0, 'upper': 2.0},
+                    'link': {'mass': m, 'com': com}}
+                   for i, (t, a, d, al, off, m, com) in enumerate(rows)],
+        'base': {'xyz': [0.1, -0.2, 0.3], 'rpy': [0.3, -0.2, 1.0]},
+    })
+
+
+MIXED = mixed_chain()
 
 
 @settings(max_examples=50, deadline=None)
@@ -26,6 +49,25 @@ def test_gravity_torque_is_the_gradient_of_potential_energy(q):
     fd = [(potential_energy(q + h * e) - potential_energy(q - h * e)) / (2 * h)
           for e in np.eye(6)]
     np.testing.assert_allclose(gravity_torques(CHAIN, q), fd, atol=1e-6)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4),
+       st.lists(st.floats(-10.0, 10.0), min_size=3, max_size=3))
+def test_any_chain_any_gravity_is_the_gradient_too(q, gravity):
+    # a prismatic joint, a tilted base and a gravity vector in any direction
+    q = np.array(q)
+    h = 1e-6
+    fd = [(potential_energy(q + h * e, MIXED, gravity)
+           - potential_energy(q - h * e, MIXED, gravity)) / (2 * h) for e in np.eye(4)]
+    np.testing.assert_allclose(gravity_torques(MIXED, q, gravity=gravity), fd, atol=1e-6)
+
+
+def test_a_vertical_slider_is_held_up_by_its_weight():
+    slider = SerialChain.from_dict({'name': 'slider', 'joints': [
+        {'name': 'j1', 'type': 'prismatic', 'dh': {'a': 0.0, 'd': 0.0, 'alpha': 0.0},
+         'limits': {'lower': 0.0, 'upper': 1.0}, 'link': {'mass': 3.0, 'com': [0.2, 0.0, 0.0]}}]})
+    assert gravity_torques(slider, [0.5])[0] == pytest.approx(3.0 * 9.80665, rel=1e-12)
 
 
 def test_joint_1_axis_is_vertical_so_it_carries_no_gravity_torque():
