@@ -158,8 +158,13 @@ def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
         counts = {c.topic: c.msgcount for c in reader.connections}
     states = counts['/slave/joint_states']
     assert states > 2000
-    for topic in ('/slave/wrench', '/slave/ee_pose'):
-        assert 0.05 * states < counts[topic] < 0.15 * states, (topic, counts)
+    # slave_sim publishes its wrench with every 10th joint state
+    assert 0.05 * states < counts['/slave/wrench'] < 0.15 * states, counts
+    # kinematics its pose with every 10th joint state it received: a starved kinematics
+    # (a VM 5x slower) took 35-45 % of them, so its own count is the reference
+    received = int(summary_status(out, 'kinematics')['joint_states_received'])
+    assert received > 1000
+    assert 0.05 * received < counts['/slave/ee_pose'] < 0.15 * received + 10, (received, counts)
 
 
 # -- the whole graph ------------------------------------------------------------------

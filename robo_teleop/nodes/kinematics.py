@@ -165,7 +165,8 @@ class Kinematics(TeleopNode):
         return OK, 'running'
 
     def status_values(self) -> dict[str, object]:
-        values: dict[str, object] = {'ik_answered': self._ik_answered, 'ik_last': self._ik_last}
+        values: dict[str, object] = {'ik_answered': self._ik_answered, 'ik_last': self._ik_last,
+                                     'joint_states_received': self._states}
         if self.q is not None:
             J = geometric_jacobian(self.chain, self.q)
             flags = singularities(self.chain, self.q, tol=self.param('singularity_tol'))

@@ -118,6 +118,7 @@ def test_status_names_singularities_and_markers_show_frames(graph):
     assert wait_until(lambda: 'wrist' in (kinematics_status(io)[1] or ''), 5.0)
     values, _ = kinematics_status(io)
     assert float(values['wrist_measure']) < 1e-9 and 'wrist' in values['singular']
+    assert int(values['joint_states_received']) >= 1      # what ee_pose_divisor counts
     markers = io['markers'].wait_for(1, 5.0)[-1].markers[0]
     assert len(markers.points) == 2 * 3 * (CHAIN.n + 2)   # frames 0..6 and the tool
 

@@ -214,9 +214,11 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
         assert 1000.0 - node_rate <= 0.05 * 1000.0 + 2.0 * reference_lost
         # best effort, and the probe shares the machine (a loaded VM lost 18 % here)
         assert received_rate >= 0.7 * node_rate
-    # Not the 500 Hz kind of bug: 60 % of what its own cycle cost lets it reach (1 kHz
-    # unless a cycle takes over 1 ms: 2.2-2.4 ms, so 360 Hz, with the suite on one core).
-    assert node_rate >= 0.6 * min(1000.0, 1e6 / cost_us)
+    # Not the 500 Hz kind of bug: 60 % of what its own cycle cost and the machine let it
+    # reach (1 kHz unless a cycle takes over 1 ms: 2.2-2.4 ms, so 360 Hz, with the suite on
+    # one core; or the bare timer alongside starves: 596-633 Hz on a VM 5x slower, where
+    # the node ran at 410-453 Hz with cycles of 1.2 ms).
+    assert node_rate >= 0.6 * min(1000.0, 1e6 / cost_us, reference_rate)
     assert received_rate >= 0.4 * node_rate         # the stream flows
     # every stream carries what DESIGN.md section 2 names
     pose = poses.messages[-1]
