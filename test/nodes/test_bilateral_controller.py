@@ -168,6 +168,13 @@ def stamped(collector, decode, value):
 # as it catches up, so it cannot be told apart) now and then spoils a run; the figure
 # is the machine's then, not the controller's, so the measurement is taken again.
 TRACKING_TRIES = 5
+# The last tries run the loop (master, controller, physics) at 250 Hz: this test judges
+# tracking, the benchmark 1 kHz. On a VM 5x slower than usual the 1 kHz loop stalled
+# 79-198 times in a run, leaving 6-25 % of the samples to judge, in every try of two
+# fresh checks; at 250 Hz, in four tries there, 5-76 stalls left 32-100 % (three tries
+# judged: 1.17-1.28 mm RMS, 1.28-1.47 mm with nothing left out).
+SLOW_LOOP_FROM_TRY = 4
+SLOW_LOOP_HZ = 250.0
 
 
 @pytest.mark.flaky(reruns=TRACKING_TRIES - 1)
@@ -179,6 +186,9 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     session = tmp_path / 'square.yaml'
     session.write_text(SQUARE_SESSION)
     mu = 1.0
+    attempt = getattr(request.node, 'execution_count', 1)
+    loop_hz = SLOW_LOOP_HZ if attempt >= SLOW_LOOP_FROM_TRY else 1000.0
+    rate = ('-p', f'rate_hz:={loop_hz}')
     probe = Node('probe', context=ros_context)
     # Raw subscriptions keep this process light; the bytes are decoded afterwards.
     master = Collector(probe, PoseStamped, '/master/pose', DEEP_SENSOR_QOS, raw=True)
@@ -188,18 +198,18 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     spin(probe)
     # The streams the loop does not read (slave wrench, master twist and joint states) go
     # every 10th cycle, the small-machine option: the three processes share two cores.
-    node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml', '-p', 'wrench_divisor:=10')
+    node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml', '-p', 'wrench_divisor:=10', *rate)
     # A stall of the master's process longer than the 50 ms default would make the
     # controller hold and then glide back at 5 cm/s: what is measured here is tracking,
     # not the stale-input rule (its own test below), so short stalls are ridden through.
-    node_process(*CONTROLLER, '-p', f'scale:={mu}', '-p', 'master_timeout_s:=0.25')
+    node_process(*CONTROLLER, '-p', f'scale:={mu}', '-p', 'master_timeout_s:=0.25', *rate)
     slave.wait_for(200, 30.0)
     # The operator starts once the controller and this probe read its poses (on a slow
     # machine discovery and start-up take seconds); the session holds 4 s first, so the
     # square is seen whole; it is done after 7.3 s.
     node_process('master_device', '--ros-args', '--params-file',
                  'config/nodes/master_device.yaml', '-p', f'session:={session}',
-                 '-p', 'wait_for_subscribers:=2', '-p', 'aux_divisor:=10')
+                 '-p', 'wait_for_subscribers:=2', '-p', 'aux_divisor:=10', *rate)
     assert wait_until(lambda: len(master) > 0 and raw_stamp(master.messages[-1]).sec
                       - raw_stamp(master.messages[0]).sec > 8, 40.0), len(master)
     decoder = JointStateDecoder(NAMES)
@@ -232,9 +242,9 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
         clean &= ~((t_s[window] >= a) & (t_s[window] <= b + RECOVERY_S))
     if clean.mean() <= 0.5:
         # Nothing to judge in this run: measured again (flaky), and said so at the last.
-        message = (f'the machine stalled the loop too often to judge: {len(stalls)} stalls, '
-                   f'{clean.mean():.0%} of the samples clean')
-        if getattr(request.node, 'execution_count', 1) < TRACKING_TRIES:
+        message = (f'the machine stalled the loop at {loop_hz:g} Hz too often to judge: '
+                   f'{len(stalls)} stalls, {clean.mean():.0%} of the samples clean')
+        if attempt < TRACKING_TRIES:
             pytest.fail(message)
         pytest.skip(message)
     rms = float(np.sqrt(np.mean(err[clean] ** 2)))
@@ -243,7 +253,8 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
               if s.name == '/bilateral_controller' for kv in s.values}
     path = np.sum(np.linalg.norm(np.diff(x_m[in_square], axis=0), axis=1)) / 2.3
     assert 0.05 < path < 0.13, f'hand speed {path:.3f} m/s'
-    summary = (f'RMS {rms * 1e3:.2f} mm, max {err[clean].max() * 1e3:.2f} mm over '
+    summary = (f'loop at {loop_hz:g} Hz: RMS {rms * 1e3:.2f} mm, '
+               f'max {err[clean].max() * 1e3:.2f} mm over '
                f'{clean.sum()} of {window.sum()} samples ({raw_rms * 1e3:.2f} mm with the '
                f'{len(stalls)} stalls over {STALL_S * 1e3:.0f} ms)')
     assert rms <= 2e-3, f'{summary}; controller {values}'
