@@ -154,7 +154,7 @@ segments:
   - {type: move, to: [0.1881, 0.0, 0.130], duration: 0.5, profile: minimum_jerk}
   - {type: hold, duration: 3.0}
 """
-STALL_S = 0.01
+STALL_LATE_S = 0.009    # a stall: a gap in the loop's streams this much over its period
 RECOVERY_S = 0.15
 
 
@@ -171,8 +171,7 @@ TRACKING_TRIES = 5
 # The last tries run the loop (master, controller, physics) at 250 Hz: this test judges
 # tracking, the benchmark 1 kHz. On a VM 5x slower than usual the 1 kHz loop stalled
 # 79-198 times in a run, leaving 6-25 % of the samples to judge, in every try of two
-# fresh checks; at 250 Hz, in four tries there, 5-76 stalls left 32-100 % (three tries
-# judged: 1.17-1.28 mm RMS, 1.28-1.47 mm with nothing left out).
+# fresh checks; at 250 Hz, half of twelve tries there were judged (1.13-1.83 mm RMS).
 SLOW_LOOP_FROM_TRY = 4
 SLOW_LOOP_HZ = 250.0
 
@@ -189,6 +188,7 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     attempt = getattr(request.node, 'execution_count', 1)
     loop_hz = SLOW_LOOP_HZ if attempt >= SLOW_LOOP_FROM_TRY else 1000.0
     rate = ('-p', f'rate_hz:={loop_hz}')
+    stall_s = STALL_LATE_S + 1.0 / loop_hz
     probe = Node('probe', context=ros_context)
     # Raw subscriptions keep this process light; the bytes are decoded afterwards.
     master = Collector(probe, PoseStamped, '/master/pose', DEEP_SENSOR_QOS, raw=True)
@@ -236,7 +236,7 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     # stamps) or in the slave's joint states -- are left out, and counted.
     t_c, _ = stamped(command, decoder.decode, lambda d: 0.0)
     stalls = [(a, b) for times in (t_c, t_s) for a, b in zip(times[:-1], times[1:])
-              if b - a > STALL_S]
+              if b - a > stall_s]
     clean = np.ones(window.sum(), dtype=bool)
     for a, b in stalls:
         clean &= ~((t_s[window] >= a) & (t_s[window] <= b + RECOVERY_S))
@@ -256,7 +256,7 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     summary = (f'loop at {loop_hz:g} Hz: RMS {rms * 1e3:.2f} mm, '
                f'max {err[clean].max() * 1e3:.2f} mm over '
                f'{clean.sum()} of {window.sum()} samples ({raw_rms * 1e3:.2f} mm with the '
-               f'{len(stalls)} stalls over {STALL_S * 1e3:.0f} ms)')
+               f'{len(stalls)} stalls over {stall_s * 1e3:.0f} ms)')
     assert rms <= 2e-3, f'{summary}; controller {values}'
     print('tracking', summary)
 
