@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from ros_harness import too_slow_for_1khz
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'scripts' / 'launch_teleop.py'
@@ -222,8 +223,12 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
     assert int(recorder['dds_lost']) <= 0.01 * int(recorder['received']), recorder
     # and the gaps in each publisher's sequence numbers (what was published and never came,
-    # a full queue's overwrites too) are as few: 0 of 33,056 on a VM 5x slower than usual
-    assert int(recorder['missed']) <= 0.01 * int(recorder['received']), recorder
+    # a full queue's overwrites too) are as few, unless the machine is too slow for 1 kHz:
+    # on a VM 5x slower than usual (master cycle 1.0-1.2 ms) one run of four missed 3.5 %
+    # (1,442 of 40,730, none reported lost by DDS), the others none; there 5 % is the bound.
+    master_cost = float(summary_status(output, 'master_device')['loop_cost_us_p50'])
+    missed_bound = 0.05 if too_slow_for_1khz(master_cost) else 0.01
+    assert int(recorder['missed']) <= missed_bound * int(recorder['received']), recorder
     assert int(recorder['written']) <= sum(counts.values())   # its last status came before the end
     report = out / 'report'
     metrics = json.loads((report / 'metrics.json').read_text())
