@@ -29,6 +29,9 @@ What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
   bag, lost on the way or overwritten in a full queue (which DDS does not
   report; ``queue_depth`` keeps that unlikely). Counted from the first sample
   received, so what was published before the recorder subscribed is not.
+  ``full_queues`` counts the drains that found a topic's queue full (so the
+  overwrites happened there, not on the way) and ``drain_gap_ms_max`` is the
+  longest the queues went untaken.
 - SIGINT/SIGTERM close the bag: last chunk, summary, footer, metadata.yaml.
   A SIGKILL leaves the completed chunks (flushed every discovery period)
   without footer and metadata.yaml: ``robo_teleop.bag.recover_bag`` repairs it.
@@ -72,6 +75,7 @@ class RecordedTopic:
     bytes: int = 0
     dds_lost: int = 0
     missed: int = 0
+    full_queues: int = 0      # drains that found its queue full: samples overwritten there
     last_sequence: int = 0
 
 
@@ -133,6 +137,8 @@ class Recorder(TeleopNode):
         except re.error as exc:
             raise StartupError(f'exclude_regex is not a valid regex: {exc}') from None
         self._depth = self.param('queue_depth')
+        self._last_drain: float | None = None
+        self._drain_gap_max = 0.0     # s: the longest the queues went untaken
         self.topics: dict[str, RecordedTopic] = {}
         self._refused: set[str] = set()
         self._write_error = ''
@@ -252,11 +258,17 @@ class Recorder(TeleopNode):
         """Take every queued message of every topic and write them in receive order."""
         if self._closed:
             return
+        now = time.monotonic()
+        if self._last_drain is not None:
+            self._drain_gap_max = max(self._drain_gap_max, now - self._last_drain)
+        self._last_drain = now
         batch = []
         for recorded in self.topics.values():
             taken = recorded.subscription.take_all()
             if not taken:
                 continue
+            if len(taken) >= self._depth:
+                recorded.full_queues += 1
             recorded.received += len(taken)
             recorded.bytes += sum(len(data) for data, _ in taken)
             self._count_missed(recorded, taken)
@@ -312,6 +324,8 @@ class Recorder(TeleopNode):
             'bag': str(self._bag.folder) if self._bag else '',
             'topics': len(self.topics), **self.totals(),
             'bag_bytes': self._bag.bytes_written if self._bag and not self._bag.closed else 0,
+            'drain_gap_ms_max': self._drain_gap_max * 1e3,
+            'full_queues': sum(t.full_queues for t in self.topics.values()),
         }
         for t in self.topics.values():
             values[f'received.{t.name}'] = t.received
@@ -319,6 +333,8 @@ class Recorder(TeleopNode):
                 values[f'dropped.{t.name}'] = t.received - t.written
             if t.missed:
                 values[f'missed.{t.name}'] = t.missed
+            if t.full_queues:
+                values[f'full_queues.{t.name}'] = t.full_queues
         if self._write_error:
             values['write_error'] = self._write_error
         return values

@@ -179,7 +179,8 @@ def test_in_process_recording_is_exact_and_status_says_nothing_dropped(ros_conte
     finally:
         recorder.stop()
     assert status['received'] == status['written']
-    assert (status['dropped'], status['dds_lost']) == ('0', '0')
+    assert (status['dropped'], status['dds_lost'], status['full_queues']) == ('0', '0', '0')
+    assert 0.0 < float(status['drain_gap_ms_max']) < 5000.0
     decoded = check_bag(tmp_path / 'bag', {'/slave/joint_states': N_JOINT,
                                            '/master/pose': N_POSE, '/robot_description': 1})
     check_values(decoded)
@@ -375,6 +376,10 @@ def test_samples_a_full_queue_overwrote_are_counted_as_missed(ros_context, graph
             (topic.received, topic.missed)
         assert topic.missed > 30 and topic.written == topic.received
         assert recorder.node.status_level()[1].endswith(f'{topic.missed} missed')
+        # the status says where: drains that found the queue full, 0.2 s apart
+        values = recorder.node.status_values()
+        assert values['full_queues'] >= 1 and values['full_queues.' + topic.name] >= 1
+        assert values['drain_gap_ms_max'] >= 150.0
     finally:
         recorder.stop()
     stamps = [m.msg.header.stamp.sec for m in read_bag(tmp_path / 'bag')
