@@ -61,13 +61,28 @@ def pytest_runtest_protocol(item, nextitem):
 # CI keeps only the log, and a test that passes on its rerun shows there as one RERUN
 # line: why its first attempt failed is the one clue to a flake, so it is printed too.
 RERUN_REASON_LINES = 12
+# A node that would not stop (ros_harness.NodeProcess.stop): its Python stacks end its
+# output, before gdb's native ones, which alone say little (seen: only gdb's tail shown).
+STUCK_STACK_LINES = 60
+GDB_HEADER = 'native stacks (gdb):'
 _rerun_reasons: list[tuple[str, str]] = []
+
+
+def rerun_reason(text: str) -> str:
+    """What to print of a first attempt's failure: its error's first line, and its last
+    lines, or for a node that would not stop, the Python stacks before gdb's."""
+    lines = [line for line in text.splitlines() if line.strip()]
+    cut = next((i for i, line in enumerate(lines)
+                if line.startswith('E ') and GDB_HEADER in line), None)
+    body = (lines[-RERUN_REASON_LINES:] if cut is None
+            else lines[max(0, cut - STUCK_STACK_LINES):cut])
+    head = next((line for line in lines if line.startswith('E ')), None)
+    return '\n'.join(([head] if head is not None and head not in body else []) + body)
 
 
 def pytest_runtest_logreport(report):
     if report.outcome == 'rerun' and report.longrepr is not None:
-        lines = [line for line in report.longreprtext.splitlines() if line.strip()]
-        _rerun_reasons.append((report.nodeid, '\n'.join(lines[-RERUN_REASON_LINES:])))
+        _rerun_reasons.append((report.nodeid, rerun_reason(report.longreprtext)))
 
 
 def pytest_terminal_summary(terminalreporter):

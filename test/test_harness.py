@@ -69,3 +69,22 @@ def test_sessions_with_different_domains_do_not_see_each_other(ros_context, spin
     finally:
         foreign.wait(timeout=20)
         local.wait(timeout=20)
+
+
+def test_a_rerun_reason_is_the_error_and_its_end_or_a_stuck_nodes_python_stacks():
+    from conftest import rerun_reason
+
+    failure = '\n'.join(['def test(): ...', 'E   AssertionError: rms 2.4 mm',
+                         *(f'E   line {i}' for i in range(30))])
+    reason = rerun_reason(failure).splitlines()
+    assert reason[0] == 'E   AssertionError: rms 2.4 mm' and reason[-1] == 'E   line 29'
+    assert len(reason) == 13
+    stuck = '\n'.join(['E   AssertionError: master_device ignored SIGINT for 15.0 s:',
+                       'E   [master_device] started', *(f'E     File "x.py", line {i}'
+                                                       for i in range(80)),
+                       'E   native stacks (gdb):', *(f'E   #{i} in ??' for i in range(40))])
+    stuck = "    raise AssertionError('native stacks (gdb):')\n" + stuck   # in the source too
+    reason = rerun_reason(stuck).splitlines()
+    assert reason[0].endswith('ignored SIGINT for 15.0 s:')
+    assert reason[-1] == 'E     File "x.py", line 79' and not any('#' in r for r in reason)
+    assert len(reason) == 61
