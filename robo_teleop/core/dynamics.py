@@ -26,8 +26,10 @@ from robo_teleop.core.serial_chain import (
     _code,
     _compile,
     _const,
+    _cross,
     _Emitter,
     _mul,
+    _scalar_source,
     _scale,
     _symbolic_frames,
     _var,
@@ -39,44 +41,36 @@ __all__ = ['STANDARD_GRAVITY', 'gravity_torques']
 STANDARD_GRAVITY = (0.0, 0.0, -9.80665)   # m/s^2 in slave_base (REP 103: z up)
 
 
-def _cross(a, b):
-    return [_add(_mul(a[1], b[2]), _scale(_mul(a[2], b[1]), -1.0)),
-            _add(_mul(a[2], b[0]), _scale(_mul(a[0], b[2]), -1.0)),
-            _add(_mul(a[0], b[1]), _scale(_mul(a[1], b[0]), -1.0))]
-
-
 def _gravity_kernel(chain: SerialChain) -> Callable:
     """The chain's compiled ``f(q, g) -> g(q)`` (n,): the suffix sums above as
     straight-line scalar code (like the FK and Jacobian kernels), built once."""
     kernel = chain._kernels.get('gravity')
     if kernel is not None:
         return kernel
-    em = _Emitter()
-    frames = _symbolic_frames(chain, em, with_tool=False)     # frames 0..n in the base
-    g = [_var('gx'), _var('gy'), _var('gz')]
-    W = [{}, {}, {}]                                           # sum of F_k beyond joint j
-    M = [{}, {}, {}]                                           # sum of p_k x F_k
-    tau = [''] * chain.n
-    for k in range(chain.n - 1, -1, -1):                       # link k + 1, tool inwards
-        R, o = frames[k + 1]
-        c = [_const(float(x)) for x in chain.com[k]]
-        p = [em.keep(_add(*(_mul(R[i][j], c[j]) for j in range(3)), o[i])) for i in range(3)]
-        F = [_scale(gi, -float(chain.mass[k])) for gi in g]    # F_k = -m_k g0
-        W = [em.keep(_add(W[i], F[i])) for i in range(3)]
-        pxF = _cross(p, F)
-        M = [em.keep(_add(M[i], pxF[i])) for i in range(3)]
-        R0, o0 = frames[k]                                     # frame k = joint k+1's axis
-        z = [R0[i][2] for i in range(3)]
-        if chain.joint_types[k] == 'prismatic':
-            tau[k] = _code(_add(*(_mul(z[i], W[i]) for i in range(3))))
-        else:
-            oxW = _cross(o0, W)
-            tau[k] = _code(_add(*(_mul(z[i], _add(M[i], _scale(oxW[i], -1.0)))
-                                  for i in range(3))))
-    args = ', '.join(f'q{i}' for i in range(chain.n))
-    source = '\n'.join(['def gravity(q, g):', f'    {args}, = q', '    gx, gy, gz = g',
-                        *(f'    {line}' for line in em.lines),
-                        f'    return array([{", ".join(tau)}])']) + '\n'
+    def body(em: _Emitter) -> str:
+        frames = _symbolic_frames(chain, em, with_tool=False)     # frames 0..n in the base
+        g = [_var('gx'), _var('gy'), _var('gz')]
+        W = [{}, {}, {}]                                           # sum of F_k beyond joint j
+        M = [{}, {}, {}]                                           # sum of p_k x F_k
+        tau = [''] * chain.n
+        for k in range(chain.n - 1, -1, -1):                       # link k + 1, tool inwards
+            R, o = frames[k + 1]
+            c = [_const(float(x)) for x in chain.com[k]]
+            p = [em.keep(_add(*(_mul(R[i][j], c[j]) for j in range(3)), o[i]))
+                 for i in range(3)]
+            F = [_scale(gi, -float(chain.mass[k])) for gi in g]    # F_k = -m_k g0
+            W = [em.keep(_add(W[i], F[i])) for i in range(3)]
+            M = [em.keep(_add(M[i], pxF)) for i, pxF in enumerate(_cross(p, F))]
+            R0, o0 = frames[k]                                     # frame k = joint k+1's axis
+            z = [R0[i][2] for i in range(3)]
+            if chain.joint_types[k] == 'prismatic':
+                tau[k] = _code(_add(*(_mul(z[i], W[i]) for i in range(3))))
+            else:
+                tau[k] = _code(_add(*(_mul(z[i], _add(M[i], _scale(oxW, -1.0)))
+                                      for i, oxW in enumerate(_cross(o0, W)))))
+        return f'array([{", ".join(tau)}])'
+
+    source = _scalar_source(chain, 'gravity', body, vectors=(('g', ('gx', 'gy', 'gz')),))
     kernel = _compile(source, 'gravity', {'cos': math.cos, 'sin': math.sin, 'array': np.array})
     chain._kernels['gravity'] = kernel
     return kernel

@@ -27,8 +27,8 @@ from robo_teleop.core.serial_chain import (
     _add,
     _code,
     _compile,
+    _cross,
     _Emitter,
-    _mul,
     _scalar_source,
     _scale,
     _symbolic_frames,
@@ -72,9 +72,7 @@ def _jacobian_kernel(chain: SerialChain):
                 columns.append(z + [{}, {}, {}])
                 continue
             r = [em.keep(_add(o_n[k], _scale(o[k], -1.0))) for k in range(3)]
-            v = [_add(_mul(z[(k + 1) % 3], r[(k + 2) % 3]),
-                      _scale(_mul(z[(k + 2) % 3], r[(k + 1) % 3]), -1.0)) for k in range(3)]
-            columns.append(v + z)
+            columns.append(_cross(z, r) + z)
         entries = ', '.join(_code(columns[i][row]) for row in range(6) for i in range(chain.n))
         return f'array([{entries}]).reshape(6, {chain.n})'
 

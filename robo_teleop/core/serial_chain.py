@@ -106,6 +106,12 @@ def _mul(p: Poly, q: Poly) -> Poly:
     return {m: c for m, c in out.items() if c != 0.0}
 
 
+def _cross(a: list[Poly], b: list[Poly]) -> list[Poly]:
+    """a x b of two symbolic 3-vectors."""
+    return [_add(_mul(a[(k + 1) % 3], b[(k + 2) % 3]),
+                 _scale(_mul(a[(k + 2) % 3], b[(k + 1) % 3]), -1.0)) for k in range(3)]
+
+
 def _code(p: Poly) -> str:
     """Python source of a polynomial."""
     if not p:
@@ -220,12 +226,15 @@ def _compile(source: str, name: str, namespace: dict) -> Callable:
     return ns[name]
 
 
-def _scalar_source(chain: SerialChain, name: str, body: Callable) -> str:
-    """A function ``name(q)`` of scalar ``math`` code; ``body(em)`` returns its result source."""
+def _scalar_source(chain: SerialChain, name: str, body: Callable, *,
+                   vectors: tuple[tuple[str, tuple[str, ...]], ...] = ()) -> str:
+    """A function ``name(q, ...)`` of scalar ``math`` code; ``body(em)`` returns its result
+    source. ``vectors``: further arguments as (name, the scalars it unpacks into)."""
     em = _Emitter()
     result = body(em)
     args = ', '.join(f'q{i}' for i in range(chain.n))
-    lines = [f'def {name}(q):', f'    {args}, = q']
+    lines = [f'def {name}({", ".join(["q", *(v for v, _ in vectors)])}):', f'    {args}, = q']
+    lines += [f'    {", ".join(parts)}, = {v}' for v, parts in vectors]
     lines += [f'    {line}' for line in em.lines]
     lines.append(f'    return {result}')
     return '\n'.join(lines) + '\n'
