@@ -76,6 +76,16 @@ print(json.dumps({'rate_hz': 1e3 / p.mean(), 'period_p99_ms': float(np.percentil
                   'periods_over_5ms': int((p > 5 * 1e3 / float(sys.argv[2])).sum())}))
 '''
 
+# The end of a stand-in process's script: serve its node until SIGINT.
+SPIN_UNTIL_SIGINT = r'''
+ex = EventsExecutor(); ex.add_node(node)
+try:
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.05)
+except KeyboardInterrupt:
+    pass
+'''
+
 # The machine's cost of a wake-up across processes, before any node runs: a JointState
 # round trip between two rclpy processes (EventsExecutor, CDR bytes, as the nodes), which
 # DESIGN.md section 5 measured at 0.22 ms median, 0.55 ms p99 when the project began.
@@ -87,13 +97,7 @@ from robo_teleop.ros.qos import SENSOR_QOS
 rclpy.init(); node = rclpy.create_node('bench_echo')
 pong = node.create_publisher(JointState, 'bench/pong', SENSOR_QOS)
 node.create_subscription(JointState, 'bench/ping', pong.publish, SENSOR_QOS, raw=True)
-ex = EventsExecutor(); ex.add_node(node)
-try:
-    while rclpy.ok():
-        ex.spin_once(timeout_sec=0.05)
-except KeyboardInterrupt:
-    pass
-'''
+''' + SPIN_UNTIL_SIGINT
 PING = r'''
 import json, sys, time, numpy as np, rclpy
 from rclpy.experimental import EventsExecutor
@@ -172,13 +176,7 @@ def tick():
     pose_pub.publish(pose_enc.encode(now, p, unit))
     joint_pub.publish(joint_enc.encode(now, state['q'], np.zeros(6), None))
 node.create_timer(1.0 / float(sys.argv[1]), tick)
-ex = EventsExecutor(); ex.add_node(node)
-try:
-    while rclpy.ok():
-        ex.spin_once(timeout_sec=0.05)
-except KeyboardInterrupt:
-    pass
-'''
+''' + SPIN_UNTIL_SIGINT
 
 
 def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
