@@ -24,7 +24,6 @@ command sent): the loop's own figures, whatever a starved subscriber receives;
 from __future__ import annotations
 
 import time
-from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -36,7 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 from robo_teleop.core.multi_axis import knots_to_trajectory
 from robo_teleop.core.quaternions import quat_to_rot
 from robo_teleop.core.teleop_controller import FEEDBACK, MODES, TeleopConfig, TeleopController
-from robo_teleop.core.timing import LatencyHistogram
+from robo_teleop.core.timing import LatencyHistogram, RollingWindow
 from robo_teleop.paths import config_path
 from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
@@ -124,6 +123,7 @@ class BilateralController(TeleopNode):
         self.reset_statistics()
         self._last = None                   # last StepResult
         self._held_cycles = 0
+        self._timer_cycles = 0              # cycles the loop timer ran, not a master pose
         self._clutch_button = self._clutch_service = False
         # Both 1 kHz outputs go out as CDR bytes (ros.conversions encoders).
         self._cmd_enc = JointStateEncoder(self.names)
@@ -297,9 +297,9 @@ class BilateralController(TeleopNode):
         return response
 
     def reset_statistics(self) -> None:
-        self._periods = deque(maxlen=STATS_WINDOW)
-        self._latencies = deque(maxlen=STATS_WINDOW)
-        self._costs = deque(maxlen=STATS_WINDOW)     # wall time of the cycle's own work
+        self._periods = RollingWindow(STATS_WINDOW)
+        self._latencies = RollingWindow(STATS_WINDOW)
+        self._costs = RollingWindow(STATS_WINDOW)     # wall time of the cycle's own work
         # Run-long, on the node's own clock: the loop's true cycle, not the spacing
         # a subscriber (itself starved now and then) happens to receive.
         self._run_periods = LatencyHistogram(max_s=1.0)
@@ -321,6 +321,7 @@ class BilateralController(TeleopNode):
         # Runs only while no pose drives the cycle: each pose cancels this timer (a tick
         # already queued when it was cancelled is dropped here).
         if self._loop_on:
+            self._timer_cycles += 1
             self._cycle(time.monotonic(), None)
 
     def _take_inputs(self) -> None:
@@ -339,7 +340,7 @@ class BilateralController(TeleopNode):
         self._take_inputs()
         dt = self._period if self._last_step is None else now - self._last_step
         if self._last_step is not None:
-            self._periods.append(dt)
+            self._periods.add(dt)
             self._run_periods.add(dt)
             self._run_period_sum += dt
         self._last_step = now
@@ -354,9 +355,9 @@ class BilateralController(TeleopNode):
         if master_stamp_ns is not None:
             # On the node's clock, which is the master's too (sim time with use_sim_time).
             latency = self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp
-            self._latencies.append(latency)
+            self._latencies.add(latency)
             self._run_latency.add(latency)
-        self._costs.append(time.perf_counter() - started)
+        self._costs.add(time.perf_counter() - started)
 
     # -- status -----------------------------------------------------------------------
     def status_level(self) -> tuple[int, str]:
@@ -373,22 +374,21 @@ class BilateralController(TeleopNode):
         values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch,
                                      'enabled': c.enabled, 'estop': c.estopped,
                                      'held_cycles': self._held_cycles,
+                                     'timer_cycles': self._timer_cycles,
                                      'rate_set_hz': 1.0 / self._period}
         # How long since the last master pose arrived (what the stale-input watchdog reads):
         # the status's stamp minus it is when that pose was received.
         if (age := c.master_watchdog.age(time.monotonic())) < float('inf'):
             values['master_age_ms'] = age * 1e3
-        if self._periods:
-            p = np.asarray(self._periods)
-            values.update(loop_rate_hz=1.0 / p.mean(), period_p99_ms=np.percentile(p, 99) * 1e3,
-                          period_max_ms=p.max() * 1e3)
+        if p := self._periods:
+            values.update(loop_rate_hz=1.0 / p.mean(), period_p99_ms=p.percentiles((99,))[0] * 1e3,
+                          period_max_ms=p.maximum() * 1e3)
         if self._costs:
-            p50, p99 = np.percentile(np.asarray(self._costs) * 1e6, (50, 99))
-            values.update(cycle_cost_us_p50=p50, cycle_cost_us_p99=p99)
+            p50, p99 = self._costs.percentiles((50, 99))
+            values.update(cycle_cost_us_p50=p50 * 1e6, cycle_cost_us_p99=p99 * 1e6)
         if self._latencies:
-            lat = np.asarray(self._latencies) * 1e3
-            values.update(latency_p50_ms=np.percentile(lat, 50),
-                          latency_p99_ms=np.percentile(lat, 99))
+            p50, p99 = self._latencies.percentiles((50, 99))
+            values.update(latency_p50_ms=p50 * 1e3, latency_p99_ms=p99 * 1e3)
         if (h := self._run_periods).count:
             p50, p99 = h.percentiles((50, 99))
             values.update(run_cycles=h.count, run_rate_hz=h.count / self._run_period_sum,

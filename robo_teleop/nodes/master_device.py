@@ -52,7 +52,6 @@ import atexit
 import dataclasses
 import math
 import time
-from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
@@ -62,6 +61,7 @@ from sensor_msgs.msg import JointState, Joy
 from robo_teleop.core.device_backend import SimulatedTouchBackend, TouchDriver
 from robo_teleop.core.haptic_device import JOINT_NAMES
 from robo_teleop.core.rotations import rotation_error
+from robo_teleop.core.timing import RollingWindow
 from robo_teleop.core.virtual_hand import BUTTON_NAMES, VirtualHand
 from robo_teleop.device_config import load_device_config, load_session
 from robo_teleop.operators import (
@@ -189,8 +189,8 @@ class MasterDevice(TeleopNode):
         self._t = 0.0
         self._session_start: float | None = None    # world time the operator's clock began
         self._last_cycle: float | None = None
-        self._periods: deque[float] = deque(maxlen=STATS_WINDOW)
-        self._costs: deque[float] = deque(maxlen=STATS_WINDOW)
+        self._periods = RollingWindow(STATS_WINDOW)
+        self._costs = RollingWindow(STATS_WINDOW)
         self.cycles = 0
         self.stalls = 0              # periods over STALL_PERIODS nominal ones
         self.stalled_s = 0.0         # the time they lost beyond one period each
@@ -344,7 +344,7 @@ class MasterDevice(TeleopNode):
         start = time.perf_counter()
         if self._last_cycle is not None:
             period = now - self._last_cycle
-            self._periods.append(period)
+            self._periods.add(period)
             if period > STALL_PERIODS * self._period:
                 self.stalls += 1
                 self.stalled_s += period - self._period
@@ -376,7 +376,7 @@ class MasterDevice(TeleopNode):
             self.buttons_pub.publish(b)
             self._buttons_sent, self._buttons_time = buttons, now
         self.cycles += 1
-        self._costs.append(time.perf_counter() - start)
+        self._costs.add(time.perf_counter() - start)
 
     def _sample(self, dt: float, stamp_ns: int) -> bytes:
         """The world ``dt`` s on and the driver's reading of it: the pose message
@@ -458,15 +458,14 @@ class MasterDevice(TeleopNode):
         if duration is not None:
             values['session_duration_s'] = duration
             values['session_finished'] = self.operator.finished(self.session_time())
-        if self._periods:
-            periods = np.fromiter(self._periods, float)
-            costs = np.fromiter(self._costs, float)
+        if periods := self._periods:
+            cost_p50, cost_p99 = self._costs.percentiles((50, 99))
             values.update({
-                'rate_hz': 1.0 / float(periods.mean()),
-                'period_p99_ms': 1e3 * float(np.percentile(periods, 99)),
-                'period_max_ms': 1e3 * float(periods.max()),
-                'loop_cost_us_p50': 1e6 * float(np.median(costs)),
-                'loop_cost_us_p99': 1e6 * float(np.percentile(costs, 99)),
+                'rate_hz': 1.0 / periods.mean(),
+                'period_p99_ms': 1e3 * periods.percentiles((99,))[0],
+                'period_max_ms': 1e3 * periods.maximum(),
+                'loop_cost_us_p50': 1e6 * cost_p50,
+                'loop_cost_us_p99': 1e6 * cost_p99,
             })
         if isinstance(self.operator, JoyOperator):
             values['joy_messages'] = self.operator.messages

@@ -1,4 +1,4 @@
-"""core.timing: a run-long latency histogram, against numpy's exact percentiles."""
+"""core.timing: a run-long latency histogram and a rolling window, against numpy's percentiles."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robo_teleop.core.timing import LatencyHistogram
+from robo_teleop.core.timing import LatencyHistogram, RollingWindow
 
 RES = 5e-5
 
@@ -63,3 +63,27 @@ def test_percentiles_in_one_pass_are_the_single_ones():
         h.percentiles([50, -1])
     with pytest.raises(ValueError, match='seconds'):
         h.count_at_least(math.inf)
+
+
+@given(st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=80), st.integers(1, 30),
+       st.lists(st.floats(0.0, 100.0), min_size=1, max_size=4))
+def test_a_window_holds_the_last_samples_and_matches_numpy_on_them(samples, size, qs):
+    w = RollingWindow(size)
+    for x in samples:
+        w.add(x)
+    kept = samples[-size:]
+    assert len(w) == len(kept) and sorted(w.values().tolist()) == sorted(kept)
+    assert w.maximum() == max(kept) and w.mean() == pytest.approx(np.mean(kept), abs=1e-12)
+    assert w.percentiles(qs) == pytest.approx(np.percentile(kept, qs).tolist(), abs=1e-12)
+
+
+def test_an_empty_window_has_no_figures_and_bad_arguments_are_refused():
+    w = RollingWindow(4)
+    assert not w and math.isnan(w.mean()) and math.isnan(w.maximum())
+    assert all(math.isnan(v) for v in w.percentiles([50, 99]))
+    w.add(1.0)
+    for q in (-1.0, 100.5, math.nan):
+        with pytest.raises(ValueError, match='q must be within'):
+            w.percentiles([q])
+    with pytest.raises(ValueError, match='size'):
+        RollingWindow(0)
