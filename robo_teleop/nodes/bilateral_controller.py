@@ -351,12 +351,13 @@ class BilateralController(TeleopNode):
         if result.hold_reason:
             self._held_cycles += 1
         self.cmd_pub.publish(self._cmd_enc.encode(stamp, result.q, result.qd, result.effort))
-        self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
         if master_stamp_ns is not None:
-            # On the node's clock, which is the master's too (sim time with use_sim_time).
+            # Master stamp -> command sent, on the node's clock, which is the master's
+            # too (sim time with use_sim_time); the force feedback goes out after it.
             latency = self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp
             self._latencies.add(latency)
             self._run_latency.add(latency)
+        self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
         self._costs.add(time.perf_counter() - started)
 
     # -- status -----------------------------------------------------------------------

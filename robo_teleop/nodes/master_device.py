@@ -226,7 +226,7 @@ class MasterDevice(TeleopNode):
         if isinstance(self.operator, KeyboardOperator):
             self.get_logger().info(KeyboardOperator.bindings_help())
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.create_timer(self._period, self._on_timer)
+        self.create_loop_timer(self._period, self._on_timer)
         self._wait_timer = self.create_timer(WAIT_PERIOD_S, self._on_wait)
         self._on_wait()
         self._running = True
@@ -333,15 +333,17 @@ class MasterDevice(TeleopNode):
         return 0.0 if self._session_start is None else self._t - self._session_start
 
     def _on_timer(self) -> None:
+        if time.monotonic() - self._t0 <= self._t:
+            return   # the driver needs time to move on
+        # The force feedback first: it drives the amplifiers only from this cycle's
+        # _finish on, and taking it after the stamp would put it on the loop's latency.
+        start = time.perf_counter()
+        for raw, _ in self._force_sub.take_all():
+            self._on_force(raw)
         now = time.monotonic()
         # The simulated device is brought to this moment and sampled at it: the stamp.
         stamp_ns = self.get_clock().now().nanoseconds
         dt = now - self._t0 - self._t
-        if dt <= 0.0:
-            return   # the driver needs time to move on
-        for raw, _ in self._force_sub.take_all():
-            self._on_force(raw)
-        start = time.perf_counter()
         if self._last_cycle is not None:
             period = now - self._last_cycle
             self._periods.add(period)

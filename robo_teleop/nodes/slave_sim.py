@@ -46,7 +46,8 @@ joint state computed with the command: the master -> slave joint state latency.
 ``~/reset_statistics`` (std_srvs/Trigger) restarts them, with ``late_ticks``,
 ``dropped_steps`` and ``max_tick_ms``, to measure one phase of a run.
 
-Timing: a steady-clock timer at ``rate_hz``; each tick runs as many fixed
+Timing: a steady-clock loop at ``rate_hz`` (``create_loop_timer``: run_node
+ticks it from the main thread, ros.loop_tick); each tick runs as many fixed
 physics steps as wall time has advanced (at most ``MAX_CATCH_UP_S`` worth;
 beyond that the simulator slips behind wall time and counts the dropped
 steps), so simulated time tracks real time without assuming the timer is
@@ -211,7 +212,7 @@ class SlaveSim(TeleopNode):
         self._wall0: float | None = None
         self._ros0_ns = 0
         self._steps0 = self.sim.steps
-        self._physics_timer = self.create_timer(self.dt, self._tick, clock=steady)
+        self.create_loop_timer(self.dt, self._tick, steady=True)
         self._marker_timer = self.create_timer(MARKER_PERIOD_S, self._publish_markers,
                                                clock=steady)
         self.get_logger().info(

@@ -16,10 +16,12 @@ from collections.abc import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from robo_teleop.ros.loop_tick import LoopTick
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import RELIABLE_QOS
@@ -121,6 +123,29 @@ class TeleopNode(Node):
     def destroy_polled_subscription(self, polled: PolledSubscription) -> None:
         self._polled.remove(polled)
         polled.destroy()
+
+    # -- the loop -----------------------------------------------------------
+    def create_loop_timer(self, period_s: float, callback, *, steady: bool = False):
+        """The node's fixed-rate loop: an rclpy timer (on the node's clock, or the
+        steady clock with ``steady``), which :func:`ros.runner.run_node` replaces with
+        a :class:`ros.loop_tick.LoopTick` on the main thread (why: that module)."""
+        clock = Clock(clock_type=ClockType.STEADY_TIME) if steady else None
+        timer = self.create_timer(period_s, callback, clock=clock)
+        # On sim time the loop follows /clock: only the rclpy timer does.
+        follows_sim_time = not steady and self.get_parameter('use_sim_time').value
+        self._loop = None if follows_sim_time else (timer, period_s, callback)
+        return timer
+
+    def take_loop_tick(self) -> LoopTick | None:
+        """For the runner: the loop as a LoopTick, its rclpy timer destroyed; None for a
+        node without one (or whose loop follows sim time)."""
+        loop = getattr(self, '_loop', None)
+        if loop is None:
+            return None
+        timer, period_s, callback = loop
+        self._loop = None
+        self.destroy_timer(timer)
+        return LoopTick(period_s, callback)
 
     def destroy_node(self) -> None:
         # Not on the node's own list, so not destroyed by it (none yet if the start failed).

@@ -11,6 +11,10 @@ SIGINT/SIGTERM handlers only ask the loop to stop: the context is still valid
 when :meth:`TeleopNode.on_shutdown` runs, so a node can publish its last
 words (hold the slave, zero the force) before it goes. Then it exits 0.
 
+A node with a fixed-rate loop (``TeleopNode.create_loop_timer``) has it ticked
+by this main thread between executor events, not by an rclpy timer's thread
+(ros.loop_tick says why and what it gained).
+
 ``kill -USR1 <pid>`` prints every thread's Python stack to stderr and the node
 goes on: what a node that does not stop, or stalls, is doing.
 """
@@ -20,6 +24,7 @@ import faulthandler
 import gc
 import os
 import signal
+import time
 from collections.abc import Callable
 
 import rclpy
@@ -92,8 +97,15 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
         # spin_once per event costs a third more CPU per message here (measured: 38-45
         # against 52-60 us at 3.4 k messages/s). SIGINT/SIGTERM complete stop.future,
         # which ends the slice (_StopRequest says why the timeout alone does not).
+        tick = node.take_loop_tick()
         while not stop.requested and rclpy.ok():
-            executor.spin_until_future_complete(stop.future, timeout_sec=SPIN_TIMEOUT_S)
+            if tick is None:
+                executor.spin_until_future_complete(stop.future, timeout_sec=SPIN_TIMEOUT_S)
+            elif (wait := tick.due - time.monotonic()) > 0.0:
+                # Served up to the loop's next tick: one event, or the wait (ros.loop_tick).
+                executor.spin_once(timeout_sec=wait)
+            else:
+                tick.run()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (StartupError, ParameterException, InvalidParameterValueException,

@@ -1,5 +1,5 @@
-"""ros.runner's Fast DDS profile: where it points, that a user's own wins, what it sets,
-and what that does over real shared memory."""
+"""ros.runner's Fast DDS profile (where it points, that a user's own wins, what it sets,
+and what that does over real shared memory), its stop on SIGINT, and its loop tick."""
 from __future__ import annotations
 
 import json
@@ -203,3 +203,81 @@ def test_an_overloaded_node_still_stops_on_sigint():
             time.sleep(0.5)
             proc.kill()
             print(proc.communicate()[0])
+
+
+LOOPED = r'''
+import sys, threading, time
+from robo_teleop.ros.base_node import TeleopNode
+from robo_teleop.ros.runner import run_node
+
+class Looped(TeleopNode):
+    def __init__(self):
+        super().__init__('looped')
+        self.create_loop_timer(0.002, self._tick, steady=sys.argv[1] == 'steady')
+        self.ticks, self.off_main = 0, 0
+        self.create_timer(0.5, self._report)
+
+    def _tick(self):
+        self.ticks += 1
+        self.off_main += threading.current_thread() is not threading.main_thread()
+
+    def _report(self):
+        print(self.ticks, self.off_main, time.monotonic(), flush=True)
+
+raise SystemExit(run_node(Looped, 'looped'))
+'''
+
+
+def test_run_node_ticks_the_loop_on_its_main_thread_at_its_rate_and_still_serves_timers():
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    for clock in ('steady', 'node'):
+        proc = subprocess.Popen([sys.executable, '-c', LOOPED, clock], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            # The 2 Hz report is an ordinary timer: it runs between the loop's ticks.
+            reports = [proc.stdout.readline().split() for _ in range(7)]
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=10) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        (n0, _, t0), (n1, off_main, t1) = reports[2], reports[-1]
+        rate = (int(n1) - int(n0)) / (float(t1) - float(t0))
+        # 500 Hz: one tick per period, not two (the rclpy timer is gone), none lost
+        # beyond what a loaded machine's late ticks skip.
+        assert 350.0 < rate < 510.0, (clock, rate, reports)
+        assert int(off_main) == 0, (clock, reports)
+
+
+def test_a_node_spun_by_any_executor_still_ticks_its_loop(ros_context):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from robo_teleop.ros.base_node import TeleopNode
+
+    class Looped(TeleopNode):
+        def __init__(self):
+            super().__init__('looped_in_process', context=ros_context)
+            self.ticks = 0
+            self.create_loop_timer(0.005, self._tick)
+
+        def _tick(self):
+            self.ticks += 1
+
+    node = Looped()
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert node.ticks > 50        # 200 Hz for 1 s
+        tick = node.take_loop_tick()
+        assert tick is not None and tick.period_s == 0.005 and node.take_loop_tick() is None
+        before = node.ticks
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert node.ticks == before   # taken over: the rclpy timer is gone
+    finally:
+        executor.shutdown()
+        node.destroy_node()
