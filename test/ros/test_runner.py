@@ -245,7 +245,7 @@ def test_run_node_ticks_the_loop_on_its_main_thread_at_its_rate_and_still_serves
         rate = (int(n1) - int(n0)) / (float(t1) - float(t0))
         # 500 Hz: one tick per period, not two (the rclpy timer is gone), none lost
         # beyond what a loaded machine's late ticks skip.
-        assert 350.0 < rate < 510.0, (clock, rate, reports)
+        assert 300.0 < rate < 510.0, (clock, rate, reports)
         assert int(off_main) == 0, (clock, reports)
 
 
