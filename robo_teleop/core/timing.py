@@ -18,6 +18,12 @@ from robo_teleop.core.validation import as_count, as_finite_scalar
 __all__ = ['LatencyHistogram', 'RollingWindow']
 
 
+def _check_percentiles(qs: Sequence[float]) -> None:
+    for q in qs:
+        if not 0.0 <= q <= 100.0:       # NaN fails this too
+            raise ValueError(f'q must be within [0, 100], got {q}')
+
+
 class LatencyHistogram:
     """Counts of durations (s) in bins of ``resolution_s`` from 0 to ``max_s``.
 
@@ -68,9 +74,7 @@ class LatencyHistogram:
     def percentiles(self, qs: Sequence[float]) -> list[float]:
         """The ``qs``-th percentiles (each 0..100) of the durations (s), in one pass;
         NaN for each with none counted."""
-        for q in qs:
-            if not 0.0 <= q <= 100.0:       # NaN fails this too
-                raise ValueError(f'q must be within [0, 100], got {q}')
+        _check_percentiles(qs)
         if self.count == 0:
             return [math.nan] * len(qs)
         cumulative = self._bins.cumsum()
@@ -134,9 +138,7 @@ class RollingWindow:
     def percentiles(self, qs: Sequence[float]) -> list[float]:
         """The ``qs``-th percentiles (each 0..100), interpolated linearly between the
         sorted samples as ``np.percentile`` does; NaN for each when empty."""
-        for q in qs:
-            if not 0.0 <= q <= 100.0:       # NaN fails this too
-                raise ValueError(f'q must be within [0, 100], got {q}')
+        _check_percentiles(qs)
         if self._n == 0:
             return [math.nan] * len(qs)
         ordered = np.sort(self.values())

@@ -19,6 +19,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from std_srvs.srv import Trigger
 
 from robo_teleop.ros.loop_tick import LoopTick
@@ -84,6 +85,7 @@ class TeleopNode(Node):
         # reject() may be called from a worker thread (trajectory_generator's planner).
         self._reject_lock = threading.Lock()
         self._polled: list[PolledSubscription] = []
+        self._fixed_rate_timer: Timer | None = None   # create_loop_timer's, till run_node takes it
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_parameters(self, self.PARAMETERS)
@@ -133,19 +135,18 @@ class TeleopNode(Node):
         timer = self.create_timer(period_s, callback, clock=clock)
         # On sim time the loop follows /clock: only the rclpy timer does.
         follows_sim_time = not steady and self.get_parameter('use_sim_time').value
-        self._loop = None if follows_sim_time else (timer, period_s, callback)
+        self._fixed_rate_timer = None if follows_sim_time else timer
         return timer
 
     def take_loop_tick(self) -> LoopTick | None:
         """For the runner: the loop as a LoopTick, its rclpy timer destroyed; None for a
         node without one (or whose loop follows sim time)."""
-        loop = getattr(self, '_loop', None)
-        if loop is None:
+        timer, self._fixed_rate_timer = self._fixed_rate_timer, None
+        if timer is None:
             return None
-        timer, period_s, callback = loop
-        self._loop = None
+        tick = LoopTick(timer.timer_period_ns * 1e-9, timer.callback)   # before destroy
         self.destroy_timer(timer)
-        return LoopTick(period_s, callback)
+        return tick
 
     def destroy_node(self) -> None:
         # Not on the node's own list, so not destroyed by it (none yet if the start failed).

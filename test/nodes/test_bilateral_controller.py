@@ -401,6 +401,9 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
             if stamp_to_sec(m.header.stamp) > deadline]
     assert len(held) > 150 and np.ptp(np.array(held), axis=0).max() < 1e-12
     assert wait_until(lambda: 'stale' in op.controller_status().get('hold_reason', ''), 2.0)
+    # Those held cycles are the loop timer's (no pose drives them), and the status says so.
+    before = int(op.controller_status()['timer_cycles'])
+    assert wait_until(lambda: int(op.controller_status()['timer_cycles']) > before + 100, 3.0)
 
 
 def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop):
