@@ -20,6 +20,7 @@ the node's own clock, ``run_rate_hz``, ``run_period_ms_p50/p99/max``,
 ``run_periods_over_5ms`` and ``run_latency_ms_p50/p99`` (master stamp -> the
 command sent): the loop's own figures, whatever a starved subscriber receives;
 ``~/reset_statistics`` (std_srvs/Trigger) restarts them, to measure one phase.
+``timer_cycles`` counts the cycles the loop timer ran (no pose drove them).
 """
 from __future__ import annotations
 
