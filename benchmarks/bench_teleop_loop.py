@@ -16,11 +16,15 @@ come from the bag (robo_teleop.report): the controller's own run-long cycle
 rate, period and latency (its last /teleop/status), the command rate and
 spacing as the recorder received them, master stamp -> command latency at
 the recorder and at slave_sim, tracking error.
-CPU per process comes from psutil.
+CPU per process comes from psutil. The nodes run with their params files'
+scheduling (master_device and bilateral_controller SCHED_FIFO where the OS
+grants it, ros.scheduling; each node's is printed); ``--no-realtime`` runs
+every node under the normal scheduler.
 
 The peer in the same run: a bare rclpy process with a 1 kHz timer and nothing
-else (EventsExecutor, as every node), whose period statistics are the floor
-this machine allows any 1 kHz Python loop at that moment. Before the nodes
+else (EventsExecutor, as every node) under the normal scheduler, whose period
+statistics are what this machine allows any 1 kHz Python loop at that moment
+without real-time priority. Before the nodes
 start, a busy loop alone measures the machine's own stalls (a VM that
 deschedules a process for tens of milliseconds now and then): the time it
 lost in gaps over 2 ms and its longest gap, the floor under "no cycle over
@@ -33,6 +37,7 @@ follows the second more than the first.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import shutil
@@ -47,7 +52,7 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from robo_teleop.paths import config_path  # noqa: E402
-from robo_teleop.report import compute_metrics, load_series  # noqa: E402
+from robo_teleop.report import compute_metrics, last_status, load_series  # noqa: E402
 from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
 
 BIN = Path(sys.executable).parent
@@ -224,8 +229,10 @@ def reset_statistics(client_node, nodes: list[str]) -> list[str]:
     return [n for n, f in futures.items() if f.done() and f.result().success]
 
 
-def node(exe: str, *args: str) -> list[str]:
-    return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *args]
+def node_command(exe: str, *args: str, realtime: bool = True) -> list[str]:
+    normal = () if realtime else ('-p', 'realtime_priority:=0')
+    return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *args,
+            *normal]
 
 
 def main() -> int:
@@ -239,6 +246,9 @@ def main() -> int:
                     help="every loop node's rate (master, controller, slave, the peer timer); "
                          'the targets are judged at 1000 only. On a VM N times slower than '
                          "the README's, 1000/N Hz loads each cycle as 1 kHz loads it there")
+    ap.add_argument('--no-realtime', action='store_true',
+                    help='every node under the normal scheduler (default: their params '
+                         "files' realtime_priority, granted or not)")
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
@@ -252,6 +262,7 @@ def main() -> int:
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
     bag = args.keep_bag or work / 'bag'
     topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
+    node = functools.partial(node_command, realtime=not args.no_realtime)
     commands = {'recorder': node('recorder', '-p', f'output:={bag}', '-p',
                                  f'topics:=[{",".join(topics)}]')}
     rate = ('-p', f'rate_hz:={args.rate_hz}')
@@ -302,6 +313,8 @@ def main() -> int:
         procs[name].wait(timeout=30)
     series = load_series(bag)
     shutil.rmtree(work)
+    scheduling = {n: s.get('scheduling', '?') for n, s in last_status(series).items()
+                  if n in procs}
     if args.keep_bag:
         print(f'bag kept in {bag}; run from {measured_from:.3f} to {measured_until:.3f} '
               '(receive clock)')
@@ -318,7 +331,7 @@ def main() -> int:
     result = {
         'seconds': args.seconds, 'nodes': args.nodes, 'aux_divisor': args.aux_divisor,
         'rate_hz': args.rate_hz, 'cpu_us_per_cycle': cycle_us,
-        'statistics_restarted': reset,
+        'statistics_restarted': reset, 'scheduling': scheduling,
         'cpu_percent': cpu,
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
         'loop': {k: metrics.get(k) for k in (
@@ -377,6 +390,8 @@ def main() -> int:
               f'nodes, median {rt["median_ms"]:.2f} ms, p99 {rt["p99_ms"]:.2f} ms '
               f'({rt["samples"]} pings; DESIGN.md section 5: {DESIGN_ROUND_TRIP_MS[0]} / '
               f'{DESIGN_ROUND_TRIP_MS[1]} ms)')
+    print('scheduling (last status): ' + ', '.join(f'{n} {v}' for n, v in scheduling.items())
+          + '; the bare timer: other')
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
     print(f'CPU total {result["cpu_total_percent"]:.0f} % of {100 * psutil.cpu_count()} %')
     if cycle_us:

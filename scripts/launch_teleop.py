@@ -6,6 +6,7 @@
     .venv/bin/python scripts/launch_teleop.py --operator keyboard --mode rate
     .venv/bin/python scripts/launch_teleop.py --nodes slave_sim,kinematics
     .venv/bin/python scripts/launch_teleop.py --loop-rate-hz 250 --aux-divisor 10   # slow machine
+    .venv/bin/python scripts/launch_teleop.py --no-realtime      # no SCHED_FIFO for the loop
 
 Every node gets ``--ros-args --params-file config/nodes/<node>.yaml`` (plus the
 overrides the options imply); its output is printed with the node's name in
@@ -89,6 +90,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                         f'{LOOP_RATE_RANGE_HZ[0]:g} to {LOOP_RATE_RANGE_HZ[1]:g}, for a machine '
                         'too slow for 1 kHz; the physics keeps its own rate, and the report '
                         'then judges tracking only (the timing targets are for 1 kHz)')
+    p.add_argument('--no-realtime', action='store_true',
+                   help='every node under the normal scheduler, whatever its params file '
+                        'says (master_device and bilateral_controller ask for SCHED_FIFO: '
+                        'robo_teleop/ros/scheduling.py)')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
@@ -165,6 +170,9 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     # The operator's clock starts when the pose has its readers: the whole session in the
     # bag and in front of the controller, however slowly the nodes came up.
     put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))
+    if args.no_realtime:
+        for node in wanted:
+            put(node, 'realtime_priority', 0)
     if args.sim_time:
         # slave_sim then publishes /clock from its physics, and everybody follows it.
         for node in wanted:

@@ -37,6 +37,16 @@ DOMAIN_RANGE = range(1, 101)   # 0 is everybody's default; Fast DDS allows up to
 _domain_lock = None
 
 
+# Drops the privilege that grants root SCHED_FIFO (util-linux's setpriv): the refused case.
+UNPRIVILEGED = ('setpriv', '--inh-caps=-sys_nice', '--bounding-set=-sys_nice')
+
+
+def fifo_allowed() -> bool:
+    """Whether a process started from here may run under SCHED_FIFO (ros.scheduling)."""
+    probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return subprocess.run([sys.executable, '-c', probe], capture_output=True).returncode == 0
+
+
 def claim_domain_id() -> int:
     """Lock a domain id no other test session on this machine holds, for this process."""
     global _domain_lock

@@ -2,6 +2,7 @@
 bilateral_controller:
   ros__parameters:
     rate_hz: 1000.0            # control loop rate [Hz]
+    realtime_priority: 55      # SCHED_FIFO, after the master, ahead of the slave (0: normal)
     mode: position             # position | rate | trajectory | hold
     scale: 2.0                 # mu: slave motion per unit master motion
     feedback: bilateral_pd     # bilateral_pd | force_reflection | none

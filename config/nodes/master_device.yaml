@@ -3,6 +3,7 @@
 master_device:
   ros__parameters:
     rate_hz: 1000.0            # device loop and publishing rate [Hz]
+    realtime_priority: 60      # SCHED_FIFO, first in the loop: each sample on time (0: normal)
     device: devices/touch.yaml # device data table, relative to config/
     operator: scripted         # scripted | replay | keyboard | joy
     session: sessions/default.yaml   # operator scripted: session file, relative to config/

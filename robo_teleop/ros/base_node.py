@@ -26,12 +26,19 @@ from robo_teleop.ros.loop_tick import LoopTick
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import RELIABLE_QOS
+from robo_teleop.ros.scheduling import MAX_PRIORITY, process_scheduling, set_realtime_priority
 
 STATUS_TOPIC = 'teleop/status'
 STATUS_PERIOD_S = 0.1   # 10 Hz, DESIGN.md section 2
 BURST_S = 1.0           # a rejection burst is logged once per this interval
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+# Every node's: the scheduling of its process when run by its executable (ros.scheduling).
+REALTIME_PRIORITY = Param(
+    'realtime_priority', 0, 'SCHED_FIFO priority of the node\'s process when run by its '
+    'executable (0: the normal scheduler); needs root or an rtprio limit, else a warning',
+    range=(0, MAX_PRIORITY))
 
 
 class StartupError(RuntimeError):
@@ -77,7 +84,8 @@ class TeleopNode(Node):
     def __init__(self, node_name: str, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self._rcl_node_made = True
-        self._param_specs = {p.name: p for p in self.PARAMETERS}
+        params = (REALTIME_PRIORITY, *self.PARAMETERS)
+        self._param_specs = {p.name: p for p in params}
         self.rejections: Counter[str] = Counter()
         self._last_logged: dict[str, float] = {}
         self._suppressed: Counter[str] = Counter()
@@ -86,9 +94,12 @@ class TeleopNode(Node):
         self._reject_lock = threading.Lock()
         self._polled: list[PolledSubscription] = []
         self._fixed_rate_timer: Timer | None = None   # create_loop_timer's, till run_node takes it
+        # Only a node that is its process's (run_node says so) sets the process's scheduling.
+        self._owns_process = False
+        self._scheduling_refused = ''
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        declare_parameters(self, self.PARAMETERS)
+        declare_parameters(self, params)
         self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, RELIABLE_QOS)
         self._status_timer = self.create_timer(STATUS_PERIOD_S, self._publish_status)
         if type(self).reset_statistics is not TeleopNode.reset_statistics:
@@ -108,6 +119,16 @@ class TeleopNode(Node):
             if reason:
                 self.reject('parameter', reason)
                 return SetParametersResult(successful=False, reason=reason)
+        priority = next((p.value for p in params if p.name == REALTIME_PRIORITY.name), None)
+        if priority is not None and self._owns_process:
+            # Applied here, once every value passed: a refusal must refuse the set.
+            try:
+                set_realtime_priority(priority)
+            except OSError as exc:
+                reason = f'realtime_priority {priority} refused by the OS: {exc.strerror or exc}'
+                self.reject('parameter', reason)
+                return SetParametersResult(successful=False, reason=reason)
+            self._scheduling_refused = ''
         return SetParametersResult(successful=True)
 
     def validate_parameter(self, name: str, value) -> str | None:
@@ -147,6 +168,22 @@ class TeleopNode(Node):
         tick = LoopTick(timer.timer_period_ns * 1e-9, timer.callback)   # before destroy
         self.destroy_timer(timer)
         return tick
+
+    def take_process_scheduling(self) -> None:
+        """For the runner, once the node's threads run: the process is this node's, so
+        apply ``realtime_priority`` (now and on every set). Refused, the node warns and
+        runs under the normal scheduler, as ros2_control's controller manager does."""
+        self._owns_process = True
+        priority = self.param(REALTIME_PRIORITY.name)
+        try:
+            set_realtime_priority(priority)
+        except OSError as exc:
+            self._scheduling_refused = f'realtime_priority {priority} refused: ' \
+                f'{exc.strerror or exc}'
+            self.get_logger().warning(
+                f'{self._scheduling_refused}; running under the normal scheduler, where '
+                '1 kHz on a small machine is out of reach. Allow it (root, CAP_SYS_NICE, '
+                f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
 
     def destroy_node(self) -> None:
         # Not on the node's own list, so not destroyed by it (none yet if the start failed).
@@ -194,7 +231,11 @@ class TeleopNode(Node):
         level, message = self.status_level()
         with self._reject_lock:
             rejections = dict(self.rejections)
-        values = {**self.status_values(), 'rejected_total': sum(rejections.values())}
+        scheduling = process_scheduling()
+        if self._scheduling_refused:
+            scheduling += f' ({self._scheduling_refused})'
+        values = {**self.status_values(), 'scheduling': scheduling,
+                  'rejected_total': sum(rejections.values())}
         values.update({f'rejected.{k}': v for k, v in rejections.items()})
         if self._last_reason:
             values['last_rejection'] = self._last_reason

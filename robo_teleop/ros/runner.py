@@ -93,6 +93,8 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
         gc.freeze()
         executor = EventsExecutor()
         executor.add_node(node)
+        # Its DDS threads and the executor's run by now, so they get it too (ros.scheduling).
+        node.take_process_scheduling()
         # Events are handled inside the executor (C++) for SPIN_TIMEOUT_S at a time: a
         # spin_once per event costs a third more CPU per message here (measured: 38-45
         # against 52-60 us at 3.4 k messages/s). SIGINT/SIGTERM complete stop.future,

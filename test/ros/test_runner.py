@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
+
+import pytest
+from ros_harness import UNPRIVILEGED, VENV_BIN, Collector, fifo_allowed, status_of, wait_until
 
 from robo_teleop.ros.runner import FASTDDS_PROFILE_ENV, use_fastdds_profile
 
@@ -281,3 +285,72 @@ def test_a_node_spun_by_any_executor_still_ticks_its_loop(ros_context):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def _threads_scheduling(pid: int) -> set[tuple[int, int]]:
+    return {(os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
+            for t in os.listdir(f'/proc/{pid}/task')}
+
+
+def _set_remote_parameter(node, target: str, name: str, value: int):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    client = node.create_client(SetParameters, f'/{target}/set_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(
+            name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
+                                            integer_value=value))]))
+        assert wait_until(future.done, 10.0)
+        return future.result().results[0]
+    finally:
+        node.destroy_client(client)
+
+
+def _scheduling_rig(ros_context, spin, node_process, *prefix: str):
+    """kinematics in a process of its own, realtime_priority 20, and its status."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    from robo_teleop.ros.qos import RELIABLE_QOS
+    args = ('--ros-args', '--params-file', 'config/nodes/kinematics.yaml',
+            '-p', 'realtime_priority:=20')
+    proc = (node_process(prefix[0], *prefix[1:], str(VENV_BIN / 'kinematics'), *args)
+            if prefix else node_process('kinematics', *args))
+    user = Node('scheduling_user', context=ros_context)
+    status = Collector(user, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+    spin(user)
+    assert wait_until(lambda: 'scheduling' in status_of(status, 'kinematics'), 30.0), \
+        proc.output
+    return proc, user, status
+
+
+def test_run_node_gives_every_thread_of_the_process_the_realtime_priority_and_a_set_changes_it(
+        ros_context, spin, node_process):
+    if not fifo_allowed():
+        pytest.skip('this machine grants no SCHED_FIFO (the refused case is tested below)')
+    proc, user, status = _scheduling_rig(ros_context, spin, node_process)
+    assert status_of(status, 'kinematics')['scheduling'] == 'fifo 20'
+    assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_FIFO, 20)}   # DDS's threads too
+    assert not _set_remote_parameter(user, 'kinematics', 'realtime_priority', 99).successful
+    assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_FIFO, 20)}
+    assert _set_remote_parameter(user, 'kinematics', 'realtime_priority', 0).successful
+    assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_OTHER, 0)}
+    assert wait_until(lambda: status_of(status, 'kinematics')['scheduling'] == 'other', 5.0)
+
+
+def test_a_refused_priority_is_a_warning_at_start_and_a_refused_set_later(
+        ros_context, spin, node_process):
+    prefix: tuple[str, ...] = ()
+    if fifo_allowed():
+        if shutil.which(UNPRIVILEGED[0]) is None:
+            pytest.skip('SCHED_FIFO is granted here and setpriv is missing to refuse it')
+        prefix = UNPRIVILEGED
+    proc, user, status = _scheduling_rig(ros_context, spin, node_process, *prefix)
+    assert 'realtime_priority 20 refused' in proc.output     # and the node runs on
+    assert status_of(status, 'kinematics')['scheduling'].startswith(
+        'other (realtime_priority 20 refused')
+    result = _set_remote_parameter(user, 'kinematics', 'realtime_priority', 30)
+    assert not result.successful and 'refused by the OS' in result.reason
+    assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_OTHER, 0)}
+    assert proc.alive()

@@ -1,0 +1,97 @@
+"""Real-time (SCHED_FIFO) scheduling for the teleop loop's processes.
+
+On two cores shared by five 1 kHz processes, the normal scheduler makes a
+woken process wait for a core behind whichever other process holds it: the
+pose that master_device sampled reaches the controller up to milliseconds
+late, and a pose the controller had no core for is overwritten by the next one
+(depth 1). ros2_control's controller manager answers this the same way: its
+update loop asks for SCHED_FIFO (its ``thread_priority``, 50) and warns when
+the OS refuses.
+
+A node's ``realtime_priority`` parameter (TeleopNode; 0: the normal
+scheduler) is applied by :func:`robo_teleop.ros.runner.run_node` to every
+thread of the node's process, the DDS threads included (a pose is received
+on one of them before the main thread sees it). Only the latency chain asks
+for it in ``config/nodes``: master_device (60: its sample is on time) and
+bilateral_controller (55: it answers each pose at once, ahead of the slave).
+Their CPU (~1.2 cores at 1 kHz here) leaves the kernel's guaranteed share for
+normal tasks unused; with slave_sim and the recorder real-time too the loop
+took ~1.9 cores, the kernel then ran the starved normal tasks in 50 ms turns
+and the loop stalled for as long (measured: cycles of 27-52 ms, the recorder
+4 s behind). slave_sim catches up its physics steps and the recorder its
+queue, so neither needs the priority.
+
+Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
+``/etc/security/limits.conf``); refused, the node warns and runs normally.
+"""
+from __future__ import annotations
+
+import os
+
+MAX_PRIORITY = 98      # 99 is left to the kernel's own threads (migration, watchdog)
+
+
+def process_threads() -> list[int]:
+    """The thread ids of this process (Linux: ``/proc/self/task``), main thread first."""
+    pid = os.getpid()
+    tids = sorted(int(t) for t in os.listdir('/proc/self/task'))
+    return [pid] + [t for t in tids if t != pid]
+
+
+def check_priority(priority) -> str | None:
+    """Why ``priority`` is not a realtime_priority (an int in 0..98), or None."""
+    if isinstance(priority, bool) or not isinstance(priority, int):
+        return f'realtime_priority must be an integer, got {priority!r}'
+    if not 0 <= priority <= MAX_PRIORITY:
+        return f'realtime_priority must be in [0, {MAX_PRIORITY}], got {priority}'
+    return None
+
+
+def set_realtime_priority(priority: int) -> None:
+    """Run every thread of this process under SCHED_FIFO at ``priority`` (1-98), or
+    under the normal scheduler (SCHED_OTHER) for 0.
+
+    Threads started later inherit it from the thread that starts them. Raises
+    ValueError for a bad priority and PermissionError when the OS refuses it
+    (no privilege, no rtprio limit), in both cases with nothing changed; OSError
+    where the OS has no SCHED_FIFO.
+
+    >>> set_realtime_priority(0)          # the normal scheduler: always allowed
+    >>> process_scheduling()
+    'other'
+    """
+    reason = check_priority(priority)
+    if reason:
+        raise ValueError(reason)
+    if not hasattr(os, 'sched_setscheduler'):
+        raise OSError('this OS has no SCHED_FIFO (os.sched_setscheduler)')
+    policy = os.SCHED_FIFO if priority else os.SCHED_OTHER
+    done: list[tuple[int, int, int]] = []           # (tid, old policy, old priority)
+    try:
+        for tid in process_threads():
+            try:
+                old = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+                os.sched_setscheduler(tid, policy, os.sched_param(priority))
+            except ProcessLookupError:               # a thread that ended meanwhile
+                continue
+            done.append((tid, *old))
+    except PermissionError:
+        for tid, old_policy, old_priority in done:   # all or nothing
+            try:
+                os.sched_setscheduler(tid, old_policy, os.sched_param(old_priority))
+            except OSError:
+                pass
+        raise
+
+
+def process_scheduling() -> str:
+    """This process's main thread's scheduling: ``'fifo <priority>'``, ``'rr <priority>'``,
+    ``'other'``, ``'batch'`` or ``'idle'``."""
+    if not hasattr(os, 'sched_getscheduler'):
+        return 'other'
+    pid = os.getpid()
+    policy = os.sched_getscheduler(pid)
+    if policy in (os.SCHED_FIFO, os.SCHED_RR):
+        name = 'fifo' if policy == os.SCHED_FIFO else 'rr'
+        return f'{name} {os.sched_getparam(pid).sched_priority}'
+    return {os.SCHED_BATCH: 'batch', os.SCHED_IDLE: 'idle'}.get(policy, 'other')

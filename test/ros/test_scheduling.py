@@ -1,0 +1,93 @@
+"""ros.scheduling: SCHED_FIFO for every thread of a process, all or nothing, in a process of
+its own (never this test process)."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from ros_harness import UNPRIVILEGED, fifo_allowed
+
+from robo_teleop.ros.scheduling import (
+    MAX_PRIORITY,
+    check_priority,
+    process_scheduling,
+    set_realtime_priority,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+PROBE = r'''
+import json, os, sys, threading
+from robo_teleop.ros.scheduling import process_scheduling, set_realtime_priority
+def policies():
+    return sorted({(os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
+                   for t in os.listdir('/proc/self/task')})
+stop = threading.Event()
+workers = [threading.Thread(target=stop.wait) for _ in range(3)]   # as DDS's threads
+for w in workers:
+    w.start()
+out = {'before': policies()}
+try:
+    set_realtime_priority(int(sys.argv[1]))
+    out['error'] = None
+except PermissionError as exc:
+    out['error'] = str(exc)
+out['after'], out['scheduling'] = policies(), process_scheduling()
+late = threading.Thread(target=lambda: out.__setitem__('late', os.sched_getscheduler(0)))
+late.start(); late.join()
+set_realtime_priority(0)          # always allowed: back to the normal scheduler
+out['reset'] = policies()
+stop.set()
+print(json.dumps(out))
+'''
+
+
+def run_probe(priority: int, *, prefix: tuple[str, ...] = ()) -> dict:
+    proc = subprocess.run([*prefix, sys.executable, '-c', PROBE, str(priority)],
+                          env={**os.environ, 'PYTHONPATH': str(ROOT)},
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+OTHER = [[os.SCHED_OTHER, 0]]
+
+
+@pytest.mark.parametrize('bad', [-1, MAX_PRIORITY + 1, 99, True, 1.5, '10', None])
+def test_a_bad_priority_is_refused_and_nothing_changes(bad):
+    before = process_scheduling()
+    assert check_priority(bad) is not None
+    with pytest.raises(ValueError, match='realtime_priority must be'):
+        set_realtime_priority(bad)
+    assert process_scheduling() == before
+
+
+@pytest.mark.parametrize('good', [0, 1, MAX_PRIORITY])
+def test_the_range_is_0_to_98(good):
+    assert check_priority(good) is None
+
+
+def test_every_thread_gets_the_priority_and_threads_started_later_inherit_it():
+    if not fifo_allowed():
+        pytest.skip('this machine grants no SCHED_FIFO (the refused case is tested below)')
+    out = run_probe(20)
+    assert out['error'] is None and out['before'] == OTHER
+    assert out['after'] == [[os.SCHED_FIFO, 20]]           # all four threads
+    assert out['scheduling'] == 'fifo 20' and out['late'] == os.SCHED_FIFO
+    assert out['reset'] == OTHER
+
+
+def test_refused_it_raises_permission_error_and_leaves_every_thread_as_it_was():
+    prefix: tuple[str, ...] = ()
+    if fifo_allowed():
+        if shutil.which(UNPRIVILEGED[0]) is None:
+            pytest.skip('SCHED_FIFO is granted here and setpriv is missing to refuse it')
+        prefix = UNPRIVILEGED
+    out = run_probe(20, prefix=prefix)
+    assert out['error'] and 'not permitted' in out['error']
+    assert out['after'] == out['before'] == OTHER and out['scheduling'] == 'other'
