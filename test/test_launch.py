@@ -147,6 +147,21 @@ def test_a_loop_rate_out_of_range_starts_nothing(rate):
             else "invalid float value: 'fast'" in out)
 
 
+def test_no_realtime_puts_every_node_under_the_normal_scheduler():
+    lt = launch_module()
+    nodes = 'master_device,bilateral_controller,slave_sim'
+    for flag, want in (((), None), (('--no-realtime',), '0')):
+        for node, cmd in lt.plan(lt.parse_args(['--nodes', nodes, *flag])):
+            set_here = [a.split(':=')[1] for a in cmd if a.startswith('realtime_priority:=')]
+            assert set_here == ([want] if want else []), (node, cmd)   # else: its params file
+    params = {n: yaml.safe_load((ROOT / 'config' / 'nodes' / f'{n}.yaml').read_text())
+              [n]['ros__parameters'] for n in nodes.split(',')}
+    # The latency chain asks for SCHED_FIFO, the master first (robo_teleop/ros/scheduling.py).
+    assert params['master_device']['realtime_priority'] > \
+        params['bilateral_controller']['realtime_priority'] > 0
+    assert params['slave_sim']['realtime_priority'] == 0
+
+
 def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
     from rosbags.rosbag2 import Reader
 
