@@ -26,7 +26,12 @@ from robo_teleop.ros.loop_tick import LoopTick
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import RELIABLE_QOS
-from robo_teleop.ros.scheduling import MAX_PRIORITY, process_scheduling, set_realtime_priority
+from robo_teleop.ros.scheduling import (
+    MAX_PRIORITY,
+    CpuShareWatch,
+    process_scheduling,
+    set_realtime_priority,
+)
 
 STATUS_TOPIC = 'teleop/status'
 STATUS_PERIOD_S = 0.1   # 10 Hz, DESIGN.md section 2
@@ -97,6 +102,7 @@ class TeleopNode(Node):
         # Only a node that is its process's (run_node says so) sets the process's scheduling.
         self._owns_process = False
         self._scheduling_refused = ''
+        self._cpu_watch: CpuShareWatch | None = None   # while under SCHED_FIFO
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_parameters(self, params)
@@ -129,6 +135,7 @@ class TeleopNode(Node):
                 self.reject('parameter', reason)
                 return SetParametersResult(successful=False, reason=reason)
             self._scheduling_refused = ''
+            self._watch_cpu(priority)
         return SetParametersResult(successful=True)
 
     def validate_parameter(self, name: str, value) -> str | None:
@@ -177,6 +184,7 @@ class TeleopNode(Node):
         priority = self.param(REALTIME_PRIORITY.name)
         try:
             set_realtime_priority(priority)
+            self._watch_cpu(priority)
         except OSError as exc:
             self._scheduling_refused = f'realtime_priority {priority} refused: ' \
                 f'{exc.strerror or exc}'
@@ -184,6 +192,32 @@ class TeleopNode(Node):
                 f'{self._scheduling_refused}; running under the normal scheduler, where '
                 '1 kHz on a small machine is out of reach. Allow it (root, CAP_SYS_NICE, '
                 f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
+
+    def _watch_cpu(self, priority: int) -> None:
+        self._cpu_watch = (CpuShareWatch(start=(time.monotonic(), time.process_time()))
+                           if priority else None)
+
+    def _check_cpu_share(self) -> None:
+        # The real-time process that takes more than its share gives the priority back
+        # rather than starve the machine (ros.scheduling says why).
+        watch = self._cpu_watch
+        if watch is None or not watch.over(wall=time.monotonic(), cpu=time.process_time()):
+            return
+        self._cpu_watch = None
+        set_realtime_priority(0)
+        priority = self.param(REALTIME_PRIORITY.name)
+        self._scheduling_refused = (f'realtime_priority {priority} given back: '
+                                    f'{watch.share:.0%} of a core')
+        self.get_logger().warning(
+            f'{self._scheduling_refused} (over {watch.limit:.0%} for {watch.windows} s in a '
+            'row): under SCHED_FIFO that would starve every other process; running under '
+            'the normal scheduler (set realtime_priority again to retry)')
+
+    def give_back_realtime(self) -> None:
+        """For the runner, at the stop: shut down under the normal scheduler."""
+        if self._owns_process and self._cpu_watch is not None:
+            self._cpu_watch = None
+            set_realtime_priority(0)
 
     def destroy_node(self) -> None:
         # Not on the node's own list, so not destroyed by it (none yet if the start failed).
@@ -228,6 +262,7 @@ class TeleopNode(Node):
         return OK, 'running'
 
     def _publish_status(self) -> None:
+        self._check_cpu_share()
         level, message = self.status_level()
         with self._reject_lock:
             rejections = dict(self.rejections)

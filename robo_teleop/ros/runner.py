@@ -119,6 +119,7 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
         return EXIT_STARTUP_FAILED
     finally:
         if node is not None:
+            node.give_back_realtime()
             if rclpy.ok():
                 node.on_shutdown()
             node.destroy_node()

@@ -23,12 +23,26 @@ queue, so neither needs the priority.
 
 Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
 ``/etc/security/limits.conf``); refused, the node warns and runs normally.
+
+A real-time process that needs more CPU than the loop should (a machine
+slower than usual, a bug) would starve every normal process on the machine,
+as the loop on a saturated VM did in an earlier attempt (2026-12-18: the
+recorder got 6 % of a core, and a node then waited in Fast DDS's shared-memory
+transport on a lock a starved process held). So a node gives the priority back,
+with a warning, once its process has used more than ``REALTIME_CPU_LIMIT`` of a
+core over ``REALTIME_WINDOWS`` windows of ``REALTIME_WINDOW_S`` in a row
+(TeleopNode's status timer measures it); and it runs its shutdown under the
+normal scheduler.
 """
 from __future__ import annotations
 
 import os
 
 MAX_PRIORITY = 98      # 99 is left to the kernel's own threads (migration, watchdog)
+# The loop's real-time processes use 55-72 % of a core each at 1 kHz here.
+REALTIME_CPU_LIMIT = 0.8
+REALTIME_WINDOW_S = 1.0
+REALTIME_WINDOWS = 2
 
 
 def process_threads() -> list[int]:
@@ -82,6 +96,37 @@ def set_realtime_priority(priority: int) -> None:
             except OSError:
                 pass
         raise
+
+
+class CpuShareWatch:
+    """Whether a process has used over ``limit`` of one core (CPU s per wall s) in
+    ``windows`` windows of ``window_s`` in a row.
+
+    >>> watch = CpuShareWatch(limit=0.8, window_s=1.0, windows=2, start=(0.0, 0.0))
+    >>> watch.over(wall=0.5, cpu=0.5)           # the window is not over yet
+    False
+    >>> watch.over(wall=1.0, cpu=0.9), watch.share
+    (False, 0.9)
+    >>> watch.over(wall=2.0, cpu=1.85)          # the second in a row
+    True
+    """
+
+    def __init__(self, *, limit: float = REALTIME_CPU_LIMIT, window_s: float = REALTIME_WINDOW_S,
+                 windows: int = REALTIME_WINDOWS, start: tuple[float, float]) -> None:
+        self.limit, self.window_s, self.windows = limit, window_s, windows
+        self._mark = start                 # (wall, cpu) where the window began, s
+        self._over = 0                     # windows in a row over the limit
+        self.share = 0.0                   # the last whole window's CPU share
+
+    def over(self, *, wall: float, cpu: float) -> bool:
+        """Account up to ``wall`` (monotonic s) and ``cpu`` (process CPU s)."""
+        wall0, cpu0 = self._mark
+        if wall - wall0 < self.window_s:
+            return self._over >= self.windows
+        self.share = (cpu - cpu0) / (wall - wall0)
+        self._mark = (wall, cpu)
+        self._over = self._over + 1 if self.share > self.limit else 0
+        return self._over >= self.windows
 
 
 def process_scheduling() -> str:

@@ -354,3 +354,46 @@ def test_a_refused_priority_is_a_warning_at_start_and_a_refused_set_later(
     assert not result.successful and 'refused by the OS' in result.reason
     assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_OTHER, 0)}
     assert proc.alive()
+
+
+HOG = r'''
+import time
+from robo_teleop.ros.base_node import TeleopNode
+from robo_teleop.ros.runner import run_node
+
+class Hog(TeleopNode):
+    """A 1 kHz loop whose ticks take 0.9 ms: 90 % of a core."""
+    def __init__(self):
+        super().__init__('hog')
+        self.create_loop_timer(0.001, self._tick)
+
+    def _tick(self):
+        start = time.perf_counter()
+        while time.perf_counter() - start < 0.0009:
+            pass
+
+raise SystemExit(run_node(Hog, 'hog'))
+'''
+
+
+def test_a_realtime_process_that_takes_over_its_share_of_a_core_gives_the_priority_back():
+    if not fifo_allowed():
+        pytest.skip('this machine grants no SCHED_FIFO')
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    proc = subprocess.Popen([sys.executable, '-c', HOG, '--ros-args', '-p',
+                             'realtime_priority:=20'], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert wait_until(lambda: _threads_scheduling(proc.pid) == {(os.SCHED_FIFO, 20)},
+                          20.0)
+        start = time.monotonic()
+        assert wait_until(lambda: _threads_scheduling(proc.pid) == {(os.SCHED_OTHER, 0)},
+                          20.0)
+        assert time.monotonic() - start < 10.0   # two 1 s windows and the status period
+        proc.send_signal(signal.SIGINT)
+        out = proc.communicate(timeout=15)[0]
+        assert proc.returncode == 0, out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert 'realtime_priority 20 given back' in out and 'of a core' in out, out

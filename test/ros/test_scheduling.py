@@ -14,6 +14,7 @@ from ros_harness import UNPRIVILEGED, fifo_allowed
 
 from robo_teleop.ros.scheduling import (
     MAX_PRIORITY,
+    CpuShareWatch,
     check_priority,
     process_scheduling,
     set_realtime_priority,
@@ -91,3 +92,12 @@ def test_refused_it_raises_permission_error_and_leaves_every_thread_as_it_was():
     out = run_probe(20, prefix=prefix)
     assert out['error'] and 'not permitted' in out['error']
     assert out['after'] == out['before'] == OTHER and out['scheduling'] == 'other'
+
+
+def test_the_cpu_watch_needs_its_windows_in_a_row_over_the_limit():
+    watch = CpuShareWatch(limit=0.8, window_s=1.0, windows=2, start=(0.0, 0.0))
+    assert not watch.over(wall=1.0, cpu=0.9)            # one window over
+    assert not watch.over(wall=2.0, cpu=1.5)            # 60 %: the run starts again
+    assert not watch.over(wall=3.0, cpu=2.4)
+    assert not watch.over(wall=3.5, cpu=2.9)            # mid-window: not judged
+    assert watch.over(wall=4.0, cpu=3.3) and watch.share == pytest.approx(0.9)
