@@ -29,6 +29,7 @@ from robo_teleop.ros.qos import RELIABLE_QOS
 from robo_teleop.ros.scheduling import (
     MAX_PRIORITY,
     CpuShareWatch,
+    machine_cpu_times,
     process_scheduling,
     set_realtime_priority,
 )
@@ -194,24 +195,26 @@ class TeleopNode(Node):
                 f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
 
     def _watch_cpu(self, priority: int) -> None:
-        self._cpu_watch = (CpuShareWatch(start=(time.monotonic(), time.process_time()))
+        self._cpu_watch = (CpuShareWatch(start=(time.monotonic(), time.process_time(),
+                                                machine_cpu_times()))
                            if priority else None)
 
     def _check_cpu_share(self) -> None:
         # The real-time process that takes more than its share gives the priority back
         # rather than starve the machine (ros.scheduling says why).
         watch = self._cpu_watch
-        if watch is None or not watch.over(wall=time.monotonic(), cpu=time.process_time()):
+        if watch is None or not watch.over(time.monotonic(), time.process_time(),
+                                           machine_cpu_times()):
             return
         self._cpu_watch = None
         set_realtime_priority(0)
         priority = self.param(REALTIME_PRIORITY.name)
-        self._scheduling_refused = (f'realtime_priority {priority} given back: '
-                                    f'{watch.share:.0%} of a core')
+        self._scheduling_refused = f'realtime_priority {priority} given back: {watch.reason}'
         self.get_logger().warning(
-            f'{self._scheduling_refused} (over {watch.limit:.0%} for {watch.windows} s in a '
-            'row): under SCHED_FIFO that would starve every other process; running under '
-            'the normal scheduler (set realtime_priority again to retry)')
+            f'{self._scheduling_refused} (over {watch.limit * 100:.0f} % of a core or under '
+            f'{watch.idle_floor * 100:.0f} % idle, {watch.windows * watch.window_s:g} s in '
+            'a row): under SCHED_FIFO that starves the normal processes; running under the '
+            'normal scheduler (set realtime_priority again to retry)')
 
     def give_back_realtime(self) -> None:
         """For the runner, at the stop: shut down under the normal scheduler."""

@@ -39,10 +39,12 @@ from __future__ import annotations
 import os
 
 MAX_PRIORITY = 98      # 99 is left to the kernel's own threads (migration, watchdog)
-# The loop's real-time processes use 55-72 % of a core each at 1 kHz here.
+# The loop's real-time processes use 45-72 % of a core each at 1 kHz here, and leave
+# the 2-core machine 11-15 % idle.
 REALTIME_CPU_LIMIT = 0.8
+MACHINE_IDLE_FLOOR = 0.05
 REALTIME_WINDOW_S = 1.0
-REALTIME_WINDOWS = 2
+REALTIME_WINDOWS = 3
 
 
 def process_threads() -> list[int]:
@@ -98,34 +100,62 @@ def set_realtime_priority(priority: int) -> None:
         raise
 
 
-class CpuShareWatch:
-    """Whether a process has used over ``limit`` of one core (CPU s per wall s) in
-    ``windows`` windows of ``window_s`` in a row.
+def machine_cpu_times() -> tuple[float, float] | None:
+    """The whole machine's (idle, total) CPU time since boot, in clock ticks
+    (``/proc/stat``); None where there is none."""
+    try:
+        with open('/proc/stat') as f:
+            fields = [float(v) for v in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return fields[3] + fields[4], sum(fields)          # idle + iowait, all
 
-    >>> watch = CpuShareWatch(limit=0.8, window_s=1.0, windows=2, start=(0.0, 0.0))
-    >>> watch.over(wall=0.5, cpu=0.5)           # the window is not over yet
+
+class CpuShareWatch:
+    """Whether a real-time process should give its priority back: over ``windows``
+    windows of ``window_s`` in a row, it used more than ``limit`` of one core (CPU s
+    per wall s), or the machine had less than ``idle_floor`` of its CPU idle (normal
+    processes are then starved by the real-time ones).
+
+    ``start`` and each call give (monotonic s, process CPU s, machine_cpu_times()).
+
+    >>> watch = CpuShareWatch(limit=0.8, idle_floor=0.05, window_s=1.0, windows=2,
+    ...                       start=(0.0, 0.0, (0.0, 0.0)))
+    >>> watch.over(1.0, 0.5, (50.0, 200.0))       # 50 % of a core, a quarter idle
     False
-    >>> watch.over(wall=1.0, cpu=0.9), watch.share
-    (False, 0.9)
-    >>> watch.over(wall=2.0, cpu=1.85)          # the second in a row
-    True
+    >>> watch.over(2.0, 1.4, (52.0, 400.0))       # 90 % of a core, 1 % idle
+    False
+    >>> watch.over(3.0, 2.3, (53.0, 600.0)), watch.reason
+    (True, 'the process used 90 % of a core, the machine was 0 % idle')
     """
 
-    def __init__(self, *, limit: float = REALTIME_CPU_LIMIT, window_s: float = REALTIME_WINDOW_S,
-                 windows: int = REALTIME_WINDOWS, start: tuple[float, float]) -> None:
-        self.limit, self.window_s, self.windows = limit, window_s, windows
-        self._mark = start                 # (wall, cpu) where the window began, s
-        self._over = 0                     # windows in a row over the limit
-        self.share = 0.0                   # the last whole window's CPU share
+    def __init__(self, *, limit: float = REALTIME_CPU_LIMIT,
+                 idle_floor: float = MACHINE_IDLE_FLOOR, window_s: float = REALTIME_WINDOW_S,
+                 windows: int = REALTIME_WINDOWS, start: tuple) -> None:
+        self.limit, self.idle_floor = limit, idle_floor
+        self.window_s, self.windows = window_s, windows
+        self._mark = start                 # where the window began
+        self._over = 0                     # windows in a row over a bound
+        self.share = 0.0                   # the last whole window's CPU share of a core
+        self.idle = 1.0                    # ... and the machine's idle fraction
+        self.reason = ''
 
-    def over(self, *, wall: float, cpu: float) -> bool:
-        """Account up to ``wall`` (monotonic s) and ``cpu`` (process CPU s)."""
-        wall0, cpu0 = self._mark
+    def over(self, wall: float, cpu: float, machine: tuple[float, float] | None) -> bool:
+        """Account up to ``wall``; whether the bounds were exceeded ``windows`` times
+        in a row."""
+        wall0, cpu0, machine0 = self._mark
         if wall - wall0 < self.window_s:
             return self._over >= self.windows
         self.share = (cpu - cpu0) / (wall - wall0)
-        self._mark = (wall, cpu)
-        self._over = self._over + 1 if self.share > self.limit else 0
+        if machine is not None and machine0 is not None and machine[1] > machine0[1]:
+            self.idle = (machine[0] - machine0[0]) / (machine[1] - machine0[1])
+        self._mark = (wall, cpu, machine)
+        if self.share > self.limit or self.idle < self.idle_floor:
+            self._over += 1
+            self.reason = (f'the process used {self.share * 100:.0f} % of a core, the '
+                           f'machine was {self.idle * 100:.0f} % idle')
+        else:
+            self._over = 0
         return self._over >= self.windows
 
 

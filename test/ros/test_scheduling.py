@@ -16,6 +16,7 @@ from robo_teleop.ros.scheduling import (
     MAX_PRIORITY,
     CpuShareWatch,
     check_priority,
+    machine_cpu_times,
     process_scheduling,
     set_realtime_priority,
 )
@@ -94,10 +95,28 @@ def test_refused_it_raises_permission_error_and_leaves_every_thread_as_it_was():
     assert out['after'] == out['before'] == OTHER and out['scheduling'] == 'other'
 
 
-def test_the_cpu_watch_needs_its_windows_in_a_row_over_the_limit():
-    watch = CpuShareWatch(limit=0.8, window_s=1.0, windows=2, start=(0.0, 0.0))
-    assert not watch.over(wall=1.0, cpu=0.9)            # one window over
-    assert not watch.over(wall=2.0, cpu=1.5)            # 60 %: the run starts again
-    assert not watch.over(wall=3.0, cpu=2.4)
-    assert not watch.over(wall=3.5, cpu=2.9)            # mid-window: not judged
-    assert watch.over(wall=4.0, cpu=3.3) and watch.share == pytest.approx(0.9)
+def test_the_watch_needs_its_windows_in_a_row_over_a_bound():
+    watch = CpuShareWatch(limit=0.8, idle_floor=0.05, window_s=1.0, windows=2,
+                          start=(0.0, 0.0, (0.0, 0.0)))
+    idle_half = [(100.0 * k, 200.0 * k) for k in range(1, 8)]   # the machine half idle
+    assert not watch.over(1.0, 0.9, idle_half[0])               # one window over
+    assert not watch.over(2.0, 1.5, idle_half[1])               # 60 %: the run restarts
+    assert not watch.over(3.0, 2.4, idle_half[2])
+    assert not watch.over(3.5, 2.9, idle_half[2])               # mid-window: not judged
+    assert watch.over(4.0, 3.3, idle_half[3]) and watch.share == pytest.approx(0.9)
+    assert watch.reason == 'the process used 90 % of a core, the machine was 50 % idle'
+
+
+def test_a_machine_with_no_idle_cpu_gives_the_priority_back_however_little_the_process_uses():
+    watch = CpuShareWatch(limit=0.8, idle_floor=0.05, window_s=1.0, windows=2,
+                          start=(0.0, 0.0, (0.0, 0.0)))
+    assert not watch.over(1.0, 0.3, (4.0, 200.0))               # 2 % idle
+    assert watch.over(2.0, 0.6, (8.0, 400.0)) and watch.idle == pytest.approx(0.02)
+    # unreadable /proc/stat: only the process's own share counts
+    blind = CpuShareWatch(start=(0.0, 0.0, None))
+    assert not blind.over(1.0, 0.3, None) and not blind.over(2.0, 0.6, None)
+
+
+def test_the_machine_cpu_times_are_idle_and_total_ticks():
+    times = machine_cpu_times()
+    assert times is not None and 0.0 <= times[0] <= times[1]
