@@ -17,8 +17,8 @@ rate, period and latency (its last /teleop/status), the command rate and
 spacing as the recorder received them, master stamp -> command latency at
 the recorder and at slave_sim, tracking error.
 CPU per process comes from psutil. The nodes run with their params files'
-scheduling (master_device and bilateral_controller SCHED_FIFO where the OS
-grants it, ros.scheduling; each node's is printed); ``--no-realtime`` runs
+scheduling (master_device, bilateral_controller and slave_sim SCHED_FIFO where
+the OS grants it, ros.scheduling; each node's is printed); ``--no-realtime`` runs
 every node under the normal scheduler.
 
 The peer in the same run: a bare rclpy process with a 1 kHz timer and nothing

@@ -92,8 +92,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'then judges tracking only (the timing targets are for 1 kHz)')
     p.add_argument('--no-realtime', action='store_true',
                    help='every node under the normal scheduler, whatever its params file '
-                        'says (master_device and bilateral_controller ask for SCHED_FIFO: '
-                        'robo_teleop/ros/scheduling.py)')
+                        'says (the loop\'s three nodes ask for SCHED_FIFO where the OS grants '
+                        'it: robo_teleop/ros/scheduling.py)')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)

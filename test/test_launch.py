@@ -156,10 +156,10 @@ def test_no_realtime_puts_every_node_under_the_normal_scheduler():
             assert set_here == ([want] if want else []), (node, cmd)   # else: its params file
     params = {n: yaml.safe_load((ROOT / 'config' / 'nodes' / f'{n}.yaml').read_text())
               [n]['ros__parameters'] for n in nodes.split(',')}
-    # The latency chain asks for SCHED_FIFO, the master first (robo_teleop/ros/scheduling.py).
+    # The loop asks for SCHED_FIFO in its order, the master first (ros/scheduling.py).
     assert params['master_device']['realtime_priority'] > \
-        params['bilateral_controller']['realtime_priority'] > 0
-    assert params['slave_sim']['realtime_priority'] == 0
+        params['bilateral_controller']['realtime_priority'] > \
+        params['slave_sim']['realtime_priority'] > 0
 
 
 def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):

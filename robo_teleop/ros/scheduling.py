@@ -11,28 +11,32 @@ the OS refuses.
 A node's ``realtime_priority`` parameter (TeleopNode; 0: the normal
 scheduler) is applied by :func:`robo_teleop.ros.runner.run_node` to every
 thread of the node's process, the DDS threads included (a pose is received
-on one of them before the main thread sees it). Only the latency chain asks
-for it in ``config/nodes``: master_device (60: its sample is on time) and
-bilateral_controller (55: it answers each pose at once, ahead of the slave).
-Their CPU (~1.2 cores at 1 kHz here) leaves the kernel's guaranteed share for
-normal tasks unused; with slave_sim and the recorder real-time too the loop
-took ~1.9 cores, the kernel then ran the starved normal tasks in 50 ms turns
-and the loop stalled for as long (measured: cycles of 27-52 ms, the recorder
-4 s behind). slave_sim catches up its physics steps and the recorder its
-queue, so neither needs the priority.
+on one of them before the main thread sees it). The loop's three processes
+ask for it in ``config/nodes``, in the loop's order: master_device 60 (its
+sample on time), bilateral_controller 55 (it answers each pose at once),
+slave_sim 50 (its physics steps on time). Measured on 2026-12-21 (loop bench,
+30 s, 2 cores): 999-1000 Hz, master -> command 0.65-0.75 / 1.0-1.15 ms p50 /
+p99, 0-1 cycles over 5 ms, tracking 0.64-0.67 mm, the machine 11-15 % idle;
+under the normal scheduler beside it 829-877 Hz, 1.15-1.35 / 2.9-3.2 ms.
+With only master and controller real-time, slave_sim fell behind them (its
+tracking 1.0-15 mm); with the recorder real-time too, the loop took the whole
+machine and the kernel then ran the starved normal processes in 50 ms turns,
+stalling the loop as long. The recorder and kinematics keep the normal
+scheduler: they buffer.
 
 Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
 ``/etc/security/limits.conf``); refused, the node warns and runs normally.
 
-A real-time process that needs more CPU than the loop should (a machine
-slower than usual, a bug) would starve every normal process on the machine,
-as the loop on a saturated VM did in an earlier attempt (2026-12-18: the
-recorder got 6 % of a core, and a node then waited in Fast DDS's shared-memory
-transport on a lock a starved process held). So a node gives the priority back,
-with a warning, once its process has used more than ``REALTIME_CPU_LIMIT`` of a
-core over ``REALTIME_WINDOWS`` windows of ``REALTIME_WINDOW_S`` in a row
-(TeleopNode's status timer measures it); and it runs its shutdown under the
-normal scheduler.
+Real-time processes that take more CPU than the machine has to spare (a
+machine slower than usual, the whole graph on two cores, a bug) starve every
+normal process, as the loop on a saturated VM did in an earlier attempt
+(2026-12-18: the recorder got 6 % of a core, and a node then waited in Fast
+DDS's shared-memory transport on a lock a starved process held). So a node
+gives the priority back, with a warning and on its status, once its process
+has used more than ``REALTIME_CPU_LIMIT`` of a core, or the machine has had
+less than ``MACHINE_IDLE_FLOOR`` of its CPU idle, over ``REALTIME_WINDOWS``
+windows of ``REALTIME_WINDOW_S`` in a row (:class:`CpuShareWatch`, at the
+status rate); and it runs its shutdown under the normal scheduler.
 """
 from __future__ import annotations
 

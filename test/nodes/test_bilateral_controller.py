@@ -291,8 +291,9 @@ def test_rate_mode_inside_the_deadband_commands_zero_velocity(loop):
     assert np.abs(qd).max() < 1e-9 and np.ptp(q, axis=0).max() < 1e-12
     # and past the deadband it moves
     op.follow(lambda t: (np.array([0.015, 0.0, 0.0]), np.eye(3)))
-    time.sleep(0.5)
-    assert np.abs(op.commands.messages[-1].velocity).max() > 1e-3
+    # Waited for, not slept on: a gap over the stale timeout in this busy test process's
+    # poses makes the controller hold (zero velocity) until they come again.
+    assert wait_until(lambda: np.abs(op.commands.messages[-1].velocity).max() > 1e-3, 5.0)
 
 
 STATUS_STALL_S = 0.5
