@@ -28,7 +28,11 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
 - ``targets``: each figure against the teleop targets (``TARGETS``). The timing
   ones are for a 1 kHz loop: when the controller was set to another rate
   (``loop_rate_set_hz``), only tracking is judged and the others are listed
-  under ``targets_not_judged`` with the reason.
+  under ``targets_not_judged`` with the reason. The loop's rate and period are
+  judged on the controller's own clock when its status is in the bag; the
+  recorder's receive spacing (``loop_*``) then goes under
+  ``targets_not_judged`` too (a recorder under the normal scheduler beside a
+  real-time loop receives in bursts).
 """
 from __future__ import annotations
 
@@ -249,6 +253,12 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
         if not timed and key not in UNTIMED_TARGETS:
             not_judged[key] = (f'for a {JUDGED_RATE_HZ:.0f} Hz loop; this one was set to '
                                f'{m["loop_rate_set_hz"]:g} Hz')
+            continue
+        own = key.replace('loop_', 'controller_', 1)
+        if key.startswith('loop_') and own.removesuffix('_min') in m:
+            # As for latency: a starved recorder's spacing is no slower loop.
+            not_judged[key] = ("the recorder's receive spacing; the loop is judged on the "
+                               "controller's own clock (controller_*)")
             continue
         ok = m[metric] >= bound if key.endswith('_min') else m[metric] <= bound
         checks[key] = {'value': m[metric], 'bound': bound, 'ok': bool(ok)}

@@ -111,7 +111,13 @@ def test_a_loop_set_below_1_khz_is_judged_on_tracking_alone():
                                                                      rate_set_hz='1000.0'))]}
     m = compute_metrics(series)
     assert m['targets']['controller_rate_hz_min']['ok'] is False
-    assert 'targets_not_judged' not in m
+    # the recorder's spacing is shown, the controller's own clock judged
+    assert set(m['targets_not_judged']) == {'loop_period_max_ms', 'loop_rate_hz_min'}
+    assert "controller's own clock" in m['targets_not_judged']['loop_period_max_ms']
+    assert 'loop_period_max_ms' in m and 'loop_period_max_ms' not in m['targets']
+    # without the controller's status, the recorder's spacing is all there is: judged
+    del series['_status_history']
+    assert 'loop_period_max_ms' in compute_metrics(series)['targets']
 
 
 def test_the_loop_is_judged_from_a_second_after_its_streams_all_flow():
