@@ -28,6 +28,7 @@ from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import RELIABLE_QOS
 from robo_teleop.ros.scheduling import (
     MAX_PRIORITY,
+    REALTIME_GRACE_S,
     CpuShareWatch,
     machine_cpu_times,
     process_scheduling,
@@ -195,9 +196,8 @@ class TeleopNode(Node):
                 f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
 
     def _watch_cpu(self, priority: int) -> None:
-        self._cpu_watch = (CpuShareWatch(start=(time.monotonic(), time.process_time(),
-                                                machine_cpu_times()))
-                           if priority else None)
+        self._cpu_watch = (CpuShareWatch(grace_s=REALTIME_GRACE_S, start=(
+            time.monotonic(), time.process_time(), machine_cpu_times())) if priority else None)
 
     def _check_cpu_share(self) -> None:
         # The real-time process that takes more than its share gives the priority back

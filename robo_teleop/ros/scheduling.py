@@ -48,7 +48,10 @@ MAX_PRIORITY = 98      # 99 is left to the kernel's own threads (migration, watc
 REALTIME_CPU_LIMIT = 0.8
 MACHINE_IDLE_FLOOR = 0.05
 REALTIME_WINDOW_S = 1.0
-REALTIME_WINDOWS = 3
+REALTIME_WINDOWS = 5
+# Other processes starting up (imports, discovery) take the idle CPU for seconds: the
+# watch begins this long after the priority is applied.
+REALTIME_GRACE_S = 5.0
 
 
 def process_threads() -> list[int]:
@@ -121,7 +124,8 @@ class CpuShareWatch:
     per wall s), or the machine had less than ``idle_floor`` of its CPU idle (normal
     processes are then starved by the real-time ones).
 
-    ``start`` and each call give (monotonic s, process CPU s, machine_cpu_times()).
+    ``start`` and each call give (monotonic s, process CPU s, machine_cpu_times()); the
+    first window begins at the first call at or after ``start``'s time plus ``grace_s``.
 
     >>> watch = CpuShareWatch(limit=0.8, idle_floor=0.05, window_s=1.0, windows=2,
     ...                       start=(0.0, 0.0, (0.0, 0.0)))
@@ -135,9 +139,11 @@ class CpuShareWatch:
 
     def __init__(self, *, limit: float = REALTIME_CPU_LIMIT,
                  idle_floor: float = MACHINE_IDLE_FLOOR, window_s: float = REALTIME_WINDOW_S,
-                 windows: int = REALTIME_WINDOWS, start: tuple) -> None:
+                 windows: int = REALTIME_WINDOWS, grace_s: float = 0.0,
+                 start: tuple) -> None:
         self.limit, self.idle_floor = limit, idle_floor
         self.window_s, self.windows = window_s, windows
+        self._begin = start[0] + grace_s if grace_s > 0 else None
         self._mark = start                 # where the window began
         self._over = 0                     # windows in a row over a bound
         self.share = 0.0                   # the last whole window's CPU share of a core
@@ -147,6 +153,11 @@ class CpuShareWatch:
     def over(self, wall: float, cpu: float, machine: tuple[float, float] | None) -> bool:
         """Account up to ``wall``; whether the bounds were exceeded ``windows`` times
         in a row."""
+        if self._begin is not None:
+            if wall < self._begin:
+                return False
+            self._begin, self._mark = None, (wall, cpu, machine)
+            return False
         wall0, cpu0, machine0 = self._mark
         if wall - wall0 < self.window_s:
             return self._over >= self.windows

@@ -117,6 +117,14 @@ def test_a_machine_with_no_idle_cpu_gives_the_priority_back_however_little_the_p
     assert not blind.over(1.0, 0.3, None) and not blind.over(2.0, 0.6, None)
 
 
+def test_the_watch_begins_after_its_grace():
+    watch = CpuShareWatch(limit=0.8, idle_floor=0.05, window_s=1.0, windows=1, grace_s=5.0,
+                          start=(0.0, 0.0, None))
+    assert not watch.over(2.0, 2.0, None) and not watch.over(4.9, 4.9, None)   # start-up
+    assert not watch.over(5.0, 5.0, None)            # the first window begins here
+    assert watch.over(6.0, 5.95, None) and watch.share == pytest.approx(0.95)
+
+
 def test_the_machine_cpu_times_are_idle_and_total_ticks():
     times = machine_cpu_times()
     assert times is not None and 0.0 <= times[0] <= times[1]
