@@ -46,9 +46,9 @@ MAX_PRIORITY = 98      # 99 is left to the kernel's own threads (migration, watc
 # The loop's real-time processes use 45-72 % of a core each at 1 kHz here, and leave
 # the 2-core machine 11-15 % idle.
 REALTIME_CPU_LIMIT = 0.8
-MACHINE_IDLE_FLOOR = 0.05
+MACHINE_IDLE_FLOOR = 0.02
 REALTIME_WINDOW_S = 1.0
-REALTIME_WINDOWS = 5
+REALTIME_WINDOWS = 10
 # Other processes starting up (imports, discovery) take the idle CPU for seconds: the
 # watch begins this long after the priority is applied.
 REALTIME_GRACE_S = 5.0
