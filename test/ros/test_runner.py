@@ -16,7 +16,7 @@ import pytest
 from ros_harness import UNPRIVILEGED, VENV_BIN, Collector, fifo_allowed, status_of, wait_until
 
 from robo_teleop.ros.runner import FASTDDS_PROFILE_ENV, use_fastdds_profile
-from robo_teleop.ros.scheduling import REALTIME_GRACE_S, REALTIME_WINDOWS
+from robo_teleop.ros.scheduling import REALTIME_GRACE_S, REALTIME_WINDOW_S, REALTIME_WINDOWS
 
 NS = {'dds': 'http://www.eprosima.com'}
 ROOT = Path(__file__).resolve().parents[2]
@@ -388,10 +388,11 @@ def test_a_realtime_process_that_takes_over_its_share_of_a_core_gives_the_priori
         assert wait_until(lambda: _threads_scheduling(proc.pid) == {(os.SCHED_FIFO, 20)},
                           20.0)
         start = time.monotonic()
+        limit = REALTIME_GRACE_S + REALTIME_WINDOWS * REALTIME_WINDOW_S
         assert wait_until(lambda: _threads_scheduling(proc.pid) == {(os.SCHED_OTHER, 0)},
-                          30.0)
-        # the grace, five 1 s windows and the status period
-        assert REALTIME_GRACE_S + REALTIME_WINDOWS - 1.0 < time.monotonic() - start < 20.0
+                          limit + 20.0)
+        # after the grace and the windows (the status timer checks it at 10 Hz)
+        assert limit - 1.0 < time.monotonic() - start < limit + 15.0
         proc.send_signal(signal.SIGINT)
         out = proc.communicate(timeout=15)[0]
         assert proc.returncode == 0, out
