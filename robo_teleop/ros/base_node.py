@@ -103,7 +103,7 @@ class TeleopNode(Node):
         self._fixed_rate_timer: Timer | None = None   # create_loop_timer's, till run_node takes it
         # Only a node that is its process's (run_node says so) sets the process's scheduling.
         self._owns_process = False
-        self._scheduling_refused = ''
+        self._scheduling_note = ''     # why it is not what realtime_priority asks, if so
         self._cpu_watch: CpuShareWatch | None = None   # while under SCHED_FIFO
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -136,7 +136,7 @@ class TeleopNode(Node):
                 reason = f'realtime_priority {priority} refused by the OS: {exc.strerror or exc}'
                 self.reject('parameter', reason)
                 return SetParametersResult(successful=False, reason=reason)
-            self._scheduling_refused = ''
+            self._scheduling_note = ''     # why it is not what realtime_priority asks, if so
             self._watch_cpu(priority)
         return SetParametersResult(successful=True)
 
@@ -188,10 +188,10 @@ class TeleopNode(Node):
             set_realtime_priority(priority)
             self._watch_cpu(priority)
         except OSError as exc:
-            self._scheduling_refused = f'realtime_priority {priority} refused: ' \
+            self._scheduling_note = f'realtime_priority {priority} refused: ' \
                 f'{exc.strerror or exc}'
             self.get_logger().warning(
-                f'{self._scheduling_refused}; running under the normal scheduler, where '
+                f'{self._scheduling_note}; running under the normal scheduler, where '
                 '1 kHz on a small machine is out of reach. Allow it (root, CAP_SYS_NICE, '
                 f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
 
@@ -209,9 +209,9 @@ class TeleopNode(Node):
         self._cpu_watch = None
         set_realtime_priority(0)
         priority = self.param(REALTIME_PRIORITY.name)
-        self._scheduling_refused = f'realtime_priority {priority} given back: {watch.reason}'
+        self._scheduling_note = f'realtime_priority {priority} given back: {watch.reason}'
         self.get_logger().warning(
-            f'{self._scheduling_refused} (over {watch.limit * 100:.0f} % of a core or under '
+            f'{self._scheduling_note} (over {watch.limit * 100:.0f} % of a core or under '
             f'{watch.idle_floor * 100:.0f} % idle, {watch.windows * watch.window_s:g} s in '
             'a row): under SCHED_FIFO that starves the normal processes; running under the '
             'normal scheduler (set realtime_priority again to retry)')
@@ -270,8 +270,8 @@ class TeleopNode(Node):
         with self._reject_lock:
             rejections = dict(self.rejections)
         scheduling = process_scheduling()
-        if self._scheduling_refused:
-            scheduling += f' ({self._scheduling_refused})'
+        if self._scheduling_note:
+            scheduling += f' ({self._scheduling_note})'
         values = {**self.status_values(), 'scheduling': scheduling,
                   'rejected_total': sum(rejections.values())}
         values.update({f'rejected.{k}': v for k, v in rejections.items()})
