@@ -136,7 +136,7 @@ class TeleopNode(Node):
                 reason = f'realtime_priority {priority} refused by the OS: {exc.strerror or exc}'
                 self.reject('parameter', reason)
                 return SetParametersResult(successful=False, reason=reason)
-            self._scheduling_note = ''     # why it is not what realtime_priority asks, if so
+            self._scheduling_note = ''
             self._watch_cpu(priority)
         return SetParametersResult(successful=True)
 
