@@ -267,11 +267,16 @@ def test_clutch_reengagement_moves_the_tool_by_at_most_1_mm(loop):
     op.follow(lambda t: (moved * min(max(t - 0.5, 0.0) / 0.5, 1.0), np.eye(3)))
     op.clutch = True                               # press before the hand moves
     time.sleep(0.3)
-    _, held = op.tool_positions(time.monotonic() - 0.05)
+    settled = time.monotonic() - 0.05
+    # Waited for, not assumed: beside a real-time loop this test process may receive
+    # nothing for a while (no joint state in the last 50 ms, once).
+    assert wait_until(lambda: len(op.tool_positions(settled)[0]) > 0, 5.0)
+    _, held = op.tool_positions(settled)
     time.sleep(1.0)                                # the hand repositions 3 cm
     op.clutch = False
     release = time.monotonic()
     time.sleep(0.6)
+    assert wait_until(lambda: len(op.tool_positions(release)[0]) > 100, 5.0)
     _, after = op.tool_positions(release)
     drift = np.linalg.norm(after - held[-1], axis=1)
     assert drift.max() <= 1e-3, f'tool moved {drift.max() * 1e3:.2f} mm on re-engagement'
