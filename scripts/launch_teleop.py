@@ -6,7 +6,7 @@
     .venv/bin/python scripts/launch_teleop.py --operator keyboard --mode rate
     .venv/bin/python scripts/launch_teleop.py --nodes slave_sim,kinematics
     .venv/bin/python scripts/launch_teleop.py --loop-rate-hz 250 --aux-divisor 10   # slow machine
-    .venv/bin/python scripts/launch_teleop.py --no-realtime      # no SCHED_FIFO for the loop
+    .venv/bin/python scripts/launch_teleop.py --realtime off     # no SCHED_FIFO for the loop
 
 Every node gets ``--ros-args --params-file config/nodes/<node>.yaml`` (plus the
 overrides the options imply); its output is printed with the node's name in
@@ -52,6 +52,8 @@ POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/p
 LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
 SHORT_OF_RATE = 0.9          # a loop below this fraction of its set rate: say what to try
 PR_SET_PDEATHSIG = 1
+REALTIME_CHOICES = ('auto', 'on', 'off')
+REALTIME_MIN_CORES_WITH_RECORDER = 4   # --realtime auto: why in realtime_wanted
 
 
 class LaunchError(Exception):
@@ -90,10 +92,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                         f'{LOOP_RATE_RANGE_HZ[0]:g} to {LOOP_RATE_RANGE_HZ[1]:g}, for a machine '
                         'too slow for 1 kHz; the physics keeps its own rate, and the report '
                         'then judges tracking only (the timing targets are for 1 kHz)')
-    p.add_argument('--no-realtime', action='store_true',
-                   help='every node under the normal scheduler, whatever its params file '
-                        'says (the loop\'s three nodes ask for SCHED_FIFO where the OS grants '
-                        'it: robo_teleop/ros/scheduling.py)')
+    p.add_argument('--realtime', choices=REALTIME_CHOICES, default='auto',
+                   help='on: the params files\' realtime_priority (the loop\'s three nodes '
+                        'ask for SCHED_FIFO where the OS grants it: '
+                        'robo_teleop/ros/scheduling.py); off: every node under the normal '
+                        f'scheduler; auto (default): on, unless the recorder runs beside the '
+                        f'loop on fewer than {REALTIME_MIN_CORES_WITH_RECORDER} cores')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
@@ -170,7 +174,7 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     # The operator's clock starts when the pose has its readers: the whole session in the
     # bag and in front of the controller, however slowly the nodes came up.
     put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))
-    if args.no_realtime:
+    if not realtime_wanted(args.realtime, wanted, os.cpu_count() or 1):
         for node in wanted:
             put(node, 'realtime_priority', 0)
     if args.sim_time:
@@ -178,6 +182,20 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         for node in wanted:
             put(node, 'use_sim_time', 'true')
     return extra
+
+
+def realtime_wanted(choice: str, wanted: list[str], cores: int) -> bool:
+    """Whether the nodes keep their params files' realtime_priority (``--realtime``).
+
+    On two cores the whole loop at 1 kHz takes ~1.7 of them: real-time, it keeps
+    its rate and the recorder beside it, under the normal scheduler, fell seconds
+    behind and lost 9-26 % of the messages (2026-12-21, the full-graph test); under
+    the normal scheduler for all, the loop slows (722-760 Hz) and the bag is whole.
+    """
+    if choice != 'auto':
+        return choice == 'on'
+    loop = {'master_device', 'bilateral_controller', 'slave_sim'} & set(wanted)
+    return not (loop and 'recorder' in wanted and cores < REALTIME_MIN_CORES_WITH_RECORDER)
 
 
 def default_duration(args: argparse.Namespace) -> float | None:

@@ -147,11 +147,11 @@ def test_a_loop_rate_out_of_range_starts_nothing(rate):
             else "invalid float value: 'fast'" in out)
 
 
-def test_no_realtime_puts_every_node_under_the_normal_scheduler():
+def test_realtime_off_puts_every_node_under_the_normal_scheduler():
     lt = launch_module()
     nodes = 'master_device,bilateral_controller,slave_sim'
-    for flag, want in (((), None), (('--no-realtime',), '0')):
-        for node, cmd in lt.plan(lt.parse_args(['--nodes', nodes, *flag])):
+    for flag, want in (('on', None), ('off', '0')):
+        for node, cmd in lt.plan(lt.parse_args(['--nodes', nodes, '--realtime', flag])):
             set_here = [a.split(':=')[1] for a in cmd if a.startswith('realtime_priority:=')]
             assert set_here == ([want] if want else []), (node, cmd)   # else: its params file
     params = {n: yaml.safe_load((ROOT / 'config' / 'nodes' / f'{n}.yaml').read_text())
@@ -160,6 +160,19 @@ def test_no_realtime_puts_every_node_under_the_normal_scheduler():
     assert params['master_device']['realtime_priority'] > \
         params['bilateral_controller']['realtime_priority'] > \
         params['slave_sim']['realtime_priority'] > 0
+
+
+def test_realtime_auto_is_off_only_with_the_recorder_beside_the_loop_on_few_cores():
+    lt = launch_module()
+    loop = ['master_device', 'bilateral_controller', 'slave_sim']
+    assert lt.realtime_wanted('auto', loop, 2)
+    assert not lt.realtime_wanted('auto', [*loop, 'recorder'], 2)
+    assert lt.realtime_wanted('auto', [*loop, 'recorder'], 4)
+    assert lt.realtime_wanted('auto', ['recorder', 'kinematics'], 2)   # no loop: nothing to do
+    assert lt.realtime_wanted('on', [*loop, 'recorder'], 2)
+    assert not lt.realtime_wanted('off', loop, 64)
+    code, out = run('--nodes', 'kinematics', '--realtime', 'sometimes')
+    assert code == 2 and "invalid choice: 'sometimes'" in out
 
 
 def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
