@@ -131,13 +131,11 @@ class TeleopNode(Node):
         if priority is not None and self._owns_process:
             # Applied here, once every value passed: a refusal must refuse the set.
             try:
-                set_realtime_priority(priority)
+                self._apply_realtime_priority(priority)
             except OSError as exc:
                 reason = f'realtime_priority {priority} refused by the OS: {exc.strerror or exc}'
                 self.reject('parameter', reason)
                 return SetParametersResult(successful=False, reason=reason)
-            self._scheduling_note = ''
-            self._watch_cpu(priority)
         return SetParametersResult(successful=True)
 
     def validate_parameter(self, name: str, value) -> str | None:
@@ -185,8 +183,7 @@ class TeleopNode(Node):
         self._owns_process = True
         priority = self.param(REALTIME_PRIORITY.name)
         try:
-            set_realtime_priority(priority)
-            self._watch_cpu(priority)
+            self._apply_realtime_priority(priority)
         except OSError as exc:
             self._scheduling_note = f'realtime_priority {priority} refused: ' \
                 f'{exc.strerror or exc}'
@@ -195,16 +192,20 @@ class TeleopNode(Node):
                 '1 kHz on a small machine is out of reach. Allow it (root, CAP_SYS_NICE, '
                 f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
 
-    def _watch_cpu(self, priority: int) -> None:
+    def _apply_realtime_priority(self, priority: int) -> None:
+        # Raises OSError with nothing changed; under SCHED_FIFO, the CPU watch starts.
+        set_realtime_priority(priority)
+        self._scheduling_note = ''
         self._cpu_watch = (CpuShareWatch(grace_s=REALTIME_GRACE_S, start=(
             time.monotonic(), time.process_time(), machine_cpu_times())) if priority else None)
 
     def _check_cpu_share(self) -> None:
         # The real-time process that takes more than its share gives the priority back
-        # rather than starve the machine (ros.scheduling says why).
+        # rather than starve the machine (ros.scheduling says why). Judged once a window,
+        # not at every status: /proc/stat costs a 1 kHz loop's main thread ~13 us a read.
         watch = self._cpu_watch
-        if watch is None or not watch.over(time.monotonic(), time.process_time(),
-                                           machine_cpu_times()):
+        if watch is None or time.monotonic() < watch.due or not watch.over(
+                time.monotonic(), time.process_time(), machine_cpu_times()):
             return
         self._cpu_watch = None
         set_realtime_priority(0)

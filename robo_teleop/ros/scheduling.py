@@ -150,6 +150,11 @@ class CpuShareWatch:
         self.idle = 1.0                    # ... and the machine's idle fraction
         self.reason = ''
 
+    @property
+    def due(self) -> float:
+        """The monotonic time (s) before which :meth:`over` has nothing new to judge."""
+        return self._begin if self._begin is not None else self._mark[0] + self.window_s
+
     def over(self, wall: float, cpu: float, machine: tuple[float, float] | None) -> bool:
         """Account up to ``wall``; whether the bounds were exceeded ``windows`` times
         in a row."""

@@ -102,6 +102,7 @@ def test_the_watch_needs_its_windows_in_a_row_over_a_bound():
     assert not watch.over(1.0, 0.9, idle_half[0])               # one window over
     assert not watch.over(2.0, 1.5, idle_half[1])               # 60 %: the run restarts
     assert not watch.over(3.0, 2.4, idle_half[2])
+    assert watch.due == 4.0
     assert not watch.over(3.5, 2.9, idle_half[2])               # mid-window: not judged
     assert watch.over(4.0, 3.3, idle_half[3]) and watch.share == pytest.approx(0.9)
     assert watch.reason == 'the process used 90 % of a core, the machine was 50 % idle'
@@ -120,8 +121,10 @@ def test_a_machine_with_no_idle_cpu_gives_the_priority_back_however_little_the_p
 def test_the_watch_begins_after_its_grace():
     watch = CpuShareWatch(limit=0.8, idle_floor=0.05, window_s=1.0, windows=1, grace_s=5.0,
                           start=(0.0, 0.0, None))
+    assert watch.due == 5.0
     assert not watch.over(2.0, 2.0, None) and not watch.over(4.9, 4.9, None)   # start-up
     assert not watch.over(5.0, 5.0, None)            # the first window begins here
+    assert watch.due == 6.0
     assert watch.over(6.0, 5.95, None) and watch.share == pytest.approx(0.95)
 
 
