@@ -302,8 +302,11 @@ def main() -> int:
     handles['peer_timer'] = psutil.Process(peer.pid)
     for h in handles.values():
         h.cpu_percent(None)
+    steal_from = [c.steal for c in psutil.cpu_times(percpu=True)]
     time.sleep(args.seconds)
     cpu = {n: h.cpu_percent(None) for n, h in handles.items()}
+    steal_ms = [1e3 * (c.steal - s0)
+                for c, s0 in zip(psutil.cpu_times(percpu=True), steal_from)]
     measured_until = time.time()
     peer_stats = json.loads(peer.communicate(timeout=30)[0].strip().splitlines()[-1])
     client_node.destroy_node()
@@ -346,6 +349,7 @@ def main() -> int:
         'peer_bare_1khz_timer': peer_stats,
         'machine_stalls_busy_loop_alone': stalls,
         'machine_speed': speed,
+        'steal_ms_per_cpu': steal_ms,
         'targets': metrics.get('targets'),
     }
     print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, {args.seconds:.0f} s, '
@@ -385,6 +389,10 @@ def main() -> int:
           f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')
     print(f'machine speed: one FK {speed["fk_us"]:.1f} us, {speed["slower_than_readme"]:.1f}x '
           f"the README's {README_FK_US} us")
+    print(f'machine during the run: the VM\'s host took {sum(steal_ms):.0f} ms of CPU from it '
+          f'(steal, /proc/stat, 10 ms ticks: ' + ', '.join(f'cpu{i} {v:.0f}'
+                                                        for i, v in enumerate(steal_ms))
+          + '): a vCPU it takes stands still, with whatever runs or waits on it')
     if (rt := speed['round_trip'])['samples']:
         print(f'machine wake-ups: JointState round trip between two processes, before the '
               f'nodes, median {rt["median_ms"]:.2f} ms, p99 {rt["p99_ms"]:.2f} ms '

@@ -109,13 +109,15 @@ def set_realtime_priority(priority: int) -> None:
 
 def machine_cpu_times() -> tuple[float, float] | None:
     """The whole machine's (idle, total) CPU time since boot, in clock ticks
-    (``/proc/stat``); None where there is none."""
+    (``/proc/stat``), the total without steal (time a VM's host gave the vCPUs to
+    something else: there was no CPU to be idle on); None where there is none."""
     try:
         with open('/proc/stat') as f:
             fields = [float(v) for v in f.readline().split()[1:9]]
     except (OSError, ValueError):
         return None
-    return fields[3] + fields[4], sum(fields)          # idle + iowait, all
+    # user nice system idle iowait irq softirq steal
+    return fields[3] + fields[4], sum(fields) - fields[7]
 
 
 class CpuShareWatch:
