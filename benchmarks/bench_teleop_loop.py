@@ -54,6 +54,7 @@ sys.path.insert(0, str(ROOT))
 from robo_teleop.paths import config_path  # noqa: E402
 from robo_teleop.report import compute_metrics, last_status, load_series  # noqa: E402
 from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
+from robo_teleop.ros.scheduling import steal_s_per_cpu  # noqa: E402
 
 BIN = Path(sys.executable).parent
 LOOP_TOPICS = ['/master/pose', '/master/force_feedback', '/slave/joint_command',
@@ -302,11 +303,10 @@ def main() -> int:
     handles['peer_timer'] = psutil.Process(peer.pid)
     for h in handles.values():
         h.cpu_percent(None)
-    steal_from = [c.steal for c in psutil.cpu_times(percpu=True)]
+    steal_from = steal_s_per_cpu()
     time.sleep(args.seconds)
     cpu = {n: h.cpu_percent(None) for n, h in handles.items()}
-    steal_ms = [1e3 * (c.steal - s0)
-                for c, s0 in zip(psutil.cpu_times(percpu=True), steal_from)]
+    steal_ms = [1e3 * (s1 - s0) for s1, s0 in zip(steal_s_per_cpu(), steal_from)]
     measured_until = time.time()
     peer_stats = json.loads(peer.communicate(timeout=30)[0].strip().splitlines()[-1])
     client_node.destroy_node()

@@ -212,6 +212,13 @@ def default_duration(args: argparse.Namespace) -> float | None:
         raise LaunchError(f'session: {exc}') from None
 
 
+def vcpu_steal_s() -> list[float]:
+    """CPU time (s) the VM's host took from each vCPU since boot (robo_teleop.ros.scheduling)."""
+    sys.path.insert(0, str(ROOT))
+    from robo_teleop.ros.scheduling import steal_s_per_cpu
+    return steal_s_per_cpu()
+
+
 def prepare_out(out: Path) -> None:
     try:
         (out / 'report').mkdir(parents=True, exist_ok=True)
@@ -498,6 +505,7 @@ def main(argv=None) -> int:
           f'(ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")})', flush=True)
 
     start = time.monotonic()
+    steal_from = vcpu_steal_s()
     # The run's clock starts with the operator's (the master says so on its status), not
     # with the master's process: on a slow machine its start-up would eat the session.
     waiting = 'master_device' in graph.procs and monitor is not None
@@ -522,12 +530,18 @@ def main(argv=None) -> int:
             next_line += StatusMonitor.PERIOD_S
         stop_requested.wait(0.1)
 
+    steal_ms = [1e3 * (s1 - s0) for s1, s0 in zip(vcpu_steal_s(), steal_from)]
     codes = graph.stop()
     if any(code < 0 for code in codes.values()):
         print(f'launch: a node was killed; shared memory: {clean_shared_memory()}', flush=True)
     if monitor is not None:
         print(monitor.summary(), flush=True)
         monitor.close()
+    if any(steal_ms):
+        # A vCPU the host takes stands still with the loop on it: stalls no node causes.
+        print(f'launch: the VM\'s host took {sum(steal_ms):.0f} ms of CPU during the run '
+              f'(steal: {", ".join(f"cpu{i} {v:.0f}" for i, v in enumerate(steal_ms))})',
+              flush=True)
     if args.out is not None:
         try:
             write_report(args.out, aux_divisor=args.aux_divisor)

@@ -120,6 +120,22 @@ def machine_cpu_times() -> tuple[float, float] | None:
     return fields[3] + fields[4], sum(fields) - fields[7]
 
 
+def steal_s_per_cpu() -> list[float]:
+    """CPU time (s) the VM's host took from each vCPU since boot (``/proc/stat``'s
+    steal): a vCPU it takes stands still, with whatever runs or waits on it, while the
+    guest's clock runs on; zeros on bare metal, [] where there is no /proc/stat.
+
+    >>> all(s >= 0.0 for s in steal_s_per_cpu())
+    True
+    """
+    try:
+        with open('/proc/stat') as f:
+            lines = [ln.split() for ln in f if ln.startswith('cpu') and ln[3].isdigit()]
+        return [float(fields[8]) / os.sysconf('SC_CLK_TCK') for fields in lines]
+    except (OSError, ValueError, IndexError):
+        return []
+
+
 class CpuShareWatch:
     """Whether a real-time process should give its priority back: over ``windows``
     windows of ``window_s`` in a row, it used more than ``limit`` of one core (CPU s

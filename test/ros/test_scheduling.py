@@ -19,6 +19,7 @@ from robo_teleop.ros.scheduling import (
     machine_cpu_times,
     process_scheduling,
     set_realtime_priority,
+    steal_s_per_cpu,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -131,3 +132,10 @@ def test_the_watch_begins_after_its_grace():
 def test_the_machine_cpu_times_are_idle_and_total_ticks():
     times = machine_cpu_times()
     assert times is not None and 0.0 <= times[0] <= times[1]
+
+
+def test_the_host_s_steal_is_counted_per_vcpu_and_never_goes_back():
+    first = steal_s_per_cpu()
+    second = steal_s_per_cpu()
+    assert len(first) == len(second) > 0
+    assert all(0.0 <= a <= b for a, b in zip(first, second))
