@@ -20,7 +20,9 @@ the node's own clock, ``run_rate_hz``, ``run_period_ms_p50/p99/max``,
 ``run_periods_over_5ms`` and ``run_latency_ms_p50/p99`` (master stamp -> the
 command sent): the loop's own figures, whatever a starved subscriber receives;
 ``~/reset_statistics`` (std_srvs/Trigger) restarts them, to measure one phase.
-``timer_cycles`` counts the cycles the loop timer ran (no pose drove them).
+``timer_cycles`` counts the cycles the loop timer ran (no pose drove them);
+``engaged`` says whether the master's mapping is aligned with the slave (False
+from a mode change or a hold until the next following cycle aligns it).
 """
 from __future__ import annotations
 
@@ -374,6 +376,7 @@ class BilateralController(TeleopNode):
     def status_values(self) -> dict[str, object]:
         c, r = self.controller, self._last
         values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch,
+                                     'engaged': c.engaged,
                                      'enabled': c.enabled, 'estop': c.estopped,
                                      'held_cycles': self._held_cycles,
                                      'timer_cycles': self._timer_cycles,

@@ -48,6 +48,12 @@ NAMES = list(CHAIN.joint_names)
 SLAVE = ('slave_sim', '--ros-args', '--params-file', 'config/nodes/slave_sim.yaml')
 CONTROLLER = ('bilateral_controller', '--ros-args', '--params-file',
               'config/nodes/bilateral_controller.yaml')
+# Where this test process is the operator (a 1 kHz pose stream the loop follows), the
+# nodes run under the normal scheduler, not their params files' SCHED_FIFO: beside
+# real-time nodes the operator is the one starved, as the recorder is beside a real-time
+# loop (launch --realtime auto); its poses once stopped for 3.8 s and the controller held
+# (stale master). The tracking test's operator is master_device: the loop real-time.
+NORMAL_SCHEDULER = ('-p', 'realtime_priority:=0')
 
 
 class Operator:
@@ -121,8 +127,8 @@ def loop(ros_context, spin, node_process):
         node = Node('operator', context=ros_context)
         op = Operator(node)
         started['spinner'] = spin(node)
-        node_process(*SLAVE, '-p', f'scene:={scene}', *slave)
-        op.controller_process = node_process(*CONTROLLER, *controller)
+        node_process(*SLAVE, *NORMAL_SCHEDULER, '-p', f'scene:={scene}', *slave)
+        op.controller_process = node_process(*CONTROLLER, *NORMAL_SCHEDULER, *controller)
         op.node = node
         op.joints.wait_for(50, 30.0)
         op.commands.wait_for(200, 30.0)
@@ -421,7 +427,10 @@ def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop)
                                         velocities=[0.0] * 6, accelerations=[0.0] * 6)]
     traj.points[0].time_from_start.sec = 2
     op.traj_pub.publish(traj)                    # switches the controller to trajectory mode
-    time.sleep(3.0)
+    # 2 s of trajectory; waited for, not slept: a starved test process receives late.
+    wait_until(lambda: np.allclose(op.commands.messages[-1].position, q_near, atol=1e-5)
+               if op.commands.messages else False, 10.0)
+    time.sleep(0.2)
     q_now = np.array(op.commands.messages[-1].position)
     np.testing.assert_allclose(q_now, q_near, atol=1e-3)
     z4 = CHAIN.fk_all(q_near)[4][:3, 2]            # q5 turns the tool about z4
@@ -429,10 +438,18 @@ def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop)
     # the singularity stops at condition_stop (q5 about -0.2); it resumes once the target
     # is past it and better conditioned than the arm. A target of +0.24 (a 0.5-rad turn)
     # was barely that, and an arm stopped at -0.23 stayed there (seen on a slow VM).
-    # In position mode first: the turn must start after the controller engages (a slow
-    # parameter call on a loaded VM once let the hand finish turning before it did).
+    # In position mode first: the turn must start after the controller engages, or the
+    # engagement takes up what turned before it (on a loaded VM the hand finished turning
+    # first, and the arm stopped short of q5 = 0 at -0.24 and -0.17). So the hand holds
+    # still until the controller's status says it is engaged, and turns from then on.
     _set_mode(op.node, 'position')
-    op.follow(lambda t: (np.zeros(3), axis_angle_to_rot(z4, 0.7 * min(max(t - 0.5, 0), 1.0))))
+    turn_from = [math.inf]                       # on follow's clock (s)
+    op.follow(lambda t: (np.zeros(3),
+                         axis_angle_to_rot(z4, 0.7 * min(max(t - turn_from[0], 0.0), 1.0))))
+    assert wait_until(lambda: (s := op.controller_status()).get('mode') == 'position'
+                      and s.get('engaged') == 'True', 10.0), op.controller_status()
+    with op.lock:
+        turn_from[0] = time.monotonic() - op.t0 + 0.2
     op.commands.clear()
     # Until the wrist is well past q5 = 0 (8 s at most): this test process, starved on a
     # slow VM, publishes its poses late, and the controller holds until they come.
@@ -441,7 +458,8 @@ def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop)
     time.sleep(0.3)
     q = np.array([m.position for m in op.commands.messages])
     qd = np.array([m.velocity for m in op.commands.messages])
-    assert q[:, 4].min() < -0.1 and q[:, 4].max() > 0.1, 'the path did not cross q5 = 0'
+    assert q[:, 4].min() < -0.1 and q[:, 4].max() > 0.1, \
+        f'the path did not cross q5 = 0; controller status {op.controller_status()}'
     assert np.ptp(q[:, 3]) < 0.5 and np.ptp(q[:, 5]) < 0.5, 'the wrist flipped'
     assert np.all(np.abs(qd) <= CHAIN.velocity_limit * 0.5 + 1e-6)
 
