@@ -37,10 +37,12 @@ follows the second more than the first.
 from __future__ import annotations
 
 import argparse
+import atexit
 import functools
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -54,7 +56,12 @@ sys.path.insert(0, str(ROOT))
 from robo_teleop.paths import config_path  # noqa: E402
 from robo_teleop.report import compute_metrics, last_status, load_series  # noqa: E402
 from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
-from robo_teleop.ros.scheduling import steal_s_per_cpu  # noqa: E402
+from robo_teleop.ros.scheduling import (  # noqa: E402
+    RT_RUNTIME_PATH,
+    rt_runtime_us,
+    set_rt_runtime_us,
+    steal_s_per_cpu,
+)
 
 BIN = Path(sys.executable).parent
 LOOP_TOPICS = ['/master/pose', '/master/force_feedback', '/slave/joint_command',
@@ -236,6 +243,19 @@ def node_command(exe: str, *args: str, realtime: bool = True) -> list[str]:
             *normal]
 
 
+def throttle_off(restore: int | None) -> None:
+    """The kernel's real-time throttle off until this process exits (restored then, on
+    SIGINT and SIGTERM too): a machine-wide setting."""
+    try:
+        set_rt_runtime_us(-1)
+    except OSError as exc:
+        raise SystemExit(f'--no-rt-throttle: cannot set {RT_RUNTIME_PATH} ({exc}); '
+                         'it needs root') from None
+    if restore is not None and restore != -1:
+        atexit.register(set_rt_runtime_us, restore)
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))   # so that atexit runs
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=60.0)
@@ -250,6 +270,11 @@ def main() -> int:
     ap.add_argument('--no-realtime', action='store_true',
                     help='every node under the normal scheduler (default: their params '
                          "files' realtime_priority, granted or not)")
+    ap.add_argument('--no-rt-throttle', action='store_true',
+                    help='root: the kernel\'s real-time throttle off for the run '
+                         '(kernel.sched_rt_runtime_us -1, restored after): real-time tasks '
+                         'that used 950 ms of a CPU in a second are otherwise stopped there '
+                         'for the rest of it')
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
@@ -260,6 +285,9 @@ def main() -> int:
     stalls = machine_stalls()
     speed = machine_speed()
     speed['round_trip'] = machine_round_trip(env)
+    rt_runtime = rt_runtime_us()
+    if args.no_rt_throttle:
+        throttle_off(rt_runtime)
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
     bag = args.keep_bag or work / 'bag'
     topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
@@ -350,6 +378,7 @@ def main() -> int:
         'machine_stalls_busy_loop_alone': stalls,
         'machine_speed': speed,
         'steal_ms_per_cpu': steal_ms,
+        'rt_runtime_us': -1 if args.no_rt_throttle else rt_runtime,
         'targets': metrics.get('targets'),
     }
     print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, {args.seconds:.0f} s, '
@@ -398,6 +427,10 @@ def main() -> int:
               f'nodes, median {rt["median_ms"]:.2f} ms, p99 {rt["p99_ms"]:.2f} ms '
               f'({rt["samples"]} pings; DESIGN.md section 5: {DESIGN_ROUND_TRIP_MS[0]} / '
               f'{DESIGN_ROUND_TRIP_MS[1]} ms)')
+    print('kernel real-time throttle (kernel.sched_rt_runtime_us): '
+          + (f'off for the run ({rt_runtime} before and after)' if args.no_rt_throttle
+             else f'{rt_runtime} us of each second per CPU'
+             + (' (--no-rt-throttle: off)' if rt_runtime not in (None, -1) else '')))
     print('scheduling (last status): ' + ', '.join(f'{n} {v}' for n, v in scheduling.items())
           + '; the bare timer: other')
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))

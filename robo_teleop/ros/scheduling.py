@@ -136,6 +136,39 @@ def steal_s_per_cpu() -> list[float]:
         return []
 
 
+RT_RUNTIME_PATH = '/proc/sys/kernel/sched_rt_runtime_us'
+
+
+def rt_runtime_us() -> int | None:
+    """The kernel's real-time throttle: how many us of each ``sched_rt_period_us``
+    (1 s) real-time tasks may use of a CPU before the kernel stops them there for the
+    rest of it (950000 by default; -1: never); None where there is none to read.
+
+    On 2026-12-21 here a SCHED_FIFO busy loop alone on one core lost 49.7-49.8 ms every
+    second at 950000 and none at -1; the loop's three real-time processes, about 80 %
+    of each core together, now and then hit it on one core: cycles of 12-57 ms.
+
+    >>> value = rt_runtime_us()
+    >>> value is None or value == -1 or value > 0
+    True
+    """
+    try:
+        with open(RT_RUNTIME_PATH) as f:
+            return int(f.read())
+    except (OSError, ValueError):
+        return None
+
+
+def set_rt_runtime_us(value: int) -> None:
+    """Set the kernel's real-time throttle (:func:`rt_runtime_us`; root only, for the
+    whole machine): -1 or 1..1000000 us. Raises OSError where it is not permitted."""
+    if isinstance(value, bool) or not isinstance(value, int) or not (
+            value == -1 or 0 < value <= 1_000_000):
+        raise ValueError(f'sched_rt_runtime_us must be -1 or 1..1000000, got {value!r}')
+    with open(RT_RUNTIME_PATH, 'w') as f:
+        f.write(str(value))
+
+
 class CpuShareWatch:
     """Whether a real-time process should give its priority back: over ``windows``
     windows of ``window_s`` in a row, it used more than ``limit`` of one core (CPU s

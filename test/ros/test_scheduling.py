@@ -18,7 +18,9 @@ from robo_teleop.ros.scheduling import (
     check_priority,
     machine_cpu_times,
     process_scheduling,
+    rt_runtime_us,
     set_realtime_priority,
+    set_rt_runtime_us,
     steal_s_per_cpu,
 )
 
@@ -139,3 +141,12 @@ def test_the_host_s_steal_is_counted_per_vcpu_and_never_goes_back():
     second = steal_s_per_cpu()
     assert len(first) == len(second) > 0
     assert all(0.0 <= a <= b for a, b in zip(first, second))
+
+
+def test_the_kernel_s_realtime_throttle_is_read_and_a_bad_value_is_refused_untouched():
+    before = rt_runtime_us()
+    assert before is None or before == -1 or 0 < before <= 1_000_000
+    for bad in (0, -2, 1_000_001, True, 0.5, '950000'):
+        with pytest.raises(ValueError, match='sched_rt_runtime_us must be'):
+            set_rt_runtime_us(bad)
+    assert rt_runtime_us() == before
