@@ -20,9 +20,9 @@ p99, 0-1 cycles over 5 ms, tracking 0.64-0.67 mm, the machine 11-15 % idle;
 under the normal scheduler beside it 829-877 Hz, 1.15-1.35 / 2.9-3.2 ms.
 With only master and controller real-time, slave_sim fell behind them (its
 tracking 1.0-15 mm); with the recorder real-time too, the loop took the whole
-machine and the kernel then ran the starved normal processes in 50 ms turns,
-stalling the loop as long. The recorder and kinematics keep the normal
-scheduler: they buffer.
+machine and the kernel's real-time throttle (:func:`rt_runtime_us`) then ran the
+starved normal processes in 50 ms turns, stalling the loop as long. The
+recorder and kinematics keep the normal scheduler: they buffer.
 
 Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
 ``/etc/security/limits.conf``); refused, the node warns and runs normally.
