@@ -338,8 +338,13 @@ def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_cloc
     # ~/reset_statistics starts the run-long figures again: the stall is forgotten
     client = op.node.create_client(Trigger, '/bilateral_controller/reset_statistics')
     assert client.wait_for_service(timeout_sec=5.0)
-    future = client.call_async(Trigger.Request())
-    assert wait_until(future.done, 5.0) and future.result().success
+    # Asked again if no answer comes (the reset is idempotent): a response sent before the
+    # service's reply writer has matched this new client is lost (a fresh check had one).
+    for _ in range(3):
+        future = client.call_async(Trigger.Request())
+        if wait_until(future.done, 5.0):
+            break
+    assert future.done() and future.result().success
     assert wait_until(lambda: int(op.controller_status().get('run_cycles', 1e9))
                       < s['run_cycles'] / 2, 3.0), op.controller_status()
     assert float(op.controller_status()['run_period_ms_max']) < STATUS_STALL_S * 1e3
