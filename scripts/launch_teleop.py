@@ -351,6 +351,12 @@ class StatusMonitor:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
+        sys.path.insert(0, str(ROOT))
+        from robo_teleop.ros.runner import use_fastdds_profile
+
+        # This participant too, as every node's: with Fast DDS's defaults its
+        # shared-memory listener would wait 333 ms on a missed wake-up (the profile says why).
+        use_fastdds_profile()
         self.latest: dict[str, dict[str, str]] = {}
         self.messages: dict[str, str] = {}
         self._context = Context()
