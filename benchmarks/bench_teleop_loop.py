@@ -60,6 +60,7 @@ from robo_teleop.ros.scheduling import (  # noqa: E402
     RT_RUNTIME_PATH,
     rt_runtime_us,
     set_rt_runtime_us,
+    steal_ms_since,
     steal_s_per_cpu,
 )
 
@@ -334,7 +335,7 @@ def main() -> int:
     steal_from = steal_s_per_cpu()
     time.sleep(args.seconds)
     cpu = {n: h.cpu_percent(None) for n, h in handles.items()}
-    steal_ms = [1e3 * (s1 - s0) for s1, s0 in zip(steal_s_per_cpu(), steal_from)]
+    steal_ms = steal_ms_since(steal_from)
     measured_until = time.time()
     peer_stats = json.loads(peer.communicate(timeout=30)[0].strip().splitlines()[-1])
     client_node.destroy_node()
@@ -427,10 +428,13 @@ def main() -> int:
               f'nodes, median {rt["median_ms"]:.2f} ms, p99 {rt["p99_ms"]:.2f} ms '
               f'({rt["samples"]} pings; DESIGN.md section 5: {DESIGN_ROUND_TRIP_MS[0]} / '
               f'{DESIGN_ROUND_TRIP_MS[1]} ms)')
-    print('kernel real-time throttle (kernel.sched_rt_runtime_us): '
-          + (f'off for the run ({rt_runtime} before and after)' if args.no_rt_throttle
-             else f'{rt_runtime} us of each second per CPU'
-             + (' (--no-rt-throttle: off)' if rt_runtime not in (None, -1) else '')))
+    if args.no_rt_throttle:
+        throttle = f'off for the run ({rt_runtime} before and after)'
+    elif rt_runtime in (None, -1):
+        throttle = str(rt_runtime)
+    else:
+        throttle = f'{rt_runtime} us of each second per CPU (--no-rt-throttle: off)'
+    print(f'kernel real-time throttle (kernel.sched_rt_runtime_us): {throttle}')
     print('scheduling (last status): ' + ', '.join(f'{n} {v}' for n, v in scheduling.items())
           + '; the bare timer: other')
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))

@@ -37,6 +37,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))      # the project's modules, run from a checkout too
+from robo_teleop.ros.scheduling import steal_ms_since, steal_s_per_cpu  # noqa: E402
+
 PARAMS_DIR = ROOT / 'config' / 'nodes'
 # Start order; shutdown is the reverse, so the recorder sees everything.
 NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
@@ -205,18 +208,12 @@ def default_duration(args: argparse.Namespace) -> float | None:
     if args.operator not in (None, 'scripted') or 'master_device' not in args.nodes:
         return None
     try:
-        sys.path.insert(0, str(ROOT))
         from robo_teleop.device_config import load_session
         return load_session(args.session or 'sessions/default.yaml').duration + SESSION_MARGIN_S
     except (ImportError, OSError, ValueError) as exc:
         raise LaunchError(f'session: {exc}') from None
 
 
-def vcpu_steal_s() -> list[float]:
-    """CPU time (s) the VM's host took from each vCPU since boot (robo_teleop.ros.scheduling)."""
-    sys.path.insert(0, str(ROOT))
-    from robo_teleop.ros.scheduling import steal_s_per_cpu
-    return steal_s_per_cpu()
 
 
 def prepare_out(out: Path) -> None:
@@ -351,7 +348,6 @@ class StatusMonitor:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
-        sys.path.insert(0, str(ROOT))
         from robo_teleop.ros.runner import use_fastdds_profile
 
         # This participant too, as every node's: with Fast DDS's defaults its
@@ -451,7 +447,6 @@ def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
     if not bag.is_dir():
         print(f'launch: no bag in {bag}: no report', flush=True)
         return
-    sys.path.insert(0, str(ROOT))
     from robo_teleop.report import write_report as report
     metrics = report(bag, out / 'report')
     print('launch: report:', flush=True)
@@ -511,7 +506,7 @@ def main(argv=None) -> int:
           f'(ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")})', flush=True)
 
     start = time.monotonic()
-    steal_from = vcpu_steal_s()
+    steal_from = steal_s_per_cpu()
     # The run's clock starts with the operator's (the master says so on its status), not
     # with the master's process: on a slow machine its start-up would eat the session.
     waiting = 'master_device' in graph.procs and monitor is not None
@@ -536,7 +531,7 @@ def main(argv=None) -> int:
             next_line += StatusMonitor.PERIOD_S
         stop_requested.wait(0.1)
 
-    steal_ms = [1e3 * (s1 - s0) for s1, s0 in zip(vcpu_steal_s(), steal_from)]
+    steal_ms = steal_ms_since(steal_from)
     codes = graph.stop()
     if any(code < 0 for code in codes.values()):
         print(f'launch: a node was killed; shared memory: {clean_shared_memory()}', flush=True)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -421,3 +422,14 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
                     'left to judge')
     err = np.linalg.norm(a - b, axis=1)[judged]
     assert np.sqrt(np.mean(err ** 2)) < 5e-3, f'replay differs by {err.max() * 1e3:.1f} mm max'
+
+
+def test_the_status_monitor_runs_with_the_nodes_fast_dds_profile(monkeypatch):
+    lt = launch_module()
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE', raising=False)
+    monitor = lt.StatusMonitor()
+    try:
+        assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(
+            ROOT / 'config' / 'fastdds_profile.xml')
+    finally:
+        monitor.close()

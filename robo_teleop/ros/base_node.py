@@ -203,9 +203,9 @@ class TeleopNode(Node):
         # The real-time process that takes more than its share gives the priority back
         # rather than starve the machine (ros.scheduling says why). Judged once a window,
         # not at every status: /proc/stat costs a 1 kHz loop's main thread ~13 us a read.
-        watch = self._cpu_watch
-        if watch is None or time.monotonic() < watch.due or not watch.over(
-                time.monotonic(), time.process_time(), machine_cpu_times()):
+        watch, now = self._cpu_watch, time.monotonic()
+        if watch is None or now < watch.due or not watch.over(
+                now, time.process_time(), machine_cpu_times()):
             return
         self._cpu_watch = None
         set_realtime_priority(0)

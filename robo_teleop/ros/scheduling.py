@@ -107,33 +107,53 @@ def set_realtime_priority(priority: int) -> None:
         raise
 
 
-def machine_cpu_times() -> tuple[float, float] | None:
-    """The whole machine's (idle, total) CPU time since boot, in clock ticks
-    (``/proc/stat``), the total without steal (time a VM's host gave the vCPUs to
-    something else: there was no CPU to be idle on); None where there is none."""
+def _proc_stat() -> str | None:
     try:
         with open('/proc/stat') as f:
-            fields = [float(v) for v in f.readline().split()[1:9]]
-    except (OSError, ValueError):
+            return f.read()
+    except OSError:
         return None
-    # user nice system idle iowait irq softirq steal
-    return fields[3] + fields[4], sum(fields) - fields[7]
 
 
-def steal_s_per_cpu() -> list[float]:
-    """CPU time (s) the VM's host took from each vCPU since boot (``/proc/stat``'s
-    steal): a vCPU it takes stands still, with whatever runs or waits on it, while the
-    guest's clock runs on; zeros on bare metal, [] where there is no /proc/stat.
+def machine_cpu_times(stat: str | None = None) -> tuple[float, float] | None:
+    """The whole machine's (idle, total) CPU time since boot, in clock ticks, from
+    ``/proc/stat`` (or its text ``stat``), the total without steal (time a VM's host
+    gave the vCPUs to something else: there was no CPU to be idle on); None where there
+    is none.
 
-    >>> all(s >= 0.0 for s in steal_s_per_cpu())
-    True
+    >>> machine_cpu_times('cpu  100 0 50 800 10 0 0 40 0 0')   # 40 ticks stolen
+    (810.0, 960.0)
     """
+    stat = _proc_stat() if stat is None else stat
     try:
-        with open('/proc/stat') as f:
-            lines = [ln.split() for ln in f if ln.startswith('cpu') and ln[3].isdigit()]
+        # user nice system idle iowait irq softirq steal
+        fields = [float(v) for v in stat.split('\n', 1)[0].split()[1:9]]
+        return fields[3] + fields[4], sum(fields) - fields[7]
+    except (AttributeError, ValueError, IndexError):
+        return None
+
+
+def steal_s_per_cpu(stat: str | None = None) -> list[float]:
+    """CPU time (s) the VM's host took from each vCPU since boot, ``/proc/stat``'s (or its
+    text ``stat``'s) steal: a vCPU it takes stands still, with whatever runs or waits on
+    it, while the guest's clock runs on; zeros on bare metal, [] where there is none.
+
+    >>> steal_s_per_cpu('cpu  1 2 3 4 5 6 7 300\\ncpu0 1 2 3 4 5 6 7 100\\n'
+    ...                 'cpu1 1 2 3 4 5 6 7 200')
+    [1.0, 2.0]
+    """
+    stat = _proc_stat() if stat is None else stat
+    try:
+        lines = [ln.split() for ln in stat.splitlines()
+                 if ln.startswith('cpu') and ln[3:4].isdigit()]
         return [float(fields[8]) / os.sysconf('SC_CLK_TCK') for fields in lines]
-    except (OSError, ValueError, IndexError):
+    except (AttributeError, ValueError, IndexError):
         return []
+
+
+def steal_ms_since(start: list[float]) -> list[float]:
+    """Steal (ms) per vCPU since ``start`` (an earlier :func:`steal_s_per_cpu`)."""
+    return [1e3 * (now - then) for now, then in zip(steal_s_per_cpu(), start)]
 
 
 RT_RUNTIME_PATH = '/proc/sys/kernel/sched_rt_runtime_us'

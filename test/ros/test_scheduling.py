@@ -150,3 +150,9 @@ def test_the_kernel_s_realtime_throttle_is_read_and_a_bad_value_is_refused_untou
         with pytest.raises(ValueError, match='sched_rt_runtime_us must be'):
             set_rt_runtime_us(bad)
     assert rt_runtime_us() == before
+
+
+def test_proc_stat_text_the_machine_cannot_read_gives_nothing():
+    assert machine_cpu_times('cpu  oops') is None
+    assert machine_cpu_times('') is None
+    assert steal_s_per_cpu('cpu0 1 2 3') == []
