@@ -56,7 +56,8 @@ LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
 SHORT_OF_RATE = 0.9          # a loop below this fraction of its set rate: say what to try
 PR_SET_PDEATHSIG = 1
 REALTIME_CHOICES = ('auto', 'on', 'off')
-REALTIME_MIN_CORES_WITH_RECORDER = 4   # --realtime auto: why in realtime_wanted
+REALTIME_MIN_CORES_WITH_RECORDER = 4   # --realtime auto: why in loop_scheduling
+SMALL_MACHINE_AUX_DIVISOR = 2          # what auto thins the streams to there (500 Hz)
 
 
 class LaunchError(Exception):
@@ -88,8 +89,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--aux-divisor', type=int, default=None, metavar='N',
                    help='publish the 1 kHz streams the loop does not read (master twist and '
                         'joint states, slave wrench, ee pose) every Nth cycle; for small '
-                        'machines (default: every cycle, DESIGN.md rates). The controller '
-                        'reads /slave/wrench only with feedback force_reflection')
+                        'machines (default: every cycle, DESIGN.md rates, except as '
+                        '--realtime auto says). The controller reads /slave/wrench only '
+                        'with feedback force_reflection')
     p.add_argument('--loop-rate-hz', type=float, default=None, metavar='HZ',
                    help=f'run the teleop loop (master_device and bilateral_controller) at HZ, '
                         f'{LOOP_RATE_RANGE_HZ[0]:g} to {LOOP_RATE_RANGE_HZ[1]:g}, for a machine '
@@ -99,8 +101,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help='on: the params files\' realtime_priority (the loop\'s three nodes '
                         'ask for SCHED_FIFO where the OS grants it: '
                         'robo_teleop/ros/scheduling.py); off: every node under the normal '
-                        f'scheduler; auto (default): on, unless the recorder runs beside the '
-                        f'loop on fewer than {REALTIME_MIN_CORES_WITH_RECORDER} cores')
+                        f'scheduler; auto (default): on; with the recorder beside the loop on '
+                        f'fewer than {REALTIME_MIN_CORES_WITH_RECORDER} cores, on with '
+                        f'--aux-divisor {SMALL_MACHINE_AUX_DIVISOR} unless --aux-divisor is '
+                        f'given, and off if it is given below {SMALL_MACHINE_AUX_DIVISOR}')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
@@ -162,12 +166,14 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('bilateral_controller', 'mode', args.mode)
     if args.gui:
         put('slave_sim', 'gui', 'true')
-    if args.aux_divisor is not None:
-        if not 1 <= args.aux_divisor <= 1000:
-            raise LaunchError(f'--aux-divisor must be 1 to 1000, got {args.aux_divisor}')
-        put('master_device', 'aux_divisor', args.aux_divisor)
-        put('slave_sim', 'wrench_divisor', args.aux_divisor)
-        put('kinematics', 'ee_pose_divisor', args.aux_divisor)
+    if args.aux_divisor is not None and not 1 <= args.aux_divisor <= 1000:
+        raise LaunchError(f'--aux-divisor must be 1 to 1000, got {args.aux_divisor}')
+    realtime, aux_divisor = loop_scheduling(args.realtime, wanted, os.cpu_count() or 1,
+                                            args.aux_divisor)
+    if aux_divisor is not None:
+        put('master_device', 'aux_divisor', aux_divisor)
+        put('slave_sim', 'wrench_divisor', aux_divisor)
+        put('kinematics', 'ee_pose_divisor', aux_divisor)
     if args.loop_rate_hz is not None:
         lo, hi = LOOP_RATE_RANGE_HZ
         if not lo <= args.loop_rate_hz <= hi:
@@ -177,7 +183,7 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     # The operator's clock starts when the pose has its readers: the whole session in the
     # bag and in front of the controller, however slowly the nodes came up.
     put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))
-    if not realtime_wanted(args.realtime, wanted, os.cpu_count() or 1):
+    if not realtime:
         for node in wanted:
             put(node, 'realtime_priority', 0)
     if args.sim_time:
@@ -187,18 +193,37 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     return extra
 
 
-def realtime_wanted(choice: str, wanted: list[str], cores: int) -> bool:
-    """Whether the nodes keep their params files' realtime_priority (``--realtime``).
+def loop_scheduling(choice: str, wanted: list[str], cores: int,
+                    aux_divisor: int | None) -> tuple[bool, int | None]:
+    """Whether the nodes keep their params files' realtime_priority, and the
+    ``--aux-divisor`` in effect (None: the params files'), for ``--realtime choice``.
 
-    On two cores the whole loop at 1 kHz takes ~1.7 of them: real-time, it keeps
-    its rate and the recorder beside it, under the normal scheduler, fell seconds
-    behind and lost 9-26 % of the messages (2026-12-21, the full-graph test); under
-    the normal scheduler for all, the loop slows (722-760 Hz) and the bag is whole.
+    With the recorder beside the loop on fewer than four cores the graph at DESIGN.md's
+    rates does not fit (measured on two, 2026-12-21/22, the default session):
+    real-time, the loop ran at 807-998 Hz and the recorder beside it, under the
+    normal scheduler, missed 1.2-9 % of the messages; all under the normal
+    scheduler, the bag was whole and the loop slowed to 876-900 Hz, its p99
+    latency 2.7-2.9 ms.
+    The four streams the loop does not read at 500 Hz instead (2,000 messages a
+    second fewer) made room for both: real-time, 999 Hz, p99 latency 1.0-1.2 ms,
+    0-11 of ~173,000 messages missed (four runs). So there auto runs the loop real-time with
+    :data:`SMALL_MACHINE_AUX_DIVISOR`, unless ``--aux-divisor`` says otherwise: below
+    it (DESIGN.md's rates), under the normal scheduler.
+
+    >>> loop = ['recorder', 'bilateral_controller', 'master_device', 'slave_sim']
+    >>> loop_scheduling('auto', loop, 2, None), loop_scheduling('auto', loop, 2, 1)
+    ((True, 2), (False, 1))
+    >>> loop_scheduling('auto', loop, 8, None), loop_scheduling('off', loop, 2, None)
+    ((True, None), (False, None))
     """
     if choice != 'auto':
-        return choice == 'on'
+        return choice == 'on', aux_divisor
     loop = {'master_device', 'bilateral_controller', 'slave_sim'} & set(wanted)
-    return not (loop and 'recorder' in wanted and cores < REALTIME_MIN_CORES_WITH_RECORDER)
+    if not (loop and 'recorder' in wanted and cores < REALTIME_MIN_CORES_WITH_RECORDER):
+        return True, aux_divisor
+    if aux_divisor is None:
+        return True, SMALL_MACHINE_AUX_DIVISOR
+    return aux_divisor >= SMALL_MACHINE_AUX_DIVISOR, aux_divisor
 
 
 def default_duration(args: argparse.Namespace) -> float | None:
@@ -484,6 +509,13 @@ def main(argv=None) -> int:
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
 
+    _, aux_divisor = loop_scheduling(args.realtime, [n for n, _ in commands],
+                                     os.cpu_count() or 1, args.aux_divisor)
+    if aux_divisor != args.aux_divisor:
+        print(f'launch: {os.cpu_count()} cores for the whole graph: the loop asks for real-time '
+              f'and the streams it does not read go out one cycle in {aux_divisor} '
+              f'(--aux-divisor {aux_divisor}); --aux-divisor 1 keeps DESIGN.md\'s rates, the '
+              'loop then under the normal scheduler', flush=True)
     stop_requested = threading.Event()
 
     def on_signal(signum, _frame):
@@ -545,7 +577,7 @@ def main(argv=None) -> int:
               flush=True)
     if args.out is not None:
         try:
-            write_report(args.out, aux_divisor=args.aux_divisor)
+            write_report(args.out, aux_divisor=aux_divisor)
         except Exception as exc:   # a report failure must not hide the run's outcome
             print(f'launch: report failed: {exc!r}', flush=True)
     for node, code in failed:

@@ -163,17 +163,36 @@ def test_realtime_off_puts_every_node_under_the_normal_scheduler():
         params['slave_sim']['realtime_priority'] > 0
 
 
-def test_realtime_auto_is_off_only_with_the_recorder_beside_the_loop_on_few_cores():
+def test_realtime_auto_beside_the_recorder_on_few_cores_thins_the_unread_streams():
     lt = launch_module()
     loop = ['master_device', 'bilateral_controller', 'slave_sim']
-    assert lt.realtime_wanted('auto', loop, 2)
-    assert not lt.realtime_wanted('auto', [*loop, 'recorder'], 2)
-    assert lt.realtime_wanted('auto', [*loop, 'recorder'], 4)
-    assert lt.realtime_wanted('auto', ['recorder', 'kinematics'], 2)   # no loop: nothing to do
-    assert lt.realtime_wanted('on', [*loop, 'recorder'], 2)
-    assert not lt.realtime_wanted('off', loop, 64)
+    graph = [*loop, 'recorder']
+    assert lt.loop_scheduling('auto', loop, 2, None) == (True, None)
+    assert lt.loop_scheduling('auto', graph, 2, None) == (True, lt.SMALL_MACHINE_AUX_DIVISOR)
+    assert lt.loop_scheduling('auto', graph, 2, 10) == (True, 10)       # the user's own
+    assert lt.loop_scheduling('auto', graph, 2, 1) == (False, 1)        # DESIGN.md's rates
+    assert lt.loop_scheduling('auto', graph, 4, None) == (True, None)
+    assert lt.loop_scheduling('auto', ['recorder', 'kinematics'], 2, None) == (True, None)
+    assert lt.loop_scheduling('on', graph, 2, None) == (True, None)
+    assert lt.loop_scheduling('off', loop, 64, 3) == (False, 3)
     code, out = run('--nodes', 'kinematics', '--realtime', 'sometimes')
     assert code == 2 and "invalid choice: 'sometimes'" in out
+
+
+def test_the_plan_on_two_cores_thins_the_unread_streams_and_keeps_the_loop_real_time(
+        monkeypatch):
+    lt = launch_module()
+    monkeypatch.setattr(lt.os, 'cpu_count', lambda: 2)
+    divisor = str(lt.SMALL_MACHINE_AUX_DIVISOR)
+    for divisor_arg, want_divisor, want_priority in ((None, divisor, []), ('1', '1', ['0'])):
+        argv = [] if divisor_arg is None else ['--aux-divisor', divisor_arg]
+        commands = dict(lt.plan(lt.parse_args(argv)))
+        for node, name in (('master_device', 'aux_divisor'), ('slave_sim', 'wrench_divisor'),
+                           ('kinematics', 'ee_pose_divisor')):
+            assert f'{name}:={want_divisor}' in commands[node], (node, commands[node])
+        for node, cmd in commands.items():
+            set_here = [a.split(':=')[1] for a in cmd if a.startswith('realtime_priority:=')]
+            assert set_here == want_priority, (node, cmd)
 
 
 def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
