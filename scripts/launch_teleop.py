@@ -47,6 +47,7 @@ NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
 OPERATORS = ('scripted', 'replay', 'keyboard', 'joy')
 MODES = ('position', 'rate', 'trajectory', 'hold')
 STOP_TIMEOUT_S = 10.0
+STACKS_WAIT_S = 1.0         # for a node that did not stop to print its stacks
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
@@ -321,8 +322,11 @@ class Graph:
                 try:
                     proc.wait(timeout=STOP_TIMEOUT_S)
                 except subprocess.TimeoutExpired:
-                    print(f'launch: {node} did not stop in {STOP_TIMEOUT_S} s; killing it',
-                          flush=True)
+                    print(f'launch: {node} did not stop in {STOP_TIMEOUT_S} s; its threads\' '
+                          'stacks, then killing it', flush=True)
+                    # ros.runner prints every thread's stack on SIGUSR1: where it hangs.
+                    proc.send_signal(signal.SIGUSR1)
+                    time.sleep(STACKS_WAIT_S)
                     proc.kill()
                     proc.wait()
             codes[node] = proc.returncode

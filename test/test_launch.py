@@ -325,6 +325,29 @@ def zombie_segments() -> list[str]:
     return zombies
 
 
+def test_a_node_that_does_not_stop_prints_its_stacks_before_it_is_killed(monkeypatch, capsys):
+    lt = launch_module()
+    monkeypatch.setattr(lt, 'STOP_TIMEOUT_S', 1.0)
+    # Deaf to SIGINT, with the stack dump on SIGUSR1 that ros.runner registers.
+    stuck = ('import faulthandler, signal, sys, time\n'
+             'signal.signal(signal.SIGINT, signal.SIG_IGN)\n'
+             'faulthandler.register(signal.SIGUSR1, all_threads=True)\n'
+             'print("up", flush=True)\n'
+             'def hang_in_close():\n'
+             '    while True:\n'
+             '        time.sleep(0.01)\n'
+             'hang_in_close()\n')
+    graph = lt.Graph()
+    graph.start('recorder', [sys.executable, '-c', stuck], dict(os.environ))
+    deadline = time.monotonic() + 10.0
+    while 'up' not in capsys.readouterr().out and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert graph.stop() == {'recorder': -signal.SIGKILL}
+    out = capsys.readouterr().out
+    assert 'launch: recorder did not stop in 1.0 s' in out
+    assert 'in hang_in_close' in out, out      # the stack, prefixed as its other output
+
+
 def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_path):
     import psutil
     from rosbags.rosbag2 import Reader
