@@ -453,6 +453,18 @@ def wait_until_up(graph: Graph, monitor: StatusMonitor | None,
         stop_requested.wait(0.05)
 
 
+def recover(bag: Path) -> str:
+    """Complete the bag of a recorder that was killed (no summary, no metadata.yaml), as
+    ``ros2 bag reindex`` would; what was done, in a line."""
+    from robo_teleop.bag import recover_bag
+    try:
+        kept = recover_bag(bag)
+    except (OSError, ValueError) as exc:
+        return f'the recorder was killed and its bag {bag} could not be recovered: {exc}'
+    return (f'the recorder was killed: its bag {bag} recovered, {kept} messages kept '
+            '(those of the chunk it was writing are lost)')
+
+
 def slow_machine_hint(metrics: dict, *, aux_divisor: int | None = None) -> str | None:
     """What to try when the loop fell well short of its set rate (a machine short of CPU)."""
     rate, set_hz = metrics.get('controller_rate_hz'), metrics.get('loop_rate_set_hz')
@@ -571,6 +583,8 @@ def main(argv=None) -> int:
     codes = graph.stop()
     if any(code < 0 for code in codes.values()):
         print(f'launch: a node was killed; shared memory: {clean_shared_memory()}', flush=True)
+    if args.out is not None and codes.get('recorder', 0) < 0:
+        print(f'launch: {recover(args.out / "bag")}', flush=True)
     if monitor is not None:
         print(monitor.summary(), flush=True)
         monitor.close()

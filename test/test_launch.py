@@ -373,6 +373,30 @@ def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_p
     assert (tmp_path / 'o' / 'report' / 'metrics.json').exists()
 
 
+def test_a_killed_recorder_is_named_and_its_bag_is_recovered_complete(tmp_path):
+    import psutil
+    from rosbags.rosbag2 import Reader
+
+    from robo_teleop.bag import has_footer
+
+    proc = launch('--nodes', 'recorder,slave_sim', '--out', str(tmp_path / 'o'),
+                  '--no-status', '--duration', '60')
+    time.sleep(8.0)
+    victim = next(c for c in psutil.Process(proc.pid).children()
+                  if any(part.endswith('recorder') for part in c.cmdline()))
+    victim.kill()                          # the bag has neither summary nor metadata.yaml
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out[-3000:]
+    assert 'launch: recorder died unexpectedly with exit code -9' in out, out[-3000:]
+    bag = tmp_path / 'o' / 'bag'
+    assert f'launch: the recorder was killed: its bag {bag} recovered' in out, out[-3000:]
+    assert all(has_footer(f) for f in bag.glob('*.mcap'))
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/slave/joint_states'] > 1000, counts
+    assert (tmp_path / 'o' / 'report' / 'metrics.json').exists()
+
+
 # A gap this long in a stream the comparison reads means the VM held a process up (a
 # stall); the slave needs SETTLE_S after one to be back on the path. Only the rest is
 # judged: a stall parts the two runs whatever the replay does.
