@@ -150,15 +150,18 @@ def test_a_loop_rate_out_of_range_starts_nothing(rate):
 
 def test_realtime_off_puts_every_node_under_the_normal_scheduler():
     lt = launch_module()
-    nodes = 'master_device,bilateral_controller,slave_sim'
+    nodes = 'master_device,bilateral_controller,slave_sim,recorder'
     for flag, want in (('on', None), ('off', '0')):
         for node, cmd in lt.plan(lt.parse_args(['--nodes', nodes, '--realtime', flag])):
             set_here = [a.split(':=')[1] for a in cmd if a.startswith('realtime_priority:=')]
             assert set_here == ([want] if want else []), (node, cmd)   # else: its params file
     params = {n: yaml.safe_load((ROOT / 'config' / 'nodes' / f'{n}.yaml').read_text())
               [n]['ros__parameters'] for n in nodes.split(',')}
-    # The loop asks for SCHED_FIFO in its order, the master first (ros/scheduling.py).
-    assert params['master_device']['realtime_priority'] > \
+    # The loop asks for SCHED_FIFO in its order, the master first (ros/scheduling.py); the
+    # recorder above it: beside a real-time loop under the normal scheduler (or below it)
+    # it went seconds without CPU on a busy two cores and lost up to 40 % of the bag.
+    assert params['recorder']['realtime_priority'] > \
+        params['master_device']['realtime_priority'] > \
         params['bilateral_controller']['realtime_priority'] > \
         params['slave_sim']['realtime_priority'] > 0
 

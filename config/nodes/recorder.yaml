@@ -9,3 +9,4 @@ recorder:
     queue_depth: 1000          # keep-last depth of each subscription: 1 s of a 1 kHz topic
     discovery_period: 0.5      # s between looks at the graph (and flushes of completed chunks)
     drain_period: 0.01         # s between takes of every queue into the bag (well under queue_depth's 1 s)
+    realtime_priority: 65      # SCHED_FIFO above the loop: a bag's loss is for good, the loop's share is the rest (0: normal)
