@@ -209,7 +209,7 @@ def loop_scheduling(choice: str, wanted: list[str], cores: int,
     loop (its params file) made room for both: six runs on a busy evening,
     985-999 Hz, p99 latency 1.3-1.85 ms, none of the ~170,000 messages of each
     missed (with the recorder under the normal scheduler or below the loop, the
-    same evening, it went 0.7-6.6 s without CPU and lost up to 40 %). So there
+    same evening, it went 0.7-6.6 s without CPU and lost up to 47 %). So there
     auto runs the loop real-time with :data:`SMALL_MACHINE_AUX_DIVISOR`, unless
     ``--aux-divisor`` says otherwise: below it (DESIGN.md's rates), under the
     normal scheduler.

@@ -159,7 +159,7 @@ def test_realtime_off_puts_every_node_under_the_normal_scheduler():
               [n]['ros__parameters'] for n in nodes.split(',')}
     # The loop asks for SCHED_FIFO in its order, the master first (ros/scheduling.py); the
     # recorder above it: beside a real-time loop under the normal scheduler (or below it)
-    # it went seconds without CPU on a busy two cores and lost up to 40 % of the bag.
+    # it went seconds without CPU on a busy two cores and lost up to 47 % of the bag.
     assert params['recorder']['realtime_priority'] > \
         params['master_device']['realtime_priority'] > \
         params['bilateral_controller']['realtime_priority'] > \
