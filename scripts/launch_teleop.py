@@ -206,7 +206,7 @@ def loop_scheduling(choice: str, wanted: list[str], cores: int,
     normal scheduler, the bag was whole and the loop slowed to 876-918 Hz, its
     p99 latency 2.6-2.9 ms. The four streams the loop does not read at 500 Hz
     instead (2,000 messages a second fewer) and the recorder real-time above the
-    loop (its params file) made room for both: six runs on a busy evening,
+    loop (its params file) made room for both: ten runs on a busy evening,
     985-999 Hz, p99 latency 1.3-1.85 ms, none of the ~170,000 messages of each
     missed (with the recorder under the normal scheduler or below the loop, the
     same evening, it went 0.7-6.6 s without CPU and lost up to 47 %). So there
