@@ -169,8 +169,7 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('slave_sim', 'gui', 'true')
     if args.aux_divisor is not None and not 1 <= args.aux_divisor <= 1000:
         raise LaunchError(f'--aux-divisor must be 1 to 1000, got {args.aux_divisor}')
-    realtime, aux_divisor = loop_scheduling(args.realtime, wanted, os.cpu_count() or 1,
-                                            args.aux_divisor)
+    realtime, aux_divisor = scheduling(args, wanted)
     if aux_divisor is not None:
         put('master_device', 'aux_divisor', aux_divisor)
         put('slave_sim', 'wrench_divisor', aux_divisor)
@@ -228,6 +227,11 @@ def loop_scheduling(choice: str, wanted: list[str], cores: int,
     if aux_divisor is None:
         return True, SMALL_MACHINE_AUX_DIVISOR
     return aux_divisor >= SMALL_MACHINE_AUX_DIVISOR, aux_divisor
+
+
+def scheduling(args: argparse.Namespace, wanted: list[str]) -> tuple[bool, int | None]:
+    """:func:`loop_scheduling` for these options on this machine."""
+    return loop_scheduling(args.realtime, wanted, os.cpu_count() or 1, args.aux_divisor)
 
 
 def default_duration(args: argparse.Namespace) -> float | None:
@@ -528,8 +532,7 @@ def main(argv=None) -> int:
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
 
-    _, aux_divisor = loop_scheduling(args.realtime, [n for n, _ in commands],
-                                     os.cpu_count() or 1, args.aux_divisor)
+    _, aux_divisor = scheduling(args, [n for n, _ in commands])
     if aux_divisor != args.aux_divisor:
         print(f'launch: {os.cpu_count()} cores for the whole graph: the loop asks for real-time '
               f'and the streams it does not read go out one cycle in {aux_divisor} '
