@@ -19,6 +19,7 @@ bilateral_controller:
     condition_slow: 17.0       # Jacobian condition number where motion slows
     condition_stop: 30.0       # ... and where motion towards the singularity stops
     orientation_rate: 3.0      # fastest turn of the tool target [rad/s]
+    following_error_limit: 0.05  # the most the command leads a measured joint [rad]
     workspace_lower: [-0.9, -0.9, -0.4]   # workspace box of the tool target [m]
     workspace_upper: [0.9, 0.9, 1.1]
     gravity_feedforward: true  # g(q) in the command's effort (slave_sim compensation off)

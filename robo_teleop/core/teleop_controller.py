@@ -14,7 +14,11 @@ Every Cartesian target is clamped to a workspace box, solved by the
 closed-form IK closest to the last command (so it stays on one branch and
 never flips the wrist), clamped 0.1 rad inside the joint limits, slowed near
 singularities (condition number of J), and stepped no faster than the joint
-velocity limits over the measured dt. When the master stream is stale, the
+velocity limits over the measured dt. The command never leads the measured
+joints by more than ``following_error_limit`` (the following-error window of
+a servo drive, CiA 402's 0x6065): a slave that falls behind (its drives
+saturated, its simulator starved of CPU, an obstacle) is waited for, so it
+never has a long way to jump when it catches up. When the master stream is stale, the
 controller is disabled or the target is unreachable, it holds and the master
 force is zero; the reason is in :attr:`StepResult.hold_reason`. When a stale
 stream comes back the mapping is kept: the tool follows the hand at once and
@@ -73,6 +77,7 @@ class TeleopConfig:
     gravity_feedforward: bool = True       # send g(q) as the command's effort
     rejoin_speed: float = 0.05             # m/s: gap closing after a stale stream
     master_velocity_filter_hz: float = 20.0  # low-pass on the differentiated master velocity
+    following_error_limit: float = 0.05    # rad: the most the command leads a measured joint
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -81,7 +86,7 @@ class TeleopConfig:
             raise ValueError(f'feedback must be one of {FEEDBACK}, got {self.feedback!r}')
         for name in ('mu', 'force_limit', 'master_timeout', 'velocity_scale',
                      'orientation_rate', 'velocity_filter_hz', 'rejoin_speed',
-                     'master_velocity_filter_hz'):
+                     'master_velocity_filter_hz', 'following_error_limit'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be finite and > 0, got {value}')
@@ -99,6 +104,7 @@ class StepResult:
     limited: list[str] = field(default_factory=list)   # which limits acted this cycle
     tracking_error: float = 0.0    # |x_s,des - x_s| m, measured slave vs target
     condition: float = float('nan')  # Jacobian condition number at the command
+    following_error: float = 0.0   # max |q - q_measured| rad: how far the command leads
 
 
 class TeleopController:
@@ -271,6 +277,7 @@ class TeleopController:
         self._T_slave = self.chain.fk_fast(self.slave_q)
         reason = self._hold_reason(now)
         limited: list[str] = []
+        target = None                               # the Cartesian target before this cycle
         if reason:
             if reason.startswith('master input stale'):
                 self._rejoining = self.engaged      # keep the mapping; glide back to it
@@ -283,6 +290,7 @@ class TeleopController:
             q_new, reason = self._trajectory_target(now)
             force = np.zeros(3)
         else:
+            target = self.x_des, self.R_cmd
             q_new, reason, force = self._cartesian_cycle(dt, limited)
             if reason:
                 q_new, force = self.q_cmd, np.zeros(3)
@@ -300,6 +308,16 @@ class TeleopController:
         q_new = self.q_cmd + np.minimum(np.maximum(clipped - self.q_cmd, -step), step)
         if (q_new != clipped).any():
             limited.append('velocity' if scale == 1.0 else 'singularity')
+        # The following-error window: a command that would lead the measured joints
+        # further than the limit waits where it is (moving back towards them is allowed).
+        lead_now = float(np.abs(self.q_cmd - self.slave_q).max())
+        lead = float(np.abs(q_new - self.slave_q).max())
+        if lead > self.config.following_error_limit and lead > lead_now:
+            q_new, lead = self.q_cmd, lead_now
+            limited.append('following')
+            if target is not None and target[0] is not None:
+                # The Cartesian target waits with it (rate mode integrates from it).
+                self.x_des, self.R_cmd = target
         self._update_velocity(q_new, dt)
         self.q_cmd = q_new
         norm = math.sqrt(float(force @ force))
@@ -312,7 +330,7 @@ class TeleopController:
                   else np.zeros(self.chain.n))
         return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
                           hold_reason=reason, limited=limited, tracking_error=err,
-                          condition=self._condition)
+                          condition=self._condition, following_error=lead)
 
     def _hold_reason(self, now: float) -> str:
         if self.estopped:

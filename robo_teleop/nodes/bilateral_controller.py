@@ -71,6 +71,7 @@ CONFIG_PARAMS = {
     'velocity_scale': 'velocity_scale', 'condition_slow': 'condition_slow',
     'condition_stop': 'condition_stop', 'orientation_rate': 'orientation_rate',
     'gravity_feedforward': 'gravity_feedforward',
+    'following_error_limit': 'following_error_limit',
 }
 
 
@@ -105,6 +106,9 @@ class BilateralController(TeleopNode):
               range=(1.0, 1e6)),
         Param('orientation_rate', 3.0, 'fastest turn of the tool target', 'rad/s',
               range=(0.01, 20.0)),
+        Param('following_error_limit', 0.05,
+              'the most the command may lead a measured joint: further, it waits', 'rad',
+              range=(0.001, 3.2)),
         Param('workspace_lower', [-0.9, -0.9, -0.4], 'workspace box lower corner', 'm'),
         Param('workspace_upper', [0.9, 0.9, 1.1], 'workspace box upper corner', 'm'),
         Param('gravity_feedforward', True,
@@ -407,6 +411,7 @@ class BilateralController(TeleopNode):
             values.update(tracking_error_mm=r.tracking_error * 1e3, condition=r.condition,
                           hold_reason=r.hold_reason or 'none',
                           limited=','.join(r.limited) or 'none',
+                          following_error_rad=r.following_error,
                           force_n=float(np.linalg.norm(r.force)))
         return values
 

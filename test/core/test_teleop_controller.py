@@ -294,6 +294,55 @@ def test_blocked_slave_pushes_the_master_back_within_the_force_limit():
     assert np.all(np.linalg.norm(forces, axis=1) <= 3.3 + 1e-9)
 
 
+def _lead(rig, r) -> float:
+    return float(np.abs(r.q - rig.q).max())
+
+
+def test_a_slave_that_falls_behind_is_waited_for():
+    # The slave stops for 0.4 s (its drives saturated, its simulator starved) while the hand
+    # moves on at 0.1 m/s: the command leads it by the limit at most, then follows again.
+    rig = Rig(mu=2.0, following_error_limit=0.02)
+    rig.step()
+    leads, limited = [], set()
+    for k in range(1200):
+        rig.T_m[1, 3] = 0.1 * (k + 1) * DT
+        r = rig.step(follow=not 200 <= k < 600)
+        leads.append(_lead(rig, r))
+        limited.update(r.limited)
+        if 200 <= k < 600:
+            assert leads[-1] <= 0.02 and r.following_error == pytest.approx(leads[-1])
+    assert 'following' in limited
+    assert max(leads[:200]) < 0.02 / 2            # free following never meets the limit
+    assert max(leads[800:]) < 1e-12 and not r.limited   # caught up: the limit is off again
+    assert r.tracking_error < 1e-3
+
+
+def test_a_command_past_the_limit_may_go_back_towards_the_slave():
+    rig = Rig(mu=2.0, following_error_limit=0.02)
+    rig.step()
+    for k in range(300):                        # pushing on while the slave cannot move
+        rig.T_m[0, 3] = 0.05 * (k + 1) * DT
+        r = rig.step(follow=False)
+    stuck = _lead(rig, r)
+    assert 0.015 < stuck <= 0.02 and 'following' in r.limited
+    for _ in range(300):                        # the hand goes back: so does the command
+        rig.T_m[0, 3] -= 0.05 * DT
+        r = rig.step(follow=False)
+    assert _lead(rig, r) < stuck / 4 and 'following' not in r.limited
+
+
+def test_rate_mode_does_not_integrate_a_target_the_slave_cannot_follow():
+    rig = Rig(mode='rate', rate_gamma=4.0, rate_deadband=0.005, following_error_limit=0.02)
+    rig.step()
+    x0 = rig.tool()
+    rig.T_m[0, 3] = 0.015                       # 1 cm past the deadband: 4 cm/s
+    for _ in range(1000):                       # a second of a slave that cannot move
+        r = rig.step(follow=False)
+    # The target waited for it: not 4 cm ahead, only as far as the window's command.
+    assert np.linalg.norm(rig.c.x_des - x0) < 0.02
+    assert _lead(rig, r) <= 0.02
+
+
 def test_force_reflection_scales_the_contact_force():
     rig = Rig(feedback='force_reflection', reflection_gain=0.1)
     rig.c.update_slave(rig.q, force=np.array([-20.0, 0.0, 0.0]))
@@ -307,6 +356,7 @@ def test_force_reflection_scales_the_contact_force():
     ({'feedback': 'telepathy'}, 'feedback must be one of'),
     ({'mu': 0.0}, 'mu must be finite and > 0'),
     ({'master_timeout': float('nan')}, 'master_timeout must be finite'),
+    ({'following_error_limit': 0.0}, 'following_error_limit must be finite and > 0'),
 ])
 def test_bad_config_is_refused(kw, match):
     with pytest.raises(ValueError, match=match):

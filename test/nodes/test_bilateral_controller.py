@@ -127,7 +127,8 @@ def loop(ros_context, spin, node_process):
         node = Node('operator', context=ros_context)
         op = Operator(node)
         started['spinner'] = spin(node)
-        node_process(*SLAVE, *NORMAL_SCHEDULER, '-p', f'scene:={scene}', *slave)
+        op.slave_process = node_process(*SLAVE, *NORMAL_SCHEDULER, '-p', f'scene:={scene}',
+                                        *slave)
         op.controller_process = node_process(*CONTROLLER, *NORMAL_SCHEDULER, *controller)
         op.node = node
         op.joints.wait_for(50, 30.0)
@@ -389,6 +390,38 @@ def test_pressing_into_the_wall_pushes_the_hand_back(loop):
     forces = [m.wrench.force for m in list(op.forces.messages)]
     assert np.all(np.array([f.x for f in forces[-200:]]) <= 0.0)
     assert max(math.hypot(f.x, f.y, f.z) for f in forces) <= 3.3 + 1e-9
+
+
+def test_a_stopped_slave_is_waited_for_not_run_away_from(loop):
+    # slave_sim's process stops for 0.6 s (SIGSTOP: a simulator starved of CPU, or drives
+    # that cannot follow) while the hand moves on at 6 cm/s at the tool: the commands
+    # lead the arm's last measured joints by the following-error window at most (without
+    # it, by ~0.08 rad), the controller says so, and it follows again once the arm moves.
+    limit = 0.02
+    op = loop(controller=('-p', f'following_error_limit:={limit}'))
+    op.follow(lambda t: (np.array([0.0, 0.03 * min(t, 2.5), 0.0]), np.eye(3)))
+    time.sleep(0.8)
+    pid = op.slave_process.proc.pid
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(0.1)                         # what it sent before it stopped arrives
+        frozen, _, _ = joint_state_to_arrays(op.joints.messages[-1], NAMES)
+        op.commands.clear()
+        op.status.clear()
+        time.sleep(0.6)
+        commands = [np.array(m.position) for m in list(op.commands.messages)]
+        statuses = [status_of(op.status, 'bilateral_controller')]
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    assert len(commands) > 50, 'the controller sent nothing while the slave was stopped'
+    lead = max(float(np.abs(q - frozen).max()) for q in commands)
+    assert lead <= limit + 1e-6, f'the command led the stopped arm by {lead:.3f} rad'
+    assert 'following' in statuses[-1].get('limited', ''), statuses[-1]
+    assert float(statuses[-1]['following_error_rad']) <= limit + 1e-6
+    # Moving again, the arm is followed again: the window no longer holds the command.
+    assert wait_until(lambda: 'following' not in op.controller_status().get('limited', '')
+                      and float(op.controller_status().get('following_error_rad', 1)) < limit,
+                      5.0), op.controller_status()
 
 
 def test_stale_master_holds_within_two_cycles_and_zeroes_the_force(loop):
