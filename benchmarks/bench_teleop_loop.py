@@ -46,6 +46,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -59,6 +60,7 @@ from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
 from robo_teleop.ros.scheduling import (  # noqa: E402
     RT_RUNTIME_PATH,
     rt_runtime_us,
+    rt_throttled,
     set_rt_runtime_us,
     steal_ms_since,
     steal_s_per_cpu,
@@ -207,6 +209,37 @@ def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
             'max_gap_ms': 1e3 * max(gaps, default=0.0)}
 
 
+class ThrottleCount:
+    """The kernel's real-time throttles per CPU while it runs, sampled every
+    ``period_s`` (:func:`robo_teleop.ros.scheduling.rt_throttled`; a read costs
+    ~0.5 ms, so 25 Hz is ~1 % of a core). A throttle lasts from the moment the CPU's
+    real-time tasks used up their runtime to the end of that second, up to 50 ms
+    at the default: consecutive throttled samples are one. ``counts`` is None where
+    the kernel's debug file cannot be read."""
+
+    def __init__(self, period_s: float = 0.04) -> None:
+        first = rt_throttled()
+        self.counts = None if first is None else [0] * len(first)
+        self._previous = first or []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(period_s,), daemon=True)
+        if self.counts is not None:
+            self._thread.start()
+
+    def _run(self, period_s: float) -> None:
+        while not self._stop.wait(period_s):
+            now = rt_throttled() or []
+            for cpu, (was, is_) in enumerate(zip(self._previous, now)):
+                self.counts[cpu] += is_ and not was
+            self._previous = now
+
+    def stop(self) -> list[int] | None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        return self.counts
+
+
 README_FK_US = 2.9   # the README's kinematics figure, on the VM of its teleop table
 
 
@@ -333,9 +366,11 @@ def main() -> int:
     for h in handles.values():
         h.cpu_percent(None)
     steal_from = steal_s_per_cpu()
+    throttles = ThrottleCount()
     time.sleep(args.seconds)
     cpu = {n: h.cpu_percent(None) for n, h in handles.items()}
     steal_ms = steal_ms_since(steal_from)
+    throttle_counts = throttles.stop()
     measured_until = time.time()
     peer_stats = json.loads(peer.communicate(timeout=30)[0].strip().splitlines()[-1])
     client_node.destroy_node()
@@ -380,6 +415,7 @@ def main() -> int:
         'machine_speed': speed,
         'steal_ms_per_cpu': steal_ms,
         'rt_runtime_us': -1 if args.no_rt_throttle else rt_runtime,
+        'rt_throttles_per_cpu': throttle_counts,
         'targets': metrics.get('targets'),
     }
     print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, {args.seconds:.0f} s, '
@@ -435,6 +471,14 @@ def main() -> int:
     else:
         throttle = f'{rt_runtime} us of each second per CPU (--no-rt-throttle: off)'
     print(f'kernel real-time throttle (kernel.sched_rt_runtime_us): {throttle}')
+    if throttle_counts is None:
+        print('throttles during the run: not seen (the kernel\'s scheduler debug file needs '
+              'root and debugfs: mount -t debugfs none /sys/kernel/debug)')
+    else:
+        print(f'throttles during the run: {sum(throttle_counts)} (' + ', '.join(
+            f'cpu{i} {n}' for i, n in enumerate(throttle_counts)) + '; sampled at 25 Hz): '
+            'each stops every real-time task on that CPU for the rest of its second, '
+            'up to 50 ms')
     print('scheduling (last status): ' + ', '.join(f'{n} {v}' for n, v in scheduling.items())
           + '; the bare timer: other')
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
