@@ -25,6 +25,10 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
 - latency master -> command at the slave and -> the slave joint state
   computed with it: slave_sim's own run-long figures, likewise
   (``slave_command_latency_*``, ``slave_state_latency_*``);
+- why tracking suffered, when it did: the physics steps slave_sim dropped
+  behind real time (``slave_dropped_steps``, 1 ms each) and the cycles the
+  controller's following-error window held the command for the arm
+  (``controller_following_cycles``), from their last status;
 - ``targets``: each figure against the teleop targets (``TARGETS``). The timing
   ones are for a 1 kHz loop: when the controller was set to another rate
   (``loop_rate_set_hz``), only tracking is judged and the others are listed
@@ -134,6 +138,10 @@ RUN_LONG_STATUS = (
     ('controller_periods_over_5ms', 'bilateral_controller', 'run_periods_over_5ms'),
     ('controller_latency_p50_ms', 'bilateral_controller', 'run_latency_ms_p50'),
     ('controller_latency_p99_ms', 'bilateral_controller', 'run_latency_ms_p99'),
+    # Why tracking suffered, when it did: the simulated world fell behind real time
+    # (1 ms a step dropped) and the controller's following-error window waited for it.
+    ('slave_dropped_steps', 'slave_sim', 'dropped_steps'),
+    ('controller_following_cycles', 'bilateral_controller', 'following_cycles'),
 )
 
 

@@ -73,15 +73,19 @@ def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
     series['_status_history'] = {
         'slave_sim': [(0.5, {'command_latency_ms_p50': '9.9'}),       # an older status
                       (1.5, {'command_latency_ms_p50': '0.85', 'command_latency_ms_p99': '2.1',
-                             'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3'})],
+                             'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3',
+                             'dropped_steps': '120'})],
         'bilateral_controller': [(1.5, {'run_rate_hz': '912.5', 'run_period_ms_max': '7.25',
                                         'run_periods_over_5ms': '3',
-                                        'run_latency_ms_p99': '1.9'})]}
+                                        'run_latency_ms_p99': '1.9',
+                                        'following_cycles': '40'})]}
     m = compute_metrics(series)
     assert (m['slave_command_latency_p50_ms'], m['slave_state_latency_p99_ms']) == (0.85, 3.3)
     assert (m['controller_rate_hz'], m['controller_period_max_ms'],
             m['controller_periods_over_5ms'], m['controller_latency_p99_ms']) == \
         (912.5, 7.25, 3, 1.9)
+    # why tracking suffered: the world behind real time, the command waiting for it
+    assert (m['slave_dropped_steps'], m['controller_following_cycles']) == (120, 40)
     # the controller's own cycle is judged against the teleop targets, and here misses them
     assert m['targets']['controller_period_max_ms'] == {'value': 7.25, 'bound': 5.0, 'ok': False}
     assert m['targets']['controller_rate_hz_min']['ok'] is False

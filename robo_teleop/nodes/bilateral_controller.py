@@ -130,6 +130,7 @@ class BilateralController(TeleopNode):
         self.reset_statistics()
         self._last = None                   # last StepResult
         self._held_cycles = 0
+        self._following_cycles = 0          # cycles the following-error window held
         self._timer_cycles = 0              # cycles the loop timer ran, not a master pose
         self._clutch_button = self._clutch_service = False
         # Both 1 kHz outputs go out as CDR bytes (ros.conversions encoders).
@@ -357,6 +358,8 @@ class BilateralController(TeleopNode):
         self._last = result
         if result.hold_reason:
             self._held_cycles += 1
+        if 'following' in result.limited:
+            self._following_cycles += 1
         self.cmd_pub.publish(self._cmd_enc.encode(stamp, result.q, result.qd, result.effort))
         if master_stamp_ns is not None:
             # Master stamp -> command sent, on the node's clock, which is the master's
@@ -383,6 +386,7 @@ class BilateralController(TeleopNode):
                                      'engaged': c.engaged,
                                      'enabled': c.enabled, 'estop': c.estopped,
                                      'held_cycles': self._held_cycles,
+                                     'following_cycles': self._following_cycles,
                                      'timer_cycles': self._timer_cycles,
                                      'rate_set_hz': 1.0 / self._period}
         # How long since the last master pose arrived (what the stale-input watchdog reads):

@@ -418,6 +418,7 @@ def test_a_stopped_slave_is_waited_for_not_run_away_from(loop):
     assert lead <= limit + 1e-6, f'the command led the stopped arm by {lead:.3f} rad'
     assert 'following' in statuses[-1].get('limited', ''), statuses[-1]
     assert float(statuses[-1]['following_error_rad']) <= limit + 1e-6
+    assert int(statuses[-1]['following_cycles']) > 0
     # Moving again, the arm is followed again: the window no longer holds the command.
     assert wait_until(lambda: 'following' not in op.controller_status().get('limited', '')
                       and float(op.controller_status().get('following_error_rad', 1)) < limit,
