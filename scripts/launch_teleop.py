@@ -503,6 +503,7 @@ def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
                 'latency_p50_ms', 'latency_p99_ms', 'controller_latency_p99_ms',
                 'slave_command_latency_p99_ms', 'slave_state_latency_p50_ms',
                 'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm',
+                'slave_dropped_steps', 'controller_following_cycles',
                 'force_feedback_max_n'):
         if key in metrics:
             print(f'  {key:30s} {metrics[key]:10.3f}', flush=True)
