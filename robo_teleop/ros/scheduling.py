@@ -21,8 +21,14 @@ under the normal scheduler beside it 829-877 Hz, 1.15-1.35 / 2.9-3.2 ms.
 With only master and controller real-time, slave_sim fell behind them (its
 tracking 1.0-15 mm); with the recorder real-time too, the loop took the whole
 machine and the kernel's real-time throttle (:func:`rt_runtime_us`) then ran the
-starved normal processes in 50 ms turns, stalling the loop as long. The
-recorder and kinematics keep the normal scheduler: they buffer.
+starved normal processes in 50 ms turns, stalling the loop as long.
+Kinematics keeps the normal scheduler (it buffers, and nothing in the loop
+reads it). The recorder, once under the normal scheduler too, went seconds
+without CPU beside the loop on a busier VM (2026-12-21) and lost up to 47 % of
+a bag; its params file now asks for 65, above the loop: its 10-20 % of a core
+comes first. With only its DDS threads below the loop (45; 2026-12-22, three
+launch runs) it used 40 % less CPU and lost nothing, but its drain, blocked on
+their queue, once waited 387 ms: a priority inversion, not adopted.
 
 Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
 ``/etc/security/limits.conf``); refused, the node warns and runs normally.
