@@ -368,6 +368,8 @@ def status_line(latest: dict[str, dict[str, str]], elapsed: float) -> str:
     hold = ctrl('hold_reason')
     if hold not in ('-', 'none'):
         parts.append(f'HOLD: {hold}')
+    elif 'following' in ctrl('limited'):
+        parts.append(f'WAITING for the slave: {ctrl("following_error_rad", "{:.3f}")} rad behind')
     return ' | '.join(parts)
 
 

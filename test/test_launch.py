@@ -46,6 +46,9 @@ def test_the_live_line_shows_every_node_figure_it_names_and_a_hold():
     line = status_line(latest, 12.34)
     assert line == ('  12.3 s | ctrl 906 Hz p99 2.46 ms | position clutch=False | err 0.17 mm'
                     ' | F 0.01 N | slave x1.00 real time | master 968 Hz | rec 236390')
+    latest['bilateral_controller'].update(limited='velocity,following',
+                                          following_error_rad='0.0498')
+    assert status_line(latest, 1.0).endswith('| WAITING for the slave: 0.050 rad behind')
     latest['bilateral_controller']['hold_reason'] = 'stale master input'
     assert status_line(latest, 1.0).endswith('| HOLD: stale master input')
     assert 'slave x- real time' in status_line({}, 0.0)          # not heard yet
