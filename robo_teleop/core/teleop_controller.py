@@ -18,7 +18,8 @@ velocity limits over the measured dt. The command never leads the measured
 joints by more than ``following_error_limit`` (the following-error window of
 a servo drive, CiA 402's 0x6065): a slave that falls behind (its drives
 saturated, its simulator starved of CPU, an obstacle) is waited for, so it
-never has a long way to jump when it catches up. When the master stream is stale, the
+never has a long way to jump when it catches up, and a slave whose joint
+states stop is not commanded away from. When the master stream is stale, the
 controller is disabled or the target is unreachable, it holds and the master
 force is zero; the reason is in :attr:`StepResult.hold_reason`. When a stale
 stream comes back the mapping is kept: the tool follows the hand at once and
