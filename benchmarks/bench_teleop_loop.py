@@ -218,6 +218,7 @@ class ThrottleCount:
     the kernel's debug file cannot be read."""
 
     def __init__(self, period_s: float = 0.04) -> None:
+        self.period_s = period_s
         first = rt_throttled()
         self.counts = None if first is None else [0] * len(first)
         self._previous = first or []
@@ -476,7 +477,8 @@ def main() -> int:
               'root and debugfs: mount -t debugfs none /sys/kernel/debug)')
     else:
         print(f'throttles during the run: {sum(throttle_counts)} (' + ', '.join(
-            f'cpu{i} {n}' for i, n in enumerate(throttle_counts)) + '; sampled at 25 Hz): '
+            f'cpu{i} {n}' for i, n in enumerate(throttle_counts))
+            + f'; sampled at {1.0 / throttles.period_s:.0f} Hz): '
             'each stops every real-time task on that CPU for the rest of its second, '
             'up to 50 ms')
     print('scheduling (last status): ' + ', '.join(f'{n} {v}' for n, v in scheduling.items())

@@ -311,14 +311,15 @@ class TeleopController:
             limited.append('velocity' if scale == 1.0 else 'singularity')
         # The following-error window: a command that would lead the measured joints
         # further than the limit waits where it is (moving back towards them is allowed).
-        lead_now = float(np.abs(self.q_cmd - self.slave_q).max())
         lead = float(np.abs(q_new - self.slave_q).max())
-        if lead > self.config.following_error_limit and lead > lead_now:
-            q_new, lead = self.q_cmd, lead_now
-            limited.append('following')
-            if target is not None and target[0] is not None:
-                # The Cartesian target waits with it (rate mode integrates from it).
-                self.x_des, self.R_cmd = target
+        if lead > self.config.following_error_limit:
+            lead_now = float(np.abs(self.q_cmd - self.slave_q).max())
+            if lead > lead_now:
+                q_new, lead = self.q_cmd, lead_now
+                limited.append('following')
+                if target is not None and target[0] is not None:
+                    # The Cartesian target waits with it (rate mode integrates from it).
+                    self.x_des, self.R_cmd = target
         self._update_velocity(q_new, dt)
         self.q_cmd = q_new
         norm = math.sqrt(float(force @ force))

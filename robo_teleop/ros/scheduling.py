@@ -204,9 +204,9 @@ def rt_throttled(text: str | None = None) -> list[bool] | None:
     ``text``); None where it cannot be read (it needs root and a mounted debugfs:
     ``mount -t debugfs none /sys/kernel/debug``).
 
-    On 2026-12-22 here, sampled at 25 Hz beside the loop bench: 7-23 throttles in 60 s,
-    each seen as ``rt_time`` at 950 ms with 5-16 real-time tasks waiting; the runs'
-    longest cycles were 51-56 ms.
+    On 2026-12-22 here, sampled at 25 Hz beside six 60 s loop bench runs: throttled in
+    7-23 of the samples of each run, ``rt_time`` at 950 ms with 5-16 real-time tasks
+    waiting; the runs' longest cycles were 51-56 ms.
 
     >>> rt_throttled('rt_rq[0]:/\\n  .rt_nr_running : 3\\n  .rt_throttled : 1\\n'
     ...              'rt_rq[1]:/\\n  .rt_nr_running : 0\\n  .rt_throttled : 0\\n')

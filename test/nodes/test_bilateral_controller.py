@@ -31,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from robo_teleop.core.quaternions import rot_to_quat
 from robo_teleop.core.rotations import axis_angle_to_rot
-from robo_teleop.robot_config import load_chain
+from robo_teleop.robot_config import load_chain, load_home_q
 from robo_teleop.ros.conversions import (
     JointStateDecoder,
     JointStateEncoder,
@@ -392,22 +392,19 @@ def test_pressing_into_the_wall_pushes_the_hand_back(loop):
     assert max(math.hypot(f.x, f.y, f.z) for f in forces) <= 3.3 + 1e-9
 
 
-HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
-
-
 def test_a_slave_that_stops_is_waited_for_not_run_away_from(ros_context, spin, node_process):
     # The slave here is this test's own 1 kHz /slave/joint_states: first an arm that
     # follows every command at once, then one that stops (a simulator starved of CPU, drives
     # that cannot follow, an obstacle) while the hand moves on at 6 cm/s at the tool. The
     # commands lead the stopped arm by the following-error window at most (without it, by
     # 0.14 rad), the controller says so, and once the arm moves again it follows again.
-    # (Not slave_sim under SIGSTOP: in a fresh clone's run the controller then sent nothing
-    # for the whole stop, as if its sends waited on the stopped process; Fast DDS's
-    # shared-memory ports, which their readers own, have locks in them.)
+    # (Not slave_sim under SIGSTOP: a process stopped inside a shared-memory push holds the
+    # port's lock and every other writer into that port waits for it (README, Benchmarks);
+    # in a fresh clone's run this test then saw no command for the whole stop.)
     limit = 0.02
     node = Node('operator', context=ros_context)
     op = Operator(node)
-    slave = {'q': HOME.copy(), 'follows': True}
+    slave = {'q': load_home_q('puma560'), 'follows': True}
     encoder = JointStateEncoder(NAMES)
     joints = node.create_publisher(JointState, '/slave/joint_states', SENSOR_QOS)
 
