@@ -57,10 +57,12 @@ def test_sigusr1_prints_every_threads_stack_and_the_node_goes_on(ros_context, sp
     proc.stop_cleanly(signal.SIGINT)
 
 
-def test_out_of_range_parameter_refuses_to_start(node_process):
-    proc = node_process('bilateral_controller', '--ros-args', '-p', 'rate_hz:=1e6')
+@pytest.mark.parametrize('name, value', [('rate_hz', '1e6'),
+                                         ('following_error_limit', '0.0')])
+def test_out_of_range_parameter_refuses_to_start(node_process, name, value):
+    proc = node_process('bilateral_controller', '--ros-args', '-p', f'{name}:={value}')
     assert proc.proc.wait(timeout=20) == 1
-    assert 'cannot start' in proc.output and 'rate_hz' in proc.output
+    assert 'cannot start' in proc.output and name in proc.output
     assert 'Traceback' not in proc.output
 
 
