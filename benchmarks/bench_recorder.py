@@ -213,11 +213,11 @@ def main(argv=None) -> int:
     written = {t['topic_metadata']['name']: t['message_count']
                for t in info['topics_with_message_count']}
     closed = re.search(r'closed: (\d+) of (\d+) messages on (\d+) topics written, (\d+) dropped, '
-                       r'(\d+) lost by DDS, (\d+) missed', recorder_out)
+                       r'(\d+) missed', recorder_out)
     if closed is None:
         print(recorder_out)
         raise RuntimeError('the recorder did not report closing its bag')
-    rec_written, rec_received, rec_topics, rec_dropped, rec_lost, rec_missed = map(
+    rec_written, rec_received, rec_topics, rec_dropped, rec_missed = map(
         int, closed.groups())
     bag_bytes = (bag / 'bag_0.mcap').stat().st_size
     busy = lambda a, b: (a.user + a.system) - (b.user + b.system)  # noqa: E731
@@ -237,7 +237,7 @@ def main(argv=None) -> int:
     print(f'{"all 1 kHz topics":26s} {total_pub:10d} {total_pub / args.duration:8.1f} '
           f'{total_peer:9d} {total_rec:9d} {total_pub - total_rec:6d}')
     print(f'\nrecorder: received {rec_received}, written {rec_written}, dropped {rec_dropped}, '
-          f'lost by DDS {rec_lost}, missed (sequence gaps) {rec_missed} '
+          f'missed (sequence gaps) {rec_missed} '
           f'(all {rec_topics} topics, /rosout and status included)')
     payload = sum(peer['bytes'].values()) / args.duration
     print(f'bag: {bag_bytes / args.duration / 1e6:.2f} MB/s written '

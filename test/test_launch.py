@@ -269,17 +269,17 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
             for _ in reader.iter_decoded_messages():
                 decoded += 1
     assert decoded == sum(counts.values())
-    # What the recorder received it wrote, and DDS lost at most 1 % on the way (issue #8).
-    # Messages published before the recorder discovered a topic are not counted as lost.
-    # Measured: 0.3-2.2 % lost, and 9-26 % on a VM 4x slower, until the Fast DDS profile
-    # widened the shared-memory port the recorder's 8 topics share (then 0 on that VM).
+    # What the recorder received it wrote (issue #8), and the gaps in each publisher's
+    # sequence numbers (what was published and never came, lost by DDS on the way or
+    # overwritten in a full queue) are at most 1 %. Messages published before the recorder
+    # discovered a topic are not counted. Measured: 0.3-2.2 % lost, and 9-26 % on a VM 4x
+    # slower, until the Fast DDS profile widened the shared-memory port the recorder's 8
+    # topics share (then 0 on that VM). Unless the machine is too slow for 1 kHz: on a VM
+    # 5x slower than usual (master cycle 1.0-1.2 ms) one run of four missed 3.5 % (1,442 of
+    # 40,730), the others none; there 5 % is the bound.
     recorder = summary_status(output, 'recorder')
     assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
-    assert int(recorder['dds_lost']) <= 0.01 * int(recorder['received']), recorder
-    # and the gaps in each publisher's sequence numbers (what was published and never came,
-    # a full queue's overwrites too) are as few, unless the machine is too slow for 1 kHz:
-    # on a VM 5x slower than usual (master cycle 1.0-1.2 ms) one run of four missed 3.5 %
-    # (1,442 of 40,730, none reported lost by DDS), the others none; there 5 % is the bound.
+    assert 'dds_lost' not in recorder      # no message-lost event (nodes/recorder.py: why)
     master_cost = float(summary_status(output, 'master_device')['loop_cost_us_p50'])
     missed_bound = 0.05 if too_slow_for_1khz(master_cost) else 0.01
     assert int(recorder['missed']) <= missed_bound * int(recorder['received']), recorder

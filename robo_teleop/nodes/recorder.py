@@ -23,11 +23,17 @@ What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
   with ``use_sim_time``, shifted onto the node's clock at the drain), and
   publish_time the publisher's source timestamp, as rosbag2 does.
 - counts per topic messages received and written; ``dropped`` = received but
-  not written (a failed write), ``dds_lost`` = samples the middleware reports
-  lost (QoS message-lost event), ``missed`` = gaps in a publisher's sequence
+  not written (a failed write), ``missed`` = gaps in a publisher's sequence
   numbers (topics with one publisher): samples it wrote that never reached the
   bag, lost on the way or overwritten in a full queue (which DDS does not
-  report; ``queue_depth`` keeps that unlikely). Counted from the first sample
+  report; ``queue_depth`` keeps that unlikely). The subscriptions take no QoS
+  message-lost event: in the Jazzy rmw_fastrtps installed here, taking one
+  while a DDS thread reports a loss deadlocks the two (lock order: the event's
+  mutex, then the reader's, against the reader's, then the event's; fixed
+  upstream in ros2/rmw_fastrtps#890). Seen here on 2026-12-22: the recorder's
+  main thread stuck in ``get_sample_lost_status`` and its shared-memory
+  listener in ``update_sample_lost``, the bag drained no more, and the node
+  did not stop. The sequence gaps count the same losses. Counted from the first sample
   received, so what was published before the recorder subscribed is not.
   ``full_queues`` counts the drains that found a topic's queue full (so the
   overwrites happened there, not on the way) and ``drain_gap_ms_max`` is the
@@ -45,7 +51,6 @@ from dataclasses import dataclass
 from operator import itemgetter
 
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.logging import get_logger
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -73,7 +78,6 @@ class RecordedTopic:
     received: int = 0
     written: int = 0
     bytes: int = 0
-    dds_lost: int = 0
     missed: int = 0
     full_queues: int = 0      # drains that found its queue full: samples overwritten there
     last_sequence: int = 0
@@ -224,13 +228,8 @@ class Recorder(TeleopNode):
         qos = adapted_qos(publisher_qos, self._depth)
         recorded.reliable = qos.reliability == ReliabilityPolicy.RELIABLE
         recorded.transient_local = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-
-        def on_lost(info) -> None:
-            recorded.dds_lost += info.total_count_change
-
         recorded.subscription = self.create_polled_subscription(
-            msg_type, recorded.name, qos, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
+            msg_type, recorded.name, qos, raw=True)
 
     def _follow_publishers(self, recorded: RecordedTopic) -> None:
         """Weaken the subscription's QoS if a publisher that needs it has joined."""
@@ -311,12 +310,11 @@ class Recorder(TeleopNode):
 
     # -- status -----------------------------------------------------------------------------
     def totals(self) -> dict[str, int]:
-        """received, written, dropped (received, not written), dds_lost and missed."""
+        """received, written, dropped (received, not written) and missed."""
         received = sum(t.received for t in self.topics.values())
         written = sum(t.written for t in self.topics.values())
         return {'received': received, 'written': written,
                 'dropped': received - written if self._bag is not None else 0,
-                'dds_lost': sum(t.dds_lost for t in self.topics.values()),
                 'missed': sum(t.missed for t in self.topics.values())}
 
     def status_values(self) -> dict[str, object]:
@@ -343,9 +341,8 @@ class Recorder(TeleopNode):
         if self._write_error:
             return ERROR, f'writing the bag failed: {self._write_error}'
         totals = self.totals()
-        if totals['dropped'] or totals['dds_lost'] or totals['missed']:
-            return WARN, (f"{totals['dropped']} messages dropped, "
-                          f"{totals['dds_lost']} lost by DDS, {totals['missed']} missed")
+        if totals['dropped'] or totals['missed']:
+            return WARN, f"{totals['dropped']} messages dropped, {totals['missed']} missed"
         verb = 'recording' if self._bag else 'counting'
         return OK, f'{verb} {len(self.topics)} topics'
 
@@ -370,7 +367,7 @@ class Recorder(TeleopNode):
         level = log.warning if totals['dropped'] or totals['missed'] else log.info
         level(f"bag {self._bag.folder} closed: {totals['written']} of {totals['received']} "
               f"messages on {len(self.topics)} topics written, {totals['dropped']} dropped, "
-              f"{totals['dds_lost']} lost by DDS, {totals['missed']} missed (sequence gaps)")
+              f"{totals['missed']} missed (sequence gaps)")
 
 
 def main(args=None) -> int:

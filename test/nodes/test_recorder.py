@@ -179,7 +179,8 @@ def test_in_process_recording_is_exact_and_status_says_nothing_dropped(ros_conte
     finally:
         recorder.stop()
     assert status['received'] == status['written']
-    assert (status['dropped'], status['dds_lost'], status['full_queues']) == ('0', '0', '0')
+    assert (status['dropped'], status['full_queues']) == ('0', '0')
+    assert 'dds_lost' not in status
     assert 0.0 < float(status['drain_gap_ms_max']) < 5000.0
     decoded = check_bag(tmp_path / 'bag', {'/slave/joint_states': N_JOINT,
                                            '/master/pose': N_POSE, '/robot_description': 1})
