@@ -8,6 +8,7 @@
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import shutil
@@ -45,6 +46,43 @@ def fifo_allowed() -> bool:
     """Whether a process started from here may run under SCHED_FIFO (ros.scheduling)."""
     probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
     return subprocess.run([sys.executable, '-c', probe], capture_output=True).returncode == 0
+
+
+BANDWIDTH_HOLDER = r'''
+import sys, threading
+from robo_teleop.ros.scheduling import set_deadline_budget
+stop, admitted = threading.Event(), []
+def hold():
+    try:
+        set_deadline_budget(0.9)
+        admitted.append(True)
+    except OSError:
+        admitted.append(False)
+    stop.wait()
+while not admitted or admitted[-1]:
+    n = len(admitted)
+    threading.Thread(target=hold, daemon=True).start()
+    while len(admitted) == n:
+        stop.wait(0.01)
+print(sum(admitted), flush=True)
+sys.stdin.read()         # holds the bandwidth until its stdin closes
+'''
+
+
+@contextlib.contextmanager
+def deadline_bandwidth_held():
+    """A process of threads that hold all the SCHED_DEADLINE bandwidth the machine has
+    left (0.9 of a CPU each, using none) while the block runs."""
+    root = Path(__file__).resolve().parents[1]
+    holder = subprocess.Popen([sys.executable, '-c', BANDWIDTH_HOLDER], text=True,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              env={**os.environ, 'PYTHONPATH': str(root)})
+    try:
+        int(holder.stdout.readline())
+        yield
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=10)
 
 
 def claim_domain_id() -> int:

@@ -3,6 +3,7 @@ bilateral_controller:
   ros__parameters:
     rate_hz: 1000.0            # control loop rate [Hz]
     realtime_priority: 55      # SCHED_FIFO, after the master, ahead of the slave (0: normal)
+    realtime_budget: 0.65      # SCHED_DEADLINE for the main thread: 650 us of every 1 ms (0: FIFO like the rest)
     mode: position             # position | rate | trajectory | hold
     scale: 2.0                 # mu: slave motion per unit master motion
     feedback: bilateral_pd     # bilateral_pd | force_reflection | none

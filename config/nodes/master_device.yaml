@@ -4,6 +4,7 @@ master_device:
   ros__parameters:
     rate_hz: 1000.0            # device loop and publishing rate [Hz]
     realtime_priority: 60      # SCHED_FIFO, first in the loop: each sample on time (0: normal)
+    realtime_budget: 0.5       # SCHED_DEADLINE for the main thread: 500 us of every 1 ms (0: FIFO like the rest)
     device: devices/touch.yaml # device data table, relative to config/
     operator: scripted         # scripted | replay | keyboard | joy
     session: sessions/default.yaml   # operator scripted: session file, relative to config/

@@ -10,3 +10,4 @@ recorder:
     discovery_period: 0.5      # s between looks at the graph (and flushes of completed chunks)
     drain_period: 0.01         # s between takes of every queue into the bag (well under queue_depth's 1 s)
     realtime_priority: 65      # SCHED_FIFO above the loop: a bag's loss is for good, the loop's share is the rest (0: normal)
+    realtime_budget: 0.2       # SCHED_DEADLINE for the main thread: 200 us of every 1 ms; the four budgets fill 2 cores' 1.8 (0: FIFO)

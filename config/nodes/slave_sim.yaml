@@ -3,6 +3,7 @@ slave_sim:
   ros__parameters:
     rate_hz: 1000.0            # physics step and joint_states rate [Hz]
     realtime_priority: 50      # SCHED_FIFO, last in the loop: steps on time (0: normal)
+    realtime_budget: 0.45      # SCHED_DEADLINE for the main thread: 450 us of every 1 ms (0: FIFO like the rest)
     robot: robots/puma560.yaml
     scene: scenes/default.yaml # a wall at x = 0.55 m in front of home (see the file)
     # In the graph bilateral_controller sends g(q) as the effort feed-forward, so the

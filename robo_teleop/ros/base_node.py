@@ -27,9 +27,14 @@ from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import RELIABLE_QOS
 from robo_teleop.ros.scheduling import (
+    DEADLINE_PERIOD_NS,
+    MACHINE_IDLE_FLOOR,
+    MAX_BUDGET,
     MAX_PRIORITY,
     REALTIME_GRACE_S,
     CpuShareWatch,
+    adopt_new_threads,
+    check_budget,
     machine_cpu_times,
     process_scheduling,
     set_realtime_priority,
@@ -46,6 +51,10 @@ REALTIME_PRIORITY = Param(
     'realtime_priority', 0, 'SCHED_FIFO priority of the node\'s process when run by its '
     'executable (0: the normal scheduler); needs root or an rtprio limit, else a warning',
     range=(0, MAX_PRIORITY))
+REALTIME_BUDGET = Param(
+    'realtime_budget', 0.0, 'with a realtime_priority, the main thread\'s share of every '
+    f'{DEADLINE_PERIOD_NS // 1000} us under SCHED_DEADLINE (0.05-0.9; 0: SCHED_FIFO like '
+    'the other threads)', unit='CPU', range=(0.0, MAX_BUDGET))
 
 
 class StartupError(RuntimeError):
@@ -91,7 +100,7 @@ class TeleopNode(Node):
     def __init__(self, node_name: str, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self._rcl_node_made = True
-        params = (REALTIME_PRIORITY, *self.PARAMETERS)
+        params = (REALTIME_PRIORITY, REALTIME_BUDGET, *self.PARAMETERS)
         self._param_specs = {p.name: p for p in params}
         self.rejections: Counter[str] = Counter()
         self._last_logged: dict[str, float] = {}
@@ -105,6 +114,7 @@ class TeleopNode(Node):
         self._owns_process = False
         self._scheduling_note = ''     # why it is not what realtime_priority asks, if so
         self._cpu_watch: CpuShareWatch | None = None   # while under SCHED_FIFO
+        self._budget = 0.0             # the main thread's SCHED_DEADLINE budget, if any
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_parameters(self, params)
@@ -122,18 +132,24 @@ class TeleopNode(Node):
         for p in params:
             spec = self._param_specs.get(p.name)
             reason = check_parameter(spec, p) if spec else None
+            if reason is None and p.name == REALTIME_BUDGET.name:
+                reason = check_budget(p.value)
             if reason is None and spec is not None:
                 reason = self.validate_parameter(p.name, p.value)
             if reason:
                 self.reject('parameter', reason)
                 return SetParametersResult(successful=False, reason=reason)
-        priority = next((p.value for p in params if p.name == REALTIME_PRIORITY.name), None)
-        if priority is not None and self._owns_process:
+        new = {p.name: p.value for p in params
+               if p.name in (REALTIME_PRIORITY.name, REALTIME_BUDGET.name)}
+        if new and self._owns_process:
             # Applied here, once every value passed: a refusal must refuse the set.
+            priority = new.get(REALTIME_PRIORITY.name, self.param(REALTIME_PRIORITY.name))
+            budget = new.get(REALTIME_BUDGET.name, self.param(REALTIME_BUDGET.name))
             try:
-                self._apply_realtime_priority(priority)
+                self._apply_realtime_priority(priority, budget)
             except OSError as exc:
-                reason = f'realtime_priority {priority} refused by the OS: {exc.strerror or exc}'
+                reason = f'{self._scheduling_asked(priority, budget)} refused by the OS: ' \
+                    f'{exc.strerror or exc}'
                 self.reject('parameter', reason)
                 return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
@@ -178,34 +194,69 @@ class TeleopNode(Node):
 
     def take_process_scheduling(self) -> None:
         """For the runner, once the node's threads run: the process is this node's, so
-        apply ``realtime_priority`` (now and on every set). Refused, the node warns and
-        runs under the normal scheduler, as ros2_control's controller manager does."""
+        apply ``realtime_priority`` and ``realtime_budget`` (now and on every set).
+        Refused, the node warns and runs under the normal scheduler, as ros2_control's
+        controller manager does; a budget the machine has no room for, under SCHED_FIFO."""
         self._owns_process = True
         priority = self.param(REALTIME_PRIORITY.name)
+        budget = self.param(REALTIME_BUDGET.name)
+        try:
+            self._apply_realtime_priority(priority, budget)
+        except PermissionError as exc:
+            self._refused_realtime(priority, budget, exc)
+        except OSError as exc:
+            # The machine's deadline bandwidth is full (EBUSY): the process still gets
+            # what realtime_priority alone asks for.
+            if not (priority and budget) or not self._fifo_instead(priority, budget, exc):
+                self._refused_realtime(priority, budget, exc)
+
+    def _fifo_instead(self, priority: int, budget: float, exc: OSError) -> bool:
         try:
             self._apply_realtime_priority(priority)
-        except OSError as exc:
-            self._scheduling_note = f'realtime_priority {priority} refused: ' \
-                f'{exc.strerror or exc}'
-            self.get_logger().warning(
-                f'{self._scheduling_note}; running under the normal scheduler, where '
-                '1 kHz on a small machine is out of reach. Allow it (root, CAP_SYS_NICE, '
-                f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
+        except OSError:
+            return False
+        self._scheduling_note = f'realtime_budget {budget:g} refused: {exc.strerror}'
+        self.get_logger().warning(
+            f'{self._scheduling_note}; the main thread runs under SCHED_FIFO {priority} '
+            'like the others (lower realtime_budget, or set it 0 to ask for this)')
+        return True
 
-    def _apply_realtime_priority(self, priority: int) -> None:
-        # Raises OSError with nothing changed; under SCHED_FIFO, the CPU watch starts.
-        set_realtime_priority(priority)
+    def _refused_realtime(self, priority: int, budget: float, exc: OSError) -> None:
+        self._scheduling_note = f'{self._scheduling_asked(priority, budget)} refused: ' \
+            f'{exc.strerror or exc}'
+        self.get_logger().warning(
+            f'{self._scheduling_note}; running under the normal scheduler, where '
+            '1 kHz on a small machine is out of reach. Allow it (root, CAP_SYS_NICE, '
+            f'or an rtprio limit: ulimit -r {priority}) or set realtime_priority 0.')
+
+    @staticmethod
+    def _scheduling_asked(priority: int, budget: float) -> str:
+        asked = f'realtime_priority {priority}'
+        return asked + (f' with realtime_budget {budget:g}' if priority and budget else '')
+
+    def _apply_realtime_priority(self, priority: int, budget: float = 0.0) -> None:
+        # Raises OSError with nothing changed; under SCHED_FIFO, the CPU watch starts. A
+        # deadline main thread gets no more than its budget, and the kernel admits budgets
+        # only while they leave the machine its share: the machine's idle time then tells
+        # nothing of this process (normal processes that spin take it), its own share does.
+        set_realtime_priority(priority, budget=budget)
+        self._budget = budget if priority else 0.0
         self._scheduling_note = ''
-        self._cpu_watch = (CpuShareWatch(grace_s=REALTIME_GRACE_S, start=(
-            time.monotonic(), time.process_time(), machine_cpu_times())) if priority else None)
+        self._cpu_watch = (CpuShareWatch(
+            idle_floor=0.0 if budget else MACHINE_IDLE_FLOOR, grace_s=REALTIME_GRACE_S,
+            start=(time.monotonic(), time.process_time(), machine_cpu_times()))
+            if priority else None)
 
     def _check_cpu_share(self) -> None:
         # The real-time process that takes more than its share gives the priority back
         # rather than starve the machine (ros.scheduling says why). Judged once a window,
         # not at every status: /proc/stat costs a 1 kHz loop's main thread ~13 us a read.
         watch, now = self._cpu_watch, time.monotonic()
-        if watch is None or now < watch.due or not watch.over(
-                now, time.process_time(), machine_cpu_times()):
+        if watch is None or now < watch.due:
+            return
+        if self._budget:
+            adopt_new_threads(self.param(REALTIME_PRIORITY.name))
+        if not watch.over(now, time.process_time(), machine_cpu_times()):
             return
         self._cpu_watch = None
         set_realtime_priority(0)

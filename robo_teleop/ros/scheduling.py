@@ -30,6 +30,22 @@ comes first. With only its DDS threads below the loop (45; 2026-12-22, three
 launch runs) it used 40 % less CPU and lost nothing, but its drain, blocked on
 their queue, once waited 387 ms: a priority inversion, not adopted.
 
+With ``realtime_budget`` too (0.05-0.9 of a CPU), a node's main thread runs under
+SCHED_DEADLINE instead, its other threads under SCHED_FIFO as before: the kernel's
+constant-bandwidth server gives it that much of every 1 ms and makes a thread that
+overran wait for the rest of its period, where under SCHED_FIFO the real-time
+throttle (:func:`rt_runtime_us`) stops every real-time task on a CPU for up to
+50 ms. The kernel admits budgets only while they fit (95 % of each CPU, less its
+fair server's 5 %: 1.8 on 2 cores, which the params files' four fill: master_device
+0.5, bilateral_controller 0.65, slave_sim 0.45, recorder 0.2); refused, the node
+runs under SCHED_FIFO and says why. Measured on 2026-12-22 on a VM 1.4-3x slower
+than the README's table, loop bench (60 s, six pairs, alternating): FIFO's longest
+cycles 43-56 ms (24-88 over 5 ms, 15-43 throttles a run, tracking 0.9-8.3 mm),
+the loop's three on budgets 5.0-8.5 ms (0-16 over 5 ms, none throttled, tracking
+0.63-0.77 mm), one run meeting every target; the cost is the latency's tail
+(master -> command p99 1.95-4.1 ms against 2.2-3.3), since a DDS thread under
+SCHED_FIFO waits while deadline threads hold both CPUs.
+
 Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
 ``/etc/security/limits.conf``); refused, the node warns and runs normally.
 
@@ -46,7 +62,11 @@ status rate); and it runs its shutdown under the normal scheduler.
 """
 from __future__ import annotations
 
+import ctypes
+import errno
 import os
+import platform
+import sys
 
 MAX_PRIORITY = 98      # 99 is left to the kernel's own threads (migration, watchdog)
 # The loop's real-time processes use 45-72 % of a core each at 1 kHz here, and leave
@@ -55,6 +75,17 @@ REALTIME_CPU_LIMIT = 0.8
 MACHINE_IDLE_FLOOR = 0.02
 REALTIME_WINDOW_S = 1.0
 REALTIME_WINDOWS = 10
+# SCHED_DEADLINE (Linux's constant-bandwidth server): a thread gets its budget of every
+# period, and a thread that overruns it waits for the rest of that period, where under
+# SCHED_FIFO the kernel's real-time throttle stops every real-time task on the CPU for
+# up to 50 ms once they have had 950 ms of a second.
+DEADLINE_PERIOD_NS = 1_000_000      # one 1 kHz cycle
+MIN_BUDGET, MAX_BUDGET = 0.05, 0.9
+_SCHED_DEADLINE = 6
+_RESET_ON_FORK = 0x40000000         # sched_getscheduler's flag bit
+_FLAG_RESET_ON_FORK = 0x01          # a deadline thread may not start deadline threads
+_FLAG_RECLAIM = 0x02                # GRUB: also run on what other deadline threads leave
+_SCHED_ATTR_SYSCALLS = {'x86_64': (314, 315), 'aarch64': (274, 275)}   # set, get
 # Other processes starting up (imports, discovery) take the idle CPU for seconds: the
 # watch begins this long after the priority is applied.
 REALTIME_GRACE_S = 5.0
@@ -76,41 +107,158 @@ def check_priority(priority) -> str | None:
     return None
 
 
-def set_realtime_priority(priority: int) -> None:
-    """Run every thread of this process under SCHED_FIFO at ``priority`` (1-98), or
-    under the normal scheduler (SCHED_OTHER) for 0.
+def check_budget(budget) -> str | None:
+    """Why ``budget`` is not a realtime_budget (a share of a CPU, 0 or 0.05..0.9), or None."""
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not (
+            budget == 0 or MIN_BUDGET <= budget <= MAX_BUDGET):
+        return (f'realtime_budget must be 0 or in [{MIN_BUDGET:g}, {MAX_BUDGET:g}] '
+                f'(a share of each {DEADLINE_PERIOD_NS // 1000} us), got {budget!r}')
+    return None
 
-    Threads started later inherit it from the thread that starts them. Raises
-    ValueError for a bad priority and PermissionError when the OS refuses it
-    (no privilege, no rtprio limit), in both cases with nothing changed; OSError
-    where the OS has no SCHED_FIFO.
+
+def set_realtime_priority(priority: int, *, budget: float = 0.0) -> None:
+    """Run every thread of this process under SCHED_FIFO at ``priority`` (1-98), or
+    under the normal scheduler (SCHED_OTHER) for 0; with a ``budget`` (a share of a
+    CPU, 0.05-0.9) and a priority, the main thread instead under SCHED_DEADLINE with
+    that share of every ``DEADLINE_PERIOD_NS`` (:func:`set_deadline_budget`).
+
+    Threads started later inherit it from the thread that starts them (from a
+    deadline main thread: the normal scheduler). Raises ValueError for a bad priority
+    or budget, PermissionError when the OS refuses it (no privilege, no rtprio limit)
+    and OSError when the machine's deadline bandwidth has no room for the budget, in
+    every case with nothing changed; OSError where the OS has no SCHED_FIFO.
 
     >>> set_realtime_priority(0)          # the normal scheduler: always allowed
     >>> process_scheduling()
     'other'
     """
-    reason = check_priority(priority)
+    reason = check_priority(priority) or check_budget(budget)
     if reason:
         raise ValueError(reason)
     if not hasattr(os, 'sched_setscheduler'):
         raise OSError('this OS has no SCHED_FIFO (os.sched_setscheduler)')
     policy = os.SCHED_FIFO if priority else os.SCHED_OTHER
-    done: list[tuple[int, int, int]] = []           # (tid, old policy, old priority)
+    # (tid, old policy, old priority, old deadline budget)
+    done: list[tuple[int, int, int, float | None]] = []
+    main = os.getpid()
     try:
         for tid in process_threads():
             try:
-                old = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
-                os.sched_setscheduler(tid, policy, os.sched_param(priority))
+                old = (os.sched_getscheduler(tid) & ~_RESET_ON_FORK,
+                       os.sched_getparam(tid).sched_priority, deadline_budget(tid))
+                if tid == main and priority and budget:
+                    # Straight from one budget to the other: a deadline thread's budget
+                    # stays taken for a while after it leaves SCHED_DEADLINE.
+                    set_deadline_budget(budget, tid=tid)
+                else:
+                    os.sched_setscheduler(tid, policy, os.sched_param(priority))
             except ProcessLookupError:               # a thread that ended meanwhile
                 continue
             done.append((tid, *old))
-    except PermissionError:
-        for tid, old_policy, old_priority in done:   # all or nothing
+    except OSError:
+        for tid, old_policy, old_priority, old_budget in done:   # all or nothing
             try:
-                os.sched_setscheduler(tid, old_policy, os.sched_param(old_priority))
+                if old_budget is not None:
+                    set_deadline_budget(old_budget, tid=tid)
+                else:
+                    os.sched_setscheduler(tid, old_policy, os.sched_param(old_priority))
             except OSError:
                 pass
         raise
+
+
+def adopt_new_threads(priority: int) -> int:
+    """Give SCHED_FIFO ``priority`` to the threads of this process, the main one aside,
+    that run under the normal scheduler: those a deadline main thread started since
+    (a deadline thread cannot pass its policy on). Returns how many it moved.
+
+    >>> adopt_new_threads(0)              # 0: nothing to give
+    0
+    """
+    if not priority:
+        return 0
+    moved = 0
+    for tid in process_threads()[1:]:
+        try:
+            if os.sched_getscheduler(tid) == os.SCHED_OTHER:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+                moved += 1
+        except OSError:                   # ended meanwhile, or refused: left as it is
+            continue
+    return moved
+
+
+def _sched_attr_syscalls() -> tuple[int, int]:
+    numbers = _SCHED_ATTR_SYSCALLS.get(platform.machine())
+    if numbers is None or not sys.platform.startswith('linux'):
+        raise OSError(errno.ENOSYS, f'SCHED_DEADLINE is not known here ({sys.platform} '
+                      f'{platform.machine()}; Linux on x86_64 or aarch64 has it)')
+    return numbers
+
+
+class _SchedAttr(ctypes.Structure):
+    # struct sched_attr, include/uapi/linux/sched/types.h (SCHED_ATTR_SIZE_VER0)
+    _fields_ = [('size', ctypes.c_uint32), ('sched_policy', ctypes.c_uint32),
+                ('sched_flags', ctypes.c_uint64), ('sched_nice', ctypes.c_int32),
+                ('sched_priority', ctypes.c_uint32), ('sched_runtime', ctypes.c_uint64),
+                ('sched_deadline', ctypes.c_uint64), ('sched_period', ctypes.c_uint64)]
+
+
+def set_deadline_budget(budget: float, *, tid: int = 0) -> None:
+    """Run thread ``tid`` (0: the calling one) under SCHED_DEADLINE with ``budget`` (a
+    share of a CPU, 0.05-0.9) of every ``DEADLINE_PERIOD_NS``, reclaiming what other
+    deadline threads leave idle; threads it starts get the normal scheduler.
+
+    The kernel admits the budget only while the deadline threads' budgets together
+    fit in ``sched_rt_runtime_us`` of each CPU (less its fair server's share): refused,
+    OSError (EBUSY) with the thread as it was; PermissionError without privilege.
+    """
+    reason = check_budget(budget)
+    if reason or not budget:
+        raise ValueError(reason or 'a deadline budget must be > 0')
+    set_nr, _ = _sched_attr_syscalls()
+    runtime = round(budget * DEADLINE_PERIOD_NS)
+    attr = _SchedAttr(ctypes.sizeof(_SchedAttr), _SCHED_DEADLINE,
+                      _FLAG_RESET_ON_FORK | _FLAG_RECLAIM, 0, 0,
+                      runtime, DEADLINE_PERIOD_NS, DEADLINE_PERIOD_NS)
+    if _libc().syscall(set_nr, tid, ctypes.byref(attr), 0) != 0:
+        code = ctypes.get_errno()
+        if code == errno.EBUSY:
+            raise OSError(code, f'SCHED_DEADLINE refused {runtime // 1000} us of every '
+                          f'{DEADLINE_PERIOD_NS // 1000} us: the machine\'s deadline '
+                          'bandwidth has no room for it (other deadline threads hold it)')
+        if code == errno.EPERM:
+            raise PermissionError(code, os.strerror(code))
+        raise OSError(code, f'SCHED_DEADLINE: {os.strerror(code)}')
+
+
+def deadline_budget(tid: int = 0) -> float | None:
+    """Thread ``tid``'s (0: the calling one's) SCHED_DEADLINE budget as a share of its
+    period, or None for a thread under another policy (or where there is none).
+
+    >>> deadline_budget() is None         # this doctest runs under the normal scheduler
+    True
+    """
+    try:
+        _, get_nr = _sched_attr_syscalls()
+    except OSError:
+        return None
+    attr = _SchedAttr()
+    if _libc().syscall(get_nr, tid, ctypes.byref(attr), ctypes.sizeof(attr), 0) != 0:
+        return None
+    if attr.sched_policy != _SCHED_DEADLINE or not attr.sched_period:
+        return None
+    return attr.sched_runtime / attr.sched_period
+
+
+def _libc() -> ctypes.CDLL:
+    global _LIBC
+    if _LIBC is None:
+        _LIBC = ctypes.CDLL(None, use_errno=True)
+    return _LIBC
+
+
+_LIBC: ctypes.CDLL | None = None
 
 
 def _proc_stat() -> str | None:
@@ -293,11 +441,14 @@ class CpuShareWatch:
 
 def process_scheduling() -> str:
     """This process's main thread's scheduling: ``'fifo <priority>'``, ``'rr <priority>'``,
-    ``'other'``, ``'batch'`` or ``'idle'``."""
+    ``'deadline <budget>/<period> us'``, ``'other'``, ``'batch'`` or ``'idle'``."""
     if not hasattr(os, 'sched_getscheduler'):
         return 'other'
     pid = os.getpid()
-    policy = os.sched_getscheduler(pid)
+    policy = os.sched_getscheduler(pid) & ~_RESET_ON_FORK
+    if policy == _SCHED_DEADLINE:
+        budget = deadline_budget(pid) or 0.0
+        return f'deadline {budget * DEADLINE_PERIOD_NS / 1000:.0f}/{DEADLINE_PERIOD_NS // 1000} us'
     if policy in (os.SCHED_FIFO, os.SCHED_RR):
         name = 'fifo' if policy == os.SCHED_FIFO else 'rr'
         return f'{name} {os.sched_getparam(pid).sched_priority}'

@@ -13,10 +13,25 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from ros_harness import UNPRIVILEGED, VENV_BIN, Collector, fifo_allowed, status_of, wait_until
+from ros_harness import (
+    UNPRIVILEGED,
+    VENV_BIN,
+    Collector,
+    deadline_bandwidth_held,
+    fifo_allowed,
+    status_of,
+    wait_until,
+)
 
 from robo_teleop.ros.runner import FASTDDS_PROFILE_ENV, use_fastdds_profile
-from robo_teleop.ros.scheduling import REALTIME_GRACE_S, REALTIME_WINDOW_S, REALTIME_WINDOWS
+from robo_teleop.ros.scheduling import (
+    REALTIME_GRACE_S,
+    REALTIME_WINDOW_S,
+    REALTIME_WINDOWS,
+    deadline_budget,
+)
+
+SCHED_DEADLINE, RESET_ON_FORK = 6, 0x40000000   # sched(7); os has no names for them
 
 NS = {'dds': 'http://www.eprosima.com'}
 ROOT = Path(__file__).resolve().parents[2]
@@ -293,29 +308,32 @@ def _threads_scheduling(pid: int) -> set[tuple[int, int]]:
             for t in os.listdir(f'/proc/{pid}/task')}
 
 
-def _set_remote_parameter(node, target: str, name: str, value: int):
+def _set_remote_parameter(node, target: str, name: str, value: int | float):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     client = node.create_client(SetParameters, f'/{target}/set_parameters')
+    value_msg = (ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+                 if isinstance(value, float) else
+                 ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value))
     try:
         assert client.wait_for_service(timeout_sec=10.0)
         future = client.call_async(SetParameters.Request(parameters=[Parameter(
-            name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
-                                            integer_value=value))]))
+            name=name, value=value_msg)]))
         assert wait_until(future.done, 10.0)
         return future.result().results[0]
     finally:
         node.destroy_client(client)
 
 
-def _scheduling_rig(ros_context, spin, node_process, *prefix: str):
-    """kinematics in a process of its own, realtime_priority 20, and its status."""
+def _scheduling_rig(ros_context, spin, node_process, *prefix: str, budget: float = 0.0):
+    """kinematics in a process of its own, realtime_priority 20 (and ``budget``), and its
+    status."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
 
     from robo_teleop.ros.qos import RELIABLE_QOS
     args = ('--ros-args', '--params-file', 'config/nodes/kinematics.yaml',
-            '-p', 'realtime_priority:=20')
+            '-p', 'realtime_priority:=20', '-p', f'realtime_budget:={budget!r}')
     proc = (node_process(prefix[0], *prefix[1:], str(VENV_BIN / 'kinematics'), *args)
             if prefix else node_process('kinematics', *args))
     user = Node('scheduling_user', context=ros_context)
@@ -338,6 +356,55 @@ def test_run_node_gives_every_thread_of_the_process_the_realtime_priority_and_a_
     assert _set_remote_parameter(user, 'kinematics', 'realtime_priority', 0).successful
     assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_OTHER, 0)}
     assert wait_until(lambda: status_of(status, 'kinematics')['scheduling'] == 'other', 5.0)
+
+
+def _main_thread_scheduling(pid: int) -> tuple[int, float | None]:
+    return os.sched_getscheduler(pid) & ~RESET_ON_FORK, deadline_budget(pid)
+
+
+def test_a_budget_puts_the_main_thread_under_sched_deadline_and_a_set_changes_it(
+        ros_context, spin, node_process):
+    if not fifo_allowed():
+        pytest.skip('this machine grants no real-time scheduling')
+    proc, user, status = _scheduling_rig(ros_context, spin, node_process, budget=0.3)
+    scheduling = status_of(status, 'kinematics')['scheduling']
+    if 'no room' in scheduling:
+        pytest.skip(f'the machine\'s deadline bandwidth is taken: {scheduling}')
+    assert scheduling == 'deadline 300/1000 us'
+    pid = proc.proc.pid
+    assert _main_thread_scheduling(pid) == (SCHED_DEADLINE, pytest.approx(0.3))
+
+    def others() -> set[tuple[int, int]]:       # DDS's threads, and those started since
+        return {(os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
+                for t in os.listdir(f'/proc/{pid}/task') if int(t) != pid}
+    # A deadline thread's new threads start under the normal scheduler; the node's watch
+    # gives them the priority once a window, from its grace on.
+    assert wait_until(lambda: others() == {(os.SCHED_FIFO, 20)}, REALTIME_GRACE_S + 5.0), \
+        others()
+    for bad in (0.01, 0.95):                                    # refused, nothing changes
+        result = _set_remote_parameter(user, 'kinematics', 'realtime_budget', bad)
+        assert not result.successful and 'realtime_budget' in result.reason
+        assert _main_thread_scheduling(pid) == (SCHED_DEADLINE, pytest.approx(0.3))
+    assert _set_remote_parameter(user, 'kinematics', 'realtime_budget', 0.4).successful
+    assert _main_thread_scheduling(pid) == (SCHED_DEADLINE, pytest.approx(0.4))
+    assert _set_remote_parameter(user, 'kinematics', 'realtime_budget', 0.0).successful
+    assert _main_thread_scheduling(pid) == (os.SCHED_FIFO, None)
+    assert wait_until(lambda: status_of(status, 'kinematics')['scheduling'] == 'fifo 20', 5.0)
+    assert _set_remote_parameter(user, 'kinematics', 'realtime_priority', 0).successful
+    assert _threads_scheduling(pid) == {(os.SCHED_OTHER, 0)}
+
+
+def test_a_budget_the_machine_has_no_room_for_leaves_the_node_under_sched_fifo_saying_why(
+        ros_context, spin, node_process):
+    if not fifo_allowed():
+        pytest.skip('this machine grants no real-time scheduling')
+    with deadline_bandwidth_held():
+        proc, user, status = _scheduling_rig(ros_context, spin, node_process, budget=0.5)
+        assert 'realtime_budget 0.5 refused' in proc.output and 'no room' in proc.output
+        assert status_of(status, 'kinematics')['scheduling'].startswith(
+            'fifo 20 (realtime_budget 0.5 refused')
+        assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_FIFO, 20)}
+        assert proc.alive()
 
 
 def test_a_refused_priority_is_a_warning_at_start_and_a_refused_set_later(

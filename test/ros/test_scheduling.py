@@ -10,12 +10,16 @@ import sys
 from pathlib import Path
 
 import pytest
-from ros_harness import UNPRIVILEGED, fifo_allowed
+from ros_harness import UNPRIVILEGED, deadline_bandwidth_held, fifo_allowed
 
 from robo_teleop.ros.scheduling import (
+    MAX_BUDGET,
     MAX_PRIORITY,
+    MIN_BUDGET,
     CpuShareWatch,
+    check_budget,
     check_priority,
+    deadline_budget,
     machine_cpu_times,
     process_scheduling,
     rt_runtime_us,
@@ -97,6 +101,78 @@ def test_refused_it_raises_permission_error_and_leaves_every_thread_as_it_was():
     out = run_probe(20, prefix=prefix)
     assert out['error'] and 'not permitted' in out['error']
     assert out['after'] == out['before'] == OTHER and out['scheduling'] == 'other'
+
+
+DEADLINE_PROBE = r'''
+import json, os, sys, threading
+from robo_teleop.ros.scheduling import deadline_budget, process_scheduling, set_realtime_priority
+RESET_ON_FORK = 0x40000000
+def policies():
+    return sorted({(os.sched_getscheduler(int(t)) & ~RESET_ON_FORK,
+                    os.sched_getparam(int(t)).sched_priority, deadline_budget(int(t)))
+                   for t in os.listdir('/proc/self/task')})
+stop = threading.Event()
+workers = [threading.Thread(target=stop.wait) for _ in range(3)]   # as DDS's threads
+for w in workers:
+    w.start()
+out = {'before': policies()}
+try:
+    set_realtime_priority(20, budget=float(sys.argv[1]))
+    out['error'] = None
+except OSError as exc:
+    out['error'] = str(exc)
+out['after'], out['scheduling'] = policies(), process_scheduling()
+late = threading.Thread(target=lambda: out.__setitem__('late', os.sched_getscheduler(0)))
+late.start(); late.join()
+set_realtime_priority(0)
+out['reset'] = process_scheduling()
+stop.set()
+print(json.dumps(out))
+'''
+
+
+def run_deadline_probe(budget: float) -> dict:
+    proc = subprocess.run([sys.executable, '-c', DEADLINE_PROBE, str(budget)],
+                          env={**os.environ, 'PYTHONPATH': str(ROOT)},
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+@pytest.mark.parametrize('bad', [-0.1, 0.01, MAX_BUDGET + 0.01, 1.0, True, '0.5', None])
+def test_a_bad_budget_is_refused_and_nothing_changes(bad):
+    before = process_scheduling()
+    assert check_budget(bad) is not None
+    with pytest.raises(ValueError, match='realtime_budget must be'):
+        set_realtime_priority(1, budget=bad)
+    assert process_scheduling() == before and deadline_budget() is None
+
+
+@pytest.mark.parametrize('good', [0, 0.0, MIN_BUDGET, 0.5, MAX_BUDGET])
+def test_a_budget_is_0_or_a_share_of_a_cpu(good):
+    assert check_budget(good) is None
+
+
+def test_with_a_budget_the_main_thread_runs_under_sched_deadline_and_the_others_fifo():
+    if not fifo_allowed():
+        pytest.skip('this machine grants no real-time scheduling')
+    out = run_deadline_probe(0.1)
+    if out['error'] and 'no room' in out['error']:
+        pytest.skip(f'the machine\'s deadline bandwidth is taken: {out["error"]}')
+    assert out['error'] is None, out['error']
+    assert out['after'] == [[os.SCHED_FIFO, 20, None], [6, 0, pytest.approx(0.1)]]
+    assert out['scheduling'] == 'deadline 100/1000 us'
+    assert out['late'] == os.SCHED_OTHER          # a deadline thread's children: normal
+    assert out['reset'] == 'other'
+
+
+def test_a_budget_the_machine_has_no_room_for_is_refused_and_nothing_changes():
+    if not fifo_allowed():
+        pytest.skip('this machine grants no real-time scheduling')
+    with deadline_bandwidth_held():
+        out = run_deadline_probe(0.5)
+    assert out['error'] and 'no room' in out['error'], out['error']
+    assert out['after'] == out['before'] and out['scheduling'] == 'other'
 
 
 def test_the_watch_needs_its_windows_in_a_row_over_a_bound():
