@@ -18,8 +18,10 @@ spacing as the recorder received them, master stamp -> command latency at
 the recorder and at slave_sim, tracking error.
 CPU per process comes from psutil. The nodes run with their params files'
 scheduling (master_device, bilateral_controller and slave_sim SCHED_FIFO where
-the OS grants it, ros.scheduling; each node's is printed); ``--no-realtime`` runs
-every node under the normal scheduler.
+the OS grants it, their main threads SCHED_DEADLINE with the params files'
+``realtime_budget``, ros.scheduling; each node's is printed); ``--no-budget`` runs
+the main threads under SCHED_FIFO too, ``--no-realtime`` every node under the
+normal scheduler.
 
 The peer in the same run: a bare rclpy process with a 1 kHz timer and nothing
 else (EventsExecutor, as every node) under the normal scheduler, whose period
@@ -272,10 +274,12 @@ def reset_statistics(client_node, nodes: list[str]) -> list[str]:
     return [n for n, f in futures.items() if f.done() and f.result().success]
 
 
-def node_command(exe: str, *args: str, realtime: bool = True) -> list[str]:
+def node_command(exe: str, *args: str, realtime: bool = True, budget: bool = True
+                 ) -> list[str]:
     normal = () if realtime else ('-p', 'realtime_priority:=0')
+    fifo = () if budget else ('-p', 'realtime_budget:=0.0')
     return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *args,
-            *normal]
+            *normal, *fifo]
 
 
 def throttle_off(restore: int | None) -> None:
@@ -305,6 +309,9 @@ def main() -> int:
     ap.add_argument('--no-realtime', action='store_true',
                     help='every node under the normal scheduler (default: their params '
                          "files' realtime_priority, granted or not)")
+    ap.add_argument('--no-budget', action='store_true',
+                    help="every node's main thread under SCHED_FIFO like its other threads "
+                         "(default: the params files' realtime_budget, SCHED_DEADLINE)")
     ap.add_argument('--no-rt-throttle', action='store_true',
                     help='root: the kernel\'s real-time throttle off for the run '
                          '(kernel.sched_rt_runtime_us -1, restored after): real-time tasks '
@@ -326,7 +333,8 @@ def main() -> int:
     work = Path(tempfile.mkdtemp(prefix='bench_teleop_'))
     bag = args.keep_bag or work / 'bag'
     topics = ['all'] if args.nodes == 'graph' else LOOP_TOPICS
-    node = functools.partial(node_command, realtime=not args.no_realtime)
+    node = functools.partial(node_command, realtime=not args.no_realtime,
+                             budget=not args.no_budget)
     commands = {'recorder': node('recorder', '-p', f'output:={bag}', '-p',
                                  f'topics:=[{",".join(topics)}]')}
     rate = ('-p', f'rate_hz:={args.rate_hz}')
