@@ -39,12 +39,12 @@ throttle (:func:`rt_runtime_us`) stops every real-time task on a CPU for up to
 fair server's 5 %: 1.8 on 2 cores, which the params files' four fill: master_device
 0.5, bilateral_controller 0.65, slave_sim 0.45, recorder 0.2); refused, the node
 runs under SCHED_FIFO and says why. Measured on 2026-12-22 on a VM 1.4-3x slower
-than the README's table, loop bench (60 s, six pairs, alternating): FIFO's longest
-cycles 43-56 ms (24-88 over 5 ms, 15-43 throttles a run, tracking 0.9-8.3 mm),
-the loop's three on budgets 5.0-8.5 ms (0-16 over 5 ms, none throttled, tracking
-0.63-0.77 mm), one run meeting every target; the cost is the latency's tail
+than the README's table, loop bench (60 s, alternating): FIFO's longest cycles
+43-56 ms (24-88 over 5 ms, 10-43 throttles a run, tracking 0.9-8.3 mm), the
+loop's three on budgets 5.0-8.5 ms (0-16 over 5 ms, none throttled, tracking
+0.63-0.69 mm), one run meeting every target; the cost is the latency's tail
 (master -> command p99 1.95-4.1 ms against 2.2-3.3), since a DDS thread under
-SCHED_FIFO waits while deadline threads hold both CPUs.
+SCHED_FIFO waits while deadline threads hold both CPUs (README, Benchmarks).
 
 Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
 ``/etc/security/limits.conf``); refused, the node warns and runs normally.
