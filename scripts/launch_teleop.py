@@ -99,8 +99,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'too slow for 1 kHz; the physics keeps its own rate, and the report '
                         'then judges tracking only (the timing targets are for 1 kHz)')
     p.add_argument('--realtime', choices=REALTIME_CHOICES, default='auto',
-                   help='on: the params files\' realtime_priority (the loop\'s three nodes '
-                        'ask for SCHED_FIFO where the OS grants it: '
+                   help='on: the params files\' realtime_priority and realtime_budget (the '
+                        'loop\'s three nodes and the recorder ask for SCHED_FIFO, their main '
+                        'threads for SCHED_DEADLINE budgets, where the OS grants them: '
                         'robo_teleop/ros/scheduling.py); off: every node under the normal '
                         f'scheduler; auto (default): on; with the recorder beside the loop on '
                         f'fewer than {REALTIME_MIN_CORES_WITH_RECORDER} cores, on with '
@@ -195,7 +196,7 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
 
 def loop_scheduling(choice: str, wanted: list[str], cores: int,
                     aux_divisor: int | None) -> tuple[bool, int | None]:
-    """Whether the nodes keep their params files' realtime_priority, and the
+    """Whether the nodes keep their params files' realtime_priority (and budgets), and the
     ``--aux-divisor`` in effect (None: the params files'), for ``--realtime choice``.
 
     With the recorder beside the loop on fewer than four cores the graph at
