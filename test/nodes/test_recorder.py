@@ -12,6 +12,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from mcap.reader import make_reader
+from rclpy.event_handler import QoSSubscriptionEventType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -176,11 +177,16 @@ def test_in_process_recording_is_exact_and_status_says_nothing_dropped(ros_conte
         graph.publish()
         status = graph.wait_until_recorded({'/slave/joint_states': N_JOINT,
                                             '/master/pose': N_POSE, '/robot_description': 1})
+        lost_events = [t.name for t in recorder.node.topics.values()
+                       for h in t.subscription.subscription.event_handlers
+                       if h.event_type == QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST]
     finally:
         recorder.stop()
     assert status['received'] == status['written']
     assert (status['dropped'], status['full_queues']) == ('0', '0')
-    assert 'dds_lost' not in status
+    # No message-lost event on any subscription: taking one deadlocks rmw_fastrtps's
+    # Jazzy build against the DDS thread that reports a loss (nodes/recorder.py).
+    assert 'dds_lost' not in status and not lost_events
     assert 0.0 < float(status['drain_gap_ms_max']) < 5000.0
     decoded = check_bag(tmp_path / 'bag', {'/slave/joint_states': N_JOINT,
                                            '/master/pose': N_POSE, '/robot_description': 1})
