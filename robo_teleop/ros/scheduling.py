@@ -80,6 +80,8 @@ REALTIME_WINDOWS = 10
 # SCHED_FIFO the kernel's real-time throttle stops every real-time task on the CPU for
 # up to 50 ms once they have had 950 ms of a second.
 DEADLINE_PERIOD_NS = 1_000_000      # one 1 kHz cycle
+# Under 50 us a Python loop's cycle cannot fit; over 0.9 a thread would leave its CPU
+# nothing of a period (and the kernel admits 0.95 at most).
 MIN_BUDGET, MAX_BUDGET = 0.05, 0.9
 _SCHED_DEADLINE = 6
 _RESET_ON_FORK = 0x40000000         # sched_getscheduler's flag bit
@@ -108,7 +110,11 @@ def check_priority(priority) -> str | None:
 
 
 def check_budget(budget) -> str | None:
-    """Why ``budget`` is not a realtime_budget (a share of a CPU, 0 or 0.05..0.9), or None."""
+    """Why ``budget`` is not a realtime_budget (a share of a CPU, 0 or 0.05..0.9), or None.
+
+    >>> check_budget(0.5) is None, check_budget(0.01)
+    (True, 'realtime_budget must be 0 or in [0.05, 0.9] (a share of each 1000 us), got 0.01')
+    """
     if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not (
             budget == 0 or MIN_BUDGET <= budget <= MAX_BUDGET):
         return (f'realtime_budget must be 0 or in [{MIN_BUDGET:g}, {MAX_BUDGET:g}] '
@@ -147,8 +153,8 @@ def set_realtime_priority(priority: int, *, budget: float = 0.0) -> None:
                 old = (os.sched_getscheduler(tid) & ~_RESET_ON_FORK,
                        os.sched_getparam(tid).sched_priority, deadline_budget(tid))
                 if tid == main and priority and budget:
-                    # Straight from one budget to the other: a deadline thread's budget
-                    # stays taken for a while after it leaves SCHED_DEADLINE.
+                    # Straight from one budget to the other: the kernel admits only the
+                    # difference, and the thread runs under no other policy in between.
                     set_deadline_budget(budget, tid=tid)
                 else:
                     os.sched_setscheduler(tid, policy, os.sched_param(priority))
@@ -212,6 +218,11 @@ def set_deadline_budget(budget: float, *, tid: int = 0) -> None:
     The kernel admits the budget only while the deadline threads' budgets together
     fit in ``sched_rt_runtime_us`` of each CPU (less its fair server's share): refused,
     OSError (EBUSY) with the thread as it was; PermissionError without privilege.
+
+    >>> set_deadline_budget(1.5)
+    Traceback (most recent call last):
+    ...
+    ValueError: realtime_budget must be 0 or in [0.05, 0.9] (a share of each 1000 us), got 1.5
     """
     reason = check_budget(budget)
     if reason or not budget:
