@@ -32,6 +32,7 @@ from robo_teleop.ros.scheduling import (
     MAX_BUDGET,
     MAX_PRIORITY,
     REALTIME_GRACE_S,
+    REALTIME_WINDOW_S,
     CpuShareWatch,
     adopt_new_threads,
     check_budget,
@@ -115,6 +116,7 @@ class TeleopNode(Node):
         self._scheduling_note = ''     # why it is not what realtime_priority asks, if so
         self._cpu_watch: CpuShareWatch | None = None   # while under SCHED_FIFO
         self._budget = 0.0             # the main thread's SCHED_DEADLINE budget, if any
+        self._budget_refused = 0.0     # the budget the kernel had no room for, asked again
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_parameters(self, params)
@@ -216,10 +218,22 @@ class TeleopNode(Node):
         except OSError:
             return False
         self._scheduling_note = f'realtime_budget {budget:g} refused: {exc.strerror}'
+        self._budget_refused = budget
         self.get_logger().warning(
             f'{self._scheduling_note}; the main thread runs under SCHED_FIFO {priority} '
-            'like the others (lower realtime_budget, or set it 0 to ask for this)')
+            'like the others until there is room (asked again every '
+            f'{REALTIME_WINDOW_S:g} s; lower realtime_budget, or set it 0 for FIFO)')
         return True
+
+    def _ask_budget_again(self) -> None:
+        # The bandwidth another graph (or one just stopped) held may have come free.
+        budget, priority = self._budget_refused, self.param(REALTIME_PRIORITY.name)
+        try:
+            self._apply_realtime_priority(priority, budget)
+        except OSError:
+            return
+        self.get_logger().info(f'realtime_budget {budget:g} granted now: the main thread '
+                               'runs under SCHED_DEADLINE')
 
     def _refused_realtime(self, priority: int, budget: float, exc: OSError) -> None:
         self._scheduling_note = f'{self._scheduling_asked(priority, budget)} refused: ' \
@@ -241,6 +255,7 @@ class TeleopNode(Node):
         # nothing of this process (normal processes that spin take it), its own share does.
         set_realtime_priority(priority, budget=budget)
         self._budget = budget if priority else 0.0
+        self._budget_refused = 0.0
         self._scheduling_note = ''
         self._cpu_watch = (CpuShareWatch(
             idle_floor=0.0 if budget else MACHINE_IDLE_FLOOR, grace_s=REALTIME_GRACE_S,
@@ -256,6 +271,10 @@ class TeleopNode(Node):
             return
         if self._budget:
             adopt_new_threads(self.param(REALTIME_PRIORITY.name))
+        elif self._budget_refused:
+            self._ask_budget_again()
+            if self._budget:
+                return                 # a new watch, from its grace
         if not watch.over(now, time.process_time(), machine_cpu_times()):
             return
         self._cpu_watch = None

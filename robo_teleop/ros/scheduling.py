@@ -34,15 +34,15 @@ With ``realtime_budget`` too (0.05-0.9 of a CPU), a node's main thread runs unde
 SCHED_DEADLINE instead, its other threads under SCHED_FIFO as before: the kernel's
 constant-bandwidth server gives it that much of every 1 ms and makes a thread that
 overran wait for the rest of its period, where under SCHED_FIFO the real-time
-throttle (:func:`rt_runtime_us`) stops every real-time task on a CPU for up to
-50 ms. The kernel admits budgets only while they fit (95 % of each CPU, less its
-fair server's 5 %: 1.8 on 2 cores, which the params files' four fill: master_device
-0.5, bilateral_controller 0.65, slave_sim 0.45, recorder 0.2); refused, the node
-runs under SCHED_FIFO and says why. Measured on 2026-12-22 on a VM 1.4-3x slower
-than the README's table, loop bench (60 s, alternating): FIFO's longest cycles
-43-56 ms (24-88 over 5 ms, 10-43 throttles a run, tracking 0.9-8.3 mm), the
-loop's three on budgets 5.0-8.5 ms (0-16 over 5 ms, none throttled, tracking
-0.63-0.69 mm), one run meeting every target; the cost is the latency's tail
+throttle (:func:`rt_runtime_us`) stops every real-time task on a CPU for up to 50
+ms. The kernel admits budgets only while they fit (95 % of each CPU, less its fair
+server's 5 %: 1.8 on 2 cores, which the params files' four fill: master_device 0.5,
+bilateral_controller 0.65, slave_sim 0.45, recorder 0.2); refused, the node runs
+under SCHED_FIFO, says why, and asks again once a second. Measured on 2026-12-22 on
+a VM 1.4-3x slower than the README's table, loop bench (60 s, alternating): FIFO's
+longest cycles 43-56 ms (24-88 over 5 ms, 10-43 throttles a run, tracking 0.9-8.3
+mm), the loop's three on budgets 5.0-8.5 ms (0-16 over 5 ms, none throttled,
+tracking 0.63-0.69 mm), one run meeting every target; the cost is the latency's tail
 (master -> command p99 1.95-4.1 ms against 2.2-3.3), since a DDS thread under
 SCHED_FIFO waits while deadline threads hold both CPUs (README, Benchmarks).
 

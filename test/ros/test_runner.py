@@ -394,7 +394,7 @@ def test_a_budget_puts_the_main_thread_under_sched_deadline_and_a_set_changes_it
     assert _threads_scheduling(pid) == {(os.SCHED_OTHER, 0)}
 
 
-def test_a_budget_the_machine_has_no_room_for_leaves_the_node_under_sched_fifo_saying_why(
+def test_a_budget_the_machine_has_no_room_for_leaves_the_node_under_sched_fifo_till_there_is(
         ros_context, spin, node_process):
     if not fifo_allowed():
         pytest.skip('this machine grants no real-time scheduling')
@@ -405,6 +405,12 @@ def test_a_budget_the_machine_has_no_room_for_leaves_the_node_under_sched_fifo_s
             'fifo 20 (realtime_budget 0.5 refused')
         assert _threads_scheduling(proc.proc.pid) == {(os.SCHED_FIFO, 20)}
         assert proc.alive()
+    # The bandwidth free again: the node asks once a window (after its watch's grace).
+    assert wait_until(lambda: status_of(status, 'kinematics')['scheduling']
+                      == 'deadline 500/1000 us', REALTIME_GRACE_S + 5.0), \
+        status_of(status, 'kinematics')
+    assert _main_thread_scheduling(proc.proc.pid) == (SCHED_DEADLINE, pytest.approx(0.5))
+    assert 'realtime_budget 0.5 granted now' in proc.output
 
 
 def test_a_refused_priority_is_a_warning_at_start_and_a_refused_set_later(
