@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import functools
 import os
 import platform
 import sys
@@ -83,11 +84,13 @@ DEADLINE_PERIOD_NS = 1_000_000      # one 1 kHz cycle
 # Under 50 us a Python loop's cycle cannot fit; over 0.9 a thread would leave its CPU
 # nothing of a period (and the kernel admits 0.95 at most).
 MIN_BUDGET, MAX_BUDGET = 0.05, 0.9
-_SCHED_DEADLINE = 6
-_RESET_ON_FORK = 0x40000000         # sched_getscheduler's flag bit
+SCHED_DEADLINE = 6                  # sched(7); os has no name for it
+SCHED_RESET_ON_FORK = 0x40000000    # the flag bit sched_getscheduler may add to a policy
 _FLAG_RESET_ON_FORK = 0x01          # a deadline thread may not start deadline threads
 _FLAG_RECLAIM = 0x02                # GRUB: also run on what other deadline threads leave
-_SCHED_ATTR_SYSCALLS = {'x86_64': (314, 315), 'aarch64': (274, 275)}   # set, get
+# sched_setattr, sched_getattr; None where SCHED_DEADLINE is not known
+_SCHED_ATTR_NR = ({'x86_64': (314, 315), 'aarch64': (274, 275)}.get(platform.machine())
+                  if sys.platform.startswith('linux') else None)
 # Other processes starting up (imports, discovery) take the idle CPU for seconds: the
 # watch begins this long after the priority is applied.
 REALTIME_GRACE_S = 5.0
@@ -150,8 +153,8 @@ def set_realtime_priority(priority: int, *, budget: float = 0.0) -> None:
     try:
         for tid in process_threads():
             try:
-                old = (os.sched_getscheduler(tid) & ~_RESET_ON_FORK,
-                       os.sched_getparam(tid).sched_priority, deadline_budget(tid))
+                old = (thread_policy(tid), os.sched_getparam(tid).sched_priority,
+                       deadline_budget(tid))
                 if tid == main and priority and budget:
                     # Straight from one budget to the other: the kernel admits only the
                     # difference, and the thread runs under no other policy in between.
@@ -186,7 +189,7 @@ def adopt_new_threads(priority: int) -> int:
     moved = 0
     for tid in process_threads()[1:]:
         try:
-            if os.sched_getscheduler(tid) == os.SCHED_OTHER:
+            if thread_policy(tid) == os.SCHED_OTHER:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
                 moved += 1
         except OSError:                   # ended meanwhile, or refused: left as it is
@@ -194,12 +197,14 @@ def adopt_new_threads(priority: int) -> int:
     return moved
 
 
-def _sched_attr_syscalls() -> tuple[int, int]:
-    numbers = _SCHED_ATTR_SYSCALLS.get(platform.machine())
-    if numbers is None or not sys.platform.startswith('linux'):
-        raise OSError(errno.ENOSYS, f'SCHED_DEADLINE is not known here ({sys.platform} '
-                      f'{platform.machine()}; Linux on x86_64 or aarch64 has it)')
-    return numbers
+def thread_policy(tid: int) -> int:
+    """Thread ``tid``'s scheduling policy (``os.SCHED_*``, :data:`SCHED_DEADLINE`),
+    without the reset-on-fork flag.
+
+    >>> thread_policy(0) == os.SCHED_OTHER   # this doctest runs under the normal scheduler
+    True
+    """
+    return os.sched_getscheduler(tid) & ~SCHED_RESET_ON_FORK
 
 
 class _SchedAttr(ctypes.Structure):
@@ -227,12 +232,14 @@ def set_deadline_budget(budget: float, *, tid: int = 0) -> None:
     reason = check_budget(budget)
     if reason or not budget:
         raise ValueError(reason or 'a deadline budget must be > 0')
-    set_nr, _ = _sched_attr_syscalls()
+    if _SCHED_ATTR_NR is None:
+        raise OSError(errno.ENOSYS, f'SCHED_DEADLINE is not known here ({sys.platform} '
+                      f'{platform.machine()}; Linux on x86_64 or aarch64 has it)')
     runtime = round(budget * DEADLINE_PERIOD_NS)
-    attr = _SchedAttr(ctypes.sizeof(_SchedAttr), _SCHED_DEADLINE,
+    attr = _SchedAttr(ctypes.sizeof(_SchedAttr), SCHED_DEADLINE,
                       _FLAG_RESET_ON_FORK | _FLAG_RECLAIM, 0, 0,
                       runtime, DEADLINE_PERIOD_NS, DEADLINE_PERIOD_NS)
-    if _libc().syscall(set_nr, tid, ctypes.byref(attr), 0) != 0:
+    if _libc().syscall(_SCHED_ATTR_NR[0], tid, ctypes.byref(attr), 0) != 0:
         code = ctypes.get_errno()
         if code == errno.EBUSY:
             raise OSError(code, f'SCHED_DEADLINE refused {runtime // 1000} us of every '
@@ -250,26 +257,20 @@ def deadline_budget(tid: int = 0) -> float | None:
     >>> deadline_budget() is None         # this doctest runs under the normal scheduler
     True
     """
-    try:
-        _, get_nr = _sched_attr_syscalls()
-    except OSError:
+    if _SCHED_ATTR_NR is None:
         return None
     attr = _SchedAttr()
-    if _libc().syscall(get_nr, tid, ctypes.byref(attr), ctypes.sizeof(attr), 0) != 0:
+    if _libc().syscall(_SCHED_ATTR_NR[1], tid, ctypes.byref(attr), ctypes.sizeof(attr),
+                       0) != 0:
         return None
-    if attr.sched_policy != _SCHED_DEADLINE or not attr.sched_period:
+    if attr.sched_policy != SCHED_DEADLINE or not attr.sched_period:
         return None
     return attr.sched_runtime / attr.sched_period
 
 
+@functools.cache
 def _libc() -> ctypes.CDLL:
-    global _LIBC
-    if _LIBC is None:
-        _LIBC = ctypes.CDLL(None, use_errno=True)
-    return _LIBC
-
-
-_LIBC: ctypes.CDLL | None = None
+    return ctypes.CDLL(None, use_errno=True)
 
 
 def _proc_stat() -> str | None:
@@ -456,8 +457,8 @@ def process_scheduling() -> str:
     if not hasattr(os, 'sched_getscheduler'):
         return 'other'
     pid = os.getpid()
-    policy = os.sched_getscheduler(pid) & ~_RESET_ON_FORK
-    if policy == _SCHED_DEADLINE:
+    policy = thread_policy(pid)
+    if policy == SCHED_DEADLINE:
         budget = deadline_budget(pid) or 0.0
         return f'deadline {budget * DEADLINE_PERIOD_NS / 1000:.0f}/{DEADLINE_PERIOD_NS // 1000} us'
     if policy in (os.SCHED_FIFO, os.SCHED_RR):

@@ -28,10 +28,10 @@ from robo_teleop.ros.scheduling import (
     REALTIME_GRACE_S,
     REALTIME_WINDOW_S,
     REALTIME_WINDOWS,
+    SCHED_DEADLINE,
     deadline_budget,
+    thread_policy,
 )
-
-SCHED_DEADLINE, RESET_ON_FORK = 6, 0x40000000   # sched(7); os has no names for them
 
 NS = {'dds': 'http://www.eprosima.com'}
 ROOT = Path(__file__).resolve().parents[2]
@@ -303,9 +303,9 @@ def test_a_node_spun_by_any_executor_still_ticks_its_loop(ros_context):
         node.destroy_node()
 
 
-def _threads_scheduling(pid: int) -> set[tuple[int, int]]:
+def _threads_scheduling(pid: int, *, main: bool = True) -> set[tuple[int, int]]:
     return {(os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
-            for t in os.listdir(f'/proc/{pid}/task')}
+            for t in os.listdir(f'/proc/{pid}/task') if main or int(t) != pid}
 
 
 def _set_remote_parameter(node, target: str, name: str, value: int | float):
@@ -359,7 +359,7 @@ def test_run_node_gives_every_thread_of_the_process_the_realtime_priority_and_a_
 
 
 def _main_thread_scheduling(pid: int) -> tuple[int, float | None]:
-    return os.sched_getscheduler(pid) & ~RESET_ON_FORK, deadline_budget(pid)
+    return thread_policy(pid), deadline_budget(pid)
 
 
 def test_a_budget_puts_the_main_thread_under_sched_deadline_and_a_set_changes_it(
@@ -373,14 +373,10 @@ def test_a_budget_puts_the_main_thread_under_sched_deadline_and_a_set_changes_it
     assert scheduling == 'deadline 300/1000 us'
     pid = proc.proc.pid
     assert _main_thread_scheduling(pid) == (SCHED_DEADLINE, pytest.approx(0.3))
-
-    def others() -> set[tuple[int, int]]:       # DDS's threads, and those started since
-        return {(os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
-                for t in os.listdir(f'/proc/{pid}/task') if int(t) != pid}
-    # A deadline thread's new threads start under the normal scheduler; the node's watch
-    # gives them the priority once a window, from its grace on.
-    assert wait_until(lambda: others() == {(os.SCHED_FIFO, 20)}, REALTIME_GRACE_S + 5.0), \
-        others()
+    # DDS's threads, and those started since: a deadline thread's new threads start under
+    # the normal scheduler, and the node's watch gives them the priority once a window.
+    assert wait_until(lambda: _threads_scheduling(pid, main=False) == {(os.SCHED_FIFO, 20)},
+                      REALTIME_GRACE_S + 5.0), _threads_scheduling(pid, main=False)
     for bad in (0.01, 0.95):                                    # refused, nothing changes
         result = _set_remote_parameter(user, 'kinematics', 'realtime_budget', bad)
         assert not result.successful and 'realtime_budget' in result.reason

@@ -16,6 +16,7 @@ from robo_teleop.ros.scheduling import (
     MAX_BUDGET,
     MAX_PRIORITY,
     MIN_BUDGET,
+    SCHED_DEADLINE,
     CpuShareWatch,
     check_budget,
     check_priority,
@@ -33,19 +34,20 @@ ROOT = Path(__file__).resolve().parents[2]
 
 PROBE = r'''
 import json, os, sys, threading
-from robo_teleop.ros.scheduling import process_scheduling, set_realtime_priority
-def policies():
-    return sorted({(os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
-                   for t in os.listdir('/proc/self/task')})
+from robo_teleop.ros.scheduling import (
+    deadline_budget, process_scheduling, set_realtime_priority, thread_policy)
+def policies():     # (policy, priority, deadline budget) of each thread, as a set
+    return sorted({(thread_policy(int(t)), os.sched_getparam(int(t)).sched_priority,
+                    deadline_budget(int(t))) for t in os.listdir('/proc/self/task')})
 stop = threading.Event()
 workers = [threading.Thread(target=stop.wait) for _ in range(3)]   # as DDS's threads
 for w in workers:
     w.start()
 out = {'before': policies()}
 try:
-    set_realtime_priority(int(sys.argv[1]))
+    set_realtime_priority(int(sys.argv[1]), budget=float(sys.argv[2]))
     out['error'] = None
-except PermissionError as exc:
+except OSError as exc:
     out['error'] = str(exc)
 out['after'], out['scheduling'] = policies(), process_scheduling()
 late = threading.Thread(target=lambda: out.__setitem__('late', os.sched_getscheduler(0)))
@@ -57,15 +59,15 @@ print(json.dumps(out))
 '''
 
 
-def run_probe(priority: int, *, prefix: tuple[str, ...] = ()) -> dict:
-    proc = subprocess.run([*prefix, sys.executable, '-c', PROBE, str(priority)],
+def run_probe(priority: int, *, budget: float = 0.0, prefix: tuple[str, ...] = ()) -> dict:
+    proc = subprocess.run([*prefix, sys.executable, '-c', PROBE, str(priority), str(budget)],
                           env={**os.environ, 'PYTHONPATH': str(ROOT)},
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
 
 
-OTHER = [[os.SCHED_OTHER, 0]]
+OTHER = [[os.SCHED_OTHER, 0, None]]
 
 
 @pytest.mark.parametrize('bad', [-1, MAX_PRIORITY + 1, 99, True, 1.5, '10', None])
@@ -87,7 +89,7 @@ def test_every_thread_gets_the_priority_and_threads_started_later_inherit_it():
         pytest.skip('this machine grants no SCHED_FIFO (the refused case is tested below)')
     out = run_probe(20)
     assert out['error'] is None and out['before'] == OTHER
-    assert out['after'] == [[os.SCHED_FIFO, 20]]           # all four threads
+    assert out['after'] == [[os.SCHED_FIFO, 20, None]]     # all four threads
     assert out['scheduling'] == 'fifo 20' and out['late'] == os.SCHED_FIFO
     assert out['reset'] == OTHER
 
@@ -101,42 +103,6 @@ def test_refused_it_raises_permission_error_and_leaves_every_thread_as_it_was():
     out = run_probe(20, prefix=prefix)
     assert out['error'] and 'not permitted' in out['error']
     assert out['after'] == out['before'] == OTHER and out['scheduling'] == 'other'
-
-
-DEADLINE_PROBE = r'''
-import json, os, sys, threading
-from robo_teleop.ros.scheduling import deadline_budget, process_scheduling, set_realtime_priority
-RESET_ON_FORK = 0x40000000
-def policies():
-    return sorted({(os.sched_getscheduler(int(t)) & ~RESET_ON_FORK,
-                    os.sched_getparam(int(t)).sched_priority, deadline_budget(int(t)))
-                   for t in os.listdir('/proc/self/task')})
-stop = threading.Event()
-workers = [threading.Thread(target=stop.wait) for _ in range(3)]   # as DDS's threads
-for w in workers:
-    w.start()
-out = {'before': policies()}
-try:
-    set_realtime_priority(20, budget=float(sys.argv[1]))
-    out['error'] = None
-except OSError as exc:
-    out['error'] = str(exc)
-out['after'], out['scheduling'] = policies(), process_scheduling()
-late = threading.Thread(target=lambda: out.__setitem__('late', os.sched_getscheduler(0)))
-late.start(); late.join()
-set_realtime_priority(0)
-out['reset'] = process_scheduling()
-stop.set()
-print(json.dumps(out))
-'''
-
-
-def run_deadline_probe(budget: float) -> dict:
-    proc = subprocess.run([sys.executable, '-c', DEADLINE_PROBE, str(budget)],
-                          env={**os.environ, 'PYTHONPATH': str(ROOT)},
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout)
 
 
 @pytest.mark.parametrize('bad', [-0.1, 0.01, MAX_BUDGET + 0.01, 1.0, True, '0.5', None])
@@ -156,21 +122,21 @@ def test_a_budget_is_0_or_a_share_of_a_cpu(good):
 def test_with_a_budget_the_main_thread_runs_under_sched_deadline_and_the_others_fifo():
     if not fifo_allowed():
         pytest.skip('this machine grants no real-time scheduling')
-    out = run_deadline_probe(0.1)
+    out = run_probe(20, budget=0.1)
     if out['error'] and 'no room' in out['error']:
         pytest.skip(f'the machine\'s deadline bandwidth is taken: {out["error"]}')
     assert out['error'] is None, out['error']
-    assert out['after'] == [[os.SCHED_FIFO, 20, None], [6, 0, pytest.approx(0.1)]]
+    assert out['after'] == [[os.SCHED_FIFO, 20, None], [SCHED_DEADLINE, 0, pytest.approx(0.1)]]
     assert out['scheduling'] == 'deadline 100/1000 us'
     assert out['late'] == os.SCHED_OTHER          # a deadline thread's children: normal
-    assert out['reset'] == 'other'
+    assert out['reset'] == OTHER
 
 
 def test_a_budget_the_machine_has_no_room_for_is_refused_and_nothing_changes():
     if not fifo_allowed():
         pytest.skip('this machine grants no real-time scheduling')
     with deadline_bandwidth_held():
-        out = run_deadline_probe(0.5)
+        out = run_probe(20, budget=0.5)
     assert out['error'] and 'no room' in out['error'], out['error']
     assert out['after'] == out['before'] and out['scheduling'] == 'other'
 
