@@ -41,15 +41,19 @@ __all__ = ['STANDARD_GRAVITY', 'gravity_torques']
 STANDARD_GRAVITY = (0.0, 0.0, -9.80665)   # m/s^2 in slave_base (REP 103: z up)
 
 
-def _gravity_kernel(chain: SerialChain) -> Callable:
+def _gravity_kernel(chain: SerialChain, *, standard: bool = False) -> Callable:
     """The chain's compiled ``f(q, g) -> g(q)`` (n,): the suffix sums above as
-    straight-line scalar code (like the FK and Jacobian kernels), built once."""
-    kernel = chain._kernels.get('gravity')
+    straight-line scalar code (like the FK and Jacobian kernels), built once.
+    ``standard``: ``f(q)`` with ``STANDARD_GRAVITY`` folded in, a third of the
+    arithmetic gone with its zero components."""
+    key = 'gravity_standard' if standard else 'gravity'
+    kernel = chain._kernels.get(key)
     if kernel is not None:
         return kernel
     def body(em: _Emitter) -> str:
         frames = _symbolic_frames(chain, em, with_tool=False)     # frames 0..n in the base
-        g = [_var('gx'), _var('gy'), _var('gz')]
+        g = ([_const(x) for x in STANDARD_GRAVITY] if standard
+             else [_var('gx'), _var('gy'), _var('gz')])
         W = [{}, {}, {}]                                           # sum of F_k beyond joint j
         M = [{}, {}, {}]                                           # sum of p_k x F_k
         tau = [''] * chain.n
@@ -70,9 +74,10 @@ def _gravity_kernel(chain: SerialChain) -> Callable:
                                       for i, oxW in enumerate(_cross(o0, W)))))
         return f'array([{", ".join(tau)}])'
 
-    source = _scalar_source(chain, 'gravity', body, vectors=(('g', ('gx', 'gy', 'gz')),))
+    vectors = () if standard else (('g', ('gx', 'gy', 'gz')),)
+    source = _scalar_source(chain, 'gravity', body, vectors=vectors)
     kernel = _compile(source, 'gravity', {'cos': math.cos, 'sin': math.sin, 'array': np.array})
-    chain._kernels['gravity'] = kernel
+    chain._kernels[key] = kernel
     return kernel
 
 
@@ -90,6 +95,7 @@ def gravity_torques(chain: SerialChain, q, *, gravity=STANDARD_GRAVITY) -> np.nd
     >>> float(gravity_torques(chain, [0.0], gravity=[0.0, -9.81, 0.0])[0])  # 2 kg at 0.5 m
     9.81
     """
-    g = (STANDARD_GRAVITY if gravity is STANDARD_GRAVITY
-         else as_finite_array(gravity, 'gravity', (3,)).tolist())
+    if gravity is STANDARD_GRAVITY:
+        return _gravity_kernel(chain, standard=True)(chain.check_q(q))
+    g = as_finite_array(gravity, 'gravity', (3,)).tolist()
     return _gravity_kernel(chain)(chain.check_q(q), g)

@@ -49,6 +49,7 @@ __all__ = ['MODES', 'FEEDBACK', 'StepResult', 'TeleopConfig', 'TeleopController'
 MODES = ('position', 'rate', 'trajectory', 'hold')
 CLUTCH_HISTORY = 2048     # master poses kept by stamp for the clutch (2 s at 1 kHz)
 CLUTCH_MATCH_S = 0.05     # a clutch stamp farther than this from every kept pose: the newest
+COS_MARGIN = 1e-12        # well above the rounding of a cosine read off a trace (~1e-15)
 FEEDBACK = ('bilateral_pd', 'force_reflection', 'none')
 
 
@@ -159,6 +160,7 @@ class TeleopController:
         self._v_max = np.asarray(chain.velocity_limit, dtype=float)
         self._condition = float('nan')
         self._T_slave = np.eye(4)
+        self._T_des = np.eye(4)
         self._rejoining = False
         self._rejoin_gap: np.ndarray | None = None
         self._master_last: float | None = None
@@ -299,15 +301,16 @@ class TeleopController:
         # force_feedback.saturate_norm (same arithmetic; their argument checks would cost
         # the 1 kHz cycle more than the arithmetic does, on arrays built right here).
         margin = self.config.joint_margin
-        # (np.minimum/np.maximum and .any(): np.clip and np.any cost ~5 us each on 6 values)
+        # (np.minimum/np.maximum, and lists compared: np.clip and np.any cost ~5 us each
+        # on 6 values)
         clipped = np.minimum(np.maximum(q_new, self.chain.lower + margin),
                              self.chain.upper - margin)
-        if (clipped != q_new).any():
+        if clipped.tolist() != q_new.tolist():
             limited.append('joint_limits')
         scale = self._singularity_scale(clipped)
         step = self._v_max * (self.config.velocity_scale * scale * dt)
         q_new = self.q_cmd + np.minimum(np.maximum(clipped - self.q_cmd, -step), step)
-        if (q_new != clipped).any():
+        if q_new.tolist() != clipped.tolist():
             limited.append('velocity' if scale == 1.0 else 'singularity')
         # The following-error window: a command that would lead the measured joints
         # further than the limit waits where it is (moving back towards them is allowed).
@@ -397,7 +400,7 @@ class TeleopController:
         if boxed:
             limited.append('workspace')
         R_des = self._rate_limited_rotation(self.mapping.slave_orientation(R_m), dt)
-        T_des = np.eye(4)
+        T_des = self._T_des                       # a buffer: ik_closest reads it, keeps none of it
         T_des[:3, :3], T_des[:3, 3] = R_des, x_des
         result = ik_closest(self.chain, T_des, self.q_cmd)
         if not result.success:
@@ -407,9 +410,14 @@ class TeleopController:
         return result.q, '', force
 
     def _rate_limited_rotation(self, R_target: np.ndarray, dt: float) -> np.ndarray:
+        max_step = self.config.orientation_rate * dt
+        # The angle between the two from the trace of R_target R_cmd^T (the sum of the
+        # entrywise product): most cycles turn less than the limit and stop here.
+        if max_step < math.pi and 0.5 * (float(np.vdot(R_target, self.R_cmd)) - 1.0) \
+                > math.cos(max_step) + COS_MARGIN:
+            return R_target
         err = rot_to_rotvec(R_target @ self.R_cmd.T)
         angle = math.sqrt(float(err @ err))
-        max_step = self.config.orientation_rate * dt
         if angle <= max_step:
             return R_target
         return rotvec_to_rot(err * (max_step / angle)) @ self.R_cmd

@@ -52,6 +52,15 @@ def test_gravity_torque_is_the_gradient_of_potential_energy(q):
 
 
 @settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6))
+def test_the_standard_gravity_kernel_agrees_with_the_general_one(q):
+    # The default gravity has its own kernel, with the zero components folded away.
+    np.testing.assert_allclose(gravity_torques(CHAIN, q),
+                               gravity_torques(CHAIN, q, gravity=list(STANDARD_GRAVITY)),
+                               rtol=1e-12, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
 @given(st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4),
        st.lists(st.floats(-10.0, 10.0), min_size=3, max_size=3))
 def test_any_chain_any_gravity_is_the_gradient_too(q, gravity):

@@ -253,6 +253,20 @@ def test_orientation_follows_unscaled_and_rate_limited():
     np.testing.assert_allclose(R2, rot_x(0.2) @ R0, atol=1e-6)   # same angle, not 2x
 
 
+@pytest.mark.parametrize('fraction', [0.5, 0.999, 1.001, 2.0])
+def test_a_turn_just_inside_the_rate_limit_is_followed_and_one_just_outside_is_limited(
+        fraction):
+    # Either side of the cheap trace test that lets most cycles skip the rotation vector.
+    rig = Rig(mu=2.0, orientation_rate=1.0)
+    rig.step()
+    R_cmd = rig.c.R_cmd.copy()
+    turn = fraction * 1.0 * DT
+    rig.T_m[:3, :3] = rot_x(turn) @ rig.T_m[:3, :3]
+    rig.step()
+    step = np.arccos(np.clip((np.trace(R_cmd.T @ rig.c.R_cmd) - 1) / 2, -1, 1))
+    np.testing.assert_allclose(step, min(turn, 1.0 * DT), rtol=1e-6)
+
+
 def test_mode_changes_do_not_jump():
     rig = Rig()
     for _ in range(20):
