@@ -52,6 +52,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,6 +70,7 @@ from robo_teleop.ros.scheduling import (  # noqa: E402
 )
 
 BIN = Path(sys.executable).parent
+LONG_GAP_S = 0.005      # the teleop issue's longest cycle
 LOOP_TOPICS = ['/master/pose', '/master/force_feedback', '/slave/joint_command',
                '/slave/joint_states', '/slave/ee_pose',
                '/teleop/status']   # 10 Hz: slave_sim's latency figures
@@ -295,6 +297,18 @@ def throttle_off(restore: int | None) -> None:
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))   # so that atexit runs
 
 
+def pose_stamp_gaps(series: dict, since: float, until: float) -> dict | None:
+    """Gaps over 5 ms between the stamps of the master poses received in [since, until]
+    (the bag's receive clock): where the master itself, not the controller, stood still."""
+    pose = series.get('/master/pose')
+    if not pose or not len(pose.get('stamp', ())):
+        return None
+    inside = (pose['t'] >= since) & (pose['t'] <= until)
+    gaps = np.diff(np.sort(pose['stamp'][inside]))
+    return {'over_5ms': int((gaps > LONG_GAP_S).sum()),
+            'max_ms': float(gaps.max() * 1e3) if gaps.size else 0.0}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=60.0)
@@ -395,6 +409,7 @@ def main() -> int:
         print(f'bag kept in {bag}; run from {measured_from:.3f} to {measured_until:.3f} '
               '(receive clock)')
     metrics = compute_metrics(series, since=measured_from, until=measured_until)
+    master_gaps = pose_stamp_gaps(series, measured_from, measured_until)
     if args.nodes == 'controller':
         # The stand-in slave is not a servo: tool tracking is not a figure of this run.
         for key in ('tracking_rms_mm', 'tracking_max_mm'):
@@ -419,6 +434,7 @@ def main() -> int:
             'slave_command_latency_p99_ms', 'slave_state_latency_p50_ms',
             'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm')},
         'rates_hz': metrics.get('rates_hz'),
+        'master_pose_stamp_gaps': master_gaps,
         'peer_bare_1khz_timer': peer_stats,
         'machine_stalls_busy_loop_alone': stalls,
         'machine_speed': speed,
@@ -459,6 +475,11 @@ def main() -> int:
           'during the run')
     print('latency: master stamp -> command sent by the controller, received by the recorder, '
           'by slave_sim, and -> the publication of the first slave joint state computed with it')
+    if master_gaps:
+        print(f'master_device\'s poses (their stamps, as the recorder received them): '
+              f'{master_gaps["over_5ms"]} gaps over 5 ms, longest {master_gaps["max_ms"]:.1f} ms: '
+              'the controller cycles once per pose, so its cycles over 5 ms beyond these '
+              'stood still on its side (the pose\'s delivery, or the controller)')
     print(f'machine alone (busy loop, {stalls["seconds"]:.0f} s before the nodes): '
           f'{stalls["lost_percent"]:.1f} % of wall time lost in stalls over 2 ms, '
           f'{stalls["gaps_over_5ms"]} over 5 ms, longest {stalls["max_gap_ms"]:.0f} ms')

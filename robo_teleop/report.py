@@ -87,6 +87,7 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
         if topic == '/master/pose':
             p = msg.pose.position
             raw[topic]['t'].append(t)
+            raw[topic]['stamp'].append(_stamp(msg.header))
             raw[topic]['p'].append((p.x, p.y, p.z))
         elif topic == '/slave/ee_pose':
             p = msg.pose.position
