@@ -20,6 +20,8 @@ the interpreter's start-up and the imports taken out:
   by 1 ms and read by the driver, then the twist, joint state and amplifier
   commands for a force of 0.6 N (``MasterDevice._sample`` and ``_finish``),
   without the DDS publishes;
+- ``master_status``: one of master_device's 10 Hz status messages, built and
+  published (no subscriber): work its 1 kHz thread does between two cycles;
 - ``fk`` (the peer): one ``SerialChain.fk_fast`` of the PUMA, the FK the
   README's kinematics table times (2.9 us there): a scale for the others.
 
@@ -42,7 +44,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 WARM = 200            # cycles counted in both runs (their difference is --cycles)
-WORKLOADS = ('controller', 'master', 'fk')
+WORKLOADS = ('controller', 'master', 'master_status', 'fk')
 
 
 def _controller():
@@ -72,7 +74,7 @@ def _master():
 
     from robo_teleop.nodes import master_device
     rclpy.init()
-    node = master_device.MasterDevice()
+    node = _master.node = master_device.MasterDevice()
     node._session_start = 0.0                  # the scripted operator starts at once
     node._force_cmd = np.array([0.4, -0.3, 0.3])
     node._watchdog = master_device.WATCHDOG_OK
@@ -89,6 +91,14 @@ def _master():
     return cycle, close
 
 
+def _master_status():
+    cycle, close = _master()
+    for _ in range(50):
+        cycle()
+    node = _master.node
+    return node._publish_status, close
+
+
 def _fk():
     import numpy as np
 
@@ -99,7 +109,8 @@ def _fk():
 
 
 def worker(name: str, cycles: int, *, timed: bool) -> None:
-    cycle, close = {'controller': _controller, 'master': _master, 'fk': _fk}[name]()
+    cycle, close = {'controller': _controller, 'master': _master,
+                    'master_status': _master_status, 'fk': _fk}[name]()
     try:
         for _ in range(WARM):
             cycle()

@@ -14,7 +14,7 @@ import time
 from collections import Counter
 from collections.abc import Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from std_srvs.srv import Trigger
 
+from robo_teleop.ros.conversions import encode_diagnostic_status
 from robo_teleop.ros.loop_tick import LoopTick
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.polled import PolledSubscription
@@ -348,13 +349,10 @@ class TeleopNode(Node):
         values.update({f'rejected.{k}': v for k, v in rejections.items()})
         if self._last_reason:
             values['last_rejection'] = self._last_reason
-        status = DiagnosticStatus(
-            level=level, name=self.get_fully_qualified_name(), message=message,
-            hardware_id='robo_teleop',
-            values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._status_pub.publish(msg)
+        # As CDR bytes: message objects cost the 1 kHz thread this runs on up to 0.3 ms.
+        self._status_pub.publish(encode_diagnostic_status(
+            self.get_clock().now().nanoseconds, level, self.get_fully_qualified_name(), message,
+            'robo_teleop', [(k, _fmt(v)) for k, v in values.items()]))
 
     def on_shutdown(self) -> None:
         """Called once before destroy_node: hold, zero forces, close files."""

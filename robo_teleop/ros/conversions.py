@@ -27,7 +27,7 @@ UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit 
 __all__ = [
     'JointStateDecoder', 'decode_pose_stamped', 'decode_wrench_stamped', 'raw_stamp',
     'JointStateEncoder', 'PoseStampedEncoder', 'TwistStampedEncoder', 'WrenchStampedEncoder',
-    'encode_clock', 'ns_to_stamp', 'raw_stamp_ns',
+    'encode_clock', 'encode_diagnostic_status', 'ns_to_stamp', 'raw_stamp_ns',
     'arrays_to_joint_trajectory', 'joint_trajectory_to_arrays', 'sec_to_duration',
     'arrays_to_pose', 'arrays_to_twist', 'arrays_to_wrench', 'joint_state_to_arrays',
     'make_joint_state', 'pose_to_arrays', 'pose_to_transform', 'sec_to_stamp',
@@ -511,3 +511,42 @@ class JointStateEncoder:
 def encode_clock(stamp_ns: int) -> bytes:
     """Stamp ns -> raw rosgraph_msgs/Clock."""
     return _ENCAPSULATION + _stamp_cdr(stamp_ns)
+
+
+def encode_diagnostic_status(stamp_ns: int, level: bytes | int, name: str, message: str,
+                             hardware_id: str, values: Sequence[tuple[str, str]]) -> bytes:
+    """One status -> raw diagnostic_msgs/DiagnosticArray (an empty frame_id).
+
+    ``level`` as the message has it (``DiagnosticStatus.WARN``, one byte) or as an int.
+
+    Every node publishes its status at 10 Hz from its 1 kHz thread: built as
+    message objects (a KeyValue each) and serialized by rclpy it cost up to
+    0.3 ms, enough to push a cycle past the node's real-time budget.
+
+    >>> from diagnostic_msgs.msg import DiagnosticArray
+    >>> raw = encode_diagnostic_status(1_500_000_000, 1, '/node', 'slow', 'hw', [('rate', '9')])
+    >>> msg = deserialize_message(raw, DiagnosticArray)
+    >>> msg.header.stamp.sec, msg.status[0].message, msg.status[0].values[0].value
+    (1, 'slow', '9')
+    """
+    # After the stamp, an empty frame_id, one status and its level byte (offset 17), each
+    # string starts 4-aligned: the padding goes after each, and none after the last.
+    head = (_ENCAPSULATION + _stamp_cdr(stamp_ns) + b'\x01\x00\x00\x00\x00\x00\x00\x00'
+            b'\x01\x00\x00\x00' + (bytes((level,)) if isinstance(level, int)
+                                    else bytes(level)[:1]) + b'\x00\x00\x00')
+    strings = [_cdr_string(name), _cdr_string(message), _cdr_string(hardware_id),
+               struct.pack('<I', len(values))]
+    for key, value in values:
+        strings.append(_cdr_string(key))
+        strings.append(_cdr_string(value))
+    body = b''.join(strings)
+    last = strings[-1]
+    if values:     # the last string's own padding: (length field + bytes) ends unaligned
+        body = body[:len(body) - (len(last) - 4 - struct.unpack_from('<I', last)[0])]
+    return head + body
+
+
+def _cdr_string(text: str) -> bytes:
+    """A CDR string (length, bytes, NUL) from a 4-aligned offset, padded to the next one."""
+    b = text.encode() + b'\x00'
+    return struct.pack('<I', len(b)) + b + b'\x00' * (-len(b) % 4)

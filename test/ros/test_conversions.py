@@ -214,6 +214,7 @@ def test_bad_joint_trajectories_are_refused(msg, reason):
 
 
 # -- raw CDR encoders: what rclpy's deserializer (and a strict reader) reads back -------
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import TwistStamped  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
@@ -226,6 +227,7 @@ from robo_teleop.ros.conversions import (  # noqa: E402
     TwistStampedEncoder,
     WrenchStampedEncoder,
     encode_clock,
+    encode_diagnostic_status,
     ns_to_stamp,
     raw_stamp_ns,
 )
@@ -272,6 +274,30 @@ def test_stamped_vector_encoders_read_back_as_the_messages(frame, stamp, v):
     assert deserialize_message(raw, WrenchStamped) == w
     STRICT.deserialize_cdr(raw, 'geometry_msgs/msg/WrenchStamped')
     assert deserialize_message(encode_clock(stamp), Clock).clock == ns_to_stamp(stamp)
+
+
+# every length mod 4, characters of 1-4 UTF-8 bytes; no NUL (it ends a CDR string), no
+# lone surrogates (not UTF-8)
+texts = st.text(st.characters(blacklist_characters='\x00', blacklist_categories=('Cs',)),
+                max_size=9)
+
+
+@given(stamps_ns, st.sampled_from([DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                                   DiagnosticStatus.ERROR, 3]),
+       texts, texts, texts, st.lists(st.tuples(texts, texts), max_size=5))
+def test_diagnostic_status_encoder_reads_back_as_the_message(stamp, level, name, message,
+                                                             hardware_id, values):
+    raw = encode_diagnostic_status(stamp, level, name, message, hardware_id, values)
+    status = DiagnosticStatus(level=level if isinstance(level, bytes) else bytes((level,)),
+                              name=name, message=message, hardware_id=hardware_id,
+                              values=[KeyValue(key=k, value=v) for k, v in values])
+    want = DiagnosticArray(status=[status])
+    want.header.stamp = ns_to_stamp(stamp)
+    assert deserialize_message(raw, DiagnosticArray) == want
+    # rclpy's own bytes are as long (its padding is not zeroed, so not the same bytes)
+    assert len(raw) == len(serialize_message(want))
+    strict = STRICT.deserialize_cdr(raw, 'diagnostic_msgs/msg/DiagnosticArray')
+    assert [(kv.key, kv.value) for kv in strict.status[0].values] == values
 
 
 def test_joint_state_encoder_refuses_a_wrong_length():
