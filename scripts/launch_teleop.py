@@ -38,6 +38,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))      # the project's modules, run from a checkout too
+from robo_teleop.report import SETTLE_S  # noqa: E402  (the report judges from this on)
 from robo_teleop.ros.scheduling import steal_ms_since, steal_s_per_cpu  # noqa: E402
 
 PARAMS_DIR = ROOT / 'config' / 'nodes'
@@ -49,6 +50,7 @@ MODES = ('position', 'rate', 'trajectory', 'hold')
 STOP_TIMEOUT_S = 10.0
 STACKS_WAIT_S = 1.0         # for a node that did not stop to print its stacks
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
+RESET_NODES = ('bilateral_controller', 'slave_sim')   # SETTLE_S into the session
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
 # --loop-rate-hz: no faster than DESIGN.md's 1 kHz; no slower than 50 Hz, where a pose
@@ -416,6 +418,23 @@ class StatusMonitor:
         while not self._stop.is_set() and self._context.ok():
             self._executor.spin_once(timeout_sec=0.05)
 
+    def reset_statistics(self, nodes: tuple[str, ...]) -> list[str]:
+        """Call ``/<node>/reset_statistics`` on each (std_srvs/Trigger, 2 s each): their
+        run-long figures then cover the session, not the start-up. The nodes that did."""
+        from std_srvs.srv import Trigger
+        done = []
+        for node in nodes:
+            client = self._node.create_client(Trigger, f'/{node}/reset_statistics')
+            if client.wait_for_service(timeout_sec=2.0):
+                future = client.call_async(Trigger.Request())
+                deadline = time.monotonic() + 2.0
+                while not future.done() and time.monotonic() < deadline:
+                    time.sleep(0.01)          # the monitor's thread spins the reply in
+                if future.done() and future.result().success:
+                    done.append(node)
+            self._node.destroy_client(client)
+        return done
+
     def operator_started(self) -> bool:
         """Has master_device's operator clock started (its status says so)?"""
         try:
@@ -570,6 +589,7 @@ def main(argv=None) -> int:
     waiting = 'master_device' in graph.procs and monitor is not None
     deadline = None if duration is None or waiting else start + duration
     next_line = start + StatusMonitor.PERIOD_S
+    reset_at = None
     failed: list[tuple[str, int]] = []
     while not stop_requested.is_set():
         now = time.monotonic()
@@ -579,6 +599,14 @@ def main(argv=None) -> int:
                       f'{STARTUP_TIMEOUT_S:.0f} s; the run\'s clock starts anyway', flush=True)
             waiting = False
             deadline = None if duration is None else now + duration
+            reset_at = now + SETTLE_S
+        if reset_at is not None and now >= reset_at:
+            # The controller's and slave_sim's run-long figures (the report's) from here:
+            # start-up's stalls (participants joining, the first poses) are not the loop's.
+            reset_at = None
+            restarted = monitor.reset_statistics(RESET_NODES)
+            print(f'launch: run-long figures restarted {SETTLE_S:g} s into the session: '
+                  f'{", ".join(restarted) or "none answered"}', flush=True)
         if deadline is not None and now >= deadline:
             break
         failed = graph.dead()

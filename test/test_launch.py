@@ -292,8 +292,11 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     assert metrics['message_counts']['/slave/joint_command'] > 1000
     # master -> slave joint state, slave_sim's own figure, carried by its status in the bag
     assert 0.0 < metrics['slave_command_latency_p50_ms'] <= metrics['slave_state_latency_p99_ms']
-    # the controller's own run-long cycle, likewise: every cycle of the run counted
+    # the controller's own run-long cycle, likewise: every cycle of the session counted,
+    # from a second into it (start-up's stalls, participants joining, are not the loop's)
     assert metrics['controller_period_max_ms'] >= metrics['controller_period_p99_ms'] > 0.0
+    assert ('run-long figures restarted 1 s into the session: bilateral_controller, '
+            'slave_sim') in output
     assert 'controller_period_max_ms' in metrics['targets']
     assert f'report in {report.resolve()}' in output
 
