@@ -23,12 +23,14 @@ import numpy as np
 
 from robo_teleop.core.rotations import rot_to_rpy, rot_to_zyz
 from robo_teleop.core.serial_chain import (
+    _HOMOGENEOUS_ROW,
     SerialChain,
     _add,
     _code,
     _compile,
     _cross,
     _Emitter,
+    _flat_pose,
     _scalar_source,
     _scale,
     _symbolic_frames,
@@ -45,40 +47,64 @@ __all__ = [
     'jacobian_det',
     'joint_torques',
     'manipulability',
+    'pose_and_jacobian',
     'singularities',
 ]
 
 REPRESENTATIONS = ('rpy', 'zyz')
+
+try:
+    # The gufunc np.linalg.svd calls: on a 6x6 its Python wrapper (the error-state
+    # context and type checks) costs more than LAPACK's work (75k instructions per
+    # call against 47k, callgrind), and the controller takes one every cycle.
+    from numpy.linalg._umath_linalg import svd as _svd_values
+except ImportError:     # another numpy's layout: the public call
+    _svd_values = None
 
 #: Below this, cos(pitch) (rpy) or sin(theta) (zyz) makes the analytical
 #: Jacobian's angle-rate map singular (gimbal lock).
 REPRESENTATION_SINGULAR_TOL = 1e-9
 
 
-def _jacobian_kernel(chain: SerialChain):
-    """The chain's compiled geometric Jacobian ``f(q) -> (6, n)``, built once."""
-    kernel = chain._kernels.get('jacobian')
+def _jacobian_columns(chain: SerialChain, frames, em: _Emitter) -> list[list]:
+    """The Jacobian's symbolic columns from ``_symbolic_frames`` (with the tool)."""
+    o_n = frames[-1][1]
+    columns = []
+    for i in range(chain.n):
+        R, o = frames[i]
+        z = [R[k][2] for k in range(3)]
+        if chain.joint_types[i] == 'prismatic':
+            columns.append(z + [{}, {}, {}])
+            continue
+        r = [em.keep(_add(o_n[k], _scale(o[k], -1.0))) for k in range(3)]
+        columns.append(_cross(z, r) + z)
+    return columns
+
+
+def _jacobian_code(chain: SerialChain, columns) -> str:
+    entries = ', '.join(_code(columns[i][row]) for row in range(6) for i in range(chain.n))
+    return f'array([{entries}]).reshape(6, {chain.n})'
+
+
+def _jacobian_kernel(chain: SerialChain, *, with_pose: bool = False):
+    """The chain's compiled geometric Jacobian ``f(q) -> (6, n)``, built once;
+    ``with_pose``: ``f(q) -> (T (4, 4), J)``, the pose from the same frames."""
+    key = 'pose_jacobian' if with_pose else 'jacobian'
+    kernel = chain._kernels.get(key)
     if kernel is not None:
         return kernel
 
     def body(em: _Emitter) -> str:
         frames = _symbolic_frames(chain, em)
-        o_n = frames[-1][1]
-        columns = []
-        for i in range(chain.n):
-            R, o = frames[i]
-            z = [R[k][2] for k in range(3)]
-            if chain.joint_types[i] == 'prismatic':
-                columns.append(z + [{}, {}, {}])
-                continue
-            r = [em.keep(_add(o_n[k], _scale(o[k], -1.0))) for k in range(3)]
-            columns.append(_cross(z, r) + z)
-        entries = ', '.join(_code(columns[i][row]) for row in range(6) for i in range(chain.n))
-        return f'array([{entries}]).reshape(6, {chain.n})'
+        jacobian = _jacobian_code(chain, _jacobian_columns(chain, frames, em))
+        if not with_pose:
+            return jacobian
+        pose = ', '.join(_code(e) for e in _flat_pose(*frames[-1]))
+        return f'array([{pose}, {_HOMOGENEOUS_ROW}]).reshape(4, 4), {jacobian}'
 
-    source = _scalar_source(chain, 'jacobian', body)
-    kernel = _compile(source, 'jacobian', {'cos': math.cos, 'sin': math.sin, 'array': np.array})
-    chain._kernels['jacobian'] = kernel
+    source = _scalar_source(chain, key, body)
+    kernel = _compile(source, key, {'cos': math.cos, 'sin': math.sin, 'array': np.array})
+    chain._kernels[key] = kernel
     return kernel
 
 
@@ -97,6 +123,25 @@ def geometric_jacobian(chain: SerialChain, q) -> np.ndarray:
     ((6, 2), array([2., 1.]), array([1., 1.]))
     """
     return _jacobian_kernel(chain)(chain.check_q(q))
+
+
+def pose_and_jacobian(chain: SerialChain, q) -> tuple[np.ndarray, np.ndarray]:
+    """The tool pose ``T`` (4, 4) and the geometric Jacobian ``J`` (6, n) at ``q``.
+
+    The same values as ``chain.fk(q)`` and ``geometric_jacobian(chain, q)`` from
+    one pass over the frames: about the Jacobian's cost alone, where the two
+    calls cost nearly twice that (a loop that needs both at the measured joints).
+
+    >>> chain = SerialChain.from_dict({'name': 'planar_2r', 'joints': [
+    ...     {'name': 'j1', 'type': 'revolute', 'dh': {'a': 1.0, 'd': 0.0, 'alpha': 0.0},
+    ...      'limits': {'lower': -3.0, 'upper': 3.0}},
+    ...     {'name': 'j2', 'type': 'revolute', 'dh': {'a': 1.0, 'd': 0.0, 'alpha': 0.0},
+    ...      'limits': {'lower': -3.0, 'upper': 3.0}}]})
+    >>> T, J = pose_and_jacobian(chain, [0.0, 0.0])
+    >>> T[:3, 3], J[1]       # the tool at (2, 0, 0) m; dy/dq
+    (array([2., 0., 0.]), array([2., 1.]))
+    """
+    return _jacobian_kernel(chain, with_pose=True)(chain.check_q(q))
 
 
 def _rpy_rate_map(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -171,8 +216,18 @@ def condition_number(J) -> float:
     >>> condition_number(np.diag([2.0, 0.5]))
     4.0
     """
-    s = np.linalg.svd(_matrix(J), compute_uv=False)
-    return float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf
+    return _condition(_matrix(J))
+
+
+def _condition(J: np.ndarray) -> float:
+    """``condition_number`` of a finite float matrix, unchecked (for hot loops)."""
+    if _svd_values is not None and J.dtype == np.float64 and J.ndim == 2:
+        s = _svd_values(J, signature='d->d')
+    else:
+        s = np.linalg.svd(J, compute_uv=False)
+    ratio = float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf
+    # LAPACK's rare non-convergence leaves NaN: as good as singular.
+    return ratio if ratio == ratio else math.inf
 
 
 def jacobian_det(J) -> float:

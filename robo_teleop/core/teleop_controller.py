@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robo_teleop.core.clutch import ClutchedScaling
-from robo_teleop.core.dynamics import gravity_torques
+from robo_teleop.core.dynamics import gravity_torques, jacobian_and_gravity
 from robo_teleop.core.force_feedback import reflected_force
 from robo_teleop.core.ik import ik_closest
-from robo_teleop.core.jacobian import geometric_jacobian
+from robo_teleop.core.jacobian import _condition, geometric_jacobian, pose_and_jacobian
 from robo_teleop.core.multi_axis import JointSpaceTrajectory
 from robo_teleop.core.rate_control import centering_force, rate_command
 from robo_teleop.core.rotations import rot_to_rotvec, rotvec_to_rot
@@ -160,6 +160,7 @@ class TeleopController:
         self._v_max = np.asarray(chain.velocity_limit, dtype=float)
         self._condition = float('nan')
         self._T_slave = np.eye(4)
+        self._J_slave = np.zeros((6, chain.n))
         self._T_des = np.eye(4)
         self._rejoining = False
         self._rejoin_gap: np.ndarray | None = None
@@ -277,7 +278,11 @@ class TeleopController:
         if self.q_cmd is None:                      # first cycle: hold where the arm is
             self.q_cmd = self.chain.clamp_to_limits(self.slave_q)
         dt = max(float(dt), 0.0)
-        self._T_slave = self.chain.fk_fast(self.slave_q)
+        if self.mode == 'position' and self.config.feedback == 'bilateral_pd':
+            # The PD's slave velocity needs J at the measured joints: one pass for both.
+            self._T_slave, self._J_slave = pose_and_jacobian(self.chain, self.slave_q)
+        else:
+            self._T_slave = self.chain.fk_fast(self.slave_q)
         reason = self._hold_reason(now)
         limited: list[str] = []
         target = None                               # the Cartesian target before this cycle
@@ -305,12 +310,13 @@ class TeleopController:
         # on 6 values)
         clipped = np.minimum(np.maximum(q_new, self.chain.lower + margin),
                              self.chain.upper - margin)
-        if clipped.tolist() != q_new.tolist():
+        at_clipped = clipped.tolist()
+        if at_clipped != q_new.tolist():
             limited.append('joint_limits')
-        scale = self._singularity_scale(clipped)
+        scale, gravity = self._singularity_scale(clipped)
         step = self._v_max * (self.config.velocity_scale * scale * dt)
         q_new = self.q_cmd + np.minimum(np.maximum(clipped - self.q_cmd, -step), step)
-        if q_new.tolist() != clipped.tolist():
+        if q_new.tolist() != at_clipped:
             limited.append('velocity' if scale == 1.0 else 'singularity')
         # The following-error window: a command that would lead the measured joints
         # further than the limit waits where it is (moving back towards them is allowed).
@@ -331,8 +337,12 @@ class TeleopController:
         x_s = self._T_slave[:3, 3]
         gap = self.x_des - x_s if self.x_des is not None else None
         err = math.sqrt(float(gap @ gap)) if gap is not None else 0.0
-        effort = (gravity_torques(self.chain, q_new) if self.config.gravity_feedforward
-                  else np.zeros(self.chain.n))
+        if gravity is None:
+            effort = np.zeros(self.chain.n)
+        elif q_new.tolist() != at_clipped:         # limited: the command is not where g was
+            effort = gravity_torques(self.chain, q_new)
+        else:
+            effort = gravity
         return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
                           hold_reason=reason, limited=limited, tracking_error=err,
                           condition=self._condition, following_error=lead)
@@ -433,8 +443,7 @@ class TeleopController:
             if self._force_frame == 'slave_ee':
                 f = self._T_slave[:3, :3] @ f
             return reflected_force(f, gain=cfg.reflection_gain)
-        J = geometric_jacobian(self.chain, self.slave_q)
-        v_s = J[:3] @ self.slave_qd
+        v_s = self._J_slave[:3] @ self.slave_qd
         # force_feedback.bilateral_pd_force, inlined for the hot path
         x_m_des = self.mapping.master_target(self._T_slave[:3, 3])
         return (-cfg.kp_force * (x_m - x_m_des)
@@ -447,17 +456,22 @@ class TeleopController:
         q, _, _ = self.trajectory.sample(t)
         return np.asarray(q, dtype=float), ''
 
-    def _singularity_scale(self, q_new: np.ndarray) -> float:
-        """Slow down near singularities, unless the step moves away from them."""
+    def _singularity_scale(self, q_new: np.ndarray) -> tuple[float, np.ndarray | None]:
+        """Slow down near singularities, unless the step moves away from them; with
+        the gravity feed-forward at ``q_new`` (None without one), from the same frames."""
         cfg = self.config
-        self._condition = _condition(geometric_jacobian(self.chain, q_new))
+        if cfg.gravity_feedforward:
+            J, gravity = jacobian_and_gravity(self.chain, q_new)
+        else:
+            J, gravity = geometric_jacobian(self.chain, q_new), None
+        self._condition = _condition(J)
         scale = singularity_speed_scale(self._condition, slow_at=cfg.condition_slow,
                                         stop_at=cfg.condition_stop)
         if scale < 1.0:
             here = _condition(geometric_jacobian(self.chain, self.q_cmd))
             if self._condition < here:
-                return 1.0
-        return scale
+                return 1.0, gravity
+        return scale, gravity
 
     def _update_velocity(self, q_new: np.ndarray, dt: float) -> None:
         if dt <= 0:
@@ -465,9 +479,3 @@ class TeleopController:
         raw = (q_new - self.q_cmd) / dt
         alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.config.velocity_filter_hz))
         self.qd_cmd = self.qd_cmd + alpha * (raw - self.qd_cmd)
-
-
-def _condition(J: np.ndarray) -> float:
-    # jacobian.condition_number without its input check: J comes from the chain.
-    s = np.linalg.svd(J, compute_uv=False)
-    return float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf

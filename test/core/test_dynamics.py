@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robo_teleop.core.dynamics import STANDARD_GRAVITY, gravity_torques
+from robo_teleop.core.dynamics import STANDARD_GRAVITY, gravity_torques, jacobian_and_gravity
+from robo_teleop.core.jacobian import geometric_jacobian
 from robo_teleop.core.serial_chain import SerialChain
 from robo_teleop.robot_config import load_chain
 
@@ -21,7 +22,7 @@ def potential_energy(q, chain: SerialChain = CHAIN, gravity=STANDARD_GRAVITY) ->
     return float(-np.sum(chain.mass * (p @ np.asarray(gravity))))
 
 
-def mixed_chain() -> SerialChain:
+def mixed_chain(**extra) -> SerialChain:
     """Generic alphas and offsets, a prismatic joint, a tilted base, off-axis masses."""
     rows = [('revolute', 0.1, 0.2, 0.3, 0.4, 1.5, [0.05, -0.02, 0.1]),
             ('prismatic', 0.0, 0.3, -1.1, 0.2, 2.0, [0.0, 0.1, -0.05]),
@@ -35,6 +36,7 @@ def mixed_chain() -> SerialChain:
                     'link': {'mass': m, 'com': com}}
                    for i, (t, a, d, al, off, m, com) in enumerate(rows)],
         'base': {'xyz': [0.1, -0.2, 0.3], 'rpy': [0.3, -0.2, 1.0]},
+        **extra,
     })
 
 
@@ -72,6 +74,22 @@ def test_any_chain_any_gravity_is_the_gradient_too(q, gravity):
     np.testing.assert_allclose(gravity_torques(MIXED, q, gravity=gravity), fd, atol=1e-6)
 
 
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6),
+       st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4),
+       st.lists(st.floats(-10.0, 10.0), min_size=3, max_size=3))
+def test_jacobian_and_gravity_are_the_two_separate_results(q, q_mixed, gravity):
+    # One set of frames for both: the Jacobian to the tool, gravity to frame n (a
+    # tool frame has no mass), with the standard and with any gravity.
+    tooled = mixed_chain(tool={'xyz': [0.0, 0.05, 0.12], 'rpy': [-0.5, 0.1, 0.2]})
+    for chain, qc, g in ((CHAIN, q, STANDARD_GRAVITY), (tooled, q_mixed, STANDARD_GRAVITY),
+                         (tooled, q_mixed, gravity)):
+        J, tau = jacobian_and_gravity(chain, qc, gravity=g)
+        np.testing.assert_allclose(J, geometric_jacobian(chain, qc), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(tau, gravity_torques(chain, qc, gravity=g),
+                                   rtol=1e-13, atol=1e-12)
+
+
 def test_a_vertical_slider_is_held_up_by_its_weight():
     slider = SerialChain.from_dict({'name': 'slider', 'joints': [
         {'name': 'j1', 'type': 'prismatic', 'dh': {'a': 0.0, 'd': 0.0, 'alpha': 0.0},
@@ -94,3 +112,7 @@ def test_bad_input_is_refused():
         gravity_torques(CHAIN, np.zeros(6), gravity=[0, 0, np.nan])
     with pytest.raises(ValueError):
         gravity_torques(CHAIN, np.zeros(5))
+    with pytest.raises(ValueError, match='q contains NaN or Inf'):
+        jacobian_and_gravity(CHAIN, [0, 0, 0, np.inf, 0, 0])
+    with pytest.raises(ValueError, match='gravity contains NaN'):
+        jacobian_and_gravity(CHAIN, np.zeros(6), gravity=[0, np.nan, 0])

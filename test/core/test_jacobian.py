@@ -16,6 +16,7 @@ from robo_teleop.core.jacobian import (
     jacobian_det,
     joint_torques,
     manipulability,
+    pose_and_jacobian,
     singularities,
 )
 from robo_teleop.core.rotations import rot_to_rotvec, rot_to_rpy, rot_to_zyz
@@ -69,6 +70,35 @@ def test_jacobian_prismatic_base_tool_matches_finite_differences(q):
     J = geometric_jacobian(chain, q)
     np.testing.assert_allclose(J, fd_jacobian(chain, q), atol=1e-8)
     np.testing.assert_array_equal(J[3:, 1], 0.0)  # a prismatic joint does not rotate
+
+
+@settings(max_examples=50, deadline=None)
+@given(q_puma, st.lists(st.floats(-2, 2), min_size=4, max_size=4).map(np.array))
+def test_pose_and_jacobian_are_fk_and_the_jacobian(q, q_mixed):
+    # One pass over the frames gives what the two separate kernels give.
+    for chain, qc in ((PUMA, q), (mixed_chain(), q_mixed)):
+        T, J = pose_and_jacobian(chain, qc)
+        np.testing.assert_allclose(T, chain.fk(qc), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(J, geometric_jacobian(chain, qc), rtol=0, atol=1e-14)
+
+
+def test_pose_and_jacobian_bad_input():
+    with pytest.raises(ValueError, match='q contains NaN or Inf'):
+        pose_and_jacobian(PUMA, [0, 0, math.nan, 0, 0, 0])
+    with pytest.raises(ValueError, match=r'q must have shape \(6\)'):
+        pose_and_jacobian(PUMA, np.zeros(7))
+
+
+def test_condition_number_matches_numpy_on_random_and_singular_matrices():
+    # condition_number calls numpy's SVD gufunc directly, past np.linalg's wrapper.
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        J = rng.normal(size=(6, 6)) * rng.uniform(1e-3, 1e3, size=(6, 1))
+        assert condition_number(J) == pytest.approx(np.linalg.cond(J), rel=1e-9)
+    J = geometric_jacobian(PUMA, [0.1, -0.5, 0.3, 0.2, 0.0, -0.4])    # wrist aligned
+    assert condition_number(J) > 1e12
+    assert condition_number(np.zeros((6, 6))) == math.inf
+    assert condition_number([[1, 0], [0, 2]]) == pytest.approx(2.0)    # ints, a list
 
 
 def test_planar_two_link_by_hand():

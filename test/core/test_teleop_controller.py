@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from robo_teleop.core.dynamics import gravity_torques
 from robo_teleop.core.multi_axis import synchronized_profiles
 from robo_teleop.core.rotations import rot_x
 from robo_teleop.core.teleop_controller import TeleopConfig, TeleopController
@@ -231,12 +232,25 @@ def test_commands_respect_joint_and_velocity_limits():
     rig = Rig(mu=3.0, velocity_scale=0.5)
     v_max = 0.5 * CHAIN.velocity_limit
     prev = rig.q.copy()
+    limited = []
     for k in range(2000):
         rig.T_m[:3, 3] = 0.08 * np.array([np.sin(k * 0.01), np.cos(k * 0.013) - 1, 0.3])
         r = rig.step()
         assert np.all(np.abs(r.q - prev) <= v_max * DT + 1e-12)
         assert np.all(r.q >= CHAIN.lower + 0.1 - 1e-12) and np.all(r.q <= CHAIN.upper - 0.1)
+        # The feed-forward is g at the command sent, whether the step was limited (g
+        # computed again) or not (g from the singularity measure's frames).
+        np.testing.assert_allclose(r.effort, gravity_torques(CHAIN, r.q), rtol=0, atol=1e-12)
+        limited.append('velocity' in r.limited)
         prev = r.q
+    assert 0 < sum(limited) < len(limited)
+
+
+def test_without_gravity_feedforward_the_effort_is_zero():
+    rig = Rig(gravity_feedforward=False)
+    for k in range(50):
+        rig.T_m[0, 3] = 0.05 * (k + 1) * DT
+        np.testing.assert_array_equal(rig.step().effort, 0.0)
 
 
 def test_orientation_follows_unscaled_and_rate_limited():
