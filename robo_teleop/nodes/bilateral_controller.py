@@ -37,6 +37,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from robo_teleop.core.multi_axis import knots_to_trajectory
 from robo_teleop.core.quaternions import quat_to_rot
+from robo_teleop.core.safety import WorkspaceBox
 from robo_teleop.core.teleop_controller import FEEDBACK, MODES, TeleopConfig, TeleopController
 from robo_teleop.core.timing import LatencyHistogram, RollingWindow
 from robo_teleop.paths import config_path
@@ -114,7 +115,8 @@ class BilateralController(TeleopNode):
         Param('gravity_feedforward', True,
               "send g(q) as the command's effort (slave_sim's own compensation off)"),
         Param('clutch_button', 0, 'index of the clutch in /master/buttons', '', range=(0, 31)),
-        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/'),
+        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
+              read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -176,8 +178,15 @@ class BilateralController(TeleopNode):
         return cfg
 
     def validate_parameter(self, name: str, value) -> str | None:
-        if name in ('workspace_lower', 'workspace_upper') and len(value) != 3:
-            return f'{name} must have 3 values, got {len(value)}'
+        if name in ('workspace_lower', 'workspace_upper'):
+            if len(value) != 3:
+                return f'{name} must have 3 values, got {len(value)}'
+            lower, upper = (self.pending_value('workspace_lower'),
+                            self.pending_value('workspace_upper'))
+            if lower is not None and upper is not None and len(lower) == len(upper) == 3 \
+                    and not all(lo < hi for lo, hi in zip(lower, upper)):
+                return (f'workspace_lower {list(lower)} must be below workspace_upper '
+                        f'{list(upper)} on every axis')
         if name == 'rate_hz' and hasattr(self, 'controller'):
             return 'rate_hz is fixed once the node runs'
         return None
@@ -192,6 +201,10 @@ class BilateralController(TeleopNode):
             elif p.name == 'feedback':
                 cfg.feedback = p.value
                 self._subscribe_wrench(p.value == 'force_reflection')
+            elif p.name in ('workspace_lower', 'workspace_upper'):
+                lower, upper = self.param('workspace_lower'), self.param('workspace_upper')
+                cfg.workspace_lower, cfg.workspace_upper = tuple(lower), tuple(upper)
+                self.controller.box = WorkspaceBox(lower, upper)
             elif p.name in CONFIG_PARAMS:
                 setattr(cfg, CONFIG_PARAMS[p.name], p.value)
                 if p.name == 'master_timeout_s':

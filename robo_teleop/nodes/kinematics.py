@@ -50,7 +50,8 @@ class Kinematics(TeleopNode):
     """Adapter around the core kinematics: joint states in, poses and IK out."""
 
     PARAMETERS = (
-        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/'),
+        Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
+              read_only=True),
         Param('ik_branch', 'closest', 'which IK solutions to return',
               choices=('closest', 'all')),
         Param('marker_rate_hz', 30.0, 'link-frame marker rate', 'Hz', range=(0.0, 100.0)),
@@ -71,8 +72,7 @@ class Kinematics(TeleopNode):
         self._pose_enc = PoseStampedEncoder(BASE_FRAME)   # 1 kHz out as CDR bytes
         self._states = 0
         self._divisor = self.param('ee_pose_divisor')
-        self.add_post_set_parameters_callback(
-            lambda _: setattr(self, '_divisor', self.param('ee_pose_divisor')))
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self._ik_answered = 0
         self._ik_last = 'none'
         self.pose_pub = self.create_publisher(PoseStamped, 'slave/ee_pose', SENSOR_QOS)
@@ -85,9 +85,23 @@ class Kinematics(TeleopNode):
                                  SENSOR_QOS, raw=True)
         self.create_subscription(PoseStamped, 'kinematics/ik_request', self._on_ik_request,
                                  RELIABLE_QOS)
+        self._marker_timer = None
+        self._start_markers()
+
+    def _start_markers(self) -> None:
+        if self._marker_timer is not None:
+            self.destroy_timer(self._marker_timer)
+            self._marker_timer = None
         rate = self.param('marker_rate_hz')
-        if rate > 0:
-            self.create_timer(1.0 / rate, self._publish_markers)
+        if rate > 0:                      # 0: no markers
+            self._marker_timer = self.create_timer(1.0 / rate, self._publish_markers)
+
+    def _on_parameters_set(self, params) -> None:
+        names = {p.name for p in params}
+        if 'ee_pose_divisor' in names:
+            self._divisor = self.param('ee_pose_divisor')
+        if 'marker_rate_hz' in names:
+            self._start_markers()
 
     def _on_joint_states(self, raw: bytes) -> None:
         try:

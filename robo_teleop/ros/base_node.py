@@ -104,6 +104,7 @@ class TeleopNode(Node):
         self._rcl_node_made = True
         params = (REALTIME_PRIORITY, REALTIME_BUDGET, *self.PARAMETERS)
         self._param_specs = {p.name: p for p in params}
+        self._pending: dict[str, object] = {}          # the set being checked (pending_value)
         self.rejections: Counter[str] = Counter()
         self._last_logged: dict[str, float] = {}
         self._suppressed: Counter[str] = Counter()
@@ -132,6 +133,13 @@ class TeleopNode(Node):
         return self.get_parameter(name).value
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        self._pending = {p.name: p.value for p in params}
+        try:
+            return self._check_and_set(params)
+        finally:
+            self._pending = {}
+
+    def _check_and_set(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
             spec = self._param_specs.get(p.name)
             reason = check_parameter(spec, p) if spec else None
@@ -160,6 +168,14 @@ class TeleopNode(Node):
     def validate_parameter(self, name: str, value) -> str | None:
         """Node-specific check of a new parameter value; the reason it is refused, or None."""
         return None
+
+    def pending_value(self, name: str):
+        """For ``validate_parameter``: the value ``name`` has if the set being checked
+        succeeds (the set's own, else the current one; None while not declared), so
+        parameters that must agree are checked together, whichever the set changes."""
+        if name in self._pending:
+            return self._pending[name]
+        return self.param(name) if self.has_parameter(name) else None
 
     # -- inputs -------------------------------------------------------------
     def create_polled_subscription(self, msg_type, topic: str, qos, **kwargs

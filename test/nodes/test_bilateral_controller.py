@@ -18,6 +18,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from ros_harness import (
     DEEP_SENSOR_QOS,
     Collector,
@@ -630,3 +631,33 @@ def test_goal_to_trajectory_executed_by_the_controller_arrives(ros_context, spin
         assert spacing < 1.75e-3, (spacing, cost)
     # a slow machine spaces cycles by their cost, a little more, not by twice the period
     assert spacing < max(1.75e-3, 3.0 * cost * 1e-6), (spacing, cost)
+
+
+def test_the_workspace_box_can_be_moved_at_run_time_and_a_crossed_box_is_refused(ros_context):
+    from robo_teleop.nodes.bilateral_controller import BilateralController
+    node = BilateralController(context=ros_context)
+    try:
+        def box():
+            return node.controller.box.lower.tolist(), node.controller.box.upper.tolist()
+        inside = np.array([0.6, 0.0, 0.5])
+        assert node.controller.box.clamp(inside)[1] is False
+        ok = node.set_parameters([Parameter('workspace_upper', value=[0.45, 0.9, 1.1])])[0]
+        assert ok.successful, ok.reason
+        assert box() == ([-0.9, -0.9, -0.4], [0.45, 0.9, 1.1])
+        clipped, boxed = node.controller.box.clamp(inside)          # the cycle's own call
+        assert boxed and clipped[0] == 0.45
+        # A lower corner past the upper one is refused, and the box stays as it was.
+        bad = node.set_parameters([Parameter('workspace_lower', value=[0.5, -0.9, -0.4])])[0]
+        assert not bad.successful and 'must be below workspace_upper' in bad.reason
+        assert box() == ([-0.9, -0.9, -0.4], [0.45, 0.9, 1.1])
+        # Both corners in one set are judged together.
+        both = node.set_parameters_atomically([
+            Parameter('workspace_lower', value=[0.5, -0.9, -0.4]),
+            Parameter('workspace_upper', value=[1.0, 0.9, 1.1])])
+        assert both.successful, both.reason
+        assert box() == ([0.5, -0.9, -0.4], [1.0, 0.9, 1.1])
+        assert node.controller.config.workspace_upper == (1.0, 0.9, 1.1)
+        robot = node.set_parameters([Parameter('robot', value='robots/other.yaml')])[0]
+        assert not robot.successful                               # fixed once it runs
+    finally:
+        node.destroy_node()

@@ -136,3 +136,25 @@ def test_ee_pose_divisor_publishes_every_nth_joint_state(graph):
     time.sleep(0.2)
     received = node._states - start
     assert received // 4 - 1 <= len(io['pose']) <= received // 4 + 1
+
+
+def test_marker_rate_takes_effect_when_set_and_zero_stops_them(graph):
+    node, io = graph
+    publish_joints(io, Q)
+    io['markers'].wait_for(1, 5.0)
+    assert node.set_parameters([Parameter('marker_rate_hz', value=0.0)])[0].successful
+    time.sleep(0.2)                                  # one queued before the set may land
+    io['markers'].messages.clear()
+    time.sleep(0.5)
+    assert len(io['markers']) == 0                   # 0: no markers
+    assert node.set_parameters([Parameter('marker_rate_hz', value=50.0)])[0].successful
+    io['markers'].messages.clear()
+    time.sleep(1.0)
+    assert 25 <= len(io['markers']) <= 60            # about 50 in a second
+
+
+def test_the_robot_is_fixed_once_the_node_runs(graph):
+    node, _ = graph
+    result = node.set_parameters([Parameter('robot', value='robots/other.yaml')])[0]
+    assert not result.successful and 'read-only' in result.reason
+    assert node.get_parameter('robot').value == 'robots/puma560.yaml'
