@@ -31,6 +31,7 @@ class WorkspaceBox:
         self.upper = as_finite_array(upper, 'upper', (3,))
         if np.any(self.lower >= self.upper):
             raise ValueError(f'workspace box: lower {self.lower} must be < upper {self.upper}')
+        self._bounds = tuple(zip(self.lower.tolist(), self.upper.tolist()))
 
     def contains(self, p) -> bool:
         p = np.asarray(p, dtype=float)
@@ -39,6 +40,12 @@ class WorkspaceBox:
     def clamp(self, p) -> tuple[np.ndarray, bool]:
         """(p clipped into the box, whether it had to be)."""
         p = np.asarray(p, dtype=float)
+        if p.shape == (3,):
+            # The controller's case, a target inside the box, on three floats: the
+            # array calls cost its 1 kHz cycle more than the comparisons do.
+            (x, y, z), ((x0, x1), (y0, y1), (z0, z1)) = p.tolist(), self._bounds
+            if x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1:
+                return p.copy(), False
         clipped = np.minimum(np.maximum(p, self.lower), self.upper)   # np.clip, 3x faster here
         return clipped, bool((clipped != p).any())
 

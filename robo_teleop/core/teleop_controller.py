@@ -160,6 +160,8 @@ class TeleopController:
         self._v_max = np.asarray(chain.velocity_limit, dtype=float)
         self._condition = float('nan')
         self._T_slave = np.eye(4)
+        self._margin = math.nan                     # _limits_with_margin's, for self._limits
+        self._limits = self.chain.lower, self.chain.upper
         self._J_slave = np.zeros((6, chain.n))
         self._T_des = np.eye(4)
         self._rejoining = False
@@ -305,11 +307,10 @@ class TeleopController:
         # The hot path inlines safety.clamp_to_limits_with_margin, limit_joint_step and
         # force_feedback.saturate_norm (same arithmetic; their argument checks would cost
         # the 1 kHz cycle more than the arithmetic does, on arrays built right here).
-        margin = self.config.joint_margin
+        lower, upper = self._limits_with_margin()
         # (np.minimum/np.maximum, and lists compared: np.clip and np.any cost ~5 us each
         # on 6 values)
-        clipped = np.minimum(np.maximum(q_new, self.chain.lower + margin),
-                             self.chain.upper - margin)
+        clipped = np.minimum(np.maximum(q_new, lower), upper)
         at_clipped = clipped.tolist()
         if at_clipped != q_new.tolist():
             limited.append('joint_limits')
@@ -346,6 +347,14 @@ class TeleopController:
         return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
                           hold_reason=reason, limited=limited, tracking_error=err,
                           condition=self._condition, following_error=lead)
+
+    def _limits_with_margin(self) -> tuple[np.ndarray, np.ndarray]:
+        # Kept between cycles: the margin changes only when a parameter is set.
+        margin = self.config.joint_margin
+        if margin != self._margin:
+            self._margin = margin
+            self._limits = self.chain.lower + margin, self.chain.upper - margin
+        return self._limits
 
     def _hold_reason(self, now: float) -> str:
         if self.estopped:

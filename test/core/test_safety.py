@@ -42,6 +42,19 @@ def test_box_clamp_reports_what_it_did():
     assert clamped and np.allclose(p, [0.8, -0.5, 0.5])
 
 
+@given(st.lists(st.floats(-0.1, 1.1), min_size=3, max_size=3))     # about 1 in 5 inside
+def test_box_clamp_is_np_clip_inside_and_out(p):
+    # Inside the box it answers on floats, outside with numpy: the same either way,
+    # and never the caller's own array back.
+    box = WorkspaceBox([0.2, -0.5, 0.0], [0.8, 0.5, 1.0])
+    p = np.array(p)
+    clipped, boxed = box.clamp(p)
+    expected = np.clip(p, box.lower, box.upper)
+    np.testing.assert_array_equal(clipped, expected)
+    assert boxed == bool((expected != p).any())
+    assert clipped is not p
+
+
 def test_singularity_scale_is_monotone_and_stops():
     conds = np.linspace(1, 40, 200)
     s = [singularity_speed_scale(c, slow_at=17, stop_at=30) for c in conds]

@@ -246,6 +246,17 @@ def test_commands_respect_joint_and_velocity_limits():
     assert 0 < sum(limited) < len(limited)
 
 
+def test_a_joint_margin_set_while_running_takes_effect_next_cycle():
+    rig = Rig()
+    assert 'joint_limits' not in rig.step().limited
+    rig.c.config.joint_margin = 0.5          # joint 5 at home is 0.44 rad off its limit
+    r = rig.step()
+    assert 'joint_limits' in r.limited
+    for _ in range(300):
+        r = rig.step()
+    assert r.q[4] == pytest.approx(CHAIN.lower[4] + 0.5, abs=1e-12)
+
+
 def test_without_gravity_feedforward_the_effort_is_zero():
     rig = Rig(gravity_feedforward=False)
     for k in range(50):
