@@ -338,15 +338,19 @@ def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_cloc
     assert 0.0 < s['run_latency_ms_p50'] <= s['run_latency_ms_p99']
     assert 100.0 < s['run_rate_hz'] < 1100.0
     # ~/reset_statistics starts the run-long figures again: the stall is forgotten
-    client = op.node.create_client(Trigger, '/bilateral_controller/reset_statistics')
-    assert client.wait_for_service(timeout_sec=5.0)
-    # Asked again if no answer comes (the reset is idempotent): a response sent before the
-    # service's reply writer has matched this new client is lost (a fresh check had one).
+    # Asked again if no answer comes (the reset is idempotent), each time with a new
+    # client: a response sent before the service's reply writer has matched a new client
+    # is lost (a fresh check had one), and once three asks of one client went unanswered
+    # for 15 s (a client made while the test's executor spins may go unseen by it).
     for _ in range(3):
+        client = op.node.create_client(Trigger, '/bilateral_controller/reset_statistics')
+        assert client.wait_for_service(timeout_sec=5.0)
         future = client.call_async(Trigger.Request())
-        if wait_until(future.done, 5.0):
+        answered = wait_until(future.done, 5.0)
+        op.node.destroy_client(client)
+        if answered:
             break
-    assert future.done() and future.result().success
+    assert future.done() and future.result().success, op.controller_process.proc.poll()
     assert wait_until(lambda: int(op.controller_status().get('run_cycles', 1e9))
                       < s['run_cycles'] / 2, 3.0), op.controller_status()
     assert float(op.controller_status()['run_period_ms_max']) < STATUS_STALL_S * 1e3
