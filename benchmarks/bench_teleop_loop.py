@@ -58,7 +58,12 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from robo_teleop.paths import config_path  # noqa: E402
-from robo_teleop.report import compute_metrics, last_status, load_series  # noqa: E402
+from robo_teleop.report import (  # noqa: E402
+    RUN_LONG_NODES,
+    compute_metrics,
+    last_status,
+    load_series,
+)
 from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
 from robo_teleop.ros.scheduling import (  # noqa: E402
     RT_RUNTIME_PATH,
@@ -381,8 +386,7 @@ def main() -> int:
     time.sleep(4.0)                                   # discovery and settling
     if peer.stdout.readline().strip() != 'ready':
         raise SystemExit('the bare-timer peer did not start')
-    reset = reset_statistics(client_node, [n for n in ('bilateral_controller', 'slave_sim')
-                                           if n in procs])
+    reset = reset_statistics(client_node, [n for n in RUN_LONG_NODES if n in procs])
     measured_from = time.time()     # the bag's receive clock: the recorder's system time
     handles = {n: psutil.Process(p.pid) for n, p in procs.items()}
     handles['peer_timer'] = psutil.Process(peer.pid)

@@ -154,6 +154,8 @@ def _nearest(t_query: np.ndarray, t_ref: np.ndarray) -> np.ndarray:
 
 LOOP_STREAMS = ('/master/pose', '/slave/joint_command', '/slave/joint_states')
 SETTLE_S = 1.0
+#: The nodes whose run-long figures (``~/reset_statistics``) the report and the bench read.
+RUN_LONG_NODES = ('bilateral_controller', 'slave_sim')
 
 
 def last_status(series: dict, until: float = np.inf) -> dict[str, dict[str, str]]:

@@ -38,7 +38,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))      # the project's modules, run from a checkout too
-from robo_teleop.report import SETTLE_S  # noqa: E402  (the report judges from this on)
+from robo_teleop.report import RUN_LONG_NODES, SETTLE_S  # noqa: E402  (the report's)
 from robo_teleop.ros.scheduling import steal_ms_since, steal_s_per_cpu  # noqa: E402
 
 PARAMS_DIR = ROOT / 'config' / 'nodes'
@@ -50,7 +50,6 @@ MODES = ('position', 'rate', 'trajectory', 'hold')
 STOP_TIMEOUT_S = 10.0
 STACKS_WAIT_S = 1.0         # for a node that did not stop to print its stacks
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
-RESET_NODES = ('bilateral_controller', 'slave_sim')   # SETTLE_S into the session
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
 # --loop-rate-hz: no faster than DESIGN.md's 1 kHz; no slower than 50 Hz, where a pose
@@ -604,7 +603,7 @@ def main(argv=None) -> int:
             # The controller's and slave_sim's run-long figures (the report's) from here:
             # start-up's stalls (participants joining, the first poses) are not the loop's.
             reset_at = None
-            restarted = monitor.reset_statistics(RESET_NODES)
+            restarted = monitor.reset_statistics(RUN_LONG_NODES)
             print(f'launch: run-long figures restarted {SETTLE_S:g} s into the session: '
                   f'{", ".join(restarted) or "none answered"}', flush=True)
         if deadline is not None and now >= deadline:

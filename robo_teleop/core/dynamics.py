@@ -108,10 +108,7 @@ def gravity_torques(chain: SerialChain, q, *, gravity=STANDARD_GRAVITY) -> np.nd
     >>> float(gravity_torques(chain, [0.0], gravity=[0.0, -9.81, 0.0])[0])  # 2 kg at 0.5 m
     9.81
     """
-    if gravity is STANDARD_GRAVITY:
-        return _gravity_kernel(chain, standard=True)(chain.check_q(q))
-    g = as_finite_array(gravity, 'gravity', (3,)).tolist()
-    return _gravity_kernel(chain)(chain.check_q(q), g)
+    return _gravity_call(chain, q, gravity, with_jacobian=False)
 
 
 def jacobian_and_gravity(chain: SerialChain, q, *,
@@ -131,7 +128,13 @@ def jacobian_and_gravity(chain: SerialChain, q, *,
     >>> J[:, 0], float(g[0])        # dy/dq = 1 m at the tip; 2 kg at 0.5 m (N m)
     (array([0., 1., 0., 0., 0., 1.]), 9.81)
     """
+    return _gravity_call(chain, q, gravity, with_jacobian=True)
+
+
+def _gravity_call(chain: SerialChain, q, gravity, *, with_jacobian: bool):
+    # The standard gravity has its own kernel; any other is checked and passed in.
     if gravity is STANDARD_GRAVITY:
-        return _gravity_kernel(chain, standard=True, with_jacobian=True)(chain.check_q(q))
+        return _gravity_kernel(chain, standard=True, with_jacobian=with_jacobian)(
+            chain.check_q(q))
     g = as_finite_array(gravity, 'gravity', (3,)).tolist()
-    return _gravity_kernel(chain, with_jacobian=True)(chain.check_q(q), g)
+    return _gravity_kernel(chain, with_jacobian=with_jacobian)(chain.check_q(q), g)

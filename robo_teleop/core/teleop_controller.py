@@ -264,6 +264,11 @@ class TeleopController:
             self.mapping.mu = ClutchedScaling._check_mu(mu)
         self.config.mu = mu
 
+    def set_workspace(self, lower, upper) -> None:
+        """Move the workspace box (3,) (3,) m; a crossed box raises and changes nothing."""
+        self.box = WorkspaceBox(lower, upper)
+        self.config.workspace_lower, self.config.workspace_upper = tuple(lower), tuple(upper)
+
     def set_trajectory(self, traj: JointSpaceTrajectory, now: float) -> None:
         """Execute ``traj`` from ``now`` (its t0 maps to now); switches to trajectory mode."""
         if traj.n_joints != self.chain.n:

@@ -37,7 +37,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 from robo_teleop.core.multi_axis import knots_to_trajectory
 from robo_teleop.core.quaternions import quat_to_rot
-from robo_teleop.core.safety import WorkspaceBox
 from robo_teleop.core.teleop_controller import FEEDBACK, MODES, TeleopConfig, TeleopController
 from robo_teleop.core.timing import LatencyHistogram, RollingWindow
 from robo_teleop.paths import config_path
@@ -202,9 +201,8 @@ class BilateralController(TeleopNode):
                 cfg.feedback = p.value
                 self._subscribe_wrench(p.value == 'force_reflection')
             elif p.name in ('workspace_lower', 'workspace_upper'):
-                lower, upper = self.param('workspace_lower'), self.param('workspace_upper')
-                cfg.workspace_lower, cfg.workspace_upper = tuple(lower), tuple(upper)
-                self.controller.box = WorkspaceBox(lower, upper)
+                self.controller.set_workspace(self.param('workspace_lower'),
+                                              self.param('workspace_upper'))
             elif p.name in CONFIG_PARAMS:
                 setattr(cfg, CONFIG_PARAMS[p.name], p.value)
                 if p.name == 'master_timeout_s':

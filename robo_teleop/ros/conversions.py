@@ -281,13 +281,15 @@ def _doubles(raw: bytes, offset: int, count: int) -> tuple[np.ndarray, int]:
     return np.frombuffer(raw, '<f8', count, start), offset + 8 * count
 
 
+def _cdr_string(text: str) -> bytes:
+    """A CDR string (length, bytes, NUL) from a 4-aligned offset, padded to the next one."""
+    b = text.encode() + b'\x00'
+    return struct.pack('<I', len(b)) + b + b'\x00' * (-len(b) % 4)
+
+
 def _names_cdr(names: Sequence[str]) -> bytes:
     """A string sequence as CDR: count, then each string (length, bytes + NUL, 4-aligned)."""
-    parts = [struct.pack('<I', len(names))]
-    for n in names:
-        b = n.encode() + b'\x00'
-        parts.append(struct.pack('<I', len(b)) + b + b'\x00' * (_align(len(b), 4) - len(b)))
-    return b''.join(parts)
+    return struct.pack('<I', len(names)) + b''.join(_cdr_string(n) for n in names)
 
 
 class JointStateDecoder:
@@ -529,24 +531,16 @@ def encode_diagnostic_status(stamp_ns: int, level: bytes | int, name: str, messa
     >>> msg.header.stamp.sec, msg.status[0].message, msg.status[0].values[0].value
     (1, 'slow', '9')
     """
-    # After the stamp, an empty frame_id, one status and its level byte (offset 17), each
-    # string starts 4-aligned: the padding goes after each, and none after the last.
-    head = (_ENCAPSULATION + _stamp_cdr(stamp_ns) + b'\x01\x00\x00\x00\x00\x00\x00\x00'
-            b'\x01\x00\x00\x00' + (bytes((level,)) if isinstance(level, int)
-                                    else bytes(level)[:1]) + b'\x00\x00\x00')
-    strings = [_cdr_string(name), _cdr_string(message), _cdr_string(hardware_id),
-               struct.pack('<I', len(values))]
+    level = level[0] if isinstance(level, bytes) else level
+    # The header (an empty frame_id), one status, its level byte padded so that every
+    # string starts 4-aligned; no padding after the last string, nothing follows it.
+    parts = [_ENCAPSULATION, _stamp_cdr(stamp_ns), _cdr_string(''),
+             struct.pack('<IB3x', 1, level),
+             _cdr_string(name), _cdr_string(message), _cdr_string(hardware_id),
+             struct.pack('<I', len(values))]
     for key, value in values:
-        strings.append(_cdr_string(key))
-        strings.append(_cdr_string(value))
-    body = b''.join(strings)
-    last = strings[-1]
-    if values:     # the last string's own padding: (length field + bytes) ends unaligned
-        body = body[:len(body) - (len(last) - 4 - struct.unpack_from('<I', last)[0])]
-    return head + body
-
-
-def _cdr_string(text: str) -> bytes:
-    """A CDR string (length, bytes, NUL) from a 4-aligned offset, padded to the next one."""
-    b = text.encode() + b'\x00'
-    return struct.pack('<I', len(b)) + b + b'\x00' * (-len(b) % 4)
+        parts.append(_cdr_string(key))
+        parts.append(_cdr_string(value))
+    if values:      # the last without its padding: its length field, bytes and NUL
+        parts[-1] = parts[-1][:5 + len(values[-1][1].encode())]
+    return b''.join(parts)

@@ -228,6 +228,19 @@ def test_workspace_box_clamps_the_target():
     assert rig.tool()[0] <= 0.45 + 1e-6
 
 
+def test_the_workspace_box_moved_while_running_clamps_the_next_targets():
+    rig = Rig(mu=2.0)
+    rig.step()
+    with pytest.raises(ValueError, match='must be < upper'):
+        rig.c.set_workspace((0.5, -0.9, -0.4), (0.45, 0.9, 1.1))    # crossed: nothing changes
+    assert rig.c.config.workspace_upper == (0.9, 0.9, 1.1)
+    rig.c.set_workspace((-0.9, -0.9, -0.4), (0.45, 0.9, 1.1))
+    rig.T_m[0, 3] = 0.2
+    for _ in range(2000):
+        r = rig.step()
+    assert 'workspace' in r.limited and rig.tool()[0] <= 0.45 + 1e-6
+
+
 def test_commands_respect_joint_and_velocity_limits():
     rig = Rig(mu=3.0, velocity_scale=0.5)
     v_max = 0.5 * CHAIN.velocity_limit
