@@ -52,8 +52,8 @@ def _controller():
 
     import numpy as np
 
-    from robo_teleop.core.teleop_controller import TeleopConfig, TeleopController
-    from robo_teleop.robot_config import load_chain
+    from robo_teleop.config.robot import load_chain
+    from robo_teleop.core.teleop.teleop_controller import TeleopConfig, TeleopController
     ctl = TeleopController(load_chain('puma560'), TeleopConfig(feedback='bilateral_pd'))
     ctl.update_slave(np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0]), np.zeros(6))
     T = np.eye(4)
@@ -102,7 +102,7 @@ def _master_status():
 def _fk():
     import numpy as np
 
-    from robo_teleop.robot_config import load_chain
+    from robo_teleop.config.robot import load_chain
     chain = load_chain('puma560')
     q = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
     return (lambda: chain.fk_fast(q)), lambda: None

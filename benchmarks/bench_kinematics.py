@@ -41,11 +41,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from robo_teleop.core.ik import ik_batch, ik_closest, ik_dls  # noqa: E402
-from robo_teleop.core.jacobian import geometric_jacobian  # noqa: E402
-from robo_teleop.core.serial_chain import SerialChain  # noqa: E402
-from robo_teleop.core.urdf import chain_to_urdf  # noqa: E402
-from robo_teleop.robot_config import load_chain  # noqa: E402
+from robo_teleop.config.robot import load_chain  # noqa: E402
+from robo_teleop.core.kinematics.ik import ik_batch, ik_closest, ik_dls  # noqa: E402
+from robo_teleop.core.kinematics.jacobian import geometric_jacobian  # noqa: E402
+from robo_teleop.core.kinematics.serial_chain import SerialChain  # noqa: E402
+from robo_teleop.core.kinematics.urdf import chain_to_urdf  # noqa: E402
 
 POS_TOL = 1e-6  # m
 ROT_TOL = 1e-6  # rad

@@ -51,18 +51,18 @@ def peer_loop(seconds: float, rate: float) -> dict:
     """Run the node's physics work paced at ``rate`` for ``seconds``; then free-running."""
     import numpy as np
 
-    from robo_teleop.core.joint_servo import EncoderModel, JointServo
-    from robo_teleop.core.urdf import chain_to_urdf
+    from robo_teleop.config.paths import config_path
+    from robo_teleop.config.robot import load_chain
+    from robo_teleop.config.scene import load_scene
+    from robo_teleop.core.kinematics.urdf import chain_to_urdf
+    from robo_teleop.core.teleop.joint_servo import EncoderModel, JointServo
     from robo_teleop.nodes.slave_sim import (
         DEFAULT_DAMPING,
         DEFAULT_FRICTION,
         DEFAULT_KD,
         DEFAULT_KP,
     )
-    from robo_teleop.paths import config_path
-    from robo_teleop.robot_config import load_chain
     from robo_teleop.sim.arm_sim import ArmSim
-    from robo_teleop.sim.scene import load_scene
 
     chain = load_chain(config_path('robots/puma560.yaml'))
     dt = 1.0 / rate

@@ -57,7 +57,7 @@ import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from robo_teleop.paths import config_path  # noqa: E402
+from robo_teleop.config.paths import config_path  # noqa: E402
 from robo_teleop.report import (  # noqa: E402
     RUN_LONG_NODES,
     compute_metrics,
@@ -261,7 +261,7 @@ def machine_speed() -> dict[str, float]:
 
     import numpy as np
 
-    from robo_teleop.robot_config import load_chain
+    from robo_teleop.config.robot import load_chain
     chain = load_chain(config_path('robots/puma560.yaml'))
     q = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
     fk_us = min(timeit.repeat(lambda: chain.fk(q), number=2000, repeat=7)) / 2000 * 1e6

@@ -37,8 +37,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from robo_teleop.core.cartesian_path import cartesian_trajectory  # noqa: E402
-from robo_teleop.core.collision import (  # noqa: E402
+from robo_teleop.config.paths import config_path  # noqa: E402
+from robo_teleop.config.robot import load_chain  # noqa: E402
+from robo_teleop.config.scene import load_scene  # noqa: E402
+from robo_teleop.core.planning.cartesian_path import cartesian_trajectory  # noqa: E402
+from robo_teleop.core.planning.collision import (  # noqa: E402
     ArmModel,
     Obstacles,
     _min_clearance,
@@ -46,18 +49,15 @@ from robo_teleop.core.collision import (  # noqa: E402
     certified_margin,
     in_collision,
 )
-from robo_teleop.core.multi_axis import (  # noqa: E402
+from robo_teleop.core.planning.multi_axis import (  # noqa: E402
     min_duration,
     sample_trajectory,
     synchronized_profiles,
 )
-from robo_teleop.core.potential_field import potential_field_plan  # noqa: E402
-from robo_teleop.core.prm import prm_plan  # noqa: E402
-from robo_teleop.core.profiles import PROFILES, make_profile  # noqa: E402
-from robo_teleop.core.scene import scene_from_dict  # noqa: E402
-from robo_teleop.paths import config_path  # noqa: E402
-from robo_teleop.robot_config import load_chain  # noqa: E402
-from robo_teleop.sim.scene import load_scene  # noqa: E402
+from robo_teleop.core.planning.potential_field import potential_field_plan  # noqa: E402
+from robo_teleop.core.planning.prm import prm_plan  # noqa: E402
+from robo_teleop.core.planning.profiles import PROFILES, make_profile  # noqa: E402
+from robo_teleop.core.planning.scene import scene_from_dict  # noqa: E402
 
 try:
     import ruckig
@@ -161,7 +161,7 @@ def bench_durations(moves: np.ndarray) -> dict:
 PUMA_RADII = [0.06, 0.05, 0.05, 0.045, 0.045, 0.025]    # the node's default link_radii
 RESOLUTION = 0.02                                       # rad, the node's check_resolution
 HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
-# The test scene of test/core/test_prm.py: a wall in the plane y = 0 in front of the robot.
+# The test scene of test/core/planning/test_prm.py: a wall in the plane y = 0 in front of the robot.
 DIVIDER = {'walls': [{'name': 'divider', 'point': [0.65, 0.0, 0.0], 'normal': [0.0, -1.0, 0.0],
                       'size': [0.7, 0.8], 'thickness': 0.04}]}
 PRM_START = np.radians([-45.0, -30.0, 30.0, 0.0, -45.0, 0.0])

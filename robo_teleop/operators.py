@@ -3,7 +3,7 @@
 Every operator source answers one question each device cycle:
 ``sample(t) -> (position (3,) m, velocity (3,) m/s, buttons)``, the hand's
 target in ``master_base`` and the button states in
-:data:`~robo_teleop.core.virtual_hand.BUTTON_NAMES` order (clutch, button_1,
+:data:`~robo_teleop.core.device.virtual_hand.BUTTON_NAMES` order (clutch, button_1,
 button_2), at ``t`` seconds since the node started. The master_device node
 feeds that target to the virtual hand (a spring-damper on the handle), so the
 handle follows it only as far as force feedback lets it.
@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robo_teleop.core.validation import as_finite_array, as_finite_scalar
-from robo_teleop.core.virtual_hand import BUTTON_NAMES, OperatorSession, VirtualHand
+from robo_teleop.core.device.virtual_hand import BUTTON_NAMES, OperatorSession, VirtualHand
+from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
 
 __all__ = [
     'DEFAULT_HAND',
@@ -101,7 +101,7 @@ def apply_deadzone(value: float, deadzone: float) -> float:
 
 
 class ScriptedOperator:
-    """A scripted :class:`~robo_teleop.core.virtual_hand.OperatorSession`.
+    """A scripted :class:`~robo_teleop.core.device.virtual_hand.OperatorSession`.
 
     After the session ends the hand holds at its last point, or with
     ``loop`` the session starts again (a session that ends where it starts,

@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from robo_teleop.bag import read_bag
-from robo_teleop.robot_config import load_chain
+from robo_teleop.config.robot import load_chain
 
 # Targets the report checks (DESIGN.md section 7 and the teleop issue). Latency, master
 # stamp -> command, is judged where the loop sends it and where the slave receives it;

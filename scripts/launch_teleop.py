@@ -243,7 +243,7 @@ def default_duration(args: argparse.Namespace) -> float | None:
     if args.operator not in (None, 'scripted') or 'master_device' not in args.nodes:
         return None
     try:
-        from robo_teleop.device_config import load_session
+        from robo_teleop.config.session import load_session
         return load_session(args.session or 'sessions/default.yaml').duration + SESSION_MARGIN_S
     except (ImportError, OSError, ValueError) as exc:
         raise LaunchError(f'session: {exc}') from None

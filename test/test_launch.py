@@ -408,7 +408,7 @@ MIN_JUDGED_S = 1.5   # of the 3 s compared; less: nothing to judge on this machi
 
 def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     from robo_teleop.bag import read_bag
-    from robo_teleop.robot_config import load_chain
+    from robo_teleop.config.robot import load_chain
 
     chain = load_chain('puma560')
     session = tmp_path / 'short.yaml'

@@ -19,7 +19,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Joy
 
 from robo_teleop.bag import BagWriter
-from robo_teleop.core.virtual_hand import OperatorSession
+from robo_teleop.core.device.virtual_hand import OperatorSession
 from robo_teleop.operators import (
     DEFAULT_HAND,
     KEY_BINDINGS,

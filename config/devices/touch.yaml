@@ -1,6 +1,6 @@
 # Master device: a Geomagic Touch class haptic arm (DESIGN.md section 4).
 # SI units throughout (m, rad, s, kg, N, N m, A, V, ohm, H); degrees only in comments.
-# Read by robo_teleop.device_config.load_device_config -> core.haptic_device.TouchParameters.
+# Read by robo_teleop.config.device.load_device_config -> core.haptic_device.TouchParameters.
 #
 # Kinematics (see core/haptic_device.py): base yaw, shoulder pitch, elbow pitch
 # (actuated: motor encoder -> capstan -> joint), then a gimbal yaw/pitch/roll
@@ -8,7 +8,7 @@
 # Home = the arms orthogonal (the Touch's nominal position) = workspace centre,
 # handle at (0.188, 0.000, 0.130) m in master_base. The joint limits are the
 # ranges a 70 (x) x 160 (y) x 120 (z) mm box around home needs, plus ~2 deg,
-# so the reachable workspace is that box (test/core/test_haptic_device.py).
+# so the reachable workspace is that box (test/core/device/test_haptic_device.py).
 
 rate_hz: 1000.0              # device servo and publishing rate [Hz]
 velocity_cutoff_hz: 20.0     # low-pass on joint velocities, as the Touch driver [Hz]

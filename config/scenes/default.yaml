@@ -10,7 +10,7 @@
 # (0.404, -0.150, 0.092) m pointing forward (+x, 10 deg up), so the tool
 # touches the wall after about 0.146 m of motion along +x.
 #
-# Format (robo_teleop.core.scene.scene_from_dict): optional `contact`
+# Format (robo_teleop.core.planning.scene.scene_from_dict): optional `contact`
 # defaults for every body, then lists `walls` (point on the touched face,
 # outward normal, size [width, height], thickness behind the face), `boxes`
 # (size [x, y, z] full edges, centre position, rpy = R = Rz(yaw) Ry(pitch) Rx(roll))

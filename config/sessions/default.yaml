@@ -1,5 +1,5 @@
 # Default scripted operator session (about 23 s), read by
-# robo_teleop.device_config.load_session -> core.virtual_hand.OperatorSession.
+# robo_teleop.config.device.load_session -> core.virtual_hand.OperatorSession.
 #
 # Positions are targets for the operator's hand, in metres in master_base
 # (the master's own space: the slave's scale mu is applied by the controller).

@@ -10,7 +10,7 @@ The cycle runs as soon as a master pose arrives (lowest latency); a timer at
 ``rate_hz`` runs it when no pose comes (hold, trajectory mode, stale master).
 The slave's joint states (and wrench) are polled (ros.polled): each cycle
 takes those that came since the last, so only the pose wakes the node.
-All the control lives in :class:`robo_teleop.core.teleop_controller.TeleopController`.
+All the control lives in :class:`robo_teleop.core.teleop.teleop_controller.TeleopController`.
 
 The command's header stamp is the stamp of the master pose it was computed
 from, so the master -> command latency can be read off any recording.
@@ -35,12 +35,17 @@ from sensor_msgs.msg import JointState, Joy
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from robo_teleop.core.multi_axis import knots_to_trajectory
-from robo_teleop.core.quaternions import quat_to_rot
-from robo_teleop.core.teleop_controller import FEEDBACK, MODES, TeleopConfig, TeleopController
-from robo_teleop.core.timing import LatencyHistogram, RollingWindow
-from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain
+from robo_teleop.config.paths import config_path
+from robo_teleop.config.robot import load_chain
+from robo_teleop.core.math.quaternions import quat_to_rot
+from robo_teleop.core.math.timing import LatencyHistogram, RollingWindow
+from robo_teleop.core.planning.multi_axis import knots_to_trajectory
+from robo_teleop.core.teleop.teleop_controller import (
+    FEEDBACK,
+    MODES,
+    TeleopConfig,
+    TeleopController,
+)
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     JointStateDecoder,

@@ -19,15 +19,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from robo_teleop.core.ik import ik_closest, ik_decoupled
-from robo_teleop.core.jacobian import (
+from robo_teleop.config.paths import config_path
+from robo_teleop.config.robot import load_chain
+from robo_teleop.core.kinematics.ik import ik_closest, ik_decoupled
+from robo_teleop.core.kinematics.jacobian import (
     condition_number,
     geometric_jacobian,
     manipulability,
     singularities,
 )
-from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     JointStateDecoder,

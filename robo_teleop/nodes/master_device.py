@@ -58,12 +58,13 @@ from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, Joy
 
-from robo_teleop.core.device_backend import SimulatedTouchBackend, TouchDriver
-from robo_teleop.core.haptic_device import JOINT_NAMES
-from robo_teleop.core.rotations import rotation_error
-from robo_teleop.core.timing import RollingWindow
-from robo_teleop.core.virtual_hand import BUTTON_NAMES, VirtualHand
-from robo_teleop.device_config import load_device_config, load_session
+from robo_teleop.config.device import load_device_config
+from robo_teleop.config.session import load_session
+from robo_teleop.core.device.device_backend import SimulatedTouchBackend, TouchDriver
+from robo_teleop.core.device.haptic_device import JOINT_NAMES
+from robo_teleop.core.device.virtual_hand import BUTTON_NAMES, VirtualHand
+from robo_teleop.core.math.rotations import rotation_error
+from robo_teleop.core.math.timing import RollingWindow
 from robo_teleop.operators import (
     JoyOperator,
     KeyboardOperator,

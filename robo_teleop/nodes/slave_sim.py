@@ -2,7 +2,7 @@
 
 A real arm under a real joint controller, not a puppet that teleports to
 commands. Every physics step (``1 / rate_hz``, default 1 ms) the joint servo
-(:class:`robo_teleop.core.joint_servo.JointServo`) turns the newest command
+(:class:`robo_teleop.core.teleop.joint_servo.JointServo`) turns the newest command
 into torques, PD on position and velocity plus the command's effort
 feed-forward plus gravity compensation from PyBullet's inverse dynamics,
 saturated at the robot config's torque limits, and PyBullet integrates them
@@ -70,12 +70,13 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from robo_teleop.core.joint_servo import EncoderModel, JointServo
-from robo_teleop.core.quaternions import rot_to_quat
-from robo_teleop.core.scene import Box, Scene
-from robo_teleop.core.timing import LatencyHistogram
-from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain, load_home_q
+from robo_teleop.config.paths import config_path
+from robo_teleop.config.robot import load_chain, load_home_q
+from robo_teleop.config.scene import load_scene
+from robo_teleop.core.math.quaternions import rot_to_quat
+from robo_teleop.core.math.timing import LatencyHistogram
+from robo_teleop.core.planning.scene import Box, Scene
+from robo_teleop.core.teleop.joint_servo import EncoderModel, JointServo
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     JointStateDecoder,
@@ -89,7 +90,6 @@ from robo_teleop.ros.params import Param, joint_array_reason
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
 from robo_teleop.sim.arm_sim import ArmSim, GuiUnavailable
-from robo_teleop.sim.scene import load_scene
 
 NODE_NAME = 'slave_sim'
 BASE_LINK, TOOL_LINK, WORLD_FRAME = 'slave_base', 'slave_ee', 'world'
@@ -421,7 +421,7 @@ class SlaveSim(TeleopNode):
 
 
 def _robot_urdf(chain) -> str:
-    from robo_teleop.core.urdf import chain_to_urdf
+    from robo_teleop.core.kinematics.urdf import chain_to_urdf
     return chain_to_urdf(chain, name=chain.name, base_link=BASE_LINK, tool_link=TOOL_LINK)
 
 

@@ -43,7 +43,7 @@ segment by segment, rest to rest at each waypoint, so they stay on the
 straight edges that were checked.
 
 Collision checks keep a clearance of ``clearance_margin`` plus the certified
-margin of ``check_resolution`` (:func:`robo_teleop.core.collision.certified_margin`),
+margin of ``check_resolution`` (:func:`robo_teleop.core.planning.collision.certified_margin`),
 so an edge checked at that resolution is free between its samples too.
 
 Bad input (DESIGN.md section 6) is refused with the reason logged and on
@@ -70,22 +70,23 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from robo_teleop.core.cartesian_path import cartesian_path, cartesian_trajectory
-from robo_teleop.core.collision import (
+from robo_teleop.config.paths import config_path
+from robo_teleop.config.robot import load_chain, load_home_q
+from robo_teleop.config.scene import load_scene
+from robo_teleop.core.kinematics.ik import ik_closest
+from robo_teleop.core.planning.cartesian_path import cartesian_path, cartesian_trajectory
+from robo_teleop.core.planning.collision import (
     ArmModel,
     Obstacles,
     _edges_free,
     arm_clearance,
     certified_margin,
 )
-from robo_teleop.core.ik import ik_closest
-from robo_teleop.core.multi_axis import JointSpaceTrajectory, to_points
-from robo_teleop.core.potential_field import ATTRACTIVE, potential_field_plan
-from robo_teleop.core.prm import path_to_trajectory, prm_plan, shortcut_path
-from robo_teleop.core.profiles import PROFILES
-from robo_teleop.core.scene import Scene
-from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain, load_home_q
+from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory, to_points
+from robo_teleop.core.planning.potential_field import ATTRACTIVE, potential_field_plan
+from robo_teleop.core.planning.prm import path_to_trajectory, prm_plan, shortcut_path
+from robo_teleop.core.planning.profiles import PROFILES
+from robo_teleop.core.planning.scene import Scene
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.conversions import (
     JointStateDecoder,
@@ -97,7 +98,6 @@ from robo_teleop.ros.conversions import (
 from robo_teleop.ros.params import Param, joint_array_reason
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
-from robo_teleop.sim.scene import load_scene
 
 NODE_NAME = 'trajectory_generator'
 BASE_FRAME = 'slave_base'

@@ -19,8 +19,8 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from robo_teleop.core.quaternions import quat_to_rot, rot_to_quat
-from robo_teleop.core.validation import all_finite
+from robo_teleop.core.math.quaternions import quat_to_rot, rot_to_quat
+from robo_teleop.core.math.validation import all_finite
 
 UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit is refused
 

@@ -35,7 +35,7 @@ from rclpy.logging import get_logger
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from robo_teleop.paths import config_dir
+from robo_teleop.config.paths import config_dir
 from robo_teleop.ros.base_node import StartupError, TeleopNode
 from robo_teleop.ros.fastdds_shm import clear_orphaned_shm_ports
 

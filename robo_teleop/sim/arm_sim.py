@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
-from robo_teleop.core.scene import Scene
+from robo_teleop.core.planning.scene import Scene
 from robo_teleop.sim.scene import add_scene
 
 __all__ = ['ArmSim', 'ContactPoint', 'GuiUnavailable', 'SceneBodyState']

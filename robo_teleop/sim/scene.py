@@ -1,29 +1,14 @@
-"""Scene files (config/scenes/*.yaml) to :class:`~robo_teleop.core.scene.Scene`, and
-scenes to fixed PyBullet bodies with soft contact.
-
-The file format is documented in :func:`robo_teleop.core.scene.scene_from_dict`
-and in config/scenes/default.yaml.
+"""Scenes (:class:`~robo_teleop.core.planning.scene.Scene`) to fixed PyBullet bodies
+with soft contact; the files are read by :mod:`robo_teleop.config.scene`.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import pybullet as pb
 
-from robo_teleop.core.quaternions import rot_to_quat
-from robo_teleop.core.scene import Box, Scene, Sphere, scene_from_dict
-from robo_teleop.paths import load_yaml_dict
+from robo_teleop.core.math.quaternions import rot_to_quat
+from robo_teleop.core.planning.scene import Box, Scene, Sphere
 
-__all__ = ['add_scene', 'load_scene']
-
-
-def load_scene(path: str | Path) -> Scene:
-    """Read and check a scene file; ValueError naming the file and the bad field."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f'scene file not found: {path}')
-    resolved, data = load_yaml_dict(path)
-    return scene_from_dict(data, source=str(resolved))
+__all__ = ['add_scene']
 
 
 def _add_body(body: Box | Sphere, client: int) -> int:

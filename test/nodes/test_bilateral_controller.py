@@ -30,9 +30,9 @@ from sensor_msgs.msg import JointState, Joy
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from robo_teleop.core.quaternions import rot_to_quat
-from robo_teleop.core.rotations import axis_angle_to_rot
-from robo_teleop.robot_config import load_chain, load_home_q
+from robo_teleop.config.robot import load_chain, load_home_q
+from robo_teleop.core.math.quaternions import rot_to_quat
+from robo_teleop.core.math.rotations import axis_angle_to_rot
 from robo_teleop.ros.conversions import (
     JointStateDecoder,
     JointStateEncoder,

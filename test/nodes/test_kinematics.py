@@ -14,8 +14,8 @@ from ros_harness import DEEP_SENSOR_QOS, Collector, wait_until
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from robo_teleop.config.robot import load_chain
 from robo_teleop.nodes.kinematics import Kinematics
-from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.conversions import (
     make_joint_state,
     pose_to_transform,

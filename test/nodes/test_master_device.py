@@ -29,8 +29,9 @@ from ros_harness import ROOT, VENV_BIN, Collector, too_slow_for_1khz, wait_until
 from sensor_msgs.msg import JointState, Joy
 
 from robo_teleop.bag import BagWriter
-from robo_teleop.core.haptic_device import JOINT_NAMES, positional_jacobian
-from robo_teleop.device_config import load_device_config, load_session
+from robo_teleop.config.device import load_device_config
+from robo_teleop.config.session import load_session
+from robo_teleop.core.device.haptic_device import JOINT_NAMES, positional_jacobian
 from robo_teleop.nodes.master_device import MasterDevice, hand_wrench
 from robo_teleop.ros.base_node import StartupError
 from robo_teleop.ros.conversions import pose_to_arrays, stamp_to_sec
@@ -553,8 +554,8 @@ def test_keyboard_in_a_terminal_moves_the_handle_and_gives_the_terminal_back(
 
 
 def test_hand_wrench_fast_path_matches_the_validated_virtual_hand():
-    from robo_teleop.core.rotations import rotvec_to_rot
-    from robo_teleop.core.virtual_hand import VirtualHand
+    from robo_teleop.core.device.virtual_hand import VirtualHand
+    from robo_teleop.core.math.rotations import rotvec_to_rot
     rng = np.random.default_rng(13)
     hand = VirtualHand(stiffness=300.0, damping=3.0, rotational_stiffness=0.2,
                        rotational_damping=0.01)

@@ -18,14 +18,14 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from robo_teleop.core.ik import ik_closest
+from robo_teleop.config.paths import config_path
+from robo_teleop.config.robot import load_chain
+from robo_teleop.config.scene import load_scene
+from robo_teleop.core.kinematics.ik import ik_closest
 from robo_teleop.nodes.slave_sim import SlaveSim
-from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.conversions import make_joint_state, stamp_to_sec
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.sim.arm_sim import ArmSim
-from robo_teleop.sim.scene import load_scene
 
 CHAIN = load_chain('puma560')
 NAMES = list(CHAIN.joint_names)

@@ -17,18 +17,18 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from robo_teleop.core.collision import ArmModel, Obstacles, arm_clearance, interpolate_edge
+from robo_teleop.config.paths import config_path
+from robo_teleop.config.robot import load_chain
+from robo_teleop.config.scene import load_scene
+from robo_teleop.core.planning.collision import ArmModel, Obstacles, arm_clearance, interpolate_edge
 from robo_teleop.nodes.trajectory_generator import (
     DEFAULT_A_MAX,
     DEFAULT_LINK_RADII,
     Refused,
     TrajectoryGenerator,
 )
-from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain
 from robo_teleop.ros.conversions import make_joint_state, pose_to_transform, transform_to_pose
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
-from robo_teleop.sim.scene import load_scene
 
 CHAIN = load_chain('puma560')
 NAMES = list(CHAIN.joint_names)

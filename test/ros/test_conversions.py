@@ -9,7 +9,7 @@ from geometry_msgs.msg import Pose
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robo_teleop.core.quaternions import quat_to_rot
+from robo_teleop.core.math.quaternions import quat_to_rot
 from robo_teleop.ros.conversions import (
     arrays_to_pose,
     arrays_to_twist,

@@ -9,14 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robo_teleop.core.ik import ik_closest
-from robo_teleop.core.joint_servo import JointServo
-from robo_teleop.core.scene import scene_from_dict
-from robo_teleop.core.urdf import chain_to_urdf
-from robo_teleop.paths import config_path
-from robo_teleop.robot_config import load_chain
+from robo_teleop.config.paths import config_path
+from robo_teleop.config.robot import load_chain
+from robo_teleop.config.scene import load_scene
+from robo_teleop.core.kinematics.ik import ik_closest
+from robo_teleop.core.kinematics.urdf import chain_to_urdf
+from robo_teleop.core.planning.scene import scene_from_dict
+from robo_teleop.core.teleop.joint_servo import JointServo
 from robo_teleop.sim.arm_sim import ArmSim, GuiUnavailable
-from robo_teleop.sim.scene import load_scene
 
 CHAIN = load_chain('puma560')
 URDF = chain_to_urdf(CHAIN, name='puma560', base_link='slave_base', tool_link='slave_ee')

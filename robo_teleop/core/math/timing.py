@@ -1,0 +1,153 @@
+"""Run-long timing statistics cheap enough for a 1 kHz loop.
+
+A node that reports a latency over a whole run cannot keep every sample
+(an hour is 3.6 million of them) nor sort them ten times a second. A
+histogram with fixed bins can: adding a sample is an index and an
+increment, and a percentile is read off the cumulative counts to within one
+bin.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from robo_teleop.core.math.validation import as_count, as_finite_scalar
+
+__all__ = ['LatencyHistogram', 'RollingWindow']
+
+
+def _check_percentiles(qs: Sequence[float]) -> None:
+    for q in qs:
+        if not 0.0 <= q <= 100.0:       # NaN fails this too
+            raise ValueError(f'q must be within [0, 100], got {q}')
+
+
+class LatencyHistogram:
+    """Counts of durations (s) in bins of ``resolution_s`` from 0 to ``max_s``.
+
+    Samples at or over ``max_s`` land in the last bin (their count stays
+    known: :attr:`over`); negative ones (a clock stepped back) in the first.
+    Percentiles are the upper edge of the bin holding them: never under the
+    true value, at most one bin over it. The largest sample is kept exactly
+    (:attr:`maximum`), as is the count at or over a bin edge
+    (:meth:`count_at_least`): "no cycle over 5 ms" is a count, not a percentile.
+
+    >>> h = LatencyHistogram(resolution_s=1e-4, max_s=0.1)
+    >>> for ms in (0.2, 0.4, 0.4, 3.0):
+    ...     h.add(ms * 1e-3)
+    >>> h.count, round(h.percentile(50) * 1e3, 1), round(h.percentile(100) * 1e3, 1)
+    (4, 0.5, 3.1)
+    >>> round(h.maximum * 1e3, 1), h.count_at_least(1e-3)
+    (3.0, 1)
+    """
+
+    def __init__(self, *, resolution_s: float = 5e-5, max_s: float = 0.5) -> None:
+        self.resolution_s = as_finite_scalar(resolution_s, 'resolution_s')
+        max_s = as_finite_scalar(max_s, 'max_s')
+        if not 0.0 < self.resolution_s < max_s:
+            raise ValueError(f'need 0 < resolution_s < max_s, got {resolution_s}, {max_s}')
+        # A numpy array: an increment costs ~0.3 us against a list's ~0.04, but a
+        # status read sums 10,000 bins in ~30 us against a list's ~350 (10 Hz, twice).
+        self._bins = np.zeros(as_count(math.ceil(max_s / self.resolution_s), 'bins', 1),
+                              dtype=np.int64)
+        self._scale = 1.0 / self.resolution_s
+        self._last = len(self._bins) - 1
+        self.count = 0
+        self.over = 0
+        self.maximum = math.nan
+
+    def add(self, seconds: float) -> None:
+        """Count one duration (s); no validation (the hot path): NaN counts as over."""
+        k = int(seconds * self._scale) if seconds == seconds else self._last + 1
+        if k > self._last:
+            k = self._last
+            self.over += 1
+        elif k < 0:
+            k = 0
+        self._bins[k] += 1
+        self.count += 1
+        if seconds == seconds and not seconds <= self.maximum:   # NaN: the first one
+            self.maximum = seconds
+
+    def percentiles(self, qs: Sequence[float]) -> list[float]:
+        """The ``qs``-th percentiles (each 0..100) of the durations (s), in one pass;
+        NaN for each with none counted."""
+        _check_percentiles(qs)
+        if self.count == 0:
+            return [math.nan] * len(qs)
+        cumulative = self._bins.cumsum()
+        ranks = [max(1.0, q / 100.0 * self.count) for q in qs]
+        return [(int(k) + 1) * self.resolution_s for k in cumulative.searchsorted(ranks)]
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile (0..100) of the durations (s); NaN with none counted."""
+        return self.percentiles([q])[0]
+
+    def count_at_least(self, seconds: float) -> int:
+        """How many durations were at or over ``seconds``, rounded down to a bin edge
+        (exact for a multiple of ``resolution_s``); samples over the range included."""
+        k = int(math.floor(as_finite_scalar(seconds, 'seconds') * self._scale + 1e-9))
+        return int(self._bins[max(k, 0):].sum()) if k <= self._last else self.over
+
+
+class RollingWindow:
+    """The last ``size`` samples of a quantity (a node's recent periods, costs, latencies).
+
+    A status read ten times a second needs their mean, maximum and a few
+    percentiles. A deque costs ~30 us to turn into an array and ``np.percentile``
+    ~45 us per call here, so a status of three such figures blocked a 1 kHz loop
+    for over 1 ms; this ring is an array already, and one sort serves every
+    percentile (~10 us). Percentiles interpolate linearly, as numpy's default.
+
+    >>> w = RollingWindow(3)
+    >>> for x in (5.0, 1.0, 2.0, 3.0):    # 5.0 falls out
+    ...     w.add(x)
+    >>> len(w), w.mean(), w.maximum(), w.percentiles((0, 50, 100))
+    (3, 2.0, 3.0, [1.0, 2.0, 3.0])
+    """
+
+    def __init__(self, size: int) -> None:
+        self._buf = np.zeros(as_count(size, 'size', 1))
+        self._next = 0
+        self._n = 0
+
+    def add(self, value: float) -> None:
+        """Keep one sample (no validation: the hot path), dropping the oldest when full."""
+        self._buf[self._next] = value
+        self._next = (self._next + 1) % len(self._buf)
+        if self._n < len(self._buf):
+            self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def values(self) -> np.ndarray:
+        """The kept samples (a view, in no particular order)."""
+        return self._buf[:self._n]
+
+    def mean(self) -> float:
+        """Their mean; NaN when empty."""
+        return float(self.values().mean()) if self._n else math.nan
+
+    def maximum(self) -> float:
+        """The largest; NaN when empty."""
+        return float(self.values().max()) if self._n else math.nan
+
+    def percentiles(self, qs: Sequence[float]) -> list[float]:
+        """The ``qs``-th percentiles (each 0..100), interpolated linearly between the
+        sorted samples as ``np.percentile`` does; NaN for each when empty."""
+        _check_percentiles(qs)
+        if self._n == 0:
+            return [math.nan] * len(qs)
+        ordered = np.sort(self.values())
+        top = self._n - 1
+        out = []
+        for q in qs:
+            pos = q / 100.0 * top
+            k = int(pos)
+            frac = pos - k
+            lo = float(ordered[k])
+            out.append(lo if frac == 0.0 else lo + frac * (float(ordered[k + 1]) - lo))
+        return out

@@ -1,0 +1,62 @@
+"""Teleoperation: the bilateral controller, clutch, rate control, force feedback, safety
+limits and the joint servo.
+"""
+from robo_teleop.core.teleop.clutch import (  # noqa: F401
+    ClutchedScaling,
+)
+from robo_teleop.core.teleop.force_feedback import (  # noqa: F401
+    bilateral_pd_force,
+    reflected_force,
+    saturate_norm,
+)
+from robo_teleop.core.teleop.joint_servo import (  # noqa: F401
+    EncoderModel,
+    JointServo,
+    pd_feedforward_torque,
+    quantize,
+    saturate_torque,
+)
+from robo_teleop.core.teleop.rate_control import (  # noqa: F401
+    centering_force,
+    deadband,
+    rate_command,
+)
+from robo_teleop.core.teleop.safety import (  # noqa: F401
+    Watchdog,
+    WorkspaceBox,
+    clamp_to_limits_with_margin,
+    limit_joint_step,
+    singularity_speed_scale,
+)
+from robo_teleop.core.teleop.teleop_controller import (  # noqa: F401
+    FEEDBACK,
+    MODES,
+    StepResult,
+    TeleopConfig,
+    TeleopController,
+)
+
+__all__ = [
+    'MODES',
+    'FEEDBACK',
+    'StepResult',
+    'TeleopConfig',
+    'TeleopController',
+    'ClutchedScaling',
+    'centering_force',
+    'deadband',
+    'rate_command',
+    'bilateral_pd_force',
+    'reflected_force',
+    'saturate_norm',
+    'Watchdog',
+    'WorkspaceBox',
+    'clamp_to_limits_with_margin',
+    'limit_joint_step',
+    'singularity_speed_scale',
+    'EncoderModel',
+    'JointServo',
+    'pd_feedforward_torque',
+    'quantize',
+    'saturate_torque',
+]

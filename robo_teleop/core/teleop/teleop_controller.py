@@ -1,0 +1,495 @@
+"""The bilateral teleoperation controller, as a pure object the node adapts.
+
+Each cycle (:meth:`TeleopController.step`, with the measured dt) turns the
+newest master and slave state into a slave joint command and a master force:
+
+- ``position``: x_s,des = mu x_m - x_offset (clutched scaling), orientation
+  R_align R_m (unscaled, not clutched, rate-limited so nothing jumps);
+- ``rate``: v_s,des = gamma deadband(x_m - x_centre), with a centering spring
+  F_m = -k (x_m - x_centre) rendered on the master;
+- ``trajectory``: a joint trajectory interpolated at the loop rate;
+- ``hold``: the last command, held.
+
+Every Cartesian target is clamped to a workspace box, solved by the
+closed-form IK closest to the last command (so it stays on one branch and
+never flips the wrist), clamped 0.1 rad inside the joint limits, slowed near
+singularities (condition number of J), and stepped no faster than the joint
+velocity limits over the measured dt. The command never leads the measured
+joints by more than ``following_error_limit`` (the following-error window of
+a servo drive, CiA 402's 0x6065): a slave that falls behind (its drives
+saturated, its simulator starved of CPU, an obstacle) is waited for, so it
+never has a long way to jump when it catches up, and a slave whose joint
+states stop is not commanded away from. When the master stream is stale, the
+controller is disabled or the target is unreachable, it holds and the master
+force is zero; the reason is in :attr:`StepResult.hold_reason`. When a stale
+stream comes back the mapping is kept: the tool follows the hand at once and
+closes the gap the hold opened at ``rejoin_speed``; after a mode change, disable or e-stop the
+mapping is re-aligned to where the tool is (no motion at all).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robo_teleop.core.kinematics.dynamics import gravity_torques, jacobian_and_gravity
+from robo_teleop.core.kinematics.ik import ik_closest
+from robo_teleop.core.kinematics.jacobian import _condition, geometric_jacobian, pose_and_jacobian
+from robo_teleop.core.kinematics.serial_chain import SerialChain
+from robo_teleop.core.math.rotations import rot_to_rotvec, rotvec_to_rot
+from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory
+from robo_teleop.core.teleop.clutch import ClutchedScaling
+from robo_teleop.core.teleop.force_feedback import reflected_force
+from robo_teleop.core.teleop.rate_control import centering_force, rate_command
+from robo_teleop.core.teleop.safety import Watchdog, WorkspaceBox, singularity_speed_scale
+
+__all__ = ['MODES', 'FEEDBACK', 'StepResult', 'TeleopConfig', 'TeleopController']
+
+MODES = ('position', 'rate', 'trajectory', 'hold')
+CLUTCH_HISTORY = 2048     # master poses kept by stamp for the clutch (2 s at 1 kHz)
+CLUTCH_MATCH_S = 0.05     # a clutch stamp farther than this from every kept pose: the newest
+COS_MARGIN = 1e-12        # well above the rounding of a cosine read off a trace (~1e-15)
+FEEDBACK = ('bilateral_pd', 'force_reflection', 'none')
+
+
+@dataclass
+class TeleopConfig:
+    """Controller settings (SI). Defaults follow DESIGN.md section 7 and the peers."""
+
+    mode: str = 'position'
+    mu: float = 2.0                        # slave m per master m
+    feedback: str = 'bilateral_pd'
+    kp_force: float = 150.0                # N/m on the master
+    kd_force: float = 2.0                  # N s/m
+    reflection_gain: float = 0.1           # master N per slave N
+    force_limit: float = 3.3               # N, the device's peak force
+    rate_gamma: float = 4.0                # slave m/s per master m
+    rate_deadband: float = 0.005           # m
+    centering_k: float = 100.0             # N/m
+    workspace_lower: tuple = (-0.9, -0.9, -0.4)
+    workspace_upper: tuple = (0.9, 0.9, 1.1)
+    joint_margin: float = 0.1              # rad inside the joint limits
+    velocity_scale: float = 1.0            # fraction of the chain's velocity limits
+    condition_slow: float = 17.0           # start slowing (MoveIt Servo's default)
+    condition_stop: float = 30.0           # stop moving towards the singularity
+    orientation_rate: float = 3.0          # rad/s, the fastest the tool target turns
+    master_timeout: float = 0.05           # s
+    velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
+    gravity_feedforward: bool = True       # send g(q) as the command's effort
+    rejoin_speed: float = 0.05             # m/s: gap closing after a stale stream
+    master_velocity_filter_hz: float = 20.0  # low-pass on the differentiated master velocity
+    following_error_limit: float = 0.05    # rad: the most the command leads a measured joint
+
+    def check(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
+        if self.feedback not in FEEDBACK:
+            raise ValueError(f'feedback must be one of {FEEDBACK}, got {self.feedback!r}')
+        for name in ('mu', 'force_limit', 'master_timeout', 'velocity_scale',
+                     'orientation_rate', 'velocity_filter_hz', 'rejoin_speed',
+                     'master_velocity_filter_hz', 'following_error_limit'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {value}')
+
+
+@dataclass
+class StepResult:
+    """One cycle's output: the slave command and the master force."""
+
+    q: np.ndarray                  # joint position command (n,) rad
+    qd: np.ndarray                 # joint velocity command (n,) rad/s
+    effort: np.ndarray             # gravity feed-forward (n,) N m
+    force: np.ndarray              # master force (3,) N in master_base
+    hold_reason: str = ''          # why the slave holds ('' while it follows)
+    limited: list[str] = field(default_factory=list)   # which limits acted this cycle
+    tracking_error: float = 0.0    # |x_s,des - x_s| m, measured slave vs target
+    condition: float = float('nan')  # Jacobian condition number at the command
+    following_error: float = 0.0   # max |q - q_measured| rad: how far the command leads
+
+
+class TeleopController:
+    """Master state + slave state -> slave command + master force, once per cycle.
+
+    Feed it with the ``update_*`` methods as messages arrive, then call
+    :meth:`step` with the current time and the measured dt.
+
+    >>> from robo_teleop.config.robot import load_chain
+    >>> chain = load_chain('puma560')
+    >>> ctl = TeleopController(chain)                  # position mode, mu = 2
+    >>> ctl.update_slave(np.radians([0, -55, 50, 0, -75, 0]))
+    >>> T = np.eye(4); T[:3, 3] = [0.19, 0.0, 0.13]    # the handle, in master_base (m)
+    >>> ctl.update_master(T, None, now=0.0)
+    >>> x0 = chain.fk(ctl.step(0.001, 0.001).q)[:3, 3]  # engaged where the slave is: no jump
+    >>> T[1, 3] += 0.001                                # the hand moves 1 mm along y
+    >>> for k in range(2, 200):
+    ...     ctl.update_master(T, None, now=k * 1e-3)
+    ...     ctl.update_slave(ctl.step(k * 1e-3, 0.001).q)    # an ideal slave
+    >>> ((chain.fk(ctl.q_cmd)[:3, 3] - x0) * 1e3).round(3) + 0.0   # the tool: 2 mm (mm)
+    array([0., 2., 0.])
+    """
+
+    def __init__(self, chain: SerialChain, config: TeleopConfig | None = None) -> None:
+        self.chain = chain
+        self.config = config or TeleopConfig()
+        self.config.check()
+        self.mode = self.config.mode
+        self.mapping = ClutchedScaling(self.config.mu)
+        self.box = WorkspaceBox(self.config.workspace_lower, self.config.workspace_upper)
+        self.master_watchdog = Watchdog(self.config.master_timeout)
+        self.enabled = True
+        self.estopped = False
+        # newest inputs
+        self.master_T: np.ndarray | None = None     # (4, 4) handle pose in master_base
+        self.master_v = np.zeros(3)
+        self.clutch = False
+        self.slave_q: np.ndarray | None = None
+        self.slave_qd = np.zeros(chain.n)
+        self.slave_force = np.zeros(3)              # environment on the tool, slave_base
+        # state
+        self.q_cmd: np.ndarray | None = None
+        self.qd_cmd = np.zeros(chain.n)
+        self.R_cmd: np.ndarray | None = None
+        self.x_des: np.ndarray | None = None
+        self.rate_centre: np.ndarray | None = None
+        self.engaged = False
+        self.trajectory: JointSpaceTrajectory | None = None
+        self.trajectory_start = 0.0
+        self._clutch_prev = False
+        self._v_max = np.asarray(chain.velocity_limit, dtype=float)
+        self._condition = float('nan')
+        self._T_slave = np.eye(4)
+        self._margin = math.nan                     # _limits_with_margin's, for self._limits
+        self._limits = self.chain.lower, self.chain.upper
+        self._J_slave = np.zeros((6, chain.n))
+        self._T_des = np.eye(4)
+        self._rejoining = False
+        self._rejoin_gap: np.ndarray | None = None
+        self._master_last: float | None = None
+        self._force_frame = 'slave_base'
+        # Recent master positions by stamp: a clutch event takes the hand where it was at
+        # the press, however late its message is handled (see update_clutch).
+        self._history_t = np.full(CLUTCH_HISTORY, -np.inf)
+        self._history_x = np.zeros((CLUTCH_HISTORY, 3))
+        self._history_n = 0
+
+    # -- inputs -----------------------------------------------------------------
+    def update_master(self, T, v, now: float, *, stamp: float | None = None) -> None:
+        """The handle pose (4, 4) and linear velocity (3,) m/s, received at ``now``.
+
+        With ``v`` None the velocity is differentiated from successive poses
+        over the measured dt and low-passed at ``master_velocity_filter_hz``.
+        ``stamp`` (s, the pose's header stamp) lets a later :meth:`update_clutch`
+        find where the hand was at its press.
+        """
+        if stamp is not None:
+            k = self._history_n % CLUTCH_HISTORY
+            self._history_t[k] = stamp
+            self._history_x[k] = T[:3, 3]
+            self._history_n += 1
+        if v is None:
+            last = self._master_last
+            if last is not None and self.master_T is not None and now > last:
+                dt = now - last
+                raw = (T[:3, 3] - self.master_T[:3, 3]) / dt
+                alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.config.master_velocity_filter_hz))
+                v = self.master_v + alpha * (raw - self.master_v)
+            else:
+                v = np.zeros(3)
+        self.master_T = T
+        self.master_v = v
+        self._master_last = now
+        self.master_watchdog.feed(now)
+
+    def update_clutch(self, pressed: bool, *, stamp: float | None = None) -> None:
+        """The clutch, pressed or not, as of ``stamp`` (s, the master's clock).
+
+        A change takes effect at the hand position of the master pose nearest
+        ``stamp``, not at the newest pose: the button and the pose travel on
+        different topics, and a controller starved for a moment handles the
+        newest pose (best effort, depth 1) before a queued press (reliable), so
+        the slave would have followed the first part of the reposition. Without
+        a stamp (a service call), or one outside the recent poses, the newest.
+        """
+        pressed = bool(pressed)
+        x = self._master_position_at(stamp)
+        if (x is not None and pressed != self._clutch_prev and self.engaged
+                and self.mode == 'position'):
+            # At once, so that a press and its release handled before the next cycle
+            # still add the reposition between them to the offset.
+            if pressed:
+                self.mapping.press_clutch(x)
+            else:
+                self.mapping.release_clutch(x)
+            self._clutch_prev = pressed
+        self.clutch = pressed
+
+    def _master_position_at(self, stamp: float | None) -> np.ndarray | None:
+        n = min(self._history_n, CLUTCH_HISTORY)
+        if stamp is None or n == 0:
+            return None
+        t = self._history_t
+        k = int(np.argmin(np.abs(t - stamp)))
+        if abs(t[k] - stamp) > CLUTCH_MATCH_S:
+            return None
+        return self._history_x[k].copy()
+
+    def update_wrench(self, force, *, frame: str = 'slave_base') -> None:
+        """The contact force (3,) N on the tool, in ``frame`` ('slave_base' or 'slave_ee')."""
+        if frame not in ('slave_base', 'slave_ee'):
+            raise ValueError(f"frame must be 'slave_base' or 'slave_ee', got {frame!r}")
+        self._force_frame = frame
+        self.slave_force = np.asarray(force, dtype=float)
+
+    def update_slave(self, q, qd=None, force=None) -> None:
+        self.slave_q = np.asarray(q, dtype=float)
+        if qd is not None:
+            self.slave_qd = np.asarray(qd, dtype=float)
+        if force is not None:
+            self.slave_force = np.asarray(force, dtype=float)
+
+    def set_mode(self, mode: str) -> None:
+        """Change mode; the next cycle re-aligns, so the slave does not jump."""
+        if mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+        if mode != self.mode:
+            self.mode = mode
+            self.engaged = False
+
+    def set_mu(self, mu: float) -> None:
+        if self.master_T is not None and self.engaged:
+            self.mapping.set_mu(mu, self.master_T[:3, 3])
+        else:
+            self.mapping.mu = ClutchedScaling._check_mu(mu)
+        self.config.mu = mu
+
+    def set_workspace(self, lower, upper) -> None:
+        """Move the workspace box (3,) (3,) m; a crossed box raises and changes nothing."""
+        self.box = WorkspaceBox(lower, upper)
+        self.config.workspace_lower, self.config.workspace_upper = tuple(lower), tuple(upper)
+
+    def set_trajectory(self, traj: JointSpaceTrajectory, now: float) -> None:
+        """Execute ``traj`` from ``now`` (its t0 maps to now); switches to trajectory mode."""
+        if traj.n_joints != self.chain.n:
+            raise ValueError(f'trajectory has {traj.n_joints} joints, the arm {self.chain.n}')
+        self.trajectory = traj
+        self.trajectory_start = now - traj.t0
+        self.set_mode('trajectory')
+
+    # -- the cycle --------------------------------------------------------------
+    def step(self, now: float, dt: float) -> StepResult | None:
+        """One control cycle; None until the slave's joint state is known."""
+        if self.slave_q is None:
+            return None
+        if self.q_cmd is None:                      # first cycle: hold where the arm is
+            self.q_cmd = self.chain.clamp_to_limits(self.slave_q)
+        dt = max(float(dt), 0.0)
+        if self.mode == 'position' and self.config.feedback == 'bilateral_pd':
+            # The PD's slave velocity needs J at the measured joints: one pass for both.
+            self._T_slave, self._J_slave = pose_and_jacobian(self.chain, self.slave_q)
+        else:
+            self._T_slave = self.chain.fk_fast(self.slave_q)
+        reason = self._hold_reason(now)
+        limited: list[str] = []
+        target = None                               # the Cartesian target before this cycle
+        if reason:
+            if reason.startswith('master input stale'):
+                self._rejoining = self.engaged      # keep the mapping; glide back to it
+                self._rejoin_gap = None
+            else:
+                self.engaged = False                # re-align when following resumes
+            q_new = self.q_cmd
+            force = np.zeros(3)
+        elif self.mode == 'trajectory':
+            q_new, reason = self._trajectory_target(now)
+            force = np.zeros(3)
+        else:
+            target = self.x_des, self.R_cmd
+            q_new, reason, force = self._cartesian_cycle(dt, limited)
+            if reason:
+                q_new, force = self.q_cmd, np.zeros(3)
+        # The hot path inlines safety.clamp_to_limits_with_margin, limit_joint_step and
+        # force_feedback.saturate_norm (same arithmetic; their argument checks would cost
+        # the 1 kHz cycle more than the arithmetic does, on arrays built right here).
+        lower, upper = self._limits_with_margin()
+        # (np.minimum/np.maximum, and lists compared: np.clip and np.any cost ~5 us each
+        # on 6 values)
+        clipped = np.minimum(np.maximum(q_new, lower), upper)
+        at_clipped = clipped.tolist()
+        if at_clipped != q_new.tolist():
+            limited.append('joint_limits')
+        scale, gravity = self._singularity_scale(clipped)
+        step = self._v_max * (self.config.velocity_scale * scale * dt)
+        q_new = self.q_cmd + np.minimum(np.maximum(clipped - self.q_cmd, -step), step)
+        if q_new.tolist() != at_clipped:
+            limited.append('velocity' if scale == 1.0 else 'singularity')
+        # The following-error window: a command that would lead the measured joints
+        # further than the limit waits where it is (moving back towards them is allowed).
+        lead = float(np.abs(q_new - self.slave_q).max())
+        if lead > self.config.following_error_limit:
+            lead_now = float(np.abs(self.q_cmd - self.slave_q).max())
+            if lead > lead_now:
+                q_new, lead = self.q_cmd, lead_now
+                limited.append('following')
+                if target is not None and target[0] is not None:
+                    # The Cartesian target waits with it (rate mode integrates from it).
+                    self.x_des, self.R_cmd = target
+        self._update_velocity(q_new, dt)
+        self.q_cmd = q_new
+        norm = math.sqrt(float(force @ force))
+        if norm > self.config.force_limit:
+            force = force * (self.config.force_limit / norm)
+        x_s = self._T_slave[:3, 3]
+        gap = self.x_des - x_s if self.x_des is not None else None
+        err = math.sqrt(float(gap @ gap)) if gap is not None else 0.0
+        if gravity is None:
+            effort = np.zeros(self.chain.n)
+        elif q_new.tolist() != at_clipped:         # limited: the command is not where g was
+            effort = gravity_torques(self.chain, q_new)
+        else:
+            effort = gravity
+        return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
+                          hold_reason=reason, limited=limited, tracking_error=err,
+                          condition=self._condition, following_error=lead)
+
+    def _limits_with_margin(self) -> tuple[np.ndarray, np.ndarray]:
+        # Kept between cycles: the margin changes only when a parameter is set.
+        margin = self.config.joint_margin
+        if margin != self._margin:
+            self._margin = margin
+            self._limits = self.chain.lower + margin, self.chain.upper - margin
+        return self._limits
+
+    def _hold_reason(self, now: float) -> str:
+        if self.estopped:
+            return 'emergency stop'
+        if not self.enabled:
+            return 'disabled'
+        if self.mode == 'hold':
+            return 'hold mode'
+        if self.mode in ('position', 'rate'):
+            if self.master_T is None:
+                return 'no master input yet'
+            if self.master_watchdog.stale(now):
+                age = self.master_watchdog.age(now)
+                return f'master input stale ({age * 1e3:.0f} ms > ' \
+                       f'{self.config.master_timeout * 1e3:.0f} ms)'
+        return ''
+
+    def _engage(self) -> None:
+        """Align the master's mapped pose with the slave's commanded pose: no jump."""
+        T_cmd = self.chain.fk(self.q_cmd)
+        x_m, R_m = self.master_T[:3, 3], self.master_T[:3, :3]
+        self.mapping.engage(x_m, T_cmd[:3, 3], master_rotation=R_m, slave_rotation=T_cmd[:3, :3])
+        self.x_des = T_cmd[:3, 3].copy()
+        self.R_cmd = T_cmd[:3, :3].copy()
+        self.rate_centre = x_m.copy()
+        self._rejoining = False
+        self._clutch_prev = self.clutch
+        if self.clutch:
+            self.mapping.press_clutch(x_m)
+        self.engaged = True
+
+    def _cartesian_cycle(self, dt: float, limited: list[str]) -> tuple[np.ndarray, str, np.ndarray]:
+        if not self.engaged:
+            self._engage()
+        x_m, R_m = self.master_T[:3, 3], self.master_T[:3, :3]
+        cfg = self.config
+        if self.mode == 'position':
+            if self.clutch and not self._clutch_prev:
+                self.mapping.press_clutch(x_m)
+            elif not self.clutch and self._clutch_prev:
+                self.mapping.release_clutch(x_m)
+            self._clutch_prev = self.clutch
+            x_des = self.mapping.slave_target(x_m)
+        else:   # rate
+            v = rate_command(x_m - self.rate_centre, gamma=cfg.rate_gamma,
+                             delta=cfg.rate_deadband)
+            x_des = self.x_des + v * dt
+        if self._rejoining:
+            # Back from a stale stream: follow the hand at once, and close the gap
+            # the hold opened between the tool and the mapped target at rejoin_speed.
+            if self._rejoin_gap is None:
+                self._rejoin_gap = x_des - self.x_des
+            dist = float(np.linalg.norm(self._rejoin_gap))
+            max_step = cfg.rejoin_speed * dt
+            if dist > max_step:
+                self._rejoin_gap = self._rejoin_gap * (1.0 - max_step / dist)
+                x_des = x_des - self._rejoin_gap
+                limited.append('rejoining')
+            else:
+                self._rejoining, self._rejoin_gap = False, None
+        x_des, boxed = self.box.clamp(x_des)
+        if boxed:
+            limited.append('workspace')
+        R_des = self._rate_limited_rotation(self.mapping.slave_orientation(R_m), dt)
+        T_des = self._T_des                       # a buffer: ik_closest reads it, keeps none of it
+        T_des[:3, :3], T_des[:3, 3] = R_des, x_des
+        result = ik_closest(self.chain, T_des, self.q_cmd)
+        if not result.success:
+            return self.q_cmd, f'unreachable target: {result.reason}', np.zeros(3)
+        self.x_des, self.R_cmd = x_des, R_des
+        force = np.zeros(3) if self._rejoining else self._master_force(x_m)
+        return result.q, '', force
+
+    def _rate_limited_rotation(self, R_target: np.ndarray, dt: float) -> np.ndarray:
+        max_step = self.config.orientation_rate * dt
+        # The angle between the two from the trace of R_target R_cmd^T (the sum of the
+        # entrywise product): most cycles turn less than the limit and stop here.
+        if max_step < math.pi and 0.5 * (float(np.vdot(R_target, self.R_cmd)) - 1.0) \
+                > math.cos(max_step) + COS_MARGIN:
+            return R_target
+        err = rot_to_rotvec(R_target @ self.R_cmd.T)
+        angle = math.sqrt(float(err @ err))
+        if angle <= max_step:
+            return R_target
+        return rotvec_to_rot(err * (max_step / angle)) @ self.R_cmd
+
+    def _master_force(self, x_m: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        if self.mode == 'rate':
+            return centering_force(x_m - self.rate_centre, k=cfg.centering_k)
+        if self.mapping.clutched or cfg.feedback == 'none':
+            return np.zeros(3)   # clutched: the hand repositions freely
+        if cfg.feedback == 'force_reflection':
+            f = self.slave_force
+            if self._force_frame == 'slave_ee':
+                f = self._T_slave[:3, :3] @ f
+            return reflected_force(f, gain=cfg.reflection_gain)
+        v_s = self._J_slave[:3] @ self.slave_qd
+        # force_feedback.bilateral_pd_force, inlined for the hot path
+        x_m_des = self.mapping.master_target(self._T_slave[:3, 3])
+        return (-cfg.kp_force * (x_m - x_m_des)
+                - cfg.kd_force * (self.master_v - v_s / self.mapping.mu))
+
+    def _trajectory_target(self, now: float) -> tuple[np.ndarray, str]:
+        if self.trajectory is None:
+            return self.q_cmd, 'no trajectory'
+        t = min(now - self.trajectory_start, self.trajectory.tf)
+        q, _, _ = self.trajectory.sample(t)
+        return np.asarray(q, dtype=float), ''
+
+    def _singularity_scale(self, q_new: np.ndarray) -> tuple[float, np.ndarray | None]:
+        """Slow down near singularities, unless the step moves away from them; with
+        the gravity feed-forward at ``q_new`` (None without one), from the same frames."""
+        cfg = self.config
+        if cfg.gravity_feedforward:
+            J, gravity = jacobian_and_gravity(self.chain, q_new)
+        else:
+            J, gravity = geometric_jacobian(self.chain, q_new), None
+        self._condition = _condition(J)
+        scale = singularity_speed_scale(self._condition, slow_at=cfg.condition_slow,
+                                        stop_at=cfg.condition_stop)
+        if scale < 1.0:
+            here = _condition(geometric_jacobian(self.chain, self.q_cmd))
+            if self._condition < here:
+                return 1.0, gravity
+        return scale, gravity
+
+    def _update_velocity(self, q_new: np.ndarray, dt: float) -> None:
+        if dt <= 0:
+            return
+        raw = (q_new - self.q_cmd) / dt
+        alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.config.velocity_filter_hz))
+        self.qd_cmd = self.qd_cmd + alpha * (raw - self.qd_cmd)

@@ -1,0 +1,108 @@
+"""Robot YAML loading: units conversion, default paths, errors naming field and file."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from robo_teleop.config.robot import (
+    config_dir,
+    load_chain,
+    load_home_q,
+    load_robot_dict,
+    robot_config_path,
+)
+
+PUMA_YAML = Path(__file__).resolve().parents[2] / 'config' / 'robots' / 'puma560.yaml'
+
+
+def test_default_path_is_repository_config():
+    assert config_dir() == PUMA_YAML.parents[1]
+    assert robot_config_path('puma560') == PUMA_YAML
+
+
+def test_degrees_in_file_become_radians():
+    raw = yaml.safe_load(PUMA_YAML.read_text())
+    assert raw['units']['angle'] == 'deg'
+    chain = load_chain('puma560')
+    for i, joint in enumerate(raw['joints']):
+        assert chain.alpha[i] == pytest.approx(math.radians(joint['dh']['alpha']), abs=1e-15)
+        assert chain.upper[i] == pytest.approx(math.radians(joint['limits']['upper']))
+        assert chain.lower[i] == pytest.approx(math.radians(joint['limits']['lower']))
+        assert chain.velocity_limit[i] == pytest.approx(math.radians(joint['limits']['velocity']))
+        assert chain.effort_limit[i] == joint['limits']['effort']
+        assert chain.mass[i] == joint['link']['mass']
+    assert 'units' not in load_robot_dict('puma560')
+
+
+def test_rad_file_loads_the_same_chain(tmp_path):
+    raw = yaml.safe_load(PUMA_YAML.read_text())
+    raw['units']['angle'] = 'rad'
+    raw['units']['angular_velocity'] = 'rad/s'
+    for joint in raw['joints']:
+        joint['dh']['alpha'] = math.radians(joint['dh']['alpha'])
+        for key in ('lower', 'upper', 'velocity'):
+            joint['limits'][key] = math.radians(joint['limits'][key])
+        joint['home'] = math.radians(joint['home'])
+    path = tmp_path / 'puma_rad.yaml'
+    path.write_text(yaml.safe_dump(raw))
+    a, b = load_chain(path), load_chain('puma560')
+    for name in ('a', 'd', 'alpha', 'lower', 'upper', 'velocity_limit', 'mass', 'inertia'):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-15)
+    np.testing.assert_allclose(load_home_q(path), load_home_q('puma560'), atol=1e-15)
+
+
+def test_home_comes_from_the_table_in_its_units():
+    np.testing.assert_allclose(np.degrees(load_home_q('puma560')), [0, -55, 50, 0, -75, 0],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize('edit, match', [
+    (lambda r: r['joints'][1].update(home=170.0), 'outside the joint limits'),
+    (lambda r: r['joints'][3].update(home='up'), r'joints\[3\]\.home must be a finite number'),
+])
+def test_a_bad_home_is_refused_naming_the_file(tmp_path, edit, match):
+    path = _write(tmp_path, edit)
+    with pytest.raises(ValueError, match=match) as info:
+        load_home_q(path)
+    assert str(path) in str(info.value)
+
+
+def _write(tmp_path, edit) -> Path:
+    raw = yaml.safe_load(PUMA_YAML.read_text())
+    edit(raw)
+    path = tmp_path / 'robot.yaml'
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+@pytest.mark.parametrize('edit, match', [
+    (lambda r: r['joints'][2]['dh'].pop('alpha'), r'missing field joints\[2\]\.dh\.alpha'),
+    (lambda r: r['joints'][0]['limits'].pop('lower'), r'missing field joints\[0\]\.limits\.lower'),
+    (lambda r: r['joints'][1]['dh'].update(d='x'), r'joints\[1\]\.dh\.d must be a number'),
+    (lambda r: r['joints'][1].update(type='hinge'), r'joints\[1\]\.type must be one of'),
+    (lambda r: r.pop('units'), 'missing field units'),
+    (lambda r: r['units'].pop('angle'), r'missing field units\.angle'),
+    (lambda r: r['units'].update(angle='grad'), r'units\.angle must be one of'),
+    (lambda r: r['units'].update(length='mm'), r"units\.length must be 'm'"),
+])
+def test_bad_file_names_field_and_file(tmp_path, edit, match):
+    path = _write(tmp_path, edit)
+    with pytest.raises(ValueError, match=match) as info:
+        load_chain(path)
+    assert str(path) in str(info.value)
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(FileNotFoundError, match='robot config not found'):
+        load_chain(tmp_path / 'nope.yaml')
+    path = tmp_path / 'broken.yaml'
+    path.write_text('joints: [1, 2\n')
+    with pytest.raises(ValueError, match='not valid YAML'):
+        load_chain(path)
+    path.write_text('- just a list\n')
+    with pytest.raises(ValueError, match='must hold a mapping, got list'):
+        load_chain(path)
