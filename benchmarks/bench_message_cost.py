@@ -51,7 +51,9 @@ import numpy as np, rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
-from robo_teleop.ros.conversions import JointStateEncoder
+from robo_teleop.ros.cdr import (
+    JointStateEncoder,
+)
 from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import SENSOR_QOS
 # The polled reader keeps a second of the stream between takes, as the recorder does.

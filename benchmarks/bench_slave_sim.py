@@ -128,7 +128,9 @@ class Observer:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
-        from robo_teleop.ros.conversions import make_joint_state
+        from robo_teleop.ros.conversions import (
+    make_joint_state,
+)
         from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
         rclpy.init()

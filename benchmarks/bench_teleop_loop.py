@@ -127,7 +127,9 @@ PING = r'''
 import json, sys, time, numpy as np, rclpy
 from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import JointState
-from robo_teleop.ros.conversions import JointStateEncoder
+from robo_teleop.ros.cdr import (
+    JointStateEncoder,
+)
 from robo_teleop.ros.qos import SENSOR_QOS
 rclpy.init(); node = rclpy.create_node('bench_ping')
 ping = node.create_publisher(JointState, 'bench/ping', SENSOR_QOS)
@@ -179,7 +181,11 @@ import math, sys, time, rclpy, numpy as np
 from rclpy.experimental import EventsExecutor
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
-from robo_teleop.ros.conversions import JointStateDecoder, JointStateEncoder, PoseStampedEncoder
+from robo_teleop.ros.cdr import (
+    JointStateDecoder,
+    JointStateEncoder,
+    PoseStampedEncoder,
+)
 from robo_teleop.ros.qos import SENSOR_QOS
 rclpy.init(); node = rclpy.create_node('bench_feeder')
 names = [f'joint_{i}' for i in range(1, 7)]

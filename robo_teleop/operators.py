@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from robo_teleop.core.device.virtual_hand import BUTTON_NAMES, OperatorSession, VirtualHand
-from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar, as_positive_scalar
 
 __all__ = [
     'DEFAULT_HAND',
@@ -279,8 +279,8 @@ class KeyboardOperator:
 
     def __init__(self, start, lower, upper, *, step: float = 0.002, speed: float = 0.05,
                  fd: int | None = None) -> None:
-        self.step = _positive(step, 'step')
-        self.speed = _positive(speed, 'speed')
+        self.step = as_positive_scalar(step, 'step')
+        self.speed = as_positive_scalar(speed, 'speed')
         self._target = _RateTarget(start, lower, upper)
         self.start = self._target.position.copy()
         self.goal = self.start.copy()
@@ -398,7 +398,7 @@ class JoyOperator:
         self.enable_button = enable_button
         apply_deadzone(0.0, deadzone)   # checks it
         self.deadzone = float(deadzone)
-        self.speed = _positive(speed, 'speed')
+        self.speed = as_positive_scalar(speed, 'speed')
         self.duration = None
         self.hand = DEFAULT_HAND
         self._command = np.zeros(3)     # m/s, from the last Joy
@@ -443,11 +443,6 @@ class JoyOperator:
         pass
 
 
-def _positive(value, name: str) -> float:
-    x = as_finite_scalar(value, name)
-    if x <= 0.0:
-        raise ValueError(f'{name} must be > 0, got {x}')
-    return x
 
 
 def _indices(values, name: str, n: int) -> tuple[int, ...]:

@@ -47,14 +47,16 @@ from robo_teleop.core.teleop.teleop_controller import (
     TeleopController,
 )
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.conversions import (
+from robo_teleop.ros.cdr import (
     JointStateDecoder,
     JointStateEncoder,
     WrenchStampedEncoder,
     decode_pose_stamped,
     decode_wrench_stamped,
-    joint_trajectory_to_arrays,
     raw_stamp_ns,
+)
+from robo_teleop.ros.conversions import (
+    joint_trajectory_to_arrays,
     stamp_to_sec,
 )
 from robo_teleop.ros.params import Param

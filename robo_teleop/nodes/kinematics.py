@@ -29,12 +29,14 @@ from robo_teleop.core.kinematics.jacobian import (
     singularities,
 )
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.conversions import (
+from robo_teleop.ros.cdr import (
     JointStateDecoder,
     PoseStampedEncoder,
+    raw_stamp_ns,
+)
+from robo_teleop.ros.conversions import (
     make_joint_state,
     pose_to_transform,
-    raw_stamp_ns,
 )
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS

@@ -73,11 +73,13 @@ from robo_teleop.operators import (
     workspace_box,
 )
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.conversions import (
+from robo_teleop.ros.cdr import (
     JointStateEncoder,
     PoseStampedEncoder,
     TwistStampedEncoder,
     decode_wrench_stamped,
+)
+from robo_teleop.ros.conversions import (
     ns_to_stamp,
 )
 from robo_teleop.ros.params import Param

@@ -78,12 +78,14 @@ from robo_teleop.core.math.timing import LatencyHistogram
 from robo_teleop.core.planning.scene import Box, Scene
 from robo_teleop.core.teleop.joint_servo import EncoderModel, JointServo
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.conversions import (
+from robo_teleop.ros.cdr import (
     JointStateDecoder,
     JointStateEncoder,
     WrenchStampedEncoder,
     encode_clock,
     raw_stamp_ns,
+)
+from robo_teleop.ros.conversions import (
     sec_to_stamp,
 )
 from robo_teleop.ros.params import Param, joint_array_reason

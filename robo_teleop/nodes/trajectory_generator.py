@@ -88,8 +88,10 @@ from robo_teleop.core.planning.prm import path_to_trajectory, prm_plan, shortcut
 from robo_teleop.core.planning.profiles import PROFILES
 from robo_teleop.core.planning.scene import Scene
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.conversions import (
+from robo_teleop.ros.cdr import (
     JointStateDecoder,
+)
+from robo_teleop.ros.conversions import (
     arrays_to_joint_trajectory,
     joint_state_to_arrays,
     pose_to_transform,

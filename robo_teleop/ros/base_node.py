@@ -22,7 +22,9 @@ from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from std_srvs.srv import Trigger
 
-from robo_teleop.ros.conversions import encode_diagnostic_status
+from robo_teleop.ros.cdr import (
+    encode_diagnostic_status,
+)
 from robo_teleop.ros.loop_tick import LoopTick
 from robo_teleop.ros.params import Param, check_parameter, declare_parameters
 from robo_teleop.ros.polled import PolledSubscription

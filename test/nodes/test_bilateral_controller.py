@@ -33,14 +33,16 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from robo_teleop.config.robot import load_chain, load_home_q
 from robo_teleop.core.math.quaternions import rot_to_quat
 from robo_teleop.core.math.rotations import axis_angle_to_rot
-from robo_teleop.ros.conversions import (
+from robo_teleop.ros.cdr import (
     JointStateDecoder,
     JointStateEncoder,
-    arrays_to_pose,
     decode_pose_stamped,
+    raw_stamp,
+)
+from robo_teleop.ros.conversions import (
+    arrays_to_pose,
     joint_state_to_arrays,
     make_joint_state,
-    raw_stamp,
     stamp_to_sec,
 )
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS

@@ -34,7 +34,10 @@ from robo_teleop.config.session import load_session
 from robo_teleop.core.device.haptic_device import JOINT_NAMES, positional_jacobian
 from robo_teleop.nodes.master_device import MasterDevice, hand_wrench
 from robo_teleop.ros.base_node import StartupError
-from robo_teleop.ros.conversions import pose_to_arrays, stamp_to_sec
+from robo_teleop.ros.conversions import (
+    pose_to_arrays,
+    stamp_to_sec,
+)
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
 # A bare 1 kHz rclpy node (EventsExecutor, spin_once loop, the same three publishes): the

@@ -23,7 +23,10 @@ from robo_teleop.config.robot import load_chain
 from robo_teleop.config.scene import load_scene
 from robo_teleop.core.kinematics.ik import ik_closest
 from robo_teleop.nodes.slave_sim import SlaveSim
-from robo_teleop.ros.conversions import make_joint_state, stamp_to_sec
+from robo_teleop.ros.conversions import (
+    make_joint_state,
+    stamp_to_sec,
+)
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.sim.arm_sim import ArmSim
 

@@ -27,7 +27,11 @@ from robo_teleop.nodes.trajectory_generator import (
     Refused,
     TrajectoryGenerator,
 )
-from robo_teleop.ros.conversions import make_joint_state, pose_to_transform, transform_to_pose
+from robo_teleop.ros.conversions import (
+    make_joint_state,
+    pose_to_transform,
+    transform_to_pose,
+)
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 
 CHAIN = load_chain('puma560')

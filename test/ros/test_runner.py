@@ -95,7 +95,9 @@ PUBLISHER = r'''
 import sys, time, rclpy, numpy as np
 from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import JointState
-from robo_teleop.ros.conversions import JointStateEncoder
+from robo_teleop.ros.cdr import (
+    JointStateEncoder,
+)
 from robo_teleop.ros.qos import SENSOR_QOS
 rclpy.init(); node = rclpy.create_node('burst_publisher')
 enc = JointStateEncoder([f'joint_{i}' for i in range(1, 7)])

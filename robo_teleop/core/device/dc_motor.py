@@ -26,7 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.math.validation import (
+    as_finite_array,
+    as_non_negative_scalar,
+    as_positive_scalar,
+)
 
 __all__ = [
     'CurrentAmplifier',
@@ -40,18 +44,8 @@ __all__ = [
 ]
 
 
-def _positive(value, name: str) -> float:
-    x = as_finite_scalar(value, name)
-    if x <= 0.0:
-        raise ValueError(f'{name} must be > 0, got {x}')
-    return x
 
 
-def _non_negative(value, name: str) -> float:
-    x = as_finite_scalar(value, name)
-    if x < 0.0:
-        raise ValueError(f'{name} must be >= 0, got {x}')
-    return x
 
 
 def _out(x: np.ndarray):
@@ -64,7 +58,7 @@ def back_emf(omega, *, k_v: float):
     >>> back_emf(100.0, k_v=0.02)
     2.0
     """
-    return _out(as_finite_array(omega, 'omega') * _positive(k_v, 'k_v'))
+    return _out(as_finite_array(omega, 'omega') * as_positive_scalar(k_v, 'k_v'))
 
 
 def current_to_torque(current, *, k_t: float):
@@ -73,7 +67,7 @@ def current_to_torque(current, *, k_t: float):
     >>> current_to_torque(0.5, k_t=0.02)
     0.01
     """
-    return _out(as_finite_array(current, 'current') * _positive(k_t, 'k_t'))
+    return _out(as_finite_array(current, 'current') * as_positive_scalar(k_t, 'k_t'))
 
 
 def torque_to_current(torque, *, k_t: float):
@@ -82,7 +76,7 @@ def torque_to_current(torque, *, k_t: float):
     >>> torque_to_current(0.01, k_t=0.02)
     0.5
     """
-    return _out(as_finite_array(torque, 'torque') / _positive(k_t, 'k_t'))
+    return _out(as_finite_array(torque, 'torque') / as_positive_scalar(k_t, 'k_t'))
 
 
 def current_to_command_voltage(current, *, r_sense: float):
@@ -91,7 +85,7 @@ def current_to_command_voltage(current, *, r_sense: float):
     >>> current_to_command_voltage(0.5, r_sense=2.0)
     1.0
     """
-    return _out(as_finite_array(current, 'current') * _positive(r_sense, 'r_sense'))
+    return _out(as_finite_array(current, 'current') * as_positive_scalar(r_sense, 'r_sense'))
 
 
 def command_voltage_to_current(v_command, *, r_sense: float, current_limit: float):
@@ -101,8 +95,8 @@ def command_voltage_to_current(v_command, *, r_sense: float, current_limit: floa
     array([ 0.5,  1. , -1. ])
     """
     v = as_finite_array(v_command, 'v_command')
-    limit = _positive(current_limit, 'current_limit')
-    return _out(np.clip(v / _positive(r_sense, 'r_sense'), -limit, limit))
+    limit = as_positive_scalar(current_limit, 'current_limit')
+    return _out(np.clip(v / as_positive_scalar(r_sense, 'r_sense'), -limit, limit))
 
 
 def motor_current_step(current, voltage, omega, dt: float, *, resistance: float,
@@ -122,10 +116,10 @@ def motor_current_step(current, voltage, omega, dt: float, *, resistance: float,
     i = as_finite_array(current, 'current')
     v = as_finite_array(voltage, 'voltage')
     w = as_finite_array(omega, 'omega')
-    dt = _positive(dt, 'dt')
-    r = _positive(resistance, 'resistance')
-    inductance = _non_negative(inductance, 'inductance')
-    i_ss = (v - _positive(k_v, 'k_v') * w) / r
+    dt = as_positive_scalar(dt, 'dt')
+    r = as_positive_scalar(resistance, 'resistance')
+    inductance = as_non_negative_scalar(inductance, 'inductance')
+    i_ss = (v - as_positive_scalar(k_v, 'k_v') * w) / r
     decay = math.exp(-r * dt / inductance) if inductance > 0.0 else 0.0
     return _out(i_ss + (i - i_ss) * decay)
 
@@ -145,10 +139,10 @@ class DCMotor:
     k_v: float
 
     def __post_init__(self) -> None:
-        _positive(self.resistance, 'resistance')
-        _non_negative(self.inductance, 'inductance')
-        _positive(self.k_t, 'k_t')
-        _positive(self.k_v, 'k_v')
+        as_positive_scalar(self.resistance, 'resistance')
+        as_non_negative_scalar(self.inductance, 'inductance')
+        as_positive_scalar(self.k_t, 'k_t')
+        as_positive_scalar(self.k_v, 'k_v')
 
     @property
     def time_constant(self) -> float:
@@ -191,10 +185,10 @@ class CurrentAmplifier:
     loop_gain: float
 
     def __post_init__(self) -> None:
-        _positive(self.r_sense, 'r_sense')
-        _positive(self.current_limit, 'current_limit')
-        _positive(self.supply_voltage, 'supply_voltage')
-        _non_negative(self.loop_gain, 'loop_gain')
+        as_positive_scalar(self.r_sense, 'r_sense')
+        as_positive_scalar(self.current_limit, 'current_limit')
+        as_positive_scalar(self.supply_voltage, 'supply_voltage')
+        as_non_negative_scalar(self.loop_gain, 'loop_gain')
 
     def command_current(self, v_command):
         """Commanded current (A) for ``v_command`` (V), saturated at the limit."""
@@ -214,7 +208,7 @@ class CurrentAmplifier:
         i = as_finite_array(current, 'current')
         w = as_finite_array(omega, 'omega')
         v = as_finite_array(v_command, 'v_command')
-        dt = _positive(dt, 'dt')
+        dt = as_positive_scalar(dt, 'dt')
         shape = np.broadcast_shapes(i.shape, w.shape, v.shape)
         i, w, v = (np.broadcast_to(x, shape).astype(float) for x in (i, w, v))
         return _out(self.drive_unchecked(motor, i, v, w, dt))

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar, as_positive_scalar
 
 __all__ = [
     'Potentiometer',
@@ -36,13 +36,6 @@ def _check_range(angle_range) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def _check_positive(value, name: str) -> float:
-    x = as_finite_scalar(value, name)
-    if x <= 0.0:
-        raise ValueError(f'{name} must be > 0, got {x}')
-    return x
-
-
 def _check_bits(bits) -> int:
     if isinstance(bits, bool) or not isinstance(bits, (int, np.integer)) or not 1 <= bits <= 32:
         raise ValueError(f'bits must be an integer in [1, 32], got {bits!r}')
@@ -59,7 +52,7 @@ def wiper_voltage(angle, *, angle_range, v_in: float):
     """
     angle = as_finite_array(angle, 'angle')
     lo, hi = _check_range(angle_range)
-    v_in = _check_positive(v_in, 'v_in')
+    v_in = as_positive_scalar(v_in, 'v_in')
     v = np.clip((angle - lo) / (hi - lo), 0.0, 1.0) * v_in
     return float(v) if v.ndim == 0 else v
 
@@ -74,7 +67,7 @@ def wiper_voltage_to_angle(voltage, *, angle_range, v_in: float):
     """
     v = as_finite_array(voltage, 'voltage')
     lo, hi = _check_range(angle_range)
-    v_in = _check_positive(v_in, 'v_in')
+    v_in = as_positive_scalar(v_in, 'v_in')
     angle = lo + np.clip(v / v_in, 0.0, 1.0) * (hi - lo)
     return float(angle) if angle.ndim == 0 else angle
 
@@ -89,7 +82,7 @@ def voltage_to_adc(voltage, *, bits: int, v_ref: float):
     """
     v = as_finite_array(voltage, 'voltage')
     bits = _check_bits(bits)
-    v_ref = _check_positive(v_ref, 'v_ref')
+    v_ref = as_positive_scalar(v_ref, 'v_ref')
     code = np.clip(np.rint(v * (2 ** bits / v_ref)), 0, 2 ** bits - 1).astype(np.int64)
     return int(code) if code.ndim == 0 else code
 
@@ -102,7 +95,7 @@ def adc_to_voltage(code, *, bits: int, v_ref: float):
     """
     c = as_finite_array(code, 'code')
     bits = _check_bits(bits)
-    v_ref = _check_positive(v_ref, 'v_ref')
+    v_ref = as_positive_scalar(v_ref, 'v_ref')
     if np.any(c < 0) or np.any(c > 2 ** bits - 1) or np.any(c != np.round(c)):
         raise ValueError(f'code must be integers in [0, {2 ** bits - 1}], got {code!r}')
     v = c * (v_ref / 2 ** bits)
@@ -158,8 +151,8 @@ class Potentiometer:
 
     def __post_init__(self) -> None:
         _check_range((self.angle_min, self.angle_max))
-        _check_positive(self.v_in, 'v_in')
-        _check_positive(self.v_ref, 'v_ref')
+        as_positive_scalar(self.v_in, 'v_in')
+        as_positive_scalar(self.v_ref, 'v_ref')
         _check_bits(self.bits)
         if not as_finite_scalar(self.noise_std, 'noise_std') >= 0.0:
             raise ValueError(f'noise_std must be >= 0 V, got {self.noise_std}')

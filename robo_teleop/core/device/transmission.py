@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robo_teleop.core.math.validation import as_finite_array
+from robo_teleop.core.math.validation import as_finite_array, as_positive_array
 
 __all__ = [
     'capstan_ratio',
@@ -26,15 +26,10 @@ __all__ = [
 ]
 
 
-def _positive(value, name: str) -> np.ndarray:
-    x = as_finite_array(value, name)
-    if np.any(x <= 0.0):
-        raise ValueError(f'{name} must be > 0, got {value}')
-    return x
 
 
 def _ratio(ratio) -> np.ndarray:
-    return _positive(ratio, 'ratio')
+    return as_positive_array(ratio, 'ratio')
 
 
 def _efficiency(efficiency) -> np.ndarray:
@@ -54,7 +49,7 @@ def gear_ratio(*, r_in, r_out):
     >>> gear_ratio(r_in=10, r_out=40)
     4.0
     """
-    return _out(_positive(r_out, 'r_out') / _positive(r_in, 'r_in'))
+    return _out(as_positive_array(r_out, 'r_out') / as_positive_array(r_in, 'r_in'))
 
 
 def capstan_ratio(*, r_capstan, r_drum):
@@ -63,7 +58,7 @@ def capstan_ratio(*, r_capstan, r_drum):
     >>> capstan_ratio(r_capstan=0.005, r_drum=0.06)
     12.0
     """
-    return _out(_positive(r_drum, 'r_drum') / _positive(r_capstan, 'r_capstan'))
+    return _out(as_positive_array(r_drum, 'r_drum') / as_positive_array(r_capstan, 'r_capstan'))
 
 
 def motor_to_joint_angle(theta_motor, *, ratio):

@@ -66,6 +66,9 @@ from robo_teleop.core.math.validation import (  # noqa: F401
     as_finite_array,
     as_finite_scalar,
     as_finite_vector,
+    as_non_negative_scalar,
+    as_positive_array,
+    as_positive_scalar,
     check_rotation,
 )
 from robo_teleop.core.math.velocity import (  # noqa: F401
@@ -77,6 +80,9 @@ from robo_teleop.core.math.velocity import (  # noqa: F401
 )
 
 __all__ = [
+    'as_non_negative_scalar',
+    'as_positive_array',
+    'as_positive_scalar',
     'axis_angle_to_rot',
     'compose_rotations',
     'is_rotation',

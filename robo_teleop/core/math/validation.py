@@ -13,6 +13,9 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
+    'as_non_negative_scalar',
+    'as_positive_array',
+    'as_positive_scalar',
     'all_finite',
     'as_count',
     'as_finite_array',
@@ -95,6 +98,47 @@ def as_finite_scalar(value, name: str) -> float:
         raise ValueError(f'{name} is not a number: {value!r}') from exc
     if not math.isfinite(x):
         raise ValueError(f'{name} must be finite, got {x}')
+    return x
+
+
+def as_positive_scalar(value, name: str) -> float:
+    """Return ``value`` as a finite float > 0.
+
+    >>> as_positive_scalar(0.5, 'dt')
+    0.5
+    >>> as_positive_scalar(0, 'dt')
+    Traceback (most recent call last):
+    ...
+    ValueError: dt must be > 0, got 0
+    """
+    x = as_finite_scalar(value, name)
+    if x <= 0.0:
+        raise ValueError(f'{name} must be > 0, got {x:g}')
+    return x
+
+
+def as_non_negative_scalar(value, name: str) -> float:
+    """Return ``value`` as a finite float >= 0.
+
+    >>> as_non_negative_scalar(0, 'friction')
+    0.0
+    """
+    x = as_finite_scalar(value, name)
+    if x < 0.0:
+        raise ValueError(f'{name} must be >= 0, got {x:g}')
+    return x
+
+
+def as_positive_array(value, name: str, shape: Sequence[int | None] | None = None
+                      ) -> np.ndarray:
+    """Return ``value`` as a finite float array whose every element is > 0.
+
+    >>> as_positive_array([1, 2], 'ratio')
+    array([1., 2.])
+    """
+    x = as_finite_array(value, name, shape)
+    if np.any(x <= 0.0):
+        raise ValueError(f'{name} must be > 0, got {value}')
     return x
 
 

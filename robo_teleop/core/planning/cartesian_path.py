@@ -34,7 +34,7 @@ from robo_teleop.core.kinematics.serial_chain import SerialChain
 from robo_teleop.core.math.quaternions import quat_slerp, quat_to_rot, rot_to_quat
 from robo_teleop.core.math.rotations import rot_to_rotvec
 from robo_teleop.core.math.transforms import check_transform
-from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar, as_positive_scalar
 from robo_teleop.core.planning.multi_axis import (
     JointSpaceTrajectory,
     knots_to_trajectory,
@@ -145,11 +145,6 @@ def _extent(T0: np.ndarray, Tf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return Tf[:3, 3] - T0[:3, 3], rot_to_rotvec(Tf[:3, :3] @ T0[:3, :3].T)
 
 
-def _positive(value, name: str) -> float:
-    x = as_finite_scalar(value, name)
-    if x <= 0:
-        raise ValueError(f'{name} must be > 0, got {x:g}')
-    return x
 
 
 def _failed(reason: str, s, poses, qs, branch, at, measure, n) -> CartesianPath:
@@ -235,12 +230,12 @@ def cartesian_path(chain: SerialChain, T_start, T_goal, q_seed, *,
     """
     T0, Tf = _ends(T_start, T_goal)
     q_seed = np.asarray(chain.check_q(q_seed, 'q_seed'))
-    max_step = _positive(max_step, 'max_step')
-    max_angle_step = _positive(max_angle_step, 'max_angle_step')
+    max_step = as_positive_scalar(max_step, 'max_step')
+    max_angle_step = as_positive_scalar(max_angle_step, 'max_angle_step')
     singularity_tol = as_finite_scalar(singularity_tol, 'singularity_tol')
     if singularity_tol < 0:
         raise ValueError(f'singularity_tol must be >= 0, got {singularity_tol:g}')
-    max_joint_step = _positive(max_joint_step, 'max_joint_step')
+    max_joint_step = as_positive_scalar(max_joint_step, 'max_joint_step')
     dp, rotvec = _extent(T0, Tf)
     # The slack keeps an exact multiple of the step (up to rounding) from adding a sample.
     M = 1 + max(1, math.ceil(np.linalg.norm(dp) / max_step * (1 - 1e-12)),
@@ -276,8 +271,8 @@ def limited_time_scaling(profile: str, sdot_max: float, sddot_max: float, *,
     """
     if profile not in PROFILES:
         raise ValueError(f'unknown profile {profile!r}; known profiles: {", ".join(PROFILES)}')
-    sdot_max = _positive(sdot_max, 'sdot_max')
-    sddot_max = _positive(sddot_max, 'sddot_max')
+    sdot_max = as_positive_scalar(sdot_max, 'sdot_max')
+    sddot_max = as_positive_scalar(sddot_max, 'sddot_max')
     T_min = float(min_duration(profile, 1.0, sdot_max, sddot_max))
     if V is not None and (profile != 'lspb' or duration is None):
         raise ValueError('V (cruise speed) applies only to the lspb profile with a duration')
@@ -357,7 +352,7 @@ def cartesian_trajectory(chain: SerialChain, T_start, T_goal, q_seed, *,
     T0, Tf = _ends(T_start, T_goal)
     n = chain.n
     q_seed = np.asarray(chain.check_q(q_seed, 'q_seed'))
-    limits = {name: _positive(value, name) for name, value in
+    limits = {name: as_positive_scalar(value, name) for name, value in
               (('v_max', v_max), ('a_max', a_max), ('w_max', w_max), ('dw_max', dw_max),
                ('rate_hz', rate_hz))}
     jv = np.broadcast_to(as_finite_array(joint_v_max, 'joint_v_max'), (n,)).astype(float)
@@ -374,7 +369,7 @@ def cartesian_trajectory(chain: SerialChain, T_start, T_goal, q_seed, *,
                     limits['dw_max'] / theta if theta else math.inf)
     V_s = None
     if V is not None:
-        V = _positive(V, 'V')
+        V = as_positive_scalar(V, 'V')
         extent, unit = (L, 'm/s') if L else (theta, 'rad/s')
         if duration is not None:
             _check_lspb_speed(V, extent, as_finite_scalar(duration, 'duration'), unit)

@@ -42,7 +42,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from robo_teleop.core.kinematics.serial_chain import SerialChain
-from robo_teleop.core.math.validation import as_count, as_finite_array, as_finite_scalar
+from robo_teleop.core.math.validation import (
+    as_count,
+    as_finite_array,
+    as_finite_scalar,
+    as_positive_scalar,
+)
 from robo_teleop.core.planning.collision import (
     ArmModel,
     Obstacles,
@@ -117,8 +122,8 @@ def attractive_force(o, o_goal, *, zeta: float = DEFAULT_ZETA, kind: str = 'comb
     """
     o = as_finite_array(o, 'o', (None, 3))
     o_goal = as_finite_array(o_goal, 'o_goal', o.shape)
-    zeta = _positive(zeta, 'zeta')
-    d = _positive(d, 'd')
+    zeta = as_positive_scalar(zeta, 'zeta')
+    d = as_positive_scalar(d, 'd')
     if kind not in ATTRACTIVE:
         raise ValueError(f'kind must be one of {ATTRACTIVE}, got {kind!r}')
     return _attractive(o, o_goal, zeta, kind, d)
@@ -147,8 +152,8 @@ def repulsive_force(rho, grad_rho, *, eta: float = DEFAULT_ETA,
     """
     rho = as_finite_array(rho, 'rho', (None,))
     grad_rho = as_finite_array(grad_rho, 'grad_rho', (len(rho), 3))
-    eta = _positive(eta, 'eta')
-    rho0 = _positive(rho0, 'rho0')
+    eta = as_positive_scalar(eta, 'eta')
+    rho0 = as_positive_scalar(rho0, 'rho0')
     return _repulsive(rho, grad_rho, eta, rho0)
 
 
@@ -158,11 +163,6 @@ def _repulsive(rho, grad_rho, eta, rho0):
     return magnitude[:, None] * grad_rho
 
 
-def _positive(value, name: str) -> float:
-    x = as_finite_scalar(value, name)
-    if x <= 0:
-        raise ValueError(f'{name} must be > 0, got {x:g}')
-    return x
 
 
 # --- control points and their Jacobians -------------------------------------------------
@@ -181,7 +181,7 @@ def attractive_control_points(chain: SerialChain, *,
     >>> frames.tolist(), offsets[-1].tolist()
     ([1, 2, 3, 4, 5, 6, 7, 7, 7], [0.0, 0.1, 0.0])
     """
-    L = _positive(tool_axis_length, 'tool_axis_length')
+    L = as_positive_scalar(tool_axis_length, 'tool_axis_length')
     n = chain.n
     frames = np.array(list(range(1, n + 2)) + [n + 1, n + 1])
     offsets = np.zeros((len(frames), 3))
@@ -310,9 +310,9 @@ def potential_field_torques(arm: ArmModel, obstacles: Obstacles, q, q_goal, *,
         raise ValueError(f'attractive must be one of {ATTRACTIVE}, got {attractive!r}')
     control = attractive_control_points(chain, tool_axis_length=tool_axis_length)
     goal_points = _control_points(chain.fk_all(q_goal, include_tool=True), control)
-    tau, _ = _torques(arm, obstacles, q, goal_points, control, _positive(zeta, 'zeta'),
-                      attractive, _positive(d, 'd'), _positive(eta, 'eta'),
-                      _positive(rho0, 'rho0'))
+    tau, _ = _torques(arm, obstacles, q, goal_points, control, as_positive_scalar(zeta, 'zeta'),
+                      attractive, as_positive_scalar(d, 'd'), as_positive_scalar(eta, 'eta'),
+                      as_positive_scalar(rho0, 'rho0'))
     return tau
 
 
@@ -364,19 +364,19 @@ def potential_field_plan(arm: ArmModel, obstacles: Obstacles, q_start, q_goal, *
             bad = [j + 1 for j in range(n)
                    if not chain.lower[j] <= value[j] <= chain.upper[j]]
             raise ValueError(f'{name} is outside the joint limits at joint(s) {bad}')
-    alpha = _positive(alpha, 'alpha')
-    epsilon = _positive(epsilon, 'epsilon')
+    alpha = as_positive_scalar(alpha, 'alpha')
+    epsilon = as_positive_scalar(epsilon, 'epsilon')
     if attractive not in ATTRACTIVE:
         raise ValueError(f'attractive must be one of {ATTRACTIVE}, got {attractive!r}')
-    zeta, d, eta, rho0 = (_positive(v, k) for k, v in
+    zeta, d, eta, rho0 = (as_positive_scalar(v, k) for k, v in
                           (('zeta', zeta), ('d', d), ('eta', eta), ('rho0', rho0)))
     max_iterations = as_count(max_iterations, 'max_iterations', 1)
     stall_steps = as_count(stall_steps, 'stall_steps', 2)
     max_random_walks = as_count(max_random_walks, 'max_random_walks', 0)
     walk_steps = as_count(walk_steps, 'walk_steps', 1)
-    stall_radius = 3.0 * alpha if stall_radius is None else _positive(stall_radius,
+    stall_radius = 3.0 * alpha if stall_radius is None else as_positive_scalar(stall_radius,
                                                                       'stall_radius')
-    walk_size = 5.0 * alpha if walk_size is None else _positive(walk_size, 'walk_size')
+    walk_size = 5.0 * alpha if walk_size is None else as_positive_scalar(walk_size, 'walk_size')
     capture_radius = as_finite_scalar(capture_radius, 'capture_radius')
     if capture_radius < 0:
         raise ValueError(f'capture_radius must be >= 0, got {capture_radius:g}')

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
+from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar, as_positive_scalar
 
 __all__ = [
     'PROFILES',
@@ -222,11 +222,6 @@ def _check_times(t0, tf) -> tuple[float, float, float]:
     return t0, tf, tf - t0
 
 
-def _positive(value, name: str) -> float:
-    x = as_finite_scalar(value, name)
-    if x <= 0:
-        raise ValueError(f'{name} must be > 0, got {x:g}')
-    return x
 
 
 def quintic_coefficients(q0, qf, v0, vf, a0, af, T):
@@ -358,7 +353,7 @@ def lspb_profile(q0: float, qf: float, t0: float, tf: float, *,
     rel = 4 * np.finfo(float).eps
     dq_slack = rel * max(abs(q0), abs(qf))
     if acceleration is not None:
-        a = _positive(acceleration, 'acceleration')
+        a = as_positive_scalar(acceleration, 'acceleration')
         if dq == 0.0:
             raise ValueError('lspb needs qf != q0: a zero move has no blend; use the linear '
                              'profile to hold')
@@ -411,7 +406,7 @@ def min_time_profile(q0: float, qf: float, t0: float = 0.0, *,
     """
     q0, qf = as_finite_scalar(q0, 'q0'), as_finite_scalar(qf, 'qf')
     t0 = as_finite_scalar(t0, 't0')
-    v_max, a_max = _positive(v_max, 'v_max'), _positive(a_max, 'a_max')
+    v_max, a_max = as_positive_scalar(v_max, 'v_max'), as_positive_scalar(a_max, 'a_max')
     dq = abs(qf - q0)
     if dq == 0.0:
         raise ValueError('min_time needs qf != q0: a zero move takes zero time, and '
