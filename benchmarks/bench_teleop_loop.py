@@ -57,6 +57,13 @@ import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from scheduling_probes import (  # noqa: E402
+    RT_RUNTIME_PATH,
+    rt_runtime_us,
+    rt_throttled,
+    set_rt_runtime_us,
+)
+
 from robo_teleop.config.paths import config_path  # noqa: E402
 from robo_teleop.report import (  # noqa: E402
     RUN_LONG_NODES,
@@ -65,14 +72,7 @@ from robo_teleop.report import (  # noqa: E402
     load_series,
 )
 from robo_teleop.ros.runner import use_fastdds_profile  # noqa: E402
-from robo_teleop.ros.scheduling import (  # noqa: E402
-    RT_RUNTIME_PATH,
-    rt_runtime_us,
-    rt_throttled,
-    set_rt_runtime_us,
-    steal_ms_since,
-    steal_s_per_cpu,
-)
+from robo_teleop.ros.scheduling import steal_ms_since, steal_s_per_cpu  # noqa: E402
 
 BIN = Path(sys.executable).parent
 LONG_GAP_S = 0.005      # the teleop issue's longest cycle
@@ -226,7 +226,7 @@ def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
 
 class ThrottleCount:
     """The kernel's real-time throttles per CPU while it runs, sampled every
-    ``period_s`` (:func:`robo_teleop.ros.scheduling.rt_throttled`; a read costs
+    ``period_s`` (:func:`scheduling_probes.rt_throttled`; a read costs
     ~0.5 ms, so 25 Hz is ~1 % of a core). A throttle lasts from the moment the CPU's
     real-time tasks used up their runtime to the end of that second, up to 50 ms
     at the default: consecutive throttled samples are one. ``counts`` is None where

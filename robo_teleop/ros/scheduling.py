@@ -1,59 +1,44 @@
-"""Real-time (SCHED_FIFO) scheduling for the teleop loop's processes.
+"""Real-time (SCHED_FIFO, SCHED_DEADLINE) scheduling for the teleop loop's processes.
 
-On two cores shared by five 1 kHz processes, the normal scheduler makes a
-woken process wait for a core behind whichever other process holds it: the
-pose that master_device sampled reaches the controller up to milliseconds
-late, and a pose the controller had no core for is overwritten by the next one
-(depth 1). ros2_control's controller manager answers this the same way: its
-update loop asks for SCHED_FIFO (its ``thread_priority``, 50) and warns when
-the OS refuses.
+With more 1 kHz processes than cores, the normal scheduler makes a woken
+process wait for a core behind whichever other process holds it: the pose that
+master_device sampled reaches the controller late, and a pose the controller
+had no core for is overwritten by the next one (depth 1). ros2_control's
+controller manager answers this the same way: its update loop asks for
+SCHED_FIFO (its ``thread_priority``, 50) and warns when the OS refuses.
 
 A node's ``realtime_priority`` parameter (TeleopNode; 0: the normal
 scheduler) is applied by :func:`robo_teleop.ros.runner.run_node` to every
 thread of the node's process, the DDS threads included (a pose is received
 on one of them before the main thread sees it). The loop's three processes
-ask for it in ``config/nodes``, in the loop's order: master_device 60 (its
-sample on time), bilateral_controller 55 (it answers each pose at once),
-slave_sim 50 (its physics steps on time). Measured on 2026-12-21 (loop bench,
-30 s, 2 cores): 999-1000 Hz, master -> command 0.65-0.75 / 1.0-1.15 ms p50 /
-p99, 0-1 cycles over 5 ms, tracking 0.64-0.67 mm, the machine 11-15 % idle;
-under the normal scheduler beside it 829-877 Hz, 1.15-1.35 / 2.9-3.2 ms.
-With only master and controller real-time, slave_sim fell behind them (its
-tracking 1.0-15 mm); with the recorder real-time too, the loop took the whole
-machine and the kernel's real-time throttle (:func:`rt_runtime_us`) then ran the
-starved normal processes in 50 ms turns, stalling the loop as long.
-Kinematics keeps the normal scheduler (it buffers, and nothing in the loop
-reads it). The recorder, once under the normal scheduler too, went seconds
-without CPU beside the loop on a busier VM (2026-12-21) and lost up to 47 % of
-a bag; its params file now asks for 65, above the loop: its 10-20 % of a core
-comes first. With only its DDS threads below the loop (45; 2026-12-22, three
-launch runs) it used 40 % less CPU and lost nothing, but its drain, blocked on
-their queue, once waited 387 ms: a priority inversion, not adopted.
+ask for it in ``config/nodes``, in the loop's order: master_device first (its
+sample on time), bilateral_controller next (it answers each pose at once),
+slave_sim last (its physics steps on time); all three, since a process of the
+loop left under the normal scheduler falls behind the other two. Kinematics
+keeps the normal scheduler (it buffers, and nothing in the loop reads it).
+The recorder asks for a priority above the loop's: it needs a small share of
+a core, but a message it had no CPU to take is lost from the bag for good.
+Its DDS threads share its priority: below the loop, its drain would wait on
+their queue while the loop holds the CPUs (a priority inversion).
 
 With ``realtime_budget`` too (0.05-0.9 of a CPU), a node's main thread runs under
 SCHED_DEADLINE instead, its other threads under SCHED_FIFO as before: the kernel's
 constant-bandwidth server gives it that much of every 1 ms and makes a thread that
-overran wait for the rest of its period, where under SCHED_FIFO the real-time
-throttle (:func:`rt_runtime_us`) stops every real-time task on a CPU for up to 50
-ms. The kernel admits budgets only while they fit (95 % of each CPU, less its fair
-server's 5 %: 1.8 on 2 cores, which the params files' four fill: master_device 0.5,
-bilateral_controller 0.65, slave_sim 0.45, recorder 0.2); refused, the node runs
-under SCHED_FIFO, says why, and asks again once a second. Measured on 2026-12-22 on
-a VM 1.4-3x slower than the README's table, loop bench (60 s, alternating): FIFO's
-longest cycles 43-56 ms (24-88 over 5 ms, 10-43 throttles a run, tracking 0.9-8.3
-mm), the loop's three on budgets 5.0-8.5 ms (0-16 over 5 ms, none throttled,
-tracking 0.63-0.69 mm), one run meeting every target; the cost is the latency's tail
-(master -> command p99 1.95-4.1 ms against 2.2-3.3), since a DDS thread under
-SCHED_FIFO waits while deadline threads hold both CPUs (README, Benchmarks).
+overran wait for the rest of its period, where under SCHED_FIFO the kernel's
+real-time throttle stops every real-time task on a CPU for up to 50 ms once they
+have had 950 ms of a second. The kernel admits budgets only while they fit (95 % of
+each CPU, less its fair server's 5 %: 1.8 on 2 cores, which the params files' four
+budgets fill); refused, the node runs under SCHED_FIFO, says why, and asks again
+once a second. The cost is the latency's tail: a DDS thread under SCHED_FIFO waits
+while deadline threads hold every CPU.
 
 Needs root, CAP_SYS_NICE or an rtprio limit (``ulimit -r``,
 ``/etc/security/limits.conf``); refused, the node warns and runs normally.
 
 Real-time processes that take more CPU than the machine has to spare (a
 machine slower than usual, the whole graph on two cores, a bug) starve every
-normal process, as the loop on a saturated VM did in an earlier attempt
-(2026-12-18: the recorder got 6 % of a core, and a node then waited in Fast
-DDS's shared-memory transport on a lock a starved process held). So a node
+normal process: a starved recorder loses messages, and a node can wait in Fast
+DDS's shared-memory transport on a lock a starved process holds. So a node
 gives the priority back, with a warning and on its status, once its process
 has used more than ``REALTIME_CPU_LIMIT`` of a core, or the machine has had
 less than ``MACHINE_IDLE_FLOOR`` of its CPU idle, over ``REALTIME_WINDOWS``
@@ -70,8 +55,8 @@ import platform
 import sys
 
 MAX_PRIORITY = 98      # 99 is left to the kernel's own threads (migration, watchdog)
-# The loop's real-time processes use 45-72 % of a core each at 1 kHz here, and leave
-# the 2-core machine 11-15 % idle.
+# A loop process at 1 kHz uses well under a whole core; one near it has no room left
+# for its own cycle, and the normal processes beside it none either.
 REALTIME_CPU_LIMIT = 0.8
 MACHINE_IDLE_FLOOR = 0.02
 REALTIME_WINDOW_S = 1.0
@@ -320,74 +305,6 @@ def steal_s_per_cpu(stat: str | None = None) -> list[float]:
 def steal_ms_since(start: list[float]) -> list[float]:
     """Steal (ms) per vCPU since ``start`` (an earlier :func:`steal_s_per_cpu`)."""
     return [1e3 * (now - then) for now, then in zip(steal_s_per_cpu(), start)]
-
-
-RT_RUNTIME_PATH = '/proc/sys/kernel/sched_rt_runtime_us'
-
-
-def rt_runtime_us() -> int | None:
-    """The kernel's real-time throttle: how many us of each ``sched_rt_period_us``
-    (1 s) real-time tasks may use of a CPU before the kernel stops them there for the
-    rest of it (950000 by default; -1: never); None where there is none to read.
-
-    On 2026-12-21 here a SCHED_FIFO busy loop alone on one core lost 49.7-49.8 ms every
-    second at 950000 and none at -1; the loop's three real-time processes, about 80 %
-    of each core together, now and then hit it on one core: cycles of 12-57 ms.
-
-    >>> value = rt_runtime_us()
-    >>> value is None or value == -1 or value > 0
-    True
-    """
-    try:
-        with open(RT_RUNTIME_PATH) as f:
-            return int(f.read())
-    except (OSError, ValueError):
-        return None
-
-
-def set_rt_runtime_us(value: int) -> None:
-    """Set the kernel's real-time throttle (:func:`rt_runtime_us`; root only, for the
-    whole machine): -1 or 1..1000000 us. Raises OSError where it is not permitted."""
-    if isinstance(value, bool) or not isinstance(value, int) or not (
-            value == -1 or 0 < value <= 1_000_000):
-        raise ValueError(f'sched_rt_runtime_us must be -1 or 1..1000000, got {value!r}')
-    with open(RT_RUNTIME_PATH, 'w') as f:
-        f.write(str(value))
-
-
-SCHED_DEBUG_PATH = '/sys/kernel/debug/sched/debug'
-
-
-def rt_throttled(text: str | None = None) -> list[bool] | None:
-    """Per CPU, whether the kernel's real-time throttle (:func:`rt_runtime_us`) holds the
-    real-time tasks there right now, from the scheduler's debug file (or its text
-    ``text``); None where it cannot be read (it needs root and a mounted debugfs:
-    ``mount -t debugfs none /sys/kernel/debug``).
-
-    On 2026-12-22 here, sampled at 25 Hz beside six 60 s loop bench runs: throttled in
-    7-23 of the samples of each run, ``rt_time`` at 950 ms with 5-16 real-time tasks
-    waiting; the runs' longest cycles were 51-56 ms.
-
-    >>> rt_throttled('rt_rq[0]:/\\n  .rt_nr_running : 3\\n  .rt_throttled : 1\\n'
-    ...              'rt_rq[1]:/\\n  .rt_nr_running : 0\\n  .rt_throttled : 0\\n')
-    [True, False]
-    """
-    if text is None:
-        try:
-            with open(SCHED_DEBUG_PATH) as f:
-                text = f.read()
-        except OSError:
-            return None
-    state: dict[int, bool] = {}
-    cpu = None
-    for line in text.splitlines():
-        if line.startswith('rt_rq['):
-            # the root group's queue of each CPU ("rt_rq[0]:/"), not a cgroup's
-            cpu = int(line[6:line.index(']')]) if line.rstrip().endswith(':/') else None
-        elif cpu is not None and line.strip().startswith('.rt_throttled'):
-            state[cpu] = line.split(':')[-1].strip() == '1'
-            cpu = None
-    return [state[c] for c in sorted(state)] if state else None
 
 
 class CpuShareWatch:

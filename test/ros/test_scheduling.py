@@ -23,10 +23,7 @@ from robo_teleop.ros.scheduling import (
     deadline_budget,
     machine_cpu_times,
     process_scheduling,
-    rt_runtime_us,
-    rt_throttled,
     set_realtime_priority,
-    set_rt_runtime_us,
     steal_s_per_cpu,
 )
 
@@ -186,48 +183,7 @@ def test_the_host_s_steal_is_counted_per_vcpu_and_never_goes_back():
     assert all(0.0 <= a <= b for a, b in zip(first, second))
 
 
-def test_the_kernel_s_realtime_throttle_is_read_and_a_bad_value_is_refused_untouched():
-    before = rt_runtime_us()
-    assert before is None or before == -1 or 0 < before <= 1_000_000
-    for bad in (0, -2, 1_000_001, True, 0.5, '950000'):
-        with pytest.raises(ValueError, match='sched_rt_runtime_us must be'):
-            set_rt_runtime_us(bad)
-    assert rt_runtime_us() == before
-
-
 def test_proc_stat_text_the_machine_cannot_read_gives_nothing():
     assert machine_cpu_times('cpu  oops') is None
     assert machine_cpu_times('') is None
     assert steal_s_per_cpu('cpu0 1 2 3') == []
-
-
-# The shape of /sys/kernel/debug/sched/debug (Linux 6.18): a root rt_rq per CPU, and with
-# RT_GROUP_SCHED one per cgroup too, which is not the CPU's throttle.
-SCHED_DEBUG = """cpu#0
-rt_rq[0]:/
-  .rt_nr_running                 : 6
-  .rt_throttled                  : 1
-  .rt_time                       : 950.033310
-rt_rq[0]:/system.slice
-  .rt_nr_running                 : 0
-  .rt_throttled                  : 0
-cpu#1
-rt_rq[1]:/
-  .rt_nr_running                 : 0
-  .rt_throttled                  : 0
-"""
-
-
-def test_the_realtime_throttle_is_read_per_cpu_from_the_root_queues_only():
-    assert rt_throttled(SCHED_DEBUG) == [True, False]
-    cgroup_only = SCHED_DEBUG.replace(': 1\n', ': 0\n').replace(
-        '/system.slice\n  .rt_nr_running                 : 0\n  .rt_throttled                  : 0',
-        '/system.slice\n  .rt_nr_running                 : 0\n  .rt_throttled                  : 1')
-    assert cgroup_only.count(': 1\n') == 1           # a cgroup's queue throttled, no root's
-    assert rt_throttled(cgroup_only) == [False, False]
-    assert rt_throttled('no scheduler here') is None
-
-
-def test_an_unreadable_scheduler_debug_file_gives_nothing(monkeypatch, tmp_path):
-    monkeypatch.setattr('robo_teleop.ros.scheduling.SCHED_DEBUG_PATH', str(tmp_path / 'none'))
-    assert rt_throttled() is None
