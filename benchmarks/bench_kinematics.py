@@ -42,7 +42,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from robo_teleop.config.robot import load_chain  # noqa: E402
-from robo_teleop.core.kinematics.ik import ik_batch, ik_closest, ik_dls  # noqa: E402
+from robo_teleop.core.kinematics.ik import ik_batch, ik_closest  # noqa: E402
+from robo_teleop.core.kinematics.ik_numeric import ik_dls  # noqa: E402
 from robo_teleop.core.kinematics.jacobian import geometric_jacobian  # noqa: E402
 from robo_teleop.core.kinematics.serial_chain import SerialChain  # noqa: E402
 from robo_teleop.core.kinematics.urdf import chain_to_urdf  # noqa: E402

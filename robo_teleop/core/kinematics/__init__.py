@@ -13,6 +13,8 @@ from robo_teleop.core.kinematics.ik import (  # noqa: F401
     ik_batch,
     ik_closest,
     ik_decoupled,
+)
+from robo_teleop.core.kinematics.ik_numeric import (  # noqa: F401
     ik_dls,
 )
 from robo_teleop.core.kinematics.jacobian import (  # noqa: F401
@@ -20,6 +22,7 @@ from robo_teleop.core.kinematics.jacobian import (  # noqa: F401
     Singularities,
     analytical_jacobian,
     condition_number,
+    condition_number_unchecked,
     ee_twist,
     geometric_jacobian,
     jacobian_det,
@@ -47,6 +50,7 @@ __all__ = [
     'Singularities',
     'analytical_jacobian',
     'condition_number',
+    'condition_number_unchecked',
     'ee_twist',
     'geometric_jacobian',
     'jacobian_det',

@@ -20,20 +20,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from robo_teleop.core.kinematics import codegen as cg
 from robo_teleop.core.kinematics.jacobian import _jacobian_code, _jacobian_columns
 from robo_teleop.core.kinematics.serial_chain import (
     SerialChain,
-    _add,
-    _code,
-    _compile,
-    _const,
-    _cross,
-    _Emitter,
-    _mul,
-    _scalar_source,
-    _scale,
-    _symbolic_frames,
-    _var,
 )
 from robo_teleop.core.math.validation import as_finite_array
 
@@ -42,27 +32,27 @@ __all__ = ['STANDARD_GRAVITY', 'gravity_torques', 'jacobian_and_gravity']
 STANDARD_GRAVITY = (0.0, 0.0, -9.80665)   # m/s^2 in slave_base (REP 103: z up)
 
 
-def _gravity_code(chain: SerialChain, frames, em: _Emitter, g) -> str:
+def _gravity_code(chain: SerialChain, frames, em: cg.Emitter, g) -> str:
     """The suffix sums above as code for ``array([g_1, ..., g_n])``, from frames
-    0..n of ``_symbolic_frames`` and ``g`` the gravity as three polynomials."""
+    0..n of ``cg.symbolic_frames`` and ``g`` the gravity as three polynomials."""
     W = [{}, {}, {}]                                           # sum of F_k beyond joint j
     M = [{}, {}, {}]                                           # sum of p_k x F_k
     tau = [''] * chain.n
     for k in range(chain.n - 1, -1, -1):                       # link k + 1, tool inwards
         R, o = frames[k + 1]
-        c = [_const(float(x)) for x in chain.com[k]]
-        p = [em.keep(_add(*(_mul(R[i][j], c[j]) for j in range(3)), o[i]))
+        c = [cg.const(float(x)) for x in chain.com[k]]
+        p = [em.keep(cg.add(*(cg.mul(R[i][j], c[j]) for j in range(3)), o[i]))
              for i in range(3)]
-        F = [_scale(gi, -float(chain.mass[k])) for gi in g]    # F_k = -m_k g0
-        W = [em.keep(_add(W[i], F[i])) for i in range(3)]
-        M = [em.keep(_add(M[i], pxF)) for i, pxF in enumerate(_cross(p, F))]
+        F = [cg.scale(gi, -float(chain.mass[k])) for gi in g]    # F_k = -m_k g0
+        W = [em.keep(cg.add(W[i], F[i])) for i in range(3)]
+        M = [em.keep(cg.add(M[i], pxF)) for i, pxF in enumerate(cg.cross(p, F))]
         R0, o0 = frames[k]                                     # frame k = joint k+1's axis
         z = [R0[i][2] for i in range(3)]
         if chain.joint_types[k] == 'prismatic':
-            tau[k] = _code(_add(*(_mul(z[i], W[i]) for i in range(3))))
+            tau[k] = cg.code(cg.add(*(cg.mul(z[i], W[i]) for i in range(3))))
         else:
-            tau[k] = _code(_add(*(_mul(z[i], _add(M[i], _scale(oxW, -1.0)))
-                                  for i, oxW in enumerate(_cross(o0, W)))))
+            tau[k] = cg.code(cg.add(*(cg.mul(z[i], cg.add(M[i], cg.scale(oxW, -1.0)))
+                                  for i, oxW in enumerate(cg.cross(o0, W)))))
     return f'array([{", ".join(tau)}])'
 
 
@@ -78,18 +68,19 @@ def _gravity_kernel(chain: SerialChain, *, standard: bool = False,
     if kernel is not None:
         return kernel
 
-    def body(em: _Emitter) -> str:
-        frames = _symbolic_frames(chain, em, with_tool=with_jacobian)
-        g = ([_const(x) for x in STANDARD_GRAVITY] if standard
-             else [_var('gx'), _var('gy'), _var('gz')])
+    def body(em: cg.Emitter) -> str:
+        frames = cg.symbolic_frames(chain, em, with_tool=with_jacobian)
+        g = ([cg.const(x) for x in STANDARD_GRAVITY] if standard
+             else [cg.var('gx'), cg.var('gy'), cg.var('gz')])
         gravity = _gravity_code(chain, frames[:chain.n + 1], em, g)   # frames 0..n
         if not with_jacobian:
             return gravity
         return f'{_jacobian_code(chain, _jacobian_columns(chain, frames, em))}, {gravity}'
 
     vectors = () if standard else (('g', ('gx', 'gy', 'gz')),)
-    source = _scalar_source(chain, 'gravity', body, vectors=vectors)
-    kernel = _compile(source, 'gravity', {'cos': math.cos, 'sin': math.sin, 'array': np.array})
+    source = cg.scalar_source(chain, 'gravity', body, vectors=vectors)
+    kernel = cg.compile_source(source, 'gravity',
+                               {'cos': math.cos, 'sin': math.sin, 'array': np.array})
     chain._kernels[key] = kernel
     return kernel
 

@@ -1,4 +1,4 @@
-"""Inverse kinematics: closed form by kinematic decoupling, and damped least squares.
+"""Inverse kinematics in closed form, by kinematic decoupling.
 
 Kinematic decoupling (course notes, "Inverse kinematics") for a PUMA-type arm
 with a spherical wrist (``SerialChain.decoupling_issue()`` is None):
@@ -32,20 +32,11 @@ from itertools import product
 
 import numpy as np
 
-from robo_teleop.core.kinematics.jacobian import _jacobian_kernel
+from robo_teleop.core.kinematics import codegen as cg
 from robo_teleop.core.kinematics.serial_chain import (
     _BATCH_CHUNK,
     SerialChain,
-    _add,
-    _code,
-    _compile,
-    _const,
-    _mul,
-    _scale,
-    _snap,
-    _var,
 )
-from robo_teleop.core.math.rotations import rot_to_rotvec
 from robo_teleop.core.math.transforms import check_transform
 from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
 
@@ -56,7 +47,6 @@ __all__ = [
     'ik_batch',
     'ik_closest',
     'ik_decoupled',
-    'ik_dls',
 ]
 
 SHOULDER = ('right', 'left')
@@ -198,17 +188,17 @@ class _Decoupled:
         """Write the branch solver out for this chain's constants and compile it."""
         ch = self.chain
         a1, d1 = float(ch.a[0]), float(ch.d[0])
-        sa1 = _snap(math.sin(ch.alpha[0]))
+        sa1 = cg.snap(math.sin(ch.alpha[0]))
         D = float(ch.d[1] + ch.d[2])  # shoulder offset along z1 = z2
         a2 = float(ch.a[1])
         a3, d4 = float(ch.a[2]), float(ch.d[3])
-        sa3 = _snap(math.sin(ch.alpha[2]))
+        sa3 = cg.snap(math.sin(ch.alpha[2]))
         L3 = math.hypot(a3, d4)  # forearm: elbow axis to wrist centre, seen along z2
         beta = math.atan2(sa3 * d4, a3)  # theta3 at which the forearm lies along x2
         # Elbow 'up' (n_el = +1) puts sin(theta3 - beta) on this side, times n_sh.
         up_sign = -sa1 * math.copysign(1.0, a2)
-        s4, s5 = _snap(math.sin(ch.alpha[3])), _snap(math.sin(ch.alpha[4]))
-        ca6, sa6 = _snap(math.cos(ch.alpha[5])), _snap(math.sin(ch.alpha[5]))
+        s4, s5 = cg.snap(math.sin(ch.alpha[3])), cg.snap(math.sin(ch.alpha[4]))
+        ca6, sa6 = cg.snap(math.cos(ch.alpha[5])), cg.snap(math.sin(ch.alpha[5]))
         # Wrist centre to flange-frame origin, in flange (DH frame 6) axes.
         w = (float(ch.a[5]), float(ch.d[5]) * sa6, float(ch.d[5]) * ca6)
         self.a2, self.L3, self.beta = a2, L3, beta
@@ -222,25 +212,25 @@ class _Decoupled:
                 (m, c), = poly.items()
                 if len(m) == 1 and c in (1.0, -1.0):
                     return poly
-            lines.append(f'{name} = {_code(poly)}')
-            return _var(name)
+            lines.append(f'{name} = {cg.code(poly)}')
+            return cg.var(name)
 
         def signed(k: float, expr: str) -> str:
             return expr if k == 1.0 else f'-({expr})' if k == -1.0 else f'{k!r} * ({expr})'
 
-        r = [[_var(f'r{i}{j}') for j in range(3)] for i in range(3)]
-        p = [_var(n) for n in ('px', 'py', 'pz')]
+        r = [[cg.var(f'r{i}{j}') for j in range(3)] for i in range(3)]
+        p = [cg.var(n) for n in ('px', 'py', 'pz')]
         # 1. Wrist centre o_c = o - R w.
-        xc, yc, zc = (let(n, _add(p[i], *(_scale(r[i][j], -w[j]) for j in range(3))))
+        xc, yc, zc = (let(n, cg.add(p[i], *(cg.scale(r[i][j], -w[j]) for j in range(3))))
                       for i, n in enumerate(('xc', 'yc', 'zc')))
-        lines += [f'rho2 = {_code(_mul(xc, xc))} + {_code(_mul(yc, yc))}',
+        lines += [f'rho2 = {cg.code(cg.mul(xc, xc))} + {cg.code(cg.mul(yc, yc))}',
                   f'rr2 = rho2 - {D * D!r}',
                   'if rr2 < 0.0:',
                   f'    if rr2 < -REACH_TOL * (rho2 + {D * D!r}):',
                   '        return _inside(rho2)',
                   '    rr2 = 0.0']
         # 2. Inverse position: theta1 from the shoulder offset D = d2 + d3 ...
-        th1 = f'atan2({_code(yc)}, {_code(xc)}) + atan2({sa1 * D!r}, n_sh * sqrt(rr2))'
+        th1 = f'atan2({cg.code(yc)}, {cg.code(xc)}) + atan2({sa1 * D!r}, n_sh * sqrt(rr2))'
         if D * D < SHOULDER_SINGULAR_TOL ** 2:
             lines += [f'if rho2 < {SHOULDER_SINGULAR_TOL ** 2!r}:',
                       '    th1 = th1_ref  # wrist centre on z0: any theta1 will do',
@@ -248,36 +238,40 @@ class _Decoupled:
         else:
             lines.append(f'th1 = {th1}')
         lines += ['c1 = cos(th1)', 's1 = sin(th1)']
-        c1, s1 = _var('c1'), _var('s1')
+        c1, s1 = cg.var('c1'), cg.var('s1')
         # ... the planar arm in frame 1, theta3 by the law of cosines, then theta2.
-        x1 = let('x1', _add(_mul(c1, xc), _mul(s1, yc), _const(-a1)))
-        y1 = let('y1', _add(_scale(zc, sa1), _const(-sa1 * d1)))
-        lines += [f'K = ({_code(_mul(x1, x1))} + {_code(_mul(y1, y1))} - {a2 * a2 + L3 * L3!r})'
+        x1 = let('x1', cg.add(cg.mul(c1, xc), cg.mul(s1, yc), cg.const(-a1)))
+        y1 = let('y1', cg.add(cg.scale(zc, sa1), cg.const(-sa1 * d1)))
+        lines += [f'K = ({cg.code(cg.mul(x1, x1))} + {cg.code(cg.mul(y1, y1))} '
+                  f'- {a2 * a2 + L3 * L3!r})'
                   f' * {1.0 / (2.0 * a2 * L3)!r}',
                   'if K > 1.0 or K < -1.0:',
                   f'    if abs(K) > {1.0 + REACH_TOL!r}:',
-                  f'        return _far({_code(x1)}, {_code(y1)})',
+                  f'        return _far({cg.code(x1)}, {cg.code(y1)})',
                   '    K = 1.0 if K > 0.0 else -1.0',
                   f'sig = {signed(up_sign, "n_el * n_sh * sqrt(1.0 - K * K)")}',
                   f'th3 = {beta!r} + atan2(sig, K)',
-                  f'th2 = atan2({_code(y1)}, {_code(x1)}) '
+                  f'th2 = atan2({cg.code(y1)}, {cg.code(x1)}) '
                   f'- atan2({L3!r} * sig, {a2!r} + {L3!r} * K)',
                   'th23 = th2 + th3',
                   'c23 = cos(th23)',
                   's23 = sin(th23)']
-        c23, s23 = _var('c23'), _var('s23')
+        c23, s23 = cg.var('c23'), cg.var('s23')
         # 3. Inverse orientation. Columns of R_3^0 = Rz(th1) Rx(alpha1) Rz(th2 + th3) Rx(alpha3):
-        u0 = [let('u00', _mul(c1, c23)), let('u01', _mul(s1, c23)), let('u02', _scale(s23, sa1))]
-        u1 = [let('u10', _scale(s1, sa1 * sa3)), let('u11', _scale(c1, -sa1 * sa3))]
-        u2 = [let('u20', _scale(_mul(c1, s23), sa3)), let('u21', _scale(_mul(s1, s23), sa3)),
-              let('u22', _scale(c23, -sa1 * sa3))]
+        u0 = [let('u00', cg.mul(c1, c23)), let('u01', cg.mul(s1, c23)),
+              let('u02', cg.scale(s23, sa1))]
+        u1 = [let('u10', cg.scale(s1, sa1 * sa3)), let('u11', cg.scale(c1, -sa1 * sa3))]
+        u2 = [let('u20', cg.scale(cg.mul(c1, s23), sa3)),
+              let('u21', cg.scale(cg.mul(s1, s23), sa3)),
+              let('u22', cg.scale(c23, -sa1 * sa3))]
         # column 2 of the flange rotation with Rx(alpha6) taken off:
-        v2 = [let(f'v2{i}', _add(_scale(r[i][1], sa6), _scale(r[i][2], ca6))) for i in range(3)]
+        v2 = [let(f'v2{i}', cg.add(cg.scale(r[i][1], sa6), cg.scale(r[i][2], ca6)))
+              for i in range(3)]
         col0 = [r[i][0] for i in range(3)]
         # entries of M = (R_3^0)^T R_6^0 Rx(alpha6)^T that the wrist angles need:
         for name, u, v in (('m00', u0, col0), ('m10', u1, col0), ('m20', u2, col0),
                            ('m02', u0, v2), ('m12', u1, v2), ('m22', u2, v2)):
-            lines.append(f'{name} = {_code(_add(*(_mul(a, b) for a, b in zip(u, v))))}')
+            lines.append(f'{name} = {cg.code(cg.add(*(cg.mul(a, b) for a, b in zip(u, v))))}')
         lines += ['h = sqrt(m02 * m02 + m12 * m12)  # |sin(theta5)|',
                   f'c5 = {signed(-s4 * s5, "m22")}',
                   'sth5 = n_wr * h',
@@ -312,7 +306,7 @@ class _Decoupled:
                     f'arm reaches {abs(abs(a2) - L3):.6g} to {abs(a2) + L3:.6g} m')
 
         self.source = source
-        return _compile(source, 'solve', {
+        return cg.compile_source(source, 'solve', {
             'atan2': math.atan2, 'sqrt': math.sqrt, 'cos': math.cos, 'sin': math.sin,
             'REACH_TOL': REACH_TOL, '_inside': inside, '_far': far})
 
@@ -345,7 +339,7 @@ class _Decoupled:
                      f'        if x{i} is None:', '            return None']
         body.append('    return [x0, x1, x2, x3, x4, x5]')
         source = 'def joints(th, ref):\n' + '\n'.join(body) + '\n'
-        return _compile(source, 'joints', {'_into_limits': _into_limits})
+        return cg.compile_source(source, 'joints', {'_into_limits': _into_limits})
 
     def closest(self, t: list[float], s: list[float], tol: float) -> IkResult:
         """``ik_closest`` on validated input: tool pose t (12), seed s (6)."""
@@ -561,9 +555,9 @@ class _BatchSolver:
         a1, d1, sa1 = float(ch.a[0]), float(ch.d[0]), s.sa1
         D = float(ch.d[1] + ch.d[2])
         a2, L3, beta = s.a2, s.L3, s.beta
-        sa3 = _snap(math.sin(ch.alpha[2]))
-        s4, s5 = _snap(math.sin(ch.alpha[3])), _snap(math.sin(ch.alpha[4]))
-        ca6, sa6 = _snap(math.cos(ch.alpha[5])), _snap(math.sin(ch.alpha[5]))
+        sa3 = cg.snap(math.sin(ch.alpha[2]))
+        s4, s5 = cg.snap(math.sin(ch.alpha[3])), cg.snap(math.sin(ch.alpha[4]))
+        ca6, sa6 = cg.snap(math.cos(ch.alpha[5])), cg.snap(math.sin(ch.alpha[5]))
         wx, wy, wz = float(ch.a[5]), float(ch.d[5]) * sa6, float(ch.d[5]) * ca6
         off = self.offset
         r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz = F[:12]
@@ -741,73 +735,3 @@ def _verify(fk_rows, Q: np.ndarray, ok: np.ndarray, T_rows: np.ndarray, tol2: fl
     pos2 = d[3] + d[7] + d[11]
     rot2 = (d[0:3].sum(axis=0) + d[4:7].sum(axis=0) + d[8:11].sum(axis=0)) * 0.5
     ok &= (pos2 <= tol2) & (rot2 <= tol2)
-
-
-# --- numeric: damped least squares ---------------------------------------------------------
-
-def ik_dls(chain: SerialChain, T, seed, *, tol: float = 1e-10, max_iter: int = 200,
-           damping: float = 1e-3, max_damping: float = 0.1, singular_value: float = 0.05,
-           max_step: float = 0.5, stall_iter: int = 25) -> IkResult:
-    """Numeric IK for any DH chain by damped least squares from ``seed`` (n,).
-
-    Each step solves ``min |J dq - e|^2 + lambda^2 |dq|^2`` (via the SVD of
-    the geometric Jacobian) for the pose error ``e = [p_t - p; rotvec(R_t R^T)]``
-    in the base frame, limits the step to ``max_step`` (rad or m, 2-norm)
-    and clamps into the joint limits. ``lambda^2 = damping^2`` away from
-    singularities; as the smallest singular value drops below
-    ``singular_value`` it grows smoothly by up to ``max_damping^2``, scaled by
-    the error norm (capped at 1) so that the last steps onto a solution stay
-    Gauss-Newton. It stops when the error has not dropped by 0.1 % for
-    ``stall_iter`` iterations (a local minimum, often at a joint limit).
-    Success only when both the position (m) and rotation (rad) errors are at
-    most ``tol``.
-
-    >>> from robo_teleop.config.robot import load_chain
-    >>> puma = load_chain('puma560')
-    >>> q = np.array([0.1, -0.5, 0.3, 0.2, 0.7, -0.4])
-    >>> result = ik_dls(puma, puma.fk(q), q + 0.1)
-    >>> result.success, bool(np.allclose(result.q, q))
-    (True, True)
-    """
-    tol = _tol(tol)
-    t = _pose12(T)
-    q = chain.clamp_to_limits(chain.check_q(seed, 'seed'))
-    for name, value in (('max_iter', max_iter), ('stall_iter', stall_iter)):
-        if not isinstance(value, int) or value < 1:
-            raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
-    for name, value in (('damping', damping), ('max_damping', max_damping),
-                        ('singular_value', singular_value), ('max_step', max_step)):
-        if as_finite_scalar(value, name) < 0.0 or (name in ('singular_value', 'max_step')
-                                                   and value == 0.0):
-            raise ValueError(f'{name} must be > 0, got {value}')
-    Tt = np.array(t + [0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
-    R_t, p_t = Tt[:3, :3], Tt[:3, 3]
-    lower, upper = chain.lower, chain.upper
-    jacobian = _jacobian_kernel(chain)
-    pos = rot = best = math.inf
-    best_it = 0
-    for it in range(max_iter + 1):
-        F = chain.fk_fast(q)
-        e = np.concatenate([p_t - F[:3, 3], rot_to_rotvec(R_t @ F[:3, :3].T)])
-        pos, rot = math.hypot(*e[:3]), math.hypot(*e[3:])
-        if pos <= tol and rot <= tol:
-            return IkResult(True, q, 'ok', None, pos, rot, it)
-        if it == max_iter:
-            break
-        err = pos + rot
-        if err < best * (1.0 - 1e-3):
-            best, best_it = err, it
-        elif it - best_it >= stall_iter:
-            return IkResult(False, q, f'not converged: stalled after {it} iterations at position '
-                            f'error {pos:.3g} m, rotation error {rot:.3g} rad', None, pos, rot, it)
-        U, s, Vt = np.linalg.svd(jacobian(q.tolist()), full_matrices=False)
-        lam2 = damping * damping
-        if s[-1] < singular_value:
-            lam2 += max_damping ** 2 * (1.0 - (s[-1] / singular_value) ** 2) * min(err, 1.0)
-        dq = Vt.T @ (s / (s * s + lam2) * (U.T @ e))
-        norm = math.sqrt(float(dq @ dq))
-        if norm > max_step:
-            dq *= max_step / norm
-        q = np.clip(q + dq, lower, upper)
-    return IkResult(False, q, f'not converged after {max_iter} iterations: position error '
-                    f'{pos:.3g} m, rotation error {rot:.3g} rad', None, pos, rot, max_iter)

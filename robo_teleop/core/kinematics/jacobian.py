@@ -21,18 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robo_teleop.core.kinematics import codegen as cg
 from robo_teleop.core.kinematics.serial_chain import (
-    _HOMOGENEOUS_ROW,
     SerialChain,
-    _add,
-    _code,
-    _compile,
-    _cross,
-    _Emitter,
-    _flat_pose,
-    _scalar_source,
-    _scale,
-    _symbolic_frames,
 )
 from robo_teleop.core.math.rotations import rot_to_rpy, rot_to_zyz
 from robo_teleop.core.math.validation import as_finite_array
@@ -42,6 +33,7 @@ __all__ = [
     'Singularities',
     'analytical_jacobian',
     'condition_number',
+    'condition_number_unchecked',
     'ee_twist',
     'geometric_jacobian',
     'jacobian_det',
@@ -66,8 +58,8 @@ except ImportError:     # another numpy's layout: the public call
 REPRESENTATION_SINGULAR_TOL = 1e-9
 
 
-def _jacobian_columns(chain: SerialChain, frames, em: _Emitter) -> list[list]:
-    """The Jacobian's symbolic columns from ``_symbolic_frames`` (with the tool)."""
+def _jacobian_columns(chain: SerialChain, frames, em: cg.Emitter) -> list[list]:
+    """The Jacobian's symbolic columns from ``cg.symbolic_frames`` (with the tool)."""
     o_n = frames[-1][1]
     columns = []
     for i in range(chain.n):
@@ -76,13 +68,13 @@ def _jacobian_columns(chain: SerialChain, frames, em: _Emitter) -> list[list]:
         if chain.joint_types[i] == 'prismatic':
             columns.append(z + [{}, {}, {}])
             continue
-        r = [em.keep(_add(o_n[k], _scale(o[k], -1.0))) for k in range(3)]
-        columns.append(_cross(z, r) + z)
+        r = [em.keep(cg.add(o_n[k], cg.scale(o[k], -1.0))) for k in range(3)]
+        columns.append(cg.cross(z, r) + z)
     return columns
 
 
 def _jacobian_code(chain: SerialChain, columns) -> str:
-    entries = ', '.join(_code(columns[i][row]) for row in range(6) for i in range(chain.n))
+    entries = ', '.join(cg.code(columns[i][row]) for row in range(6) for i in range(chain.n))
     return f'array([{entries}]).reshape(6, {chain.n})'
 
 
@@ -94,16 +86,16 @@ def _jacobian_kernel(chain: SerialChain, *, with_pose: bool = False):
     if kernel is not None:
         return kernel
 
-    def body(em: _Emitter) -> str:
-        frames = _symbolic_frames(chain, em)
+    def body(em: cg.Emitter) -> str:
+        frames = cg.symbolic_frames(chain, em)
         jacobian = _jacobian_code(chain, _jacobian_columns(chain, frames, em))
         if not with_pose:
             return jacobian
-        pose = ', '.join(_code(e) for e in _flat_pose(*frames[-1]))
-        return f'array([{pose}, {_HOMOGENEOUS_ROW}]).reshape(4, 4), {jacobian}'
+        pose = ', '.join(cg.code(e) for e in cg.flat_pose(*frames[-1]))
+        return f'array([{pose}, {cg.HOMOGENEOUS_ROW}]).reshape(4, 4), {jacobian}'
 
-    source = _scalar_source(chain, key, body)
-    kernel = _compile(source, key, {'cos': math.cos, 'sin': math.sin, 'array': np.array})
+    source = cg.scalar_source(chain, key, body)
+    kernel = cg.compile_source(source, key, {'cos': math.cos, 'sin': math.sin, 'array': np.array})
     chain._kernels[key] = kernel
     return kernel
 
@@ -216,10 +208,10 @@ def condition_number(J) -> float:
     >>> condition_number(np.diag([2.0, 0.5]))
     4.0
     """
-    return _condition(_matrix(J))
+    return condition_number_unchecked(_matrix(J))
 
 
-def _condition(J: np.ndarray) -> float:
+def condition_number_unchecked(J: np.ndarray) -> float:
     """``condition_number`` of a finite float matrix, unchecked (for hot loops)."""
     if _svd_values is not None and J.dtype == np.float64 and J.ndim == 2:
         s = _svd_values(J, signature='d->d')

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robo_teleop.core.kinematics import codegen as cg
 from robo_teleop.core.math.rotations import rpy_to_rot
 from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
 
@@ -38,10 +39,6 @@ __all__ = [
 ]
 
 JOINT_TYPES = ('revolute', 'prismatic')
-
-#: cos/sin(alpha) closer than this to 0 are exact zeros (alpha = +-pi/2 in
-#: floating point has cos = 6e-17), so structural zeros stay exact.
-_SNAP_TOL = 1e-15
 
 #: Rows per chunk in the batch kernels: keeps the temporaries in cache.
 _BATCH_CHUNK = 4096
@@ -68,226 +65,45 @@ def dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     ])
 
 
-# --- a tiny symbolic pass that writes the chain's kinematics as Python -----
-#
-# A polynomial is a dict {monomial: coefficient}, a monomial a tuple of
-# variable names, () the constant. Exact zeros vanish, so products with the
-# zeros of the DH table cost nothing at run time.
-
-Poly = dict
-
-
-def _const(c: float) -> Poly:
-    return {(): float(c)} if c != 0.0 else {}
-
-
-def _var(name: str) -> Poly:
-    return {(name,): 1.0}
-
-
-def _add(*polys: Poly) -> Poly:
-    out: Poly = {}
-    for p in polys:
-        for m, c in p.items():
-            out[m] = out.get(m, 0.0) + c
-    return {m: c for m, c in out.items() if c != 0.0}
-
-
-def _scale(p: Poly, k: float) -> Poly:
-    return {m: c * k for m, c in p.items()} if k != 0.0 else {}
-
-
-def _mul(p: Poly, q: Poly) -> Poly:
-    out: Poly = {}
-    for m1, c1 in p.items():
-        for m2, c2 in q.items():
-            m = tuple(sorted(m1 + m2))
-            out[m] = out.get(m, 0.0) + c1 * c2
-    return {m: c for m, c in out.items() if c != 0.0}
-
-
-def _cross(a: list[Poly], b: list[Poly]) -> list[Poly]:
-    """a x b of two symbolic 3-vectors."""
-    return [_add(_mul(a[(k + 1) % 3], b[(k + 2) % 3]),
-                 _scale(_mul(a[(k + 2) % 3], b[(k + 1) % 3]), -1.0)) for k in range(3)]
-
-
-def _code(p: Poly) -> str:
-    """Python source of a polynomial."""
-    if not p:
-        return '0.0'
-    terms = []
-    for m, c in p.items():
-        if not m:
-            terms.append(repr(c))
-            continue
-        f = '*'.join(m)
-        terms.append(f if c == 1.0 else '-' + f if c == -1.0 else f'{c!r}*{f}')
-    return ' + '.join(terms).replace('+ -', '- ')
-
-
-def _is_const(p: Poly) -> bool:
-    return all(not m for m in p)
-
-
-class _Emitter:
-    """Collects straight-line assignments; ``keep`` names a value once."""
-
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-        self._count = 0
-
-    def emit(self, name: str, source: str) -> None:
-        self.lines.append(f'{name} = {source}')
-
-    def keep(self, p: Poly) -> Poly:
-        """Give ``p`` a variable (unless it is a constant or a lone +-variable)."""
-        if _is_const(p):
-            return p
-        if len(p) == 1:
-            (m, c), = p.items()
-            if len(m) == 1 and c in (1.0, -1.0):
-                return p
-        self._count += 1
-        name = f't{self._count}'
-        self.emit(name, _code(p))
-        return _var(name)
-
-
-def _snap(x: float) -> float:
-    """Exact 0/+-1 for values within _SNAP_TOL of them."""
-    for exact in (0.0, 1.0, -1.0):
-        if abs(x - exact) < _SNAP_TOL:
-            return exact
-    return x
-
-
-def _const_frame(T: np.ndarray) -> tuple[list[list[Poly]], list[Poly]]:
-    R = [[_const(_snap(T[i, j])) for j in range(3)] for i in range(3)]
-    p = [_const(T[i, 3]) for i in range(3)]
-    return R, p
-
-
-def _symbolic_frames(chain: SerialChain, em: _Emitter, *, with_tool: bool = True):
-    """Frames 0..n (and the tool frame) as symbolic (R rows, p); emits the code.
-
-    The joint variables must be bound to ``q0 .. q{n-1}`` by the caller's code.
-    """
-    R, p = _const_frame(chain.base)
-    frames = [(R, p)]
-    for i in range(chain.n):
-        ca, sa = _snap(math.cos(chain.alpha[i])), _snap(math.sin(chain.alpha[i]))
-        a = float(chain.a[i])
-        off = float(chain.theta_offset[i])
-        qi = f'q{i}'
-        if chain.joint_types[i] == 'revolute':
-            arg = f'{qi} + {off!r}' if off else qi
-            em.emit(f'c{i}', f'cos({arg})')
-            em.emit(f's{i}', f'sin({arg})')
-            ct, st = _var(f'c{i}'), _var(f's{i}')
-            d = _const(float(chain.d[i]))
-        else:
-            ct, st = _const(_snap(math.cos(off))), _const(_snap(math.sin(off)))
-            d = _add(_var(qi), _const(float(chain.d[i])))
-        R_new, p_new = [], []
-        for k in range(3):
-            x, y, z = R[k]
-            nx = em.keep(_add(_mul(x, ct), _mul(y, st)))
-            u = _add(_mul(y, ct), _scale(_mul(x, st), -1.0))
-            if ca != 0.0 and sa != 0.0:
-                u = em.keep(u)
-            ny = em.keep(_add(_scale(u, ca), _scale(z, sa)))
-            nz = em.keep(_add(_scale(z, ca), _scale(u, -sa)))
-            R_new.append([nx, ny, nz])
-            p_new.append(em.keep(_add(p[k], _scale(nx, a), _mul(z, d))))
-        R, p = R_new, p_new
-        frames.append((R, p))
-    if with_tool:
-        Rt, pt = _const_frame(chain.tool)
-        R_tool = [[em.keep(_add(*(_mul(R[k][m], Rt[m][j]) for m in range(3))))
-                   for j in range(3)] for k in range(3)]
-        p_tool = [em.keep(_add(p[k], *(_mul(R[k][m], pt[m]) for m in range(3))))
-                  for k in range(3)]
-        frames.append((R_tool, p_tool))
-    return frames
-
-
-def _flat_pose(R, p) -> list[Poly]:
-    """The 12 upper entries of a homogeneous transform, row by row."""
-    return [e for k in range(3) for e in (*R[k], p[k])]
-
-
-_HOMOGENEOUS_ROW = '0.0, 0.0, 0.0, 1.0'
-
-
-def _compile(source: str, name: str, namespace: dict) -> Callable:
-    ns = dict(namespace)
-    exec(compile(source, f'<{name}>', 'exec'), ns)  # noqa: S102 (our own generated code)
-    return ns[name]
-
-
-def _scalar_source(chain: SerialChain, name: str, body: Callable, *,
-                   vectors: tuple[tuple[str, tuple[str, ...]], ...] = ()) -> str:
-    """A function ``name(q, ...)`` of scalar ``math`` code; ``body(em)`` returns its result
-    source. ``vectors``: further arguments as (name, the scalars it unpacks into)."""
-    em = _Emitter()
-    result = body(em)
-    args = ', '.join(f'q{i}' for i in range(chain.n))
-    lines = [f'def {name}({", ".join(["q", *(v for v, _ in vectors)])}):', f'    {args}, = q']
-    lines += [f'    {", ".join(parts)}, = {v}' for v, parts in vectors]
-    lines += [f'    {line}' for line in em.lines]
-    lines.append(f'    return {result}')
-    return '\n'.join(lines) + '\n'
-
-
-def _batch_source(chain: SerialChain, name: str, outputs: Callable) -> str:
-    """A function ``name(Qt, out)`` writing ``outputs(em)`` (a list of
-    (index, poly)) into ``out[index]`` for the columns ``Qt`` (n, m) of joint values."""
-    em = _Emitter()
-    entries = outputs(em)
-    lines = [f'def {name}(Qt, out):']
-    lines += [f'    q{i} = Qt[{i}]' for i in range(chain.n)]
-    lines += [f'    {line}' for line in em.lines]
-    lines += [f'    out[{index}] = {_code(p)}' for index, p in entries]
-    return '\n'.join(lines) + '\n'
-
-
 def _kinematics_kernels(chain: SerialChain) -> dict[str, Callable]:
     """Compile the chain's FK kernels: scalar pose, all frames, batch."""
     scalar_ns = {'cos': math.cos, 'sin': math.sin, 'array': np.array}
     batch_ns = {'cos': np.cos, 'sin': np.sin}
 
     def pose_tuple(em):
-        return '(' + ', '.join(_code(e) for e in _flat_pose(*_symbolic_frames(chain, em)[-1])) + ')'
+        pose = cg.flat_pose(*cg.symbolic_frames(chain, em)[-1])
+        return '(' + ', '.join(cg.code(e) for e in pose) + ')'
 
     def pose_matrix(em):
-        entries = ', '.join(_code(e) for e in _flat_pose(*_symbolic_frames(chain, em)[-1]))
-        return f'array([{entries}, {_HOMOGENEOUS_ROW}]).reshape(4, 4)'
+        entries = ', '.join(cg.code(e) for e in cg.flat_pose(*cg.symbolic_frames(chain, em)[-1]))
+        return f'array([{entries}, {cg.HOMOGENEOUS_ROW}]).reshape(4, 4)'
 
     def all_frames(em):
-        frames = _symbolic_frames(chain, em)
+        frames = cg.symbolic_frames(chain, em)
         entries = ', '.join(
-            ', '.join(_code(e) for e in _flat_pose(R, p)) + ', ' + _HOMOGENEOUS_ROW
+            ', '.join(cg.code(e) for e in cg.flat_pose(R, p)) + ', ' + cg.HOMOGENEOUS_ROW
             for R, p in frames)
         return f'array([{entries}]).reshape({len(frames)}, 4, 4)'
 
     def batch_pose(em):
-        R, p = _symbolic_frames(chain, em)[-1]
+        R, p = cg.symbolic_frames(chain, em)[-1]
         return [(f':, {k}, {j}', e) for k in range(3) for j, e in enumerate((*R[k], p[k]))]
 
     def batch_rows(em):
-        return list(enumerate(_flat_pose(*_symbolic_frames(chain, em)[-1])))
+        return list(enumerate(cg.flat_pose(*cg.symbolic_frames(chain, em)[-1])))
 
     return {
-        'pose_tuple': _compile(_scalar_source(chain, 'fk_tuple', pose_tuple),
+        'pose_tuple': cg.compile_source(cg.scalar_source(chain, 'fk_tuple', pose_tuple),
                                'fk_tuple', scalar_ns),
-        'pose_matrix': _compile(_scalar_source(chain, 'fk_fast', pose_matrix),
+        'pose_matrix': cg.compile_source(cg.scalar_source(chain, 'fk_fast', pose_matrix),
                                 'fk_fast', scalar_ns),
-        'all_frames': _compile(_scalar_source(chain, 'fk_all', all_frames),
+        'all_frames': cg.compile_source(cg.scalar_source(chain, 'fk_all', all_frames),
                                'fk_all', scalar_ns),
         # out (N, 4, 4) from Qt (n, N), and out (12, N) row-major entries as rows.
-        'batch_pose': _compile(_batch_source(chain, 'fk_batch', batch_pose), 'fk_batch', batch_ns),
-        'batch_rows': _compile(_batch_source(chain, 'fk_rows', batch_rows), 'fk_rows', batch_ns),
+        'batch_pose': cg.compile_source(cg.batch_source(chain, 'fk_batch', batch_pose),
+                                        'fk_batch', batch_ns),
+        'batch_rows': cg.compile_source(cg.batch_source(chain, 'fk_rows', batch_rows),
+                                        'fk_rows', batch_ns),
     }
 
 
@@ -512,11 +328,11 @@ class SerialChain:
             return f'needs 6 joints, got {self.n}'
         if any(t != 'revolute' for t in self.joint_types):
             return f'needs 6 revolute joints, got {self.joint_types}'
-        cos_alpha = [_snap(math.cos(x)) for x in self.alpha]
+        cos_alpha = [cg.snap(math.cos(x)) for x in self.alpha]
         for i in (0, 2, 3, 4):
             if cos_alpha[i] != 0.0:
                 return f'needs alpha{i + 1} = +-pi/2, got {self.alpha[i]}'
-        if _snap(math.sin(self.alpha[1])) != 0.0 or cos_alpha[1] != 1.0:
+        if cg.snap(math.sin(self.alpha[1])) != 0.0 or cos_alpha[1] != 1.0:
             return f'needs alpha2 = 0, got {self.alpha[1]}'
         if self.a[1] == 0.0:
             return 'needs a2 != 0'

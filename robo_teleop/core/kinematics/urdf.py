@@ -18,7 +18,10 @@ import math
 
 import numpy as np
 
-from robo_teleop.core.kinematics.serial_chain import SerialChain, _snap
+from robo_teleop.core.kinematics import codegen as cg
+from robo_teleop.core.kinematics.serial_chain import (
+    SerialChain,
+)
 from robo_teleop.core.math.rotations import rot_to_rpy
 
 __all__ = ['UNLIMITED_EFFORT', 'chain_to_urdf', 'link_transform']
@@ -32,12 +35,12 @@ _MIN_SEGMENT = 1e-9
 
 
 def _rot_x(t: float) -> np.ndarray:
-    c, s = _snap(math.cos(t)), _snap(math.sin(t))
+    c, s = cg.snap(math.cos(t)), cg.snap(math.sin(t))
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _rot_z(t: float) -> np.ndarray:
-    c, s = _snap(math.cos(t)), _snap(math.sin(t))
+    c, s = cg.snap(math.cos(t)), cg.snap(math.sin(t))
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
@@ -53,7 +56,8 @@ def link_transform(chain: SerialChain, i: int) -> np.ndarray:
     off = float(chain.theta_offset[i])
     C = np.eye(4)
     C[:3, :3] = _rot_z(off) @ _rot_x(float(chain.alpha[i]))
-    C[:3, 3] = [chain.a[i] * _snap(math.cos(off)), chain.a[i] * _snap(math.sin(off)), chain.d[i]]
+    C[:3, 3] = [chain.a[i] * cg.snap(math.cos(off)), chain.a[i] * cg.snap(math.sin(off)),
+                chain.d[i]]
     return C
 
 

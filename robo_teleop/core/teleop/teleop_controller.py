@@ -35,7 +35,11 @@ import numpy as np
 
 from robo_teleop.core.kinematics.dynamics import gravity_torques, jacobian_and_gravity
 from robo_teleop.core.kinematics.ik import ik_closest
-from robo_teleop.core.kinematics.jacobian import _condition, geometric_jacobian, pose_and_jacobian
+from robo_teleop.core.kinematics.jacobian import (
+    condition_number_unchecked,
+    geometric_jacobian,
+    pose_and_jacobian,
+)
 from robo_teleop.core.kinematics.serial_chain import SerialChain
 from robo_teleop.core.math.rotations import rot_to_rotvec, rotvec_to_rot
 from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory
@@ -478,11 +482,11 @@ class TeleopController:
             J, gravity = jacobian_and_gravity(self.chain, q_new)
         else:
             J, gravity = geometric_jacobian(self.chain, q_new), None
-        self._condition = _condition(J)
+        self._condition = condition_number_unchecked(J)
         scale = singularity_speed_scale(self._condition, slow_at=cfg.condition_slow,
                                         stop_at=cfg.condition_stop)
         if scale < 1.0:
-            here = _condition(geometric_jacobian(self.chain, self.q_cmd))
+            here = condition_number_unchecked(geometric_jacobian(self.chain, self.q_cmd))
             if self._condition < here:
                 return 1.0, gravity
         return scale, gravity
