@@ -201,19 +201,14 @@ def loop_scheduling(choice: str, wanted: list[str], cores: int,
     ``--aux-divisor`` in effect (None: the params files'), for ``--realtime choice``.
 
     With the recorder beside the loop on fewer than four cores the graph at
-    DESIGN.md's rates does not fit (measured on two, 2026-12-21/22, the default
-    session): real-time, the loop ran at 807-998 Hz and the recorder beside it,
-    under the normal scheduler, missed 1.2-9 % of the messages; all under the
-    normal scheduler, the bag was whole and the loop slowed to 876-918 Hz, its
-    p99 latency 2.6-2.9 ms. The four streams the loop does not read at 500 Hz
-    instead (2,000 messages a second fewer) and the recorder real-time above the
-    loop (its params file) made room for both: ten runs on a busy evening,
-    985-999 Hz, p99 latency 1.3-1.85 ms, none of the ~170,000 messages of each
-    missed (with the recorder under the normal scheduler or below the loop, the
-    same evening, it went 0.7-6.6 s without CPU and lost up to 47 %). So there
-    auto runs the loop real-time with :data:`SMALL_MACHINE_AUX_DIVISOR`, unless
-    ``--aux-divisor`` says otherwise: below it (DESIGN.md's rates), under the
-    normal scheduler.
+    DESIGN.md's rates does not fit: with the loop real-time, the recorder under the
+    normal scheduler goes without CPU and misses messages; with every node under the
+    normal scheduler, the bag is whole but the loop falls short of its rate. The
+    four streams the loop does not read at 500 Hz instead (2,000 messages a second
+    fewer) and the recorder real-time above the loop (its params file) leave room
+    for both. So there auto runs the loop real-time with
+    :data:`SMALL_MACHINE_AUX_DIVISOR`, unless ``--aux-divisor`` says otherwise:
+    below it (DESIGN.md's rates), under the normal scheduler.
 
     >>> loop = ['recorder', 'bilateral_controller', 'master_device', 'slave_sim']
     >>> loop_scheduling('auto', loop, 2, None), loop_scheduling('auto', loop, 2, 1)

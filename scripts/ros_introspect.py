@@ -38,11 +38,11 @@ from robo_teleop.nodes.recorder import adapted_qos, message_class
 from robo_teleop.ros.fastdds_shm import clear_orphaned_shm_ports
 from robo_teleop.ros.runner import use_fastdds_profile
 
-# Measured on localhost: a publisher is found after 0.1 to 0.4 s, or after the next announcement
+# On localhost a publisher is found within a fraction of a second, or after the next announcement
 # when the first ones are lost (every 1 s in config/fastdds_profile.xml, 3 s by Fast DDS default).
 LIST_WAIT_S = 3.0             # list/info: listen this long, then print the graph
 # Node names come later, on ros_discovery_info (reliable, transient local): a lost first delivery
-# (CI once printed the endpoints but no node) is resent on the writer's next heartbeat, 3 s on.
+# (the endpoints printed but no node) is resent on the writer's next heartbeat, 3 s on.
 # list/info wait for the names of every endpoint seen, this much longer at most.
 NAMES_WAIT_S = 10.0
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'    # rmw_dds_common's name for a node not yet announced

@@ -18,7 +18,7 @@ What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
 - The subscriptions are polled (``ros.polled``): DDS queues each topic's
   messages (``queue_depth``) and every ``drain_period`` the node takes them
   all, merges the topics in receive order and writes them. An executor
-  callback per message cost the recorder most of its CPU (8 topics at 1 kHz).
+  callback per message costs the recorder most of its CPU (8 topics at 1 kHz).
 - log_time is the middleware's receive time of each message (system clock;
   with ``use_sim_time``, shifted onto the node's clock at the drain), and
   publish_time the publisher's source timestamp, as rosbag2 does.
@@ -27,14 +27,14 @@ What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
   numbers (topics with one publisher): samples it wrote that never reached the
   bag, lost on the way or overwritten in a full queue (which DDS does not
   report; ``queue_depth`` keeps that unlikely). The subscriptions take no QoS
-  message-lost event: in the Jazzy rmw_fastrtps installed here, taking one
-  while a DDS thread reports a loss deadlocks the two (lock order: the event's
-  mutex, then the reader's, against the reader's, then the event's; fixed
-  upstream in ros2/rmw_fastrtps#890). Seen here on 2026-12-22: the recorder's
-  main thread stuck in ``get_sample_lost_status`` and its shared-memory
-  listener in ``update_sample_lost``, the bag drained no more, and the node
-  did not stop. The sequence gaps count the same losses. Counted from the first sample
-  received, so what was published before the recorder subscribed is not.
+  message-lost event: in Jazzy's rmw_fastrtps, taking one while a DDS thread
+  reports a loss deadlocks the two (lock order: the event's mutex, then the
+  reader's, against the reader's, then the event's; fixed upstream in
+  ros2/rmw_fastrtps#890): the main thread hangs in ``get_sample_lost_status``
+  and the shared-memory listener in ``update_sample_lost``, the bag drains no
+  more, and the node does not stop. The sequence gaps count the same losses.
+  Counted from the first sample received, so what was published before the
+  recorder subscribed is not.
   ``full_queues`` counts the drains that found a topic's queue full (so the
   overwrites happened there, not on the way) and ``drain_gap_ms_max`` is the
   longest the queues went untaken.
@@ -238,7 +238,7 @@ class Recorder(TeleopNode):
         recorded.publishers = count
         if not joined:
             # One left (the graph shutting down): the subscription still matches the rest.
-            # Remaking it then, for no publisher at all, dropped the messages it had queued.
+            # Remaking it then, for no publisher at all, would drop the messages it had queued.
             return
         qos = [i.qos_profile for i in self.get_publishers_info_by_topic(recorded.name)]
         wanted = adapted_qos(qos, self._depth)

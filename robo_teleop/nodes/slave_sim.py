@@ -97,8 +97,8 @@ NODE_NAME = 'slave_sim'
 BASE_LINK, TOOL_LINK, WORLD_FRAME = 'slave_base', 'slave_ee', 'world'
 
 #: Simulated time one tick may run to catch up with wall time. A stall longer than
-#: this (measured here: the shared 2-core machine takes 20-70 ms from a process now
-#: and then) makes simulated time slip instead, counted as dropped steps.
+#: this (a loaded machine takes tens of milliseconds from a process now and then)
+#: makes simulated time slip instead, counted as dropped steps.
 MAX_CATCH_UP_S = 0.1
 MARKER_PERIOD_S = 1.0 / 30.0
 CONTACT_ARROW_M_PER_N = 0.01

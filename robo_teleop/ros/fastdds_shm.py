@@ -7,9 +7,8 @@ until the file has a size and the mark says initialised. A process killed
 between those steps (SIGKILL of a node still starting, on a loaded machine)
 leaves a file that is never marked: the next participant given port N (the
 same domain and participant index) then waits forever inside
-``rclpy.create_node``, in C, deaf to SIGINT. Seen here: a test run hung in
-``Node.__init__`` on ``fastrtps_port8167``, header 0, created 11 minutes earlier
-by a process killed at start-up.
+``rclpy.create_node``, in C, deaf to SIGINT (a test run hangs in
+``Node.__init__`` on a port whose header is still 0).
 
 :func:`clear_orphaned_shm_ports` removes such files before a participant is
 made (ros/runner.py, the test harness). A port being made right now is marked

@@ -1,22 +1,19 @@
 """A node's fixed-rate loop, ticked by the process's main thread instead of a timer.
 
 An rclpy timer under the EventsExecutor runs in a thread of its own: at each
-tick that thread wakes (about three times per tick, measured: 2,800 voluntary
-context switches a second for one 1 kHz timer), queues an event, and wakes
-the main thread, which runs the callback. On two cores shared by five 1 kHz
-processes every wake-up waits for a core, so the loop's two 1 kHz timers
-(master_device, slave_sim) cost the machine ~5,600 wake-ups a second beyond
-the ticks themselves, and other processes' preemptions with them.
+tick that thread wakes (several times per tick), queues an event, and wakes
+the main thread, which runs the callback. With more 1 kHz processes than
+cores every wake-up waits for a core, so each 1 kHz timer of the loop
+(master_device, slave_sim) costs the machine thousands of wake-ups a second
+beyond the ticks themselves, and other processes' preemptions with them.
 
 :class:`LoopTick` keeps the schedule (ticks at start + k periods; a tick
 later than a whole period skips the missed ones, as an rcl timer does) and
 :func:`robo_teleop.ros.runner.run_node` runs it: between ticks the main thread
 waits in the executor (``spin_once`` up to the next tick), so services,
 status and parameter events are served meanwhile, and at the tick's time it
-runs the callback itself. Measured on 2026-12-21 with the loop bench (same
-VM, FK 3.1 us): master -> command p50 1.15-1.25 ms -> 0.90 ms, the loop's
-CPU 1,700 -> 1,577 us per cycle, master_device's own rate 963-985 ->
-991 Hz.
+runs the callback itself: one wake-up per tick, in the thread that does the
+work.
 
 A node declares the loop with :meth:`robo_teleop.ros.base_node.TeleopNode.create_loop_timer`,
 which also makes an ordinary rclpy timer: a node spun any other way (a

@@ -4,7 +4,7 @@ A 1 kHz input that a node only samples (the latest slave joint state at the
 controller's cycle, the latest force at the device's tick) or drains in bulk
 (the recorder, every few milliseconds) does not need the executor to wake the
 node's thread and call Python for every message: that dispatch is most of what
-a message costs a receiver here. A :class:`PolledSubscription` is an ordinary
+a message costs a receiver in rclpy. A :class:`PolledSubscription` is an ordinary
 subscription of the node (it is in the ROS graph, with its QoS, and DDS queues
 its messages as for any other), but no executor dispatches it; the node calls
 :meth:`~PolledSubscription.take` / :meth:`~PolledSubscription.take_latest` /

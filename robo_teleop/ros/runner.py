@@ -1,4 +1,4 @@
-"""Spin one node the way that holds 1 kHz here and still stops cleanly.
+"""Spin one node the way that holds 1 kHz and still stops cleanly.
 
 DESIGN.md section 5: the EventsExecutor is what makes 1 kHz possible on two
 cores, and its ``spin()`` ignores SIGINT/SIGTERM in the Jazzy wheel, so we
@@ -13,7 +13,7 @@ words (hold the slave, zero the force) before it goes. Then it exits 0.
 
 A node with a fixed-rate loop (``TeleopNode.create_loop_timer``) has it ticked
 by this main thread between executor events, not by an rclpy timer's thread
-(ros.loop_tick says why and what it gained).
+(ros.loop_tick says why).
 
 ``kill -USR1 <pid>`` prints every thread's Python stack to stderr and the node
 goes on: what a node that does not stop, or stalls, is doing.
@@ -58,9 +58,9 @@ class _StopRequest:
     The Future is what ends a slice at once. The slice's own timeout does not: while the
     node is overloaded (its 1 kHz callbacks take over 1 ms, e.g. on a starved core) the
     EventsExecutor never runs out of ready work and never returns from
-    ``spin_until_future_complete(timeout_sec=0.05)`` (measured: not in 60 s), so a flag
-    alone left Ctrl-C unheard. Completed from the handler, which Python runs between two
-    callbacks, the spin returned 2 ms after SIGINT.
+    ``spin_until_future_complete(timeout_sec=0.05)``, so a flag alone leaves Ctrl-C
+    unheard. Completed from the handler, which Python runs between two callbacks, it
+    ends the spin after the callback under way.
     """
 
     def __init__(self) -> None:
@@ -96,8 +96,8 @@ def run_node(make_node: Callable[[], TeleopNode], name: str, args=None) -> int:
         # Its DDS threads and the executor's run by now, so they get it too (ros.scheduling).
         node.take_process_scheduling()
         # Events are handled inside the executor (C++) for SPIN_TIMEOUT_S at a time: a
-        # spin_once per event costs a third more CPU per message here (measured: 38-45
-        # against 52-60 us at 3.4 k messages/s). SIGINT/SIGTERM complete stop.future,
+        # spin_once per event costs a third more CPU per message (a return to Python
+        # and back for each one). SIGINT/SIGTERM complete stop.future,
         # which ends the slice (_StopRequest says why the timeout alone does not).
         tick = node.take_loop_tick()
         while not stop.requested and rclpy.ok():
