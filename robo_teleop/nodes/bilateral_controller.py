@@ -169,7 +169,7 @@ class BilateralController(TeleopNode):
         self._period = 1.0 / self.param('rate_hz')
         # The loop timer runs the cycle when master poses do not (trajectory and hold
         # modes, a late or silent master). While poses drive the loop it is cancelled
-        # (an idle 1 kHz timer costs ~7 % of a core here); a 200 Hz watch re-arms it.
+        # (an idle 1 kHz timer costs a few percent of a core); a 200 Hz watch re-arms it.
         self._loop_timer = self.create_timer(self._period, self._on_timer)
         self._loop_on = True
         self.create_timer(WATCH_PERIOD_S, self._on_watch)
