@@ -39,10 +39,9 @@ from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain
 from robo_teleop.core.math.quaternions import quat_to_rot
 from robo_teleop.core.math.timing import LatencyHistogram, RollingWindow
+from robo_teleop.core.params import params_of
 from robo_teleop.core.planning.multi_axis import knots_to_trajectory
 from robo_teleop.core.teleop.teleop_controller import (
-    FEEDBACK,
-    MODES,
     TeleopConfig,
     TeleopController,
 )
@@ -69,17 +68,9 @@ RUN_LONG_CYCLE_S = 0.005     # the teleop issue's "no cycle over 5 ms", counted 
 ZERO3 = np.zeros(3)
 WATCH_PERIOD_S = 0.005       # how soon a silent master hands the cycle to the loop timer
 
-# Parameters that map one-to-one onto TeleopConfig fields.
-CONFIG_PARAMS = {
-    'scale': 'mu', 'feedback': 'feedback', 'kp_force': 'kp_force', 'kd_force': 'kd_force',
-    'reflection_gain': 'reflection_gain', 'force_limit': 'force_limit',
-    'rate_gamma': 'rate_gamma', 'rate_deadband': 'rate_deadband', 'centering_k': 'centering_k',
-    'master_timeout_s': 'master_timeout', 'joint_margin': 'joint_margin',
-    'velocity_scale': 'velocity_scale', 'condition_slow': 'condition_slow',
-    'condition_stop': 'condition_stop', 'orientation_rate': 'orientation_rate',
-    'gravity_feedforward': 'gravity_feedforward',
-    'following_error_limit': 'following_error_limit',
-}
+# The controller's settings, declared from TeleopConfig's fields (same names).
+CONFIG_PARAMS = params_of(TeleopConfig)
+CONFIG_NAMES = frozenset(p.name for p in CONFIG_PARAMS)
 
 
 class BilateralController(TeleopNode):
@@ -87,39 +78,7 @@ class BilateralController(TeleopNode):
 
     PARAMETERS = (
         Param('rate_hz', 1000.0, 'control loop rate', 'Hz', range=(10.0, 2000.0)),
-        Param('mode', 'position', 'operating mode', choices=MODES),
-        Param('scale', 2.0, 'position scaling mu: slave motion per master motion', '',
-              range=(0.01, 100.0)),
-        Param('feedback', 'bilateral_pd', 'force feedback law', choices=FEEDBACK),
-        Param('kp_force', 150.0, 'bilateral PD stiffness on the master', 'N/m',
-              range=(0.0, 2000.0)),
-        Param('kd_force', 2.0, 'bilateral PD damping on the master', 'N s/m', range=(0.0, 50.0)),
-        Param('reflection_gain', 0.1, 'master force per slave contact force', '',
-              range=(0.0, 1.0)),
-        Param('force_limit', 3.3, 'saturation of the master force', 'N', range=(0.0, 20.0)),
-        Param('rate_gamma', 4.0, 'rate mode: slave speed per master displacement', '1/s',
-              range=(0.0, 50.0)),
-        Param('rate_deadband', 0.005, 'rate mode deadband', 'm', range=(0.0, 0.05)),
-        Param('centering_k', 100.0, 'rate mode centering spring', 'N/m', range=(0.0, 1000.0)),
-        Param('master_timeout_s', 0.05, 'hold the slave after this long without master input',
-              's', range=(0.001, 10.0)),
-        Param('joint_margin', 0.1, 'keep commands this far inside the joint limits', 'rad',
-              range=(0.0, 0.5)),
-        Param('velocity_scale', 0.5, 'fraction of the joint velocity limits allowed', '',
-              range=(0.01, 1.0)),
-        Param('condition_slow', 17.0, 'Jacobian condition number where motion slows', '',
-              range=(1.0, 1e6)),
-        Param('condition_stop', 30.0, 'condition number where motion towards it stops', '',
-              range=(1.0, 1e6)),
-        Param('orientation_rate', 3.0, 'fastest turn of the tool target', 'rad/s',
-              range=(0.01, 20.0)),
-        Param('following_error_limit', 0.05,
-              'the most the command may lead a measured joint: further, it waits', 'rad',
-              range=(0.001, 3.2)),
-        Param('workspace_lower', [-0.9, -0.9, -0.4], 'workspace box lower corner', 'm'),
-        Param('workspace_upper', [0.9, 0.9, 1.1], 'workspace box upper corner', 'm'),
-        Param('gravity_feedforward', True,
-              "send g(q) as the command's effort (slave_sim's own compensation off)"),
+        *CONFIG_PARAMS,
         Param('clutch_button', 0, 'index of the clutch in /master/buttons', '', range=(0, 31)),
         Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
               read_only=True),
@@ -176,12 +135,10 @@ class BilateralController(TeleopNode):
 
     # -- parameters ---------------------------------------------------------------
     def _config_from_params(self) -> TeleopConfig:
-        cfg = TeleopConfig(mode=self.param('mode'),
-                           workspace_lower=tuple(self.param('workspace_lower')),
-                           workspace_upper=tuple(self.param('workspace_upper')))
-        for pname, field in CONFIG_PARAMS.items():
-            setattr(cfg, field, self.param(pname))
-        return cfg
+        values = {name: self.param(name) for name in CONFIG_NAMES}
+        for name in ('workspace_lower', 'workspace_upper'):
+            values[name] = tuple(values[name])
+        return TeleopConfig(**values)
 
     def validate_parameter(self, name: str, value) -> str | None:
         if name in ('workspace_lower', 'workspace_upper'):
@@ -210,8 +167,8 @@ class BilateralController(TeleopNode):
             elif p.name in ('workspace_lower', 'workspace_upper'):
                 self.controller.set_workspace(self.param('workspace_lower'),
                                               self.param('workspace_upper'))
-            elif p.name in CONFIG_PARAMS:
-                setattr(cfg, CONFIG_PARAMS[p.name], p.value)
+            elif p.name in CONFIG_NAMES:
+                setattr(cfg, p.name, p.value)
                 if p.name == 'master_timeout_s':
                     self.controller.master_watchdog.timeout = p.value
 

@@ -26,7 +26,12 @@ from robo_teleop.ros.cdr import (
     encode_diagnostic_status,
 )
 from robo_teleop.ros.loop_tick import LoopTick
-from robo_teleop.ros.params import Param, check_parameter, declare_parameters
+from robo_teleop.ros.params import (
+    Param,
+    check_parameter,
+    declare_parameters,
+    unknown_overrides,
+)
 from robo_teleop.ros.polled import PolledSubscription
 from robo_teleop.ros.qos import RELIABLE_QOS
 from robo_teleop.ros.scheduling import (
@@ -124,6 +129,11 @@ class TeleopNode(Node):
         # Registered before declaring, so --params-file values are checked too.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_parameters(self, params)
+        unknown = unknown_overrides(self)
+        if unknown:
+            # rclpy would ignore them: a misspelt key must not silently mean the default.
+            raise StartupError(f'{node_name}: unknown parameter(s) {", ".join(unknown)} '
+                               f'(not declared by this node; see docs/configuration.md)')
         self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, RELIABLE_QOS)
         self._status_timer = self.create_timer(STATUS_PERIOD_S, self._publish_status)
         if type(self).reset_statistics is not TeleopNode.reset_statistics:

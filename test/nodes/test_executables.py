@@ -70,3 +70,15 @@ def test_unknown_choice_refuses_to_start(node_process):
     proc = node_process('bilateral_controller', '--ros-args', '-p', 'mode:=warp')
     assert proc.proc.wait(timeout=20) == 1
     assert "mode must be one of ['position', 'rate', 'trajectory', 'hold']" in proc.output
+
+
+@pytest.mark.parametrize('node', ['bilateral_controller', 'kinematics', 'slave_sim'])
+def test_a_params_file_key_no_node_declares_refuses_to_start(node_process, tmp_path, node):
+    # rclpy would ignore it, and the misspelt setting would silently be the default.
+    params = tmp_path / 'typo.yaml'
+    params.write_text(f'{node}:\n  ros__parameters:\n    velocity_scael: 0.3\n')
+    proc = node_process(node, '--ros-args', '--params-file', str(params))
+    assert proc.proc.wait(timeout=30) == 1
+    lines = [line for line in proc.output.splitlines() if 'cannot start' in line]
+    assert len(lines) == 1 and 'unknown parameter(s) velocity_scael' in lines[0], proc.output
+    assert 'Traceback' not in proc.output

@@ -43,6 +43,7 @@ from robo_teleop.core.kinematics.jacobian import (
 from robo_teleop.core.kinematics.serial_chain import SerialChain
 from robo_teleop.core.math.rotations import rot_to_rotvec, rotvec_to_rot
 from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory
+from robo_teleop.core.params import param_field
 from robo_teleop.core.teleop.clutch import ClutchedScaling
 from robo_teleop.core.teleop.force_feedback import reflected_force
 from robo_teleop.core.teleop.rate_control import centering_force, rate_command
@@ -59,38 +60,57 @@ FEEDBACK = ('bilateral_pd', 'force_reflection', 'none')
 
 @dataclass
 class TeleopConfig:
-    """Controller settings (SI). Defaults follow DESIGN.md section 7 and the peers."""
+    """Controller settings (SI). The marked fields are the node's parameters, same names;
+    defaults follow the design's targets and the peers."""
 
-    mode: str = 'position'
-    mu: float = 2.0                        # slave m per master m
-    feedback: str = 'bilateral_pd'
-    kp_force: float = 150.0                # N/m on the master
-    kd_force: float = 2.0                  # N s/m
-    reflection_gain: float = 0.1           # master N per slave N
-    force_limit: float = 3.3               # N, the device's peak force
-    rate_gamma: float = 4.0                # slave m/s per master m
-    rate_deadband: float = 0.005           # m
-    centering_k: float = 100.0             # N/m
-    workspace_lower: tuple = (-0.9, -0.9, -0.4)
-    workspace_upper: tuple = (0.9, 0.9, 1.1)
-    joint_margin: float = 0.1              # rad inside the joint limits
-    velocity_scale: float = 1.0            # fraction of the chain's velocity limits
-    condition_slow: float = 17.0           # start slowing (MoveIt Servo's default)
-    condition_stop: float = 30.0           # stop moving towards the singularity
-    orientation_rate: float = 3.0          # rad/s, the fastest the tool target turns
-    master_timeout: float = 0.05           # s
+    mode: str = param_field('position', 'operating mode', choices=MODES)
+    scale: float = param_field(2.0, 'position scaling mu: slave motion per master motion', '',
+                               range=(0.01, 100.0))
+    feedback: str = param_field('bilateral_pd', 'force feedback law', choices=FEEDBACK)
+    kp_force: float = param_field(150.0, 'bilateral PD stiffness on the master', 'N/m',
+                                  range=(0.0, 2000.0))
+    kd_force: float = param_field(2.0, 'bilateral PD damping on the master', 'N s/m',
+                                  range=(0.0, 50.0))
+    reflection_gain: float = param_field(0.1, 'master force per slave contact force', '',
+                                         range=(0.0, 1.0))
+    force_limit: float = param_field(3.3, 'saturation of the master force (the device peak)',
+                                     'N', range=(0.0, 20.0))
+    rate_gamma: float = param_field(4.0, 'rate mode: slave speed per master displacement',
+                                    '1/s', range=(0.0, 50.0))
+    rate_deadband: float = param_field(0.005, 'rate mode deadband', 'm', range=(0.0, 0.05))
+    centering_k: float = param_field(100.0, 'rate mode centering spring', 'N/m',
+                                     range=(0.0, 1000.0))
+    master_timeout_s: float = param_field(
+        0.05, 'hold the slave after this long without master input', 's', range=(0.001, 10.0))
+    joint_margin: float = param_field(0.1, 'keep commands this far inside the joint limits',
+                                      'rad', range=(0.0, 0.5))
+    velocity_scale: float = param_field(0.5, 'fraction of the joint velocity limits allowed',
+                                        '', range=(0.01, 1.0))
+    condition_slow: float = param_field(
+        17.0, 'Jacobian condition number where motion slows (MoveIt Servo\'s default)', '',
+        range=(1.0, 1e6))
+    condition_stop: float = param_field(
+        30.0, 'condition number where motion towards it stops', '', range=(1.0, 1e6))
+    orientation_rate: float = param_field(3.0, 'fastest turn of the tool target', 'rad/s',
+                                          range=(0.01, 20.0))
+    following_error_limit: float = param_field(
+        0.05, 'the most the command may lead a measured joint: further, it waits', 'rad',
+        range=(0.001, 3.2))
+    workspace_lower: tuple = param_field((-0.9, -0.9, -0.4), 'workspace box lower corner', 'm')
+    workspace_upper: tuple = param_field((0.9, 0.9, 1.1), 'workspace box upper corner', 'm')
+    gravity_feedforward: bool = param_field(
+        True, "send g(q) as the command's effort (slave_sim's own compensation off)")
+    # Not parameters: fixed by the loop's design.
     velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
-    gravity_feedforward: bool = True       # send g(q) as the command's effort
     rejoin_speed: float = 0.05             # m/s: gap closing after a stale stream
     master_velocity_filter_hz: float = 20.0  # low-pass on the differentiated master velocity
-    following_error_limit: float = 0.05    # rad: the most the command leads a measured joint
 
     def check(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
         if self.feedback not in FEEDBACK:
             raise ValueError(f'feedback must be one of {FEEDBACK}, got {self.feedback!r}')
-        for name in ('mu', 'force_limit', 'master_timeout', 'velocity_scale',
+        for name in ('scale', 'force_limit', 'master_timeout_s', 'velocity_scale',
                      'orientation_rate', 'velocity_filter_hz', 'rejoin_speed',
                      'master_velocity_filter_hz', 'following_error_limit'):
             value = getattr(self, name)
@@ -139,9 +159,9 @@ class TeleopController:
         self.config = config or TeleopConfig()
         self.config.check()
         self.mode = self.config.mode
-        self.mapping = ClutchedScaling(self.config.mu)
+        self.mapping = ClutchedScaling(self.config.scale)
         self.box = WorkspaceBox(self.config.workspace_lower, self.config.workspace_upper)
-        self.master_watchdog = Watchdog(self.config.master_timeout)
+        self.master_watchdog = Watchdog(self.config.master_timeout_s)
         self.enabled = True
         self.estopped = False
         # newest inputs
@@ -266,7 +286,7 @@ class TeleopController:
             self.mapping.set_mu(mu, self.master_T[:3, 3])
         else:
             self.mapping.mu = ClutchedScaling._check_mu(mu)
-        self.config.mu = mu
+        self.config.scale = mu
 
     def set_workspace(self, lower, upper) -> None:
         """Move the workspace box (3,) (3,) m; a crossed box raises and changes nothing."""
@@ -378,7 +398,7 @@ class TeleopController:
             if self.master_watchdog.stale(now):
                 age = self.master_watchdog.age(now)
                 return f'master input stale ({age * 1e3:.0f} ms > ' \
-                       f'{self.config.master_timeout * 1e3:.0f} ms)'
+                       f'{self.config.master_timeout_s * 1e3:.0f} ms)'
         return ''
 
     def _engage(self) -> None:

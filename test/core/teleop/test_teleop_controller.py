@@ -23,7 +23,8 @@ class Rig:
     """Controller + kinematic slave + a scripted master pose."""
 
     def __init__(self, q0=HOME, **cfg) -> None:
-        self.c = TeleopController(CHAIN, TeleopConfig(**cfg))
+        # The whole of the joint velocity limits unless a test says otherwise.
+        self.c = TeleopController(CHAIN, TeleopConfig(**{'velocity_scale': 1.0, **cfg}))
         self.q = np.array(q0, dtype=float)
         self.qd = np.zeros(6)
         self.c.update_slave(self.q, self.qd)
@@ -46,7 +47,7 @@ class Rig:
 
 
 def test_position_mode_scales_master_motion_and_tracks():
-    rig = Rig(mu=2.0)
+    rig = Rig(scale=2.0)
     rig.step()
     x0 = rig.tool()
     errors = []
@@ -60,7 +61,7 @@ def test_position_mode_scales_master_motion_and_tracks():
 
 
 def test_clutch_reengagement_moves_the_tool_less_than_a_millimetre():
-    rig = Rig(mu=2.0)
+    rig = Rig(scale=2.0)
     for _ in range(50):
         rig.step()
     rig.c.update_clutch(True)
@@ -84,7 +85,7 @@ def test_a_clutch_handled_late_takes_effect_where_the_hand_was_at_its_stamp():
     # The controller handles poses stamped with the master's clock; the press (stamped at
     # 0.10 s) and the release (0.40 s) are handled only after the hand has moved on: the
     # reposition between their stamps goes into the offset, as if handled at once.
-    rig = Rig(mu=2.0)
+    rig = Rig(scale=2.0)
     stamps = []
 
     def step_at(y):
@@ -116,7 +117,7 @@ def test_a_clutch_handled_late_takes_effect_where_the_hand_was_at_its_stamp():
 
 
 def test_a_clutch_without_a_stamp_takes_effect_at_the_newest_pose():
-    rig = Rig(mu=2.0)
+    rig = Rig(scale=2.0)
     for _ in range(50):
         rig.step()
     rig.T_m[1, 3] = 0.01
@@ -132,7 +133,7 @@ def test_a_clutch_without_a_stamp_takes_effect_at_the_newest_pose():
 
 
 def test_stale_master_holds_within_two_cycles_and_zeroes_the_force():
-    rig = Rig(master_timeout=0.05)
+    rig = Rig(master_timeout_s=0.05)
     for _ in range(100):
         rig.step()
     t_last = rig.t
@@ -153,7 +154,7 @@ def test_stale_master_holds_within_two_cycles_and_zeroes_the_force():
 
 
 def test_master_returning_after_a_stale_period_glides_back_without_a_jump():
-    rig = Rig(mu=2.0, rejoin_speed=0.05)
+    rig = Rig(scale=2.0, rejoin_speed=0.05)
     for _ in range(50):
         rig.step()
     x_mapped0 = rig.tool()
@@ -192,7 +193,7 @@ def test_path_through_the_wrist_singularity_never_flips_the_wrist():
     # A tool path whose joint-space origin passes q5 = 0 (the wrist singularity).
     q_start = np.radians([0, -55, 50, 10, 20, 0])
     q_end = np.radians([0, -50, 45, 10, -20, 0])
-    rig = Rig(q0=q_start, mu=1.0)
+    rig = Rig(q0=q_start, scale=1.0)
     rig.T_m = CHAIN.fk(q_start)
     rig.step()
     qs, speeds = [], []
@@ -210,7 +211,7 @@ def test_path_through_the_wrist_singularity_never_flips_the_wrist():
 
 
 def test_unreachable_target_holds_and_says_so():
-    rig = Rig(mu=2.0, workspace_lower=(-5, -5, -5), workspace_upper=(5, 5, 5))
+    rig = Rig(scale=2.0, workspace_lower=(-5, -5, -5), workspace_upper=(5, 5, 5))
     rig.step()
     rig.T_m[0, 3] = 1.0                         # 2 m further out: beyond the reach
     r = rig.step()
@@ -219,7 +220,7 @@ def test_unreachable_target_holds_and_says_so():
 
 
 def test_workspace_box_clamps_the_target():
-    rig = Rig(mu=2.0, workspace_upper=(0.45, 0.9, 1.1))
+    rig = Rig(scale=2.0, workspace_upper=(0.45, 0.9, 1.1))
     rig.step()
     rig.T_m[0, 3] = 0.2
     for _ in range(2000):
@@ -229,7 +230,7 @@ def test_workspace_box_clamps_the_target():
 
 
 def test_the_workspace_box_moved_while_running_clamps_the_next_targets():
-    rig = Rig(mu=2.0)
+    rig = Rig(scale=2.0)
     rig.step()
     with pytest.raises(ValueError, match='must be < upper'):
         rig.c.set_workspace((0.5, -0.9, -0.4), (0.45, 0.9, 1.1))    # crossed: nothing changes
@@ -242,7 +243,7 @@ def test_the_workspace_box_moved_while_running_clamps_the_next_targets():
 
 
 def test_commands_respect_joint_and_velocity_limits():
-    rig = Rig(mu=3.0, velocity_scale=0.5)
+    rig = Rig(scale=3.0, velocity_scale=0.5)
     v_max = 0.5 * CHAIN.velocity_limit
     prev = rig.q.copy()
     limited = []
@@ -278,7 +279,7 @@ def test_without_gravity_feedforward_the_effort_is_zero():
 
 
 def test_orientation_follows_unscaled_and_rate_limited():
-    rig = Rig(mu=2.0, orientation_rate=1.0)
+    rig = Rig(scale=2.0, orientation_rate=1.0)
     rig.step()
     R0 = CHAIN.fk(rig.q)[:3, :3]
     rig.T_m[:3, :3] = rot_x(0.2)                # the hand turns 0.2 rad at once
@@ -295,7 +296,7 @@ def test_orientation_follows_unscaled_and_rate_limited():
 def test_a_turn_just_inside_the_rate_limit_is_followed_and_one_just_outside_is_limited(
         fraction):
     # Either side of the cheap trace test that lets most cycles skip the rotation vector.
-    rig = Rig(mu=2.0, orientation_rate=1.0)
+    rig = Rig(scale=2.0, orientation_rate=1.0)
     rig.step()
     R_cmd = rig.c.R_cmd.copy()
     turn = fraction * 1.0 * DT
@@ -335,7 +336,7 @@ def test_trajectory_mode_arrives_at_the_goal():
 
 
 def test_blocked_slave_pushes_the_master_back_within_the_force_limit():
-    rig = Rig(mu=2.0, kp_force=150.0, force_limit=3.3)
+    rig = Rig(scale=2.0, kp_force=150.0, force_limit=3.3)
     rig.step()
     forces = []
     for k in range(400):                        # the hand pushes +x, the slave cannot move
@@ -353,7 +354,7 @@ def _lead(rig, r) -> float:
 def test_a_slave_that_falls_behind_is_waited_for():
     # The slave stops for 0.4 s (its drives saturated, its simulator starved) while the hand
     # moves on at 0.1 m/s: the command leads it by the limit at most, then follows again.
-    rig = Rig(mu=2.0, following_error_limit=0.02)
+    rig = Rig(scale=2.0, following_error_limit=0.02)
     rig.step()
     leads, limited = [], set()
     for k in range(1200):
@@ -370,7 +371,7 @@ def test_a_slave_that_falls_behind_is_waited_for():
 
 
 def test_a_command_past_the_limit_may_go_back_towards_the_slave():
-    rig = Rig(mu=2.0, following_error_limit=0.02)
+    rig = Rig(scale=2.0, following_error_limit=0.02)
     rig.step()
     for k in range(300):                        # pushing on while the slave cannot move
         rig.T_m[0, 3] = 0.05 * (k + 1) * DT
@@ -406,8 +407,8 @@ def test_force_reflection_scales_the_contact_force():
 @pytest.mark.parametrize('kw, match', [
     ({'mode': 'warp'}, 'mode must be one of'),
     ({'feedback': 'telepathy'}, 'feedback must be one of'),
-    ({'mu': 0.0}, 'mu must be finite and > 0'),
-    ({'master_timeout': float('nan')}, 'master_timeout must be finite'),
+    ({'scale': 0.0}, 'scale must be finite and > 0'),
+    ({'master_timeout_s': float('nan')}, 'master_timeout_s must be finite'),
     ({'following_error_limit': 0.0}, 'following_error_limit must be finite and > 0'),
 ])
 def test_bad_config_is_refused(kw, match):
