@@ -26,8 +26,15 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- pybullet, mcap and mcap-ros2-support have no rosdep keys: pip, see README -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- slave_sim's physics (robo_teleop/sim); a pip key: rosdep installs PyPI's pybullet -->
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <!-- the bags' ROS 2 decoder (robo_teleop/bag.py); a pip key too -->
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- CPU per process in the loop bench and the tests -->
+  <exec_depend>python3-psutil</exec_depend>
+  <!-- No rosdep key: the MCAP reader/writer robo_teleop/bag.py imports, PyPI's "mcap"
+       (mcap-ros2-support brings it; pip install -r requirements.txt installs all) -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
