@@ -96,10 +96,10 @@ class RollingWindow:
     """The last ``size`` samples of a quantity (a node's recent periods, costs, latencies).
 
     A status read ten times a second needs their mean, maximum and a few
-    percentiles. A deque costs ~30 us to turn into an array and ``np.percentile``
-    ~45 us per call here, so a status of three such figures blocked a 1 kHz loop
-    for over 1 ms; this ring is an array already, and one sort serves every
-    percentile (~10 us). Percentiles interpolate linearly, as numpy's default.
+    percentiles. Turning a deque into an array and calling ``np.percentile`` per
+    figure costs a 1 kHz loop more than its whole cycle; this ring is an array
+    already, and one sort serves every percentile. Percentiles interpolate
+    linearly, as numpy's default.
 
     >>> w = RollingWindow(3)
     >>> for x in (5.0, 1.0, 2.0, 3.0):    # 5.0 falls out
