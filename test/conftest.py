@@ -34,6 +34,13 @@ os.environ.pop('DISPLAY', None)
 use_fastdds_profile()
 
 
+@pytest.fixture(scope='session')
+def puma():
+    """The PUMA 560 chain from config/ (immutable: one for the whole session)."""
+    from robots import PUMA
+    return PUMA
+
+
 # pytest-timeout (pytest.ini) interrupts a test with SIGALRM, which Python only acts on
 # between bytecodes: a thread stuck in C holding the GIL never gets there. faulthandler's
 # watchdog is a C thread: it prints every stack and ends the run, which then fails with

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA as CHAIN
 
 from robo_teleop.config.paths import config_path
-from robo_teleop.config.robot import load_chain
 from robo_teleop.config.scene import load_scene
 from robo_teleop.core.kinematics.ik import ik_closest
 from robo_teleop.core.kinematics.urdf import chain_to_urdf
@@ -18,7 +18,6 @@ from robo_teleop.core.planning.scene import scene_from_dict
 from robo_teleop.core.teleop.joint_servo import JointServo
 from robo_teleop.sim.arm_sim import ArmSim, GuiUnavailable
 
-CHAIN = load_chain('puma560')
 URDF = chain_to_urdf(CHAIN, name='puma560', base_link='slave_base', tool_link='slave_ee')
 HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
 DT = 1e-3

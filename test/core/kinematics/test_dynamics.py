@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA as CHAIN
 
-from robo_teleop.config.robot import load_chain
 from robo_teleop.core.kinematics.dynamics import (
     STANDARD_GRAVITY,
     gravity_torques,
@@ -16,8 +16,6 @@ from robo_teleop.core.kinematics.dynamics import (
 )
 from robo_teleop.core.kinematics.jacobian import geometric_jacobian
 from robo_teleop.core.kinematics.serial_chain import SerialChain
-
-CHAIN = load_chain('puma560')
 
 
 def potential_energy(q, chain: SerialChain = CHAIN, gravity=STANDARD_GRAVITY) -> float:

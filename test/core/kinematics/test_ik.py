@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain, load_robot_dict
+from robo_teleop.config.robot import load_robot_dict
 from robo_teleop.core.kinematics.ik import (
     BRANCHES,
     ik_batch,
@@ -19,7 +20,6 @@ from robo_teleop.core.kinematics.ik import (
 from robo_teleop.core.kinematics.ik_numeric import ik_dls
 from robo_teleop.core.kinematics.serial_chain import SerialChain, dh_transform
 
-PUMA = load_chain('puma560')
 PUMA_DICT = load_robot_dict('puma560')
 TWO_PI = 2 * math.pi
 WRAPPED = [3, 5]  # joints whose limits span more than 2 pi: equal only modulo 2 pi

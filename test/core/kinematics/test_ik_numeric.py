@@ -5,13 +5,13 @@ import math
 
 import numpy as np
 import pytest
+from robots import PUMA
 from test_ik import _pose, naive_fk, pose_errors, random_q
 
-from robo_teleop.config.robot import load_chain, load_robot_dict
+from robo_teleop.config.robot import load_robot_dict
 from robo_teleop.core.kinematics.ik_numeric import ik_dls
 from robo_teleop.core.kinematics.serial_chain import SerialChain
 
-PUMA = load_chain('puma560')
 PUMA_DICT = load_robot_dict('puma560')
 
 def test_dls_converges_and_reports_honestly():

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain
 from robo_teleop.core.kinematics.jacobian import (
     analytical_jacobian,
     condition_number,
@@ -23,7 +23,6 @@ from robo_teleop.core.kinematics.jacobian import (
 from robo_teleop.core.kinematics.serial_chain import SerialChain
 from robo_teleop.core.math.rotations import rot_to_rotvec, rot_to_rpy, rot_to_zyz
 
-PUMA = load_chain('puma560')
 H = 1e-6  # central-difference step (rad or m)
 
 q_puma = st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6).map(np.array)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain, load_robot_dict
+from robo_teleop.config.robot import load_robot_dict
 from robo_teleop.core.kinematics.serial_chain import SerialChain, dh_transform
 
-PUMA = load_chain('puma560')
 PUMA_DICT = load_robot_dict('puma560')
 
 angles = st.floats(-math.pi, math.pi, allow_nan=False)

@@ -12,13 +12,12 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pybullet as p
 import pytest
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain, load_robot_dict
+from robo_teleop.config.robot import load_robot_dict
 from robo_teleop.core.kinematics.jacobian import geometric_jacobian
 from robo_teleop.core.kinematics.serial_chain import SerialChain
 from robo_teleop.core.kinematics.urdf import chain_to_urdf, link_transform
-
-PUMA = load_chain('puma560')
 
 
 def _variant() -> SerialChain:

@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from robots import PUMA as CHAIN
 
-from robo_teleop.config.robot import load_chain
 from robo_teleop.core.kinematics.dynamics import gravity_torques
 from robo_teleop.core.math.rotations import rot_x
 from robo_teleop.core.planning.multi_axis import synchronized_profiles
 from robo_teleop.core.teleop.teleop_controller import TeleopConfig, TeleopController
 
-CHAIN = load_chain('puma560')
 HOME = np.radians([0, -55, 50, 0, -75, 0])
 DT = 0.001
 
