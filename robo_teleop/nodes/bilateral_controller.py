@@ -38,7 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain
 from robo_teleop.core.math.quaternions import quat_to_rot
-from robo_teleop.core.math.timing import LatencyHistogram, RollingWindow
+from robo_teleop.core.math.timing import LoopStatistics
 from robo_teleop.core.params import params_of
 from robo_teleop.core.planning.multi_axis import knots_to_trajectory
 from robo_teleop.core.teleop.teleop_controller import (
@@ -64,7 +64,6 @@ from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'bilateral_controller'
 STATS_WINDOW = 1000          # cycles kept for the rate, jitter and latency figures
-RUN_LONG_CYCLE_S = 0.005     # the teleop issue's "no cycle over 5 ms", counted over the run
 ZERO3 = np.zeros(3)
 WATCH_PERIOD_S = 0.005       # how soon a silent master hands the cycle to the loop timer
 
@@ -280,14 +279,7 @@ class BilateralController(TeleopNode):
         return response
 
     def reset_statistics(self) -> None:
-        self._periods = RollingWindow(STATS_WINDOW)
-        self._latencies = RollingWindow(STATS_WINDOW)
-        self._costs = RollingWindow(STATS_WINDOW)     # wall time of the cycle's own work
-        # Run-long, on the node's own clock: the loop's true cycle, not the spacing
-        # a subscriber (itself starved now and then) happens to receive.
-        self._run_periods = LatencyHistogram(max_s=1.0)
-        self._run_period_sum = 0.0
-        self._run_latency = LatencyHistogram()
+        self._stats = LoopStatistics(STATS_WINDOW)
 
     # -- the cycle --------------------------------------------------------------------
     def _on_watch(self) -> None:
@@ -323,9 +315,7 @@ class BilateralController(TeleopNode):
         self._take_inputs()
         dt = self._period if self._last_step is None else now - self._last_step
         if self._last_step is not None:
-            self._periods.add(dt)
-            self._run_periods.add(dt)
-            self._run_period_sum += dt
+            self._stats.add_period(dt)
         self._last_step = now
         result = self.controller.step(now, dt)
         if result is None:
@@ -339,11 +329,10 @@ class BilateralController(TeleopNode):
         if master_stamp_ns is not None:
             # Master stamp -> command sent, on the node's clock, which is the master's
             # too (sim time with use_sim_time); the force feedback goes out after it.
-            latency = self.get_clock().now().nanoseconds * 1e-9 - self._master_stamp
-            self._latencies.add(latency)
-            self._run_latency.add(latency)
+            self._stats.add_latency(self.get_clock().now().nanoseconds * 1e-9
+                                    - self._master_stamp)
         self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
-        self._costs.add(time.perf_counter() - started)
+        self._stats.add_cost(time.perf_counter() - started)
 
     # -- status -----------------------------------------------------------------------
     def status_level(self) -> tuple[int, str]:
@@ -368,24 +357,7 @@ class BilateralController(TeleopNode):
         # the status's stamp minus it is when that pose was received.
         if (age := c.master_watchdog.age(time.monotonic())) < float('inf'):
             values['master_age_ms'] = age * 1e3
-        if p := self._periods:
-            values.update(loop_rate_hz=1.0 / p.mean(), period_p99_ms=p.percentiles((99,))[0] * 1e3,
-                          period_max_ms=p.maximum() * 1e3)
-        if self._costs:
-            p50, p99 = self._costs.percentiles((50, 99))
-            values.update(cycle_cost_us_p50=p50 * 1e6, cycle_cost_us_p99=p99 * 1e6)
-        if self._latencies:
-            p50, p99 = self._latencies.percentiles((50, 99))
-            values.update(latency_p50_ms=p50 * 1e3, latency_p99_ms=p99 * 1e3)
-        if (h := self._run_periods).count:
-            p50, p99 = h.percentiles((50, 99))
-            values.update(run_cycles=h.count, run_rate_hz=h.count / self._run_period_sum,
-                          run_period_ms_p50=p50 * 1e3, run_period_ms_p99=p99 * 1e3,
-                          run_period_ms_max=h.maximum * 1e3,
-                          run_periods_over_5ms=h.count_at_least(RUN_LONG_CYCLE_S))
-        if (h := self._run_latency).count:
-            p50, p99 = h.percentiles((50, 99))
-            values.update(run_latency_ms_p50=p50 * 1e3, run_latency_ms_p99=p99 * 1e3)
+        values.update(self._stats.figures())
         if r is not None:
             values.update(tracking_error_mm=r.tracking_error * 1e3, condition=r.condition,
                           hold_reason=r.hold_reason or 'none',

@@ -40,8 +40,11 @@ from robo_teleop.core.math.rotations import (  # noqa: F401
     zyz_to_rot,
 )
 from robo_teleop.core.math.timing import (  # noqa: F401
+    LONG_CYCLE_S,
     LatencyHistogram,
+    LoopStatistics,
     RollingWindow,
+    StepPacer,
 )
 from robo_teleop.core.math.transforms import (  # noqa: F401
     check_transform,
@@ -141,6 +144,9 @@ __all__ = [
     'check_rotation',
     'LowPassFilter',
     'low_pass_alpha',
+    'LONG_CYCLE_S',
     'LatencyHistogram',
+    'LoopStatistics',
     'RollingWindow',
+    'StepPacer',
 ]

@@ -8,7 +8,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robo_teleop.core.math.timing import LatencyHistogram, RollingWindow
+from robo_teleop.core.math.timing import (
+    LatencyHistogram,
+    LoopStatistics,
+    RollingWindow,
+    StepPacer,
+)
 
 RES = 5e-5
 
@@ -87,3 +92,43 @@ def test_an_empty_window_has_no_figures_and_bad_arguments_are_refused():
             w.percentiles([q])
     with pytest.raises(ValueError, match='size'):
         RollingWindow(0)
+
+
+def test_loop_statistics_figures_match_their_windows_and_histograms():
+    rng = np.random.default_rng(3)
+    stats = LoopStatistics(window=100)
+    assert stats.figures() == {}
+    periods = rng.uniform(0.0008, 0.0012, 500)
+    periods[[10, 400]] = 0.007                   # two long cycles, one inside the window
+    for dt in periods:
+        stats.add_period(float(dt))
+    for s in rng.uniform(0.0002, 0.002, 300):
+        stats.add_latency(float(s))
+        stats.add_cost(float(s) / 4)
+    f = stats.figures()
+    recent = periods[-100:]
+    assert f['loop_rate_hz'] == pytest.approx(1.0 / recent.mean())
+    assert f['period_max_ms'] == pytest.approx(recent.max() * 1e3)
+    assert f['run_cycles'] == 500 and f['run_periods_over_5ms'] == 2
+    assert f['run_rate_hz'] == pytest.approx(500 / periods.sum())
+    assert f['run_period_ms_max'] == pytest.approx(7.0)
+    assert f['run_latency_ms_p99'] >= f['run_latency_ms_p50'] > 0.2
+    assert f['cycle_cost_us_p99'] < 500.0 + 1e-9
+
+
+def test_step_pacer_keeps_steps_on_wall_time_through_jitter_and_slips():
+    rng = np.random.default_rng(1)
+    pacer, steps, now = StepPacer(0.001, max_catch_up_s=0.01), 0, 5.0
+    for _ in range(2000):                    # a timer jittering by up to half a period
+        now += 0.001 + rng.uniform(-0.0005, 0.0005)
+        steps += pacer.due(now, steps)
+    assert abs((steps - 1) * 0.001 - (now - 5.0)) <= 0.0015
+    assert pacer.dropped_steps == 0
+    now += 0.5                                # a 0.5 s stall: 10 ms caught up, the rest slips
+    owed = pacer.due(now, steps)
+    assert owed == pacer.max_steps == 10
+    assert pacer.dropped_steps == pytest.approx(490, abs=1)
+    steps += owed
+    assert pacer.since_anchor_s(steps) == pytest.approx(now - pacer.wall0 + pacer.slipped_s,
+                                                        abs=0.0015)
+    assert pacer.due(now, steps) <= 1         # caught up: it may lead by under a step
