@@ -1,5 +1,5 @@
 """No dated passage in the package, the scripts or the config: comments and docstrings say
-what the code does and the reason that holds today; a run's figures and their history
+what the code does and the reason that still holds; a run's figures and their history
 belong in docs/performance.md, where a date can stay true.
 
 A passage is dated when it names a date (2026-12-21, a year such as 2026, "December 21",
