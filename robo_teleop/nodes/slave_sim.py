@@ -1,59 +1,28 @@
 """The slave arm: PyBullet physics, joint servos, F/T sensor, scene.
 
 A real arm under a real joint controller, not a puppet that teleports to
-commands. Every physics step (``1 / rate_hz``, default 1 ms) the joint servo
-(:class:`robo_teleop.core.teleop.joint_servo.JointServo`) turns the newest command
-into torques, PD on position and velocity plus the command's effort
-feed-forward plus gravity compensation from PyBullet's inverse dynamics,
-saturated at the robot config's torque limits, and PyBullet integrates them
-with gravity and joint friction (:class:`robo_teleop.sim.arm_sim.ArmSim`).
+commands. Each physics step (``1 / rate_hz``) the joint servo
+(:class:`~robo_teleop.core.teleop.joint_servo.JointServo`) turns the newest
+``slave/joint_command`` into torques (PD plus the command's effort
+feed-forward, plus gravity compensation when ``gravity_compensation`` is on or
+the command is stale), saturated at the robot's torque limits, and
+:class:`~robo_teleop.sim.arm_sim.ArmSim` integrates them. A command is matched
+by joint name and refused (counted on ``teleop/status``) with NaN/Inf,
+unknown, missing or duplicate names, or positions outside the limits; after
+``command_timeout_s`` without one the servo holds where the arm is.
 
-Topics (DESIGN.md section 2):
+Out: ``slave/joint_states`` every step (encoder positions, true velocities,
+applied torques), ``slave/wrench`` (the environment's force on the tool in
+``slave_ee``, tool weight tared), ``robot_description`` (the URDF PyBullet
+loaded, latched), ``visualization/markers`` (scene bodies, contact force) and
+``clock`` with ``use_sim_time``. ``~/reset`` goes back to ``home_q``.
 
-- in ``slave/joint_command`` (sensor_msgs/JointState, best effort): joints
-  matched by name, ``position`` required, ``velocity`` and ``effort``
-  (feed-forward, added to the node's own gravity compensation when
-  ``gravity_compensation`` is true: a sender of gravity torques, such as
-  bilateral_controller, runs with it false) optional, zero when empty. Refused (and counted on
-  ``teleop/status``) with NaN/Inf, unknown, missing or duplicate names,
-  field lengths that differ from the names, positions outside the joint
-  limits; the servo keeps the last valid command. No command for
-  ``command_timeout_s`` and the servo holds where the arm is, compensating
-  gravity itself whatever ``gravity_compensation`` says.
-- out ``slave/joint_states`` at the physics rate: encoder positions
-  (quantised to ``encoder_resolution``, plus ``position_noise_std`` noise),
-  true velocities, and the motor torques applied (measured effort).
-- out ``slave/wrench`` (geometry_msgs/WrenchStamped, frame_id ``slave_ee``):
-  the wrist F/T sensor, the force and torque the **environment exerts on the
-  tool**, in ``slave_ee`` axes, torque about the ``slave_ee`` origin, tool
-  weight tared. Pushing the tool into a wall gives a force along the wall's
-  outward normal (rotate by the FK rotation for slave_base components).
-- out ``robot_description`` (std_msgs/String, transient local): the URDF
-  generated from the DH config, exactly what PyBullet loaded.
-- out ``visualization/markers`` (30 Hz): the scene bodies in ``world`` and an
-  arrow for the contact force on the arm (1 cm per N).
-- out ``clock`` when ``use_sim_time`` is true: the graph then runs on the
-  simulator's time (which lags wall time if the physics cannot keep up).
-
-Service ``~/reset`` (std_srvs/Trigger, i.e. ``/slave_sim/reset``): back to
-``home_q`` at rest, and hold there until the next command.
-
-Latency on ``teleop/status``, over the whole run (a histogram of 50 us bins):
-``command_latency_ms_p50/p99``, a command's header stamp (for
-bilateral_controller's, the master pose's it came from) to its arrival here,
-and ``state_latency_ms_p50/p99``, that stamp to the publication of the first
-joint state computed with the command: the master -> slave joint state latency.
-``~/reset_statistics`` (std_srvs/Trigger) restarts them, with ``late_ticks``,
-``dropped_steps`` and ``max_tick_ms``, to measure one phase of a run.
-
-Timing: a steady-clock loop at ``rate_hz`` (``create_loop_timer``: run_node
-ticks it from the main thread, ros.loop_tick); each tick runs as many fixed
-physics steps as wall time has advanced (at most ``MAX_CATCH_UP_S`` worth;
-beyond that the simulator slips behind wall time and counts the dropped
-steps), so simulated time tracks real time without assuming the timer is
-punctual. Every step is published (joint states, wrench, clock), stamped
-with the instant it stands for (the node clock's now to within 1.5 steps;
-simulated time with use_sim_time), so stamps increase strictly.
+Timing: a steady-clock loop at ``rate_hz`` runs as many fixed steps as wall
+time has advanced (:class:`~robo_teleop.core.math.timing.StepPacer`); each step
+is published stamped with the instant it stands for, so stamps increase
+strictly. Status carries ``command_latency_ms_p50/p99`` (a command's stamp to
+its arrival) and ``state_latency_ms_p50/p99`` (to the first joint state
+computed with it) over the run; ``~/reset_statistics`` restarts them.
 """
 from __future__ import annotations
 
@@ -61,21 +30,20 @@ import math
 import time
 
 import numpy as np
-from geometry_msgs.msg import Point, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain, load_home_q
 from robo_teleop.config.scene import load_scene
-from robo_teleop.core.math.quaternions import rot_to_quat
-from robo_teleop.core.math.timing import LatencyHistogram
-from robo_teleop.core.planning.scene import Box, Scene
+from robo_teleop.core.math.timing import LatencyHistogram, StepPacer
+from robo_teleop.core.planning.scene import Scene
 from robo_teleop.core.teleop.joint_servo import EncoderModel, JointServo
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.cdr import (
@@ -86,6 +54,8 @@ from robo_teleop.ros.cdr import (
     raw_stamp_ns,
 )
 from robo_teleop.ros.conversions import (
+    contacts_to_marker,
+    scene_to_markers,
     sec_to_stamp,
 )
 from robo_teleop.ros.params import Param, joint_array_reason
@@ -159,7 +129,7 @@ class SlaveSim(TeleopNode):
                 raise StartupError(reason)
         scene = self._load_scene()
         self.dt = 1.0 / self.param('rate_hz')
-        self._max_catch_up = max(1, math.ceil(MAX_CATCH_UP_S / self.dt))
+        self._pacer = StepPacer(self.dt, max_catch_up_s=MAX_CATCH_UP_S)
         self.urdf = _robot_urdf(chain)
         try:
             self.sim = ArmSim(self.urdf, self.joint_names, time_step=self.dt,
@@ -197,7 +167,7 @@ class SlaveSim(TeleopNode):
         # The 1 kHz streams go out as CDR bytes (ros.conversions encoders).
         self._state_enc = JointStateEncoder(self.joint_names)
         self._wrench_enc = WrenchStampedEncoder(TOOL_LINK)
-        self._scene_markers = _scene_markers(scene)
+        self._scene_markers = scene_to_markers(scene, WORLD_FRAME)
 
         # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path), and
         # polled: each physics tick takes what came since the last (ros.polled), which
@@ -211,9 +181,7 @@ class SlaveSim(TeleopNode):
         # Physics runs on the steady clock: with use_sim_time the node's own
         # clock is driven by the /clock this timer publishes.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._wall0: float | None = None
-        self._ros0_ns = 0
-        self._steps0 = self.sim.steps
+        self._ros0_ns = 0               # the node clock at the pacer's anchor
         self.create_loop_timer(self.dt, self._tick, steady=True)
         self._marker_timer = self.create_timer(MARKER_PERIOD_S, self._publish_markers,
                                                clock=steady)
@@ -298,8 +266,7 @@ class SlaveSim(TeleopNode):
     def reset_statistics(self) -> None:
         self._command_latency = LatencyHistogram()
         self._state_latency = LatencyHistogram()
-        self.late_ticks = 0
-        self.dropped_steps = 0
+        self._pacer.late_ticks = self._pacer.dropped_steps = 0
         self.max_tick_s = 0.0
 
     # -- the physics loop -------------------------------------------------------------
@@ -307,25 +274,11 @@ class SlaveSim(TeleopNode):
         start = time.monotonic()
         for raw, info in self._command_sub.take_all():
             self._on_command(raw, info['received_timestamp'])
-        if self._wall0 is None:   # anchor real time at the first tick, not at construction
-            self._wall0, self._steps0 = start - self.dt, self.sim.steps
+        if self._pacer.wall0 is None:   # real time anchored at the first tick
             self._ros0_ns = self.get_clock().now().nanoseconds - round(self.dt * 1e9)
-        behind = (start - self._wall0) / self.dt - (self.sim.steps - self._steps0)
-        # Round, and allow simulated time to lead by under a step: timer jitter of
-        # up to a period then neither skips a publication nor doubles a step.
-        due = max(round(behind), 1 if behind > -0.5 else 0)
+        due = self._pacer.due(start, self.sim.steps)
         if due <= 0:
             return
-        if due > self._max_catch_up:
-            # Too far behind to catch up: let simulated time slip rather than
-            # run a burst of steps that would starve everything else.
-            self.dropped_steps += due - self._max_catch_up
-            slip = (due - self._max_catch_up) * self.dt
-            self._wall0 += slip
-            self._ros0_ns += round(slip * 1e9)
-            due = self._max_catch_up
-        if due > 1:
-            self.late_ticks += 1
         sim, servo = self.sim, self.servo
         for _ in range(due):
             q = self.q_measured
@@ -354,7 +307,7 @@ class SlaveSim(TeleopNode):
         else the wall instant it stands for (within 1.5 steps of the node clock's now)."""
         if self.use_sim_time:
             return round(self.sim.sim_time * 1e9)
-        return self._ros0_ns + round((self.sim.steps - self._steps0) * self.dt * 1e9)
+        return self._ros0_ns + round(self._pacer.since_anchor_s(self.sim.steps) * 1e9)
 
     def _stamp(self):
         if self.use_sim_time:
@@ -375,7 +328,8 @@ class SlaveSim(TeleopNode):
         markers = list(self._scene_markers)
         for m in markers:
             m.header.stamp = stamp
-        markers.append(_contact_marker(self.sim.contacts(), stamp))
+        markers.append(contacts_to_marker(self.sim.contacts(), stamp, WORLD_FRAME,
+                                          m_per_n=CONTACT_ARROW_M_PER_N))
         self._marker_pub.publish(MarkerArray(markers=markers))
 
     # -- status -------------------------------------------------------------------------
@@ -392,8 +346,8 @@ class SlaveSim(TeleopNode):
             'sim_time_s': t,
             'real_time_factor': self._rtf,
             'physics_steps': self.sim.steps,
-            'late_ticks': self.late_ticks,
-            'dropped_steps': self.dropped_steps,
+            'late_ticks': self._pacer.late_ticks,
+            'dropped_steps': self._pacer.dropped_steps,
             'max_tick_ms': self.max_tick_s * 1e3,
             'commands': self.commands,
             'command_age_s': self.servo.command_age(t),
@@ -425,48 +379,6 @@ class SlaveSim(TeleopNode):
 def _robot_urdf(chain) -> str:
     from robo_teleop.core.kinematics.urdf import chain_to_urdf
     return chain_to_urdf(chain, name=chain.name, base_link=BASE_LINK, tool_link=TOOL_LINK)
-
-
-def _scene_markers(scene: Scene) -> list[Marker]:
-    markers = []
-    for i, body in enumerate(scene.bodies()):
-        m = Marker()
-        m.header.frame_id = WORLD_FRAME
-        m.ns, m.id, m.action = 'scene', i, Marker.ADD
-        p = m.pose.position
-        p.x, p.y, p.z = body.position.tolist()
-        if isinstance(body, Box):
-            m.type = Marker.CUBE
-            m.scale.x, m.scale.y, m.scale.z = body.size.tolist()
-            x, y, z, w = rot_to_quat(body.rotation, order='xyzw').tolist()
-        else:
-            m.type = Marker.SPHERE
-            m.scale.x = m.scale.y = m.scale.z = 2.0 * body.radius
-            x, y, z, w = 0.0, 0.0, 0.0, 1.0
-        o = m.pose.orientation
-        o.x, o.y, o.z, o.w = x, y, z, w
-        m.color.r, m.color.g, m.color.b, m.color.a = body.colour
-        m.text = body.name
-        markers.append(m)
-    return markers
-
-
-def _contact_marker(contacts, stamp) -> Marker:
-    m = Marker()
-    m.header.frame_id = WORLD_FRAME
-    m.header.stamp = stamp
-    m.ns, m.id = 'contact_force', 0
-    if not contacts:
-        m.action = Marker.DELETE
-        return m
-    force = sum((c.force for c in contacts), np.zeros(3))
-    where = np.mean([c.position for c in contacts], axis=0)
-    tip = where + force * CONTACT_ARROW_M_PER_N
-    m.type, m.action = Marker.ARROW, Marker.ADD
-    m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in (where, tip)]
-    m.scale.x, m.scale.y, m.scale.z = 0.01, 0.02, 0.02
-    m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.8, 0.0, 1.0
-    return m
 
 
 def main(args=None) -> int:

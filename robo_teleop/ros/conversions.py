@@ -13,16 +13,20 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Pose, Twist, Wrench
+from geometry_msgs.msg import Point, Pose, Twist, Wrench
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker
 
 from robo_teleop.core.math.quaternions import quat_to_rot, rot_to_quat
 from robo_teleop.core.math.validation import all_finite
+from robo_teleop.core.planning.scene import Box, Scene
 
 UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit is refused
 
 __all__ = [
+    'contacts_to_marker',
+    'scene_to_markers',
     'arrays_to_joint_trajectory',
     'arrays_to_pose',
     'arrays_to_twist',
@@ -243,3 +247,49 @@ def arrays_to_wrench(force, torque) -> Wrench:
     _set_xyz(wrench.force, force)
     _set_xyz(wrench.torque, torque)
     return wrench
+
+
+# -- markers ------------------------------------------------------------------------
+def scene_to_markers(scene: Scene, frame_id: str) -> list[Marker]:
+    """One marker per body of ``scene`` (boxes as cubes, spheres), named, in ``frame_id``."""
+    markers = []
+    for i, body in enumerate(scene.bodies()):
+        m = Marker()
+        m.header.frame_id = frame_id
+        m.ns, m.id, m.action = 'scene', i, Marker.ADD
+        p = m.pose.position
+        p.x, p.y, p.z = body.position.tolist()
+        if isinstance(body, Box):
+            m.type = Marker.CUBE
+            m.scale.x, m.scale.y, m.scale.z = body.size.tolist()
+            x, y, z, w = rot_to_quat(body.rotation, order='xyzw').tolist()
+        else:
+            m.type = Marker.SPHERE
+            m.scale.x = m.scale.y = m.scale.z = 2.0 * body.radius
+            x, y, z, w = 0.0, 0.0, 0.0, 1.0
+        o = m.pose.orientation
+        o.x, o.y, o.z, o.w = x, y, z, w
+        m.color.r, m.color.g, m.color.b, m.color.a = body.colour
+        m.text = body.name
+        markers.append(m)
+    return markers
+
+
+def contacts_to_marker(contacts, stamp: Time, frame_id: str, *, m_per_n: float) -> Marker:
+    """An arrow from the mean contact point along the total contact force (``m_per_n`` m per
+    N), or a DELETE of it when there is no contact."""
+    m = Marker()
+    m.header.frame_id = frame_id
+    m.header.stamp = stamp
+    m.ns, m.id = 'contact_force', 0
+    if not contacts:
+        m.action = Marker.DELETE
+        return m
+    force = sum((c.force for c in contacts), np.zeros(3))
+    where = np.mean([c.position for c in contacts], axis=0)
+    tip = where + force * m_per_n
+    m.type, m.action = Marker.ARROW, Marker.ADD
+    m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in (where, tip)]
+    m.scale.x, m.scale.y, m.scale.z = 0.01, 0.02, 0.02
+    m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.8, 0.0, 1.0
+    return m
