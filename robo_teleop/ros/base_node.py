@@ -294,7 +294,7 @@ class TeleopNode(Node):
     def _check_cpu_share(self) -> None:
         # The real-time process that takes more than its share gives the priority back
         # rather than starve the machine (ros.scheduling says why). Judged once a window,
-        # not at every status: /proc/stat costs a 1 kHz loop's main thread ~13 us a read.
+        # not at every status: reading /proc/stat is a syscall the 1 kHz thread pays for.
         watch, now = self._cpu_watch, time.monotonic()
         if watch is None or now < watch.due:
             return
@@ -377,7 +377,7 @@ class TeleopNode(Node):
         values.update({f'rejected.{k}': v for k, v in rejections.items()})
         if self._last_reason:
             values['last_rejection'] = self._last_reason
-        # As CDR bytes: message objects cost the 1 kHz thread this runs on up to 0.3 ms.
+        # As CDR bytes: message objects would cost the 1 kHz thread this runs on a cycle.
         self._status_pub.publish(encode_diagnostic_status(
             self.get_clock().now().nanoseconds, level, self.get_fully_qualified_name(), message,
             'robo_teleop', [(k, _fmt(v)) for k, v in values.items()]))

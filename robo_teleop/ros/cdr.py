@@ -176,8 +176,8 @@ def decode_wrench_stamped(raw: bytes) -> tuple[float, str, np.ndarray, np.ndarra
 
 
 # -- raw CDR encoders: the 1 kHz publishers ---------------------------------------------
-# Building a message object and letting rclpy convert it costs ~10-20 us per
-# publish here; the 1 kHz publishers hand rclpy the CDR bytes instead
+# Building a message object and letting rclpy convert it costs a 1 kHz publisher
+# more than the rest of its cycle; the 1 kHz publishers hand rclpy the CDR bytes instead
 # (``Publisher.publish`` takes bytes). The encoders write exactly the bytes
 # rclpy's own serializer writes (tested byte for byte), so subscribers and
 # bags cannot tell the difference. Stamps are integer nanoseconds, as

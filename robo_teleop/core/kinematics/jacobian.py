@@ -47,8 +47,8 @@ REPRESENTATIONS = ('rpy', 'zyz')
 
 try:
     # The gufunc np.linalg.svd calls: on a 6x6 its Python wrapper (the error-state
-    # context and type checks) costs more than LAPACK's work (75k instructions per
-    # call against 47k, callgrind), and the controller takes one every cycle.
+    # context and type checks) costs more than LAPACK's work, and the controller
+    # takes one every cycle (bench_cycle_instructions counts both).
     from numpy.linalg._umath_linalg import svd as _svd_values
 except ImportError:     # another numpy's layout: the public call
     _svd_values = None

@@ -48,8 +48,8 @@ class LatencyHistogram:
         max_s = as_finite_scalar(max_s, 'max_s')
         if not 0.0 < self.resolution_s < max_s:
             raise ValueError(f'need 0 < resolution_s < max_s, got {resolution_s}, {max_s}')
-        # A numpy array: an increment costs ~0.3 us against a list's ~0.04, but a
-        # status read sums 10,000 bins in ~30 us against a list's ~350 (10 Hz, twice).
+        # A numpy array: an increment costs more than a list's, but a status read sums
+        # every bin (10 Hz, twice), which a list makes ten times dearer.
         self._bins = np.zeros(as_count(math.ceil(max_s / self.resolution_s), 'bins', 1),
                               dtype=np.int64)
         self._scale = 1.0 / self.resolution_s

@@ -46,7 +46,7 @@ class WorkspaceBox:
             (x, y, z), ((x0, x1), (y0, y1), (z0, z1)) = p.tolist(), self._bounds
             if x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1:
                 return p.copy(), False
-        clipped = np.minimum(np.maximum(p, self.lower), self.upper)   # np.clip, 3x faster here
+        clipped = np.minimum(np.maximum(p, self.lower), self.upper)   # cheaper than np.clip
         return clipped, bool((clipped != p).any())
 
 
@@ -93,7 +93,7 @@ def singularity_speed_scale(condition: float, *, slow_at: float, stop_at: float)
         raise ValueError(f'slow_at {slow_at} must be < stop_at {stop_at}')
     if not math.isfinite(condition):
         return 0.0
-    # scalar math: the controller calls this every cycle, and np.clip on a float costs ~5 us
+    # scalar math: the controller calls this every cycle, and np.clip on a float is dearer
     return min(max((stop_at - condition) / (stop_at - slow_at), 0.0), 1.0)
 
 

@@ -42,8 +42,8 @@ from robo_teleop.core.kinematics.jacobian import (
 )
 from robo_teleop.core.kinematics.serial_chain import SerialChain
 from robo_teleop.core.math.rotations import rot_to_rotvec, rotvec_to_rot
-from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory
 from robo_teleop.core.params import param_field
+from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory
 from robo_teleop.core.teleop.clutch import ClutchedScaling
 from robo_teleop.core.teleop.force_feedback import reflected_force
 from robo_teleop.core.teleop.rate_control import centering_force, rate_command
@@ -337,8 +337,8 @@ class TeleopController:
         # force_feedback.saturate_norm (same arithmetic; their argument checks would cost
         # the 1 kHz cycle more than the arithmetic does, on arrays built right here).
         lower, upper = self._limits_with_margin()
-        # (np.minimum/np.maximum, and lists compared: np.clip and np.any cost ~5 us each
-        # on 6 values)
+        # (np.minimum/np.maximum, and lists compared: np.clip and np.any cost more than
+        # the arithmetic on 6 values)
         clipped = np.minimum(np.maximum(q_new, lower), upper)
         at_clipped = clipped.tolist()
         if at_clipped != q_new.tolist():
