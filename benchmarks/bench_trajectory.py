@@ -13,8 +13,9 @@ A script, not a test. Prints four tables:
    second, single configurations, and the cost of drawing and checking PRM
    samples;
 4. planning (PUMA 560): a timed Cartesian line, the potential field around a
-   sphere and around the default wall,
-   and PRM through a wall with N samples in one batch (median over seeds).
+   sphere and around the default wall, the node's whole plan (plan_joint_path
+   with prm and its default settings) around the default wall, and PRM through
+   a wall with N samples in one batch (median over seeds).
 
 ruckig is optional (``pip install -r benchmarks/requirements-trajectory-bench.txt``
 into .venv); without it the comparison is skipped and the script says so.
@@ -44,7 +45,6 @@ from robo_teleop.core.planning.cartesian_path import cartesian_trajectory  # noq
 from robo_teleop.core.planning.collision import (  # noqa: E402
     ArmModel,
     Obstacles,
-    _min_clearance,
     arm_clearance,
     certified_margin,
     in_collision,
@@ -54,6 +54,7 @@ from robo_teleop.core.planning.multi_axis import (  # noqa: E402
     sample_trajectory,
     synchronized_profiles,
 )
+from robo_teleop.core.planning.planner import PlanSettings, plan_joint_path  # noqa: E402
 from robo_teleop.core.planning.potential_field import potential_field_plan  # noqa: E402
 from robo_teleop.core.planning.prm import prm_plan  # noqa: E402
 from robo_teleop.core.planning.profiles import PROFILES, make_profile  # noqa: E402
@@ -186,8 +187,8 @@ def bench_collision() -> list[dict]:
     rows = []
     for name in ('default', 'objects'):
         obs = Obstacles.from_scene(load_scene(config_path(f'scenes/{name}.yaml')))
-        clearance = best_time(lambda obs=obs: _min_clearance(arm, obs, Q), 1, 3)
-        test = best_time(lambda obs=obs: _min_clearance(arm, obs, Q, 0.0), 1, 3)
+        clearance = best_time(lambda obs=obs: arm_clearance(arm, obs, Q), 1, 3)
+        test = best_time(lambda obs=obs: in_collision(arm, obs, Q), 1, 3)
         single = best_time(lambda obs=obs: in_collision(arm, obs, HOME), 2000)
         exact = best_time(lambda obs=obs: arm_clearance(arm, obs, HOME), 2000)
         rows.append({'scene': name, 'obstacles': obs.count,
@@ -198,7 +199,7 @@ def bench_collision() -> list[dict]:
     for N in (200, 1000):
         def draw_and_check(N=N):
             S = np.random.default_rng(1).uniform(chain.lower, chain.upper, (N, 6))
-            return S[_min_clearance(arm, wall, S, margin) > margin]
+            return S[~in_collision(arm, wall, S, margin=margin)]
         rows.append({'scene': f'PRM sampling, {N} samples (divider wall)', 'obstacles': 1,
                      'sampling_ms': best_time(draw_and_check, 5) * 1e3,
                      'free_fraction': len(draw_and_check()) / N})
@@ -231,6 +232,14 @@ def bench_planning(prm_samples: list[int], seeds: int) -> list[dict]:
         rows.append({'planner': label, 'ok': res.success, 'plan_s': dt,
                      'detail': f'{res.iterations} steps, {res.random_walks} random walks, '
                                f'{dt / max(res.iterations, 1) * 1e6:.0f} us/step'})
+    settings = PlanSettings(planner='prm', a_max=[3.0, 3.0, 3.0, 6.0, 6.0, 6.0],
+                            link_radii=PUMA_RADII)                # the node's defaults
+    plan, dt = timed(lambda: plan_joint_path(chain, default, WALL_START, q_goal=WALL_GOAL,
+                                             settings=settings))
+    rows.append({'planner': 'plan_joint_path, prm, default wall', 'ok': plan.ok, 'plan_s': dt,
+                 'detail': f'{len(plan.path)} waypoints, {plan.duration:.2f} s long, '
+                           f'{len(plan.points.time_from_start)} points'
+                 if plan.ok else plan.reason})
     wall = Obstacles.from_scene(scene_from_dict(DIVIDER))
     for N in prm_samples:
         runs = [timed(lambda seed=seed, N=N: prm_plan(arm, wall, PRM_START, PRM_GOAL, samples=N,

@@ -12,8 +12,8 @@ Topics and services (DESIGN.md section 2):
   ``slave_base``, ``world`` or empty). **Deviation from DESIGN.md**, which
   puts both goal types on ``trajectory/goal``: a topic has one type, and
   rclpy refuses a second subscription of another type on the same name in
-  one node (measured: ``RCLError: Failed to create subscription: invalid
-  allocator``), so poses have their own topic.
+  one node (``RCLError: Failed to create subscription: invalid allocator``),
+  so poses have their own topic.
 - out ``trajectory/joint_trajectory`` (trajectory_msgs/JointTrajectory,
   reliable): points every ``1 / sample_rate_hz`` s plus the end, with
   positions, velocities and accelerations, ``joint_1`` ... ``joint_6``,
@@ -30,37 +30,28 @@ Topics and services (DESIGN.md section 2):
   to ``home_q`` (by default the robot table's home, as slave_sim's) with
   the current planner ('cartesian' goes home in joint space, 'direct').
 
-Planners (``planner``): ``direct`` (one straight joint-space segment),
-``cartesian`` (a straight tool line with SLERP, solved by closed-form IK on
-one branch), ``potential_field`` and ``prm`` (in configuration space against
-the scene's obstacles, capsules of ``link_radii`` along the DH frames). The
-path is timed with ``profile``: the fastest within ``v_max_scale`` times the
-robot's joint velocity limits and ``a_max_scale`` times ``a_max`` (the robot
-file has no acceleration limits), or over ``duration_s`` when it is > 0, for
-lspb optionally with the cruise speed ``lspb_speed`` (rad/s of the joint
-that moves most; m/s along a Cartesian line). Joint-space paths are timed
-segment by segment, rest to rest at each waypoint, so they stay on the
-straight edges that were checked.
-
-Collision checks keep a clearance of ``clearance_margin`` plus the certified
-margin of ``check_resolution`` (:func:`robo_teleop.core.planning.collision.certified_margin`),
-so an edge checked at that resolution is free between its samples too.
+The planners (``planner``: direct, cartesian, potential_field, prm), the
+timing (``profile``, limits, ``duration_s``, ``lspb_speed``) and the collision
+policy (``check_collisions``, ``link_radii``, ``clearance_margin``,
+``check_resolution``) are :mod:`robo_teleop.core.planning.planner`'s, which
+this node feeds with its parameters of the same names.
 
 Bad input (DESIGN.md section 6) is refused with the reason logged and on
 ``teleop/status``, and nothing is published: NaN/Inf, wrong joint names, a
 goal outside the joint limits or unreachable, the goal equal to the current
 state (t0 = tf), an infeasible LSPB speed or too short a duration, a start
 or goal in collision, a planner that finds no path within its budget.
-Goals are planned off the executor thread, one at a time: a PRM plan takes a
-second or two, and meanwhile the node keeps its status, parameters and
-services. A goal (or ``~/home``) that arrives while one is being planned is
-refused (goals are not queued; status ``planning`` names the one in hand).
+Goals are planned off the executor thread, one at a time: a PRM plan can take
+seconds, and meanwhile the node keeps its status, parameters and services. A
+goal (or ``~/home``) that arrives while one is being planned is refused (goals
+are not queued; status ``planning`` names the one in hand).
 """
 from __future__ import annotations
 
 import math
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -73,24 +64,20 @@ from trajectory_msgs.msg import JointTrajectory
 from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain, load_home_q
 from robo_teleop.config.scene import load_scene
-from robo_teleop.core.kinematics.ik import ik_closest
-from robo_teleop.core.planning.cartesian_path import cartesian_path, cartesian_trajectory
-from robo_teleop.core.planning.collision import (
-    ArmModel,
-    Obstacles,
-    _edges_free,
-    arm_clearance,
-    certified_margin,
+from robo_teleop.core.planning.collision import Obstacles
+from robo_teleop.core.planning.planner import (
+    PLANNERS,
+    PlanResult,
+    PlanSettings,
+    joint_limits_reason,
+    plan_joint_path,
+    plan_line,
 )
-from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory, to_points
-from robo_teleop.core.planning.potential_field import ATTRACTIVE, potential_field_plan
-from robo_teleop.core.planning.prm import path_to_trajectory, prm_plan, shortcut_path
+from robo_teleop.core.planning.potential_field import ATTRACTIVE
 from robo_teleop.core.planning.profiles import PROFILES
 from robo_teleop.core.planning.scene import Scene
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
-from robo_teleop.ros.cdr import (
-    JointStateDecoder,
-)
+from robo_teleop.ros.cdr import JointStateDecoder
 from robo_teleop.ros.conversions import (
     arrays_to_joint_trajectory,
     joint_state_to_arrays,
@@ -104,18 +91,11 @@ from robo_teleop.ros.runner import run_node
 NODE_NAME = 'trajectory_generator'
 BASE_FRAME = 'slave_base'
 POSE_FRAMES = ('', 'slave_base', 'world')   # world = slave_base by default (DESIGN.md 2)
-PLANNERS = ('direct', 'cartesian', 'potential_field', 'prm')
 
 #: Joint acceleration limits at a_max_scale = 1 (the robot file has none), rad/s^2.
 DEFAULT_A_MAX = [3.0, 3.0, 3.0, 6.0, 6.0, 6.0]
 #: Capsule radii of links 1..6 (m): the simulator's 0.04 m cylinders with room to spare.
 DEFAULT_LINK_RADII = [0.06, 0.05, 0.05, 0.045, 0.045, 0.025]
-#: A goal this close (rad, every joint) to the current state is no motion (t0 = tf).
-SAME_STATE_TOL = 1e-9
-#: Published trajectories are checked against the limits with this relative slack.
-LIMIT_SLACK = 1e-6
-#: A goal's joints this close (rad) to the end of a Cartesian line are the same.
-CARTESIAN_GOAL_TOL = 1e-6
 
 _LISTS = {'a_max': 'positive', 'home_q': 'limits', 'link_radii': 'non_negative'}
 
@@ -200,7 +180,6 @@ class TrajectoryGenerator(TeleopNode):
         except ValueError as exc:
             raise StartupError(f'scene: {exc}') from None
         self.obstacles = Obstacles.from_scene(self.scene)
-        self.no_obstacles = Obstacles.from_bodies([])
 
         self._state: bytes | None = None     # the latest raw joint state, read on demand
         self._state_decoder = JointStateDecoder(self.names)
@@ -283,11 +262,30 @@ class TrajectoryGenerator(TeleopNode):
 
     def _on_goal(self, msg: JointState) -> None:
         self._plan_in_background(
-            'trajectory/goal', lambda: self._plan_to_joints(self._goal_joints(msg)))
+            'trajectory/goal', lambda: self._plan(q_goal=self._goal_joints(msg)))
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         self._plan_in_background(
-            'trajectory/goal_pose', lambda: self._plan_to_pose(self._goal_pose(msg)))
+            'trajectory/goal_pose', lambda: self._plan(T_goal=self._goal_pose(msg)))
+
+    def _goal_joints(self, msg: JointState) -> np.ndarray:
+        try:
+            q, _, _ = joint_state_to_arrays(msg, self.names)
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
+        reason = joint_limits_reason(self.chain, q, 'goal')
+        if reason:
+            raise Refused(reason)
+        return q
+
+    def _goal_pose(self, msg: PoseStamped) -> np.ndarray:
+        if msg.header.frame_id not in POSE_FRAMES:
+            raise Refused(f'goal pose frame_id {msg.header.frame_id!r} is not one of '
+                          f'{list(POSE_FRAMES)}')
+        try:
+            return pose_to_transform(msg.pose)
+        except ValueError as exc:
+            raise Refused(f'goal pose: {exc}') from None
 
     # -- one plan at a time, off the executor thread --------------------------------------
     def _claim(self, source: str) -> bool:
@@ -312,40 +310,29 @@ class TrajectoryGenerator(TeleopNode):
             if not self._closing:    # a node destroyed under a running plan: nothing to say
                 raise
 
-    def _goal_joints(self, msg: JointState) -> np.ndarray:
-        try:
-            q, _, _ = joint_state_to_arrays(msg, self.names)
-        except ValueError as exc:
-            raise Refused(str(exc)) from None
-        self._check_limits(q, 'goal')
-        return q
+    def _settings(self, planner: str | None = None) -> PlanSettings:
+        settings = PlanSettings.from_parameters(self.param)
+        return settings if planner is None else replace(settings, planner=planner)
 
-    def _goal_pose(self, msg: PoseStamped) -> np.ndarray:
-        if msg.header.frame_id not in POSE_FRAMES:
-            raise Refused(f'goal pose frame_id {msg.header.frame_id!r} is not one of '
-                          f'{list(POSE_FRAMES)}')
-        try:
-            return pose_to_transform(msg.pose)
-        except ValueError as exc:
-            raise Refused(f'goal pose: {exc}') from None
-
-    def _check_limits(self, q: np.ndarray, what: str) -> None:
-        chain = self.chain
-        outside = [f'{self.names[i]} = {q[i]:.4g} not in [{chain.lower[i]:.4g}, '
-                   f'{chain.upper[i]:.4g}]' for i in range(chain.n)
-                   if not chain.lower[i] <= q[i] <= chain.upper[i]]
-        if outside:
-            raise Refused(f'{what} is outside the joint limits: {"; ".join(outside)} rad')
+    def _plan(self, *, planner: str | None = None, **goal) -> PlanResult:
+        """Plan from the current joint state to ``q_goal=`` or ``T_goal=``."""
+        q0 = self._current_q()
+        return plan_joint_path(self.chain, self.obstacles, q0, settings=self._settings(planner),
+                               **goal)
 
     def _handle(self, source: str, plan) -> bool:
-        """Plan (under the claim of :meth:`_claim`), check and publish; a refusal is
-        reported and publishes nothing. The planner is free again before the outcome is
-        told, so a goal sent on hearing it is not refused as 'still planning'."""
+        """Plan (under the claim of :meth:`_claim`) and publish; a refusal is reported and
+        publishes nothing. The planner is free again before the outcome is told, so a goal
+        sent on hearing it is not refused as 'still planning'."""
         started = time.perf_counter()
         try:
             try:
-                traj, planner = plan()
-                msg = self._to_msg(traj)
+                result = plan()
+                if not result.ok:
+                    raise Refused(result.reason)
+                p = result.points
+                msg = arrays_to_joint_trajectory(self.names, p.time_from_start, p.positions,
+                                                 p.velocities, p.accelerations)
             finally:
                 self._planning = None
         except (Refused, ValueError) as exc:
@@ -357,8 +344,9 @@ class TrajectoryGenerator(TeleopNode):
         self.plans_ok += 1
         self._last_failed = False
         elapsed = time.perf_counter() - started
-        self._last_plan = (f'{planner}/{self.param("profile")}: {traj.duration:.3f} s, '
-                           f'{len(msg.points)} points, planned in {elapsed * 1e3:.0f} ms')
+        self._last_plan = (f'{result.planner}/{self.param("profile")}: '
+                           f'{result.duration:.3f} s, {len(msg.points)} points, '
+                           f'planned in {elapsed * 1e3:.0f} ms')
         self.get_logger().info(f'published a trajectory: {self._last_plan}')
         return True
 
@@ -369,142 +357,6 @@ class TrajectoryGenerator(TeleopNode):
         self._last_failed = True
         self.reject(source, reason)
 
-    # -- planning ------------------------------------------------------------------------
-    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
-        v = self.param('v_max_scale') * self.chain.velocity_limit
-        a = self.param('a_max_scale') * np.asarray(self.param('a_max'), dtype=float)
-        return v, a
-
-    def _timing(self) -> dict:
-        duration = self.param('duration_s')
-        speed = self.param('lspb_speed')
-        if speed > 0 and (duration <= 0 or self.param('profile') != 'lspb'):
-            raise Refused('lspb_speed applies to profile lspb with duration_s > 0')
-        return {'duration': duration if duration > 0 else None,
-                'V': speed if speed > 0 else None}
-
-    def _arm(self) -> ArmModel:
-        return ArmModel(self.chain, np.asarray(self.param('link_radii'), dtype=float))
-
-    def _collision_setup(self) -> tuple[ArmModel, Obstacles, float, float]:
-        arm = self._arm()
-        resolution = self.param('check_resolution')
-        obstacles = self.obstacles if self.param('check_collisions') else self.no_obstacles
-        margin = self.param('clearance_margin') + certified_margin(arm, resolution)
-        return arm, obstacles, resolution, margin
-
-    def _plan_to_joints(self, q_goal: np.ndarray, planner: str | None = None):
-        q0 = self._current_q()
-        self._check_limits(q0, 'the current joint state')
-        if np.max(np.abs(q_goal - q0)) <= SAME_STATE_TOL:
-            raise Refused('the goal equals the current joint state: nothing to move '
-                          '(t0 = tf)')
-        planner = planner or self.param('planner')
-        if planner == 'cartesian':
-            return self._cartesian(q0, self.chain.fk(q_goal), q_goal), planner
-        path = self._joint_path(planner, q0, q_goal)
-        v, a = self._limits()
-        traj = path_to_trajectory(path, profile=self.param('profile'), v_max=v, a_max=a,
-                                  **self._timing())
-        return traj, planner
-
-    def _plan_to_pose(self, T_goal: np.ndarray):
-        q0 = self._current_q()
-        self._check_limits(q0, 'the current joint state')
-        planner = self.param('planner')
-        if planner == 'cartesian':
-            return self._cartesian(q0, T_goal), planner
-        result = ik_closest(self.chain, T_goal, q0)
-        if not result.success:
-            raise Refused(f'goal pose: {result.reason}')
-        return self._plan_to_joints(result.q, planner)
-
-    def _joint_path(self, planner: str, q0: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
-        arm, obstacles, resolution, margin = self._collision_setup()
-        if planner == 'direct':
-            self._check_clear(arm, obstacles, margin, q0, q_goal)
-            if not _edges_free(arm, obstacles, q0[None], q_goal[None], resolution, margin)[0]:
-                raise Refused('the direct joint-space path collides with the scene (clearance '
-                              f'margin {margin:.3g} m): use planner prm or potential_field')
-            return np.array([q0, q_goal])
-        if planner == 'prm':
-            result = prm_plan(arm, obstacles, q0, q_goal, samples=self.param('prm_samples'),
-                              max_samples=self.param('prm_max_samples'),
-                              neighbours=self.param('prm_neighbours'), resolution=resolution,
-                              margin=margin, seed=self.param('prm_seed'),
-                              shortcut_iterations=self.param('prm_shortcut_iterations'))
-            if not result.success:
-                raise Refused(f'prm: {result.reason}')
-            return result.path
-        result = potential_field_plan(
-            arm, obstacles, q0, q_goal, alpha=self.param('pf_step'),
-            attractive=self.param('pf_attractive'), zeta=self.param('pf_zeta'),
-            d=self.param('pf_d'), eta=self.param('pf_eta'), rho0=self.param('pf_rho0'),
-            max_iterations=self.param('pf_max_iterations'),
-            max_random_walks=self.param('pf_max_random_walks'), margin=margin,
-            resolution=resolution, seed=self.param('pf_seed'))
-        if not result.success:
-            raise Refused(f'potential_field: {result.reason}')
-        # Thousands of small steps would each be a rest-to-rest segment: shorten first.
-        return shortcut_path(arm, obstacles, result.path, resolution=resolution, margin=margin,
-                             iterations=self.param('prm_shortcut_iterations'),
-                             seed=self.param('pf_seed'))
-
-    def _check_clear(self, arm, obstacles, margin, *qs) -> None:
-        for what, q in zip(('start', 'goal'), qs):
-            c = arm_clearance(arm, obstacles, q)
-            if c <= margin:
-                raise Refused(f'the {what} configuration is in collision with the scene '
-                              f'(clearance {c:.3g} m <= margin {margin:.3g} m)')
-
-    def _cartesian(self, q0: np.ndarray, T_goal: np.ndarray,
-                   q_goal: np.ndarray | None = None) -> JointSpaceTrajectory:
-        v, a = self._limits()
-        out = cartesian_trajectory(
-            self.chain, self.chain.fk(q0), T_goal, q0, profile=self.param('profile'),
-            v_max=self.param('cartesian_v_max'), a_max=self.param('cartesian_a_max'),
-            w_max=self.param('cartesian_w_max'), dw_max=self.param('cartesian_dw_max'),
-            joint_v_max=v, joint_a_max=a, rate_hz=self.param('sample_rate_hz'),
-            singularity_tol=self.param('singularity_tol'), **self._timing())
-        if not out.success:
-            raise Refused(f'cartesian: {out.reason}')
-        traj = out.trajectory
-        if q_goal is not None and np.max(np.abs(traj.positions[-1] - q_goal)) > \
-                CARTESIAN_GOAL_TOL:
-            raise Refused('cartesian: the straight line ends on another IK solution than the '
-                          f'goal joints ({np.round(traj.positions[-1], 4).tolist()} rad): '
-                          'use planner direct for this goal')
-        self._check_joint_samples(traj.positions)
-        return traj
-
-    def _check_joint_samples(self, Q: np.ndarray) -> None:
-        """Every step between consecutive samples, checked as a joint-space edge."""
-        arm, obstacles, resolution, margin = self._collision_setup()
-        if obstacles.count == 0:
-            return
-        self._check_clear(arm, obstacles, margin, Q[0], Q[-1])
-        free = _edges_free(arm, obstacles, Q[:-1], Q[1:], resolution, margin)
-        if not np.all(free):
-            k = int(np.argmin(free))
-            raise Refused(f'cartesian: the line collides with the scene (clearance margin '
-                          f'{margin:.3g} m) after {k} of {len(Q) - 1} steps')
-
-    # -- output ---------------------------------------------------------------------------
-    def _to_msg(self, traj: JointSpaceTrajectory) -> JointTrajectory:
-        points = to_points(traj, self.param('sample_rate_hz'))
-        chain = self.chain
-        v, a = self._limits()
-        pos = points.positions
-        if np.any(pos < chain.lower - 1e-9) or np.any(pos > chain.upper + 1e-9):
-            raise Refused('the trajectory leaves the joint limits (internal check)')
-        if np.any(np.abs(points.velocities) > v * (1 + LIMIT_SLACK)):
-            raise Refused('the trajectory exceeds the velocity limits (internal check)')
-        if self.param('profile') != 'linear' and np.any(
-                np.abs(points.accelerations) > a * (1 + LIMIT_SLACK)):
-            raise Refused('the trajectory exceeds the acceleration limits (internal check)')
-        return arrays_to_joint_trajectory(self.names, points.time_from_start, points.positions,
-                                          points.velocities, points.accelerations)
-
     # -- services ---------------------------------------------------------------------------
     def _srv_home(self, request, response):
         # Answered when planned (the caller learns the outcome), so on the executor thread.
@@ -513,8 +365,8 @@ class TrajectoryGenerator(TeleopNode):
         response.success = False
         if self._claim('home'):
             response.success = self._handle(
-                'home', lambda: self._plan_to_joints(
-                    home, 'direct' if planner == 'cartesian' else planner))
+                'home', lambda: self._plan(
+                    q_goal=home, planner='direct' if planner == 'cartesian' else planner))
         response.message = (f'trajectory to home_q {np.round(home, 4).tolist()} rad published'
                             if response.success else f'refused: {self._last_refusal}')
         return response
@@ -543,23 +395,17 @@ class TrajectoryGenerator(TeleopNode):
             q_now = self._current_q()
         except Refused:
             pass
-        if not start.header.frame_id:
-            if q_now is None:
-                raise Refused('a start pose without frame_id means the current tool pose, but '
-                              'there is no current joint state')
-            T_start = self.chain.fk(q_now)
-        else:
-            T_start = self._goal_pose(start)
+        if not start.header.frame_id and q_now is None:
+            raise Refused('a start pose without frame_id means the current tool pose, but '
+                          'there is no current joint state')
+        T_start = self._goal_pose(start) if start.header.frame_id else None
         T_goal = self._goal_pose(goal)
-        seed = q_now if q_now is not None else np.asarray(self.param('home_q'), dtype=float)
-        path = cartesian_path(self.chain, T_start, T_goal, seed,
-                              max_step=self.param('cartesian_step_m'),
-                              singularity_tol=self.param('singularity_tol'))
-        if not path.success:
-            raise Refused(path.reason)
-        if self.param('check_collisions'):
-            self._check_joint_samples(path.q)
-        return path.poses
+        seed = q_now if q_now is not None else self.param('home_q')
+        result = plan_line(self.chain, self.obstacles, T_goal, q_seed=seed, T_start=T_start,
+                           settings=self._settings())
+        if not result.ok:
+            raise Refused(result.reason)
+        return result.poses
 
     def on_shutdown(self) -> None:
         with self._state_lock:

@@ -1,5 +1,5 @@
 """Trajectories and paths: time scalings, multi-axis and Cartesian paths, potential fields,
-PRM, collision checking and scenes.
+PRM, collision checking, scenes, and the planner that picks among them.
 """
 from robo_teleop.core.planning.cartesian_path import (  # noqa: F401
     CartesianPath,
@@ -16,6 +16,7 @@ from robo_teleop.core.planning.collision import (  # noqa: F401
     batch_frames,
     certified_margin,
     edge_is_free,
+    edges_free,
     in_collision,
     interpolate_edge,
     link_clearances,
@@ -36,6 +37,14 @@ from robo_teleop.core.planning.multi_axis import (  # noqa: F401
     synchronized_profiles,
     to_points,
     via_point_spline,
+)
+from robo_teleop.core.planning.planner import (  # noqa: F401
+    PLANNERS,
+    PlanResult,
+    PlanSettings,
+    joint_limits_reason,
+    plan_joint_path,
+    plan_line,
 )
 from robo_teleop.core.planning.potential_field import (  # noqa: F401
     ATTRACTIVE,
@@ -133,11 +142,18 @@ __all__ = [
     'batch_frames',
     'certified_margin',
     'edge_is_free',
+    'edges_free',
     'in_collision',
     'interpolate_edge',
     'link_clearances',
     'segment_box_distance',
     'segment_sphere_distance',
+    'PLANNERS',
+    'PlanResult',
+    'PlanSettings',
+    'joint_limits_reason',
+    'plan_joint_path',
+    'plan_line',
     'Box',
     'Contact',
     'Scene',

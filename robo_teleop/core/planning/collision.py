@@ -39,6 +39,7 @@ __all__ = [
     'batch_frames',
     'certified_margin',
     'edge_is_free',
+    'edges_free',
     'in_collision',
     'interpolate_edge',
     'link_clearances',
@@ -541,6 +542,29 @@ def _edges_free(arm: ArmModel, obstacles: Obstacles, A: np.ndarray, B: np.ndarra
     Q = A[owner] + s[:, None] * (B - A)[owner]
     free = _min_clearance(arm, obstacles, Q, margin) > margin
     return np.logical_and.reduceat(free, first)
+
+
+def edges_free(arm: ArmModel, obstacles: Obstacles, A, B, *, resolution: float,
+               margin: float = 0.0) -> np.ndarray:
+    """For E straight joint-space edges ``A[e]`` -> ``B[e]`` (both (E, n), rad): True
+    where every configuration of :func:`interpolate_edge` (``resolution`` rad) stays
+    clear by more than ``margin`` m; all True without obstacles.
+
+    >>> from robo_teleop.config.robot import load_chain
+    >>> from robo_teleop.core.planning.scene import scene_from_dict
+    >>> arm = ArmModel(load_chain('puma560'), [0.05] * 6)
+    >>> obs = Obstacles.from_scene(scene_from_dict({'spheres': [
+    ...     {'radius': 0.05, 'position': [-0.35, -0.15, 0.45]}]}))
+    >>> edges_free(arm, obs, np.zeros((2, 6)), [[0, 1.0, 0, 0, 0, 0], [0, 1.6, 0, 0, 0, 0]],
+    ...            resolution=0.05).tolist()
+    [True, False]
+    """
+    n = arm.chain.n
+    A = as_finite_array(A, 'A', (None, n))
+    B = as_finite_array(B, 'B', A.shape)
+    resolution = _check_resolution(resolution)
+    margin = _check_margin(margin)
+    return _edges_free(arm, obstacles, A, B, resolution, margin)
 
 
 def edge_is_free(arm: ArmModel, obstacles: Obstacles, qa, qb, *, resolution: float,
