@@ -34,8 +34,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
-from robo_teleop.nodes.recorder import adapted_qos, message_class
 from robo_teleop.ros.fastdds_shm import clear_orphaned_shm_ports
+from robo_teleop.ros.graph import adapted_qos, message_class
 from robo_teleop.ros.runner import use_fastdds_profile
 
 # On localhost a publisher is found within a fraction of a second, or after the next announcement

@@ -1,50 +1,27 @@
 """Records every topic of the graph, raw CDR, into a rosbag2 MCAP folder.
 
-What it does, as ``ros2 bag record -a -s mcap`` does in Jazzy:
+As ``ros2 bag record -a -s mcap`` does: every ``discovery_period`` it
+subscribes to each new topic with a publisher (``topics: [all]`` or the listed
+names, minus hidden topics and ``exclude_regex``), with the QoS that matches
+every publisher (:func:`~robo_teleop.ros.graph.adapted_qos`, remade when a
+weaker publisher joins). Subscriptions are ``raw=True``: the bytes are written
+as the wire carried them. They are polled (``ros.polled``): DDS queues each
+topic (``queue_depth``) and every ``drain_period`` the node takes them all,
+merges them in receive order and writes them; a callback per message would
+cost most of its CPU. log_time is the middleware's receive time, publish_time
+the publisher's source timestamp, as rosbag2 writes them.
 
-- every ``discovery_period`` it looks at the graph and subscribes to each new
-  topic that has a publisher (``topics: [all]``, or the listed names), minus
-  hidden topics (a name part starting with ``_``) and ``exclude_regex``.
-  ``/rosout`` and ``/parameter_events`` are recorded like any topic: they are
-  low-rate and ``/rosout`` says what went wrong in a run.
-- QoS follows the publishers (rosbag2's ``adapt_request_to_offers``): reliable
-  only if every publisher is reliable, transient local only if every
-  publisher is; so best-effort 1 kHz streams are subscribed best effort and
-  ``/robot_description`` gets its latched message. If a weaker publisher joins
-  later, the subscription is remade with the weaker QoS.
-- ``raw=True`` subscriptions: the CDR bytes are written as the wire carried
-  them, never re-serialized (DESIGN.md section 5: Fast CDR 2's padding after an
-  empty trailing sequence is real traffic).
-- The subscriptions are polled (``ros.polled``): DDS queues each topic's
-  messages (``queue_depth``) and every ``drain_period`` the node takes them
-  all, merges the topics in receive order and writes them. An executor
-  callback per message costs the recorder most of its CPU (8 topics at 1 kHz).
-- log_time is the middleware's receive time of each message (system clock;
-  with ``use_sim_time``, shifted onto the node's clock at the drain), and
-  publish_time the publisher's source timestamp, as rosbag2 does.
-- counts per topic messages received and written; ``dropped`` = received but
-  not written (a failed write), ``missed`` = gaps in a publisher's sequence
-  numbers (topics with one publisher): samples it wrote that never reached the
-  bag, lost on the way or overwritten in a full queue (which DDS does not
-  report; ``queue_depth`` keeps that unlikely). The subscriptions take no QoS
-  message-lost event: in Jazzy's rmw_fastrtps, taking one while a DDS thread
-  reports a loss deadlocks the two (lock order: the event's mutex, then the
-  reader's, against the reader's, then the event's; fixed upstream in
-  ros2/rmw_fastrtps#890): the main thread hangs in ``get_sample_lost_status``
-  and the shared-memory listener in ``update_sample_lost``, the bag drains no
-  more, and the node does not stop. The sequence gaps count the same losses.
-  Counted from the first sample received, so what was published before the
-  recorder subscribed is not.
-  ``full_queues`` counts the drains that found a topic's queue full (so the
-  overwrites happened there, not on the way) and ``drain_gap_ms_max`` is the
-  longest the queues went untaken.
-- SIGINT/SIGTERM close the bag: last chunk, summary, footer, metadata.yaml.
-  A SIGKILL leaves the completed chunks (flushed every discovery period)
-  without footer and metadata.yaml: ``robo_teleop.bag.recover_bag`` repairs it.
+Counted per topic: received, written, ``dropped`` (received, not written),
+``missed`` (gaps in a single publisher's sequence numbers: samples lost on the
+way or overwritten in a full queue, which DDS does not report), ``full_queues``
+and ``drain_gap_ms_max``. The subscriptions take no QoS message-lost event:
+in Jazzy's rmw_fastrtps taking one while a DDS thread reports a loss can
+deadlock the two (ros2/rmw_fastrtps#890); the sequence gaps count the same
+losses. SIGINT/SIGTERM close the bag (last chunk, summary, footer,
+metadata.yaml); after a SIGKILL ``robo_teleop.bag.recover_bag`` repairs it.
 """
 from __future__ import annotations
 
-import importlib
 import re
 import time
 from dataclasses import dataclass
@@ -53,10 +30,11 @@ from operator import itemgetter
 from rclpy.clock import Clock, ClockType
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.logging import get_logger
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from robo_teleop.bag import COMPRESSIONS, DEFAULT_CHUNK_SIZE, BagWriter, qos_to_dict
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
+from robo_teleop.ros.graph import adapted_qos, is_hidden, message_class
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.runner import run_node
 
@@ -81,32 +59,6 @@ class RecordedTopic:
     missed: int = 0
     full_queues: int = 0      # drains that found its queue full: samples overwritten there
     last_sequence: int = 0
-
-
-def adapted_qos(publisher_qos: list, depth: int) -> QoSProfile:
-    """The subscription QoS that matches every publisher (rosbag2's adapt_request_to_offers)."""
-    reliable = bool(publisher_qos) and all(
-        q.reliability == ReliabilityPolicy.RELIABLE for q in publisher_qos)
-    transient = bool(publisher_qos) and all(
-        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in publisher_qos)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
-                    else DurabilityPolicy.VOLATILE))
-
-
-def is_hidden(topic: str) -> bool:
-    return any(part.startswith('_') for part in topic.split('/'))
-
-
-def message_class(type_name: str):
-    """The Python message class of 'pkg/msg/Type'; ValueError if it is not installed."""
-    try:
-        package, namespace, name = type_name.split('/')
-        return getattr(importlib.import_module(f'{package}.{namespace}'), name)
-    except (ValueError, ImportError, AttributeError):
-        raise ValueError(f'message type {type_name!r} is not installed') from None
 
 
 class Recorder(TeleopNode):
