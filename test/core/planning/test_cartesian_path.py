@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain
 from robo_teleop.core.kinematics.ik import ik_closest, ik_decoupled
 from robo_teleop.core.math.quaternions import quat_slerp, quat_to_rot, rot_to_quat
 from robo_teleop.core.math.rotations import rotation_distance, rpy_to_rot
@@ -20,7 +20,6 @@ from robo_teleop.core.planning.cartesian_path import (
 )
 from robo_teleop.core.planning.profiles import PROFILES
 
-PUMA = load_chain('puma560')
 HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
 LIMITS = dict(v_max=0.5, a_max=2.0, w_max=1.5, dw_max=5.0,
               joint_v_max=PUMA.velocity_limit, joint_a_max=10.0, rate_hz=100.0)

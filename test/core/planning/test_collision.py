@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain
 from robo_teleop.core.math.rotations import rpy_to_rot
 from robo_teleop.core.planning.collision import (
     ArmModel,
@@ -23,7 +23,6 @@ from robo_teleop.core.planning.collision import (
 )
 from robo_teleop.core.planning.scene import scene_from_dict
 
-PUMA = load_chain('puma560')
 RADII = [0.08, 0.06, 0.05, 0.04, 0.04, 0.025]
 ARM = ArmModel(PUMA, RADII)
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain
 from robo_teleop.core.kinematics.serial_chain import SerialChain
 from robo_teleop.core.planning.collision import ArmModel, Obstacles, arm_clearance, interpolate_edge
 from robo_teleop.core.planning.potential_field import (
@@ -20,7 +20,6 @@ from robo_teleop.core.planning.potential_field import (
 )
 from robo_teleop.core.planning.scene import scene_from_dict
 
-PUMA = load_chain('puma560')
 ARM = ArmModel(PUMA, [0.08, 0.06, 0.05, 0.04, 0.04, 0.025])
 FREE = Obstacles.from_scene(scene_from_dict({}))
 Q_START = np.radians([-30.0, -40.0, 40.0, 0.0, -60.0, 0.0])

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from robots import PUMA
 
-from robo_teleop.config.robot import load_chain
 from robo_teleop.core.planning.collision import (
     ArmModel,
     Obstacles,
@@ -27,7 +27,6 @@ from robo_teleop.core.planning.prm import (
 from robo_teleop.core.planning.profiles import PROFILES
 from robo_teleop.core.planning.scene import scene_from_dict
 
-PUMA = load_chain('puma560')
 ARM = ArmModel(PUMA, [0.08, 0.06, 0.05, 0.04, 0.04, 0.025])
 # A wall in the plane y = 0 in front of the robot, 0.7 m wide (x from 0.3 to 1.0) and
 # 0.8 m tall (z from -0.4 to 0.4): the tool starts on its -y side and ends on its +y side.
