@@ -54,7 +54,7 @@ WARM_NOISE = 0.1  # rad
 DLS_TARGETS = 200  # the numeric IK is slow: fewer targets
 TOOL_LINK = 6  # PyBullet link index of slave_ee (the fixed joint after joint_6)
 
-#: DESIGN.md section 7 targets.
+#: docs/design.md, "Targets" targets.
 TARGET_IK_US = 10.0
 TARGET_IK_SPEEDUP = 1.5
 TARGET_FK_US = 6.0
@@ -397,7 +397,7 @@ def main(argv=None) -> int:
         (f'batch IK >= {TARGET_BATCH_IK / 1e6:g} M solutions/s', batch['ik_batch_per_s'],
          batch['ik_batch_per_s'] >= TARGET_BATCH_IK),
     ]
-    print('\ntargets (DESIGN.md section 7):')
+    print('\ntargets (docs/design.md, "Targets"):')
     for label, value, passed in checks:
         print(f'  {"PASS" if passed else "FAIL"}  {label}: {_fmt(value, ".4g")}')
     report = {

@@ -3,7 +3,7 @@
 
     .venv/bin/python benchmarks/bench_recorder.py [--duration 20] [--compression none]
 
-A graph-shaped load (DESIGN.md section 5): eight 1 kHz topics (JointState,
+A graph-shaped load (docs/design.md, "Set-up and environment"): eight 1 kHz topics (JointState,
 PoseStamped, TwistStamped, WrenchStamped) from four publisher processes, each an
 EventsExecutor with one 1 kHz timer, as the real nodes are. Two subscribers run
 side by side on the same load, in the same measuring window:

@@ -33,7 +33,7 @@ lost in gaps over 2 ms and its longest gap, the floor under "no cycle over
 5 ms" that no process here can beat. Two figures say how fast the machine is
 at the moment: one FK (the interpreter's speed, against the README's) and a
 JointState round trip between two fresh rclpy processes (a wake-up across
-processes, against DESIGN.md section 5's 0.22 ms): the loop's cost per cycle
+processes, against docs/design.md's "Set-up and environment" 0.22 ms): the loop's cost per cycle
 follows the second more than the first.
 """
 from __future__ import annotations
@@ -113,7 +113,8 @@ except KeyboardInterrupt:
 
 # The machine's cost of a wake-up across processes, before any node runs: a JointState
 # round trip between two rclpy processes (EventsExecutor, CDR bytes, as the nodes), which
-# DESIGN.md section 5 measured at 0.22 ms median, 0.55 ms p99 when the project began.
+# The design (docs/design.md, "Set-up and environment") measured 0.22 ms median,
+# 0.55 ms p99 when the project began.
 ECHO = r'''
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -156,7 +157,7 @@ r = np.asarray(rtt) * 1e3
 print(json.dumps({'samples': len(r), 'median_ms': float(np.median(r)) if len(r) else None,
                   'p99_ms': float(np.percentile(r, 99)) if len(r) else None}))
 '''
-DESIGN_ROUND_TRIP_MS = (0.22, 0.55)     # median, p99: DESIGN.md section 5
+DESIGN_ROUND_TRIP_MS = (0.22, 0.55)     # median, p99: docs/design.md, "Set-up and environment"
 
 
 def machine_round_trip(env: dict, pings: int = 500) -> dict:
@@ -502,7 +503,7 @@ def main() -> int:
     if (rt := speed['round_trip'])['samples']:
         print(f'machine wake-ups: JointState round trip between two processes, before the '
               f'nodes, median {rt["median_ms"]:.2f} ms, p99 {rt["p99_ms"]:.2f} ms '
-              f'({rt["samples"]} pings; DESIGN.md section 5: {DESIGN_ROUND_TRIP_MS[0]} / '
+              f'({rt["samples"]} pings; the design: {DESIGN_ROUND_TRIP_MS[0]} / '
               f'{DESIGN_ROUND_TRIP_MS[1]} ms)')
     if args.no_rt_throttle:
         throttle = f'off for the run ({rt_runtime} before and after)'

@@ -51,7 +51,7 @@ NO_BUTTONS = (False,) * len(BUTTON_NAMES)
 DEFAULT_HAND = VirtualHand(stiffness=300.0, damping=3.0, rotational_stiffness=0.02,
                            rotational_damping=5.0e-4)
 
-#: Half the Touch's workspace box (70 x 160 x 120 mm, DESIGN.md section 4) around home, m.
+#: Half the Touch's workspace box (70 x 160 x 120 mm, docs/design.md, "The robots") around home, m.
 WORKSPACE_HALF_EXTENT = (0.035, 0.080, 0.060)
 
 #: Keyboard: key -> (axis, sign) for a step of the target, or the name of an action.

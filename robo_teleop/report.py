@@ -50,7 +50,7 @@ import numpy as np
 from robo_teleop.bag import read_bag
 from robo_teleop.config.robot import load_chain
 
-# Targets the report checks (DESIGN.md section 7 and the teleop issue). Latency, master
+# Targets the report checks (docs/design.md, "Targets" and the teleop issue). Latency, master
 # stamp -> command, is judged where the loop sends it and where the slave receives it;
 # the recorder's receive times (its middleware's, ahead of its queue) are shown, not
 # judged: a starved recorder's listener is late too, and a starved recorder is no slower loop.

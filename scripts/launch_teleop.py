@@ -52,7 +52,7 @@ STACKS_WAIT_S = 1.0         # for a node that did not stop to print its stacks
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
-# --loop-rate-hz: no faster than DESIGN.md's 1 kHz; no slower than 50 Hz, where a pose
+# --loop-rate-hz: no faster than the design's 1 kHz; no slower than 50 Hz, where a pose
 # comes every 20 ms, inside the controller's 50 ms stale-master timeout.
 LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
 SHORT_OF_RATE = 0.9          # a loop below this fraction of its set rate: say what to try
@@ -91,7 +91,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--aux-divisor', type=int, default=None, metavar='N',
                    help='publish the 1 kHz streams the loop does not read (master twist and '
                         'joint states, slave wrench, ee pose) every Nth cycle; for small '
-                        'machines (default: every cycle, DESIGN.md rates, except as '
+                        'machines (default: every cycle, the design\'s rates, except as '
                         '--realtime auto says). The controller reads /slave/wrench only '
                         'with feedback force_reflection')
     p.add_argument('--loop-rate-hz', type=float, default=None, metavar='HZ',
@@ -201,14 +201,14 @@ def loop_scheduling(choice: str, wanted: list[str], cores: int,
     ``--aux-divisor`` in effect (None: the params files'), for ``--realtime choice``.
 
     With the recorder beside the loop on fewer than four cores the graph at
-    DESIGN.md's rates does not fit: with the loop real-time, the recorder under the
+    the design's rates does not fit: with the loop real-time, the recorder under the
     normal scheduler goes without CPU and misses messages; with every node under the
     normal scheduler, the bag is whole but the loop falls short of its rate. The
     four streams the loop does not read at 500 Hz instead (2,000 messages a second
     fewer) and the recorder real-time above the loop (its params file) leave room
     for both. So there auto runs the loop real-time with
     :data:`SMALL_MACHINE_AUX_DIVISOR`, unless ``--aux-divisor`` says otherwise:
-    below it (DESIGN.md's rates), under the normal scheduler.
+    below it (the design's rates), under the normal scheduler.
 
     >>> loop = ['recorder', 'bilateral_controller', 'master_device', 'slave_sim']
     >>> loop_scheduling('auto', loop, 2, None), loop_scheduling('auto', loop, 2, 1)
@@ -553,7 +553,7 @@ def main(argv=None) -> int:
     if aux_divisor != args.aux_divisor:
         print(f'launch: {os.cpu_count()} cores for the whole graph: the loop asks for real-time '
               f'and the streams it does not read go out one cycle in {aux_divisor} '
-              f'(--aux-divisor {aux_divisor}); --aux-divisor 1 keeps DESIGN.md\'s rates, the '
+              f'(--aux-divisor {aux_divisor}); --aux-divisor 1 keeps the design\'s rates, the '
               'loop then under the normal scheduler', flush=True)
     stop_requested = threading.Event()
 

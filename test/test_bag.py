@@ -213,8 +213,8 @@ def test_rosbags_lists_every_topic_type_count_and_the_exact_bytes(tmp_path):
     assert qos['/robot_description'].durability.name == 'TRANSIENT_LOCAL'
     for topic, items in sent.items():   # what the wire carried, padding bytes included
         assert raw[topic] == [(data, t) for _, data, t in items]
-    # Documented in DESIGN.md section 5: rosbags' strict decoder refuses the padding
-    # after an empty trailing sequence, so decoding is mcap_ros2's job.
+    # Documented in docs/design.md, "Set-up and environment": rosbags' strict decoder
+    # refuses the padding after an empty trailing sequence, so decoding is mcap_ros2's job.
     store = get_typestore(Stores.ROS2_JAZZY)
     with pytest.raises(Exception, match='size mismatch'):
         store.deserialize_cdr(raw['/slave/joint_states'][0][0], 'sensor_msgs/msg/JointState')

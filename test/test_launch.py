@@ -176,7 +176,7 @@ def test_realtime_auto_beside_the_recorder_on_few_cores_thins_the_unread_streams
     assert lt.loop_scheduling('auto', loop, 2, None) == (True, None)
     assert lt.loop_scheduling('auto', graph, 2, None) == (True, lt.SMALL_MACHINE_AUX_DIVISOR)
     assert lt.loop_scheduling('auto', graph, 2, 10) == (True, 10)       # the user's own
-    assert lt.loop_scheduling('auto', graph, 2, 1) == (False, 1)        # DESIGN.md's rates
+    assert lt.loop_scheduling('auto', graph, 2, 1) == (False, 1)        # the design's rates
     assert lt.loop_scheduling('auto', graph, 4, None) == (True, None)
     assert lt.loop_scheduling('auto', ['recorder', 'kinematics'], 2, None) == (True, None)
     assert lt.loop_scheduling('on', graph, 2, None) == (True, None)

@@ -6,6 +6,7 @@ declared default, and ``docs/configuration.md`` lists every declared name.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import pytest
 import yaml
 
 from robo_teleop.core.params import params_of
+from robo_teleop.core.planning.planner import PlanSettings
 from robo_teleop.core.teleop.teleop_controller import TeleopConfig
 from robo_teleop.ros.base_node import REALTIME_BUDGET, REALTIME_PRIORITY, TeleopNode
 
@@ -60,10 +62,14 @@ def test_every_declared_parameter_is_documented(node):
     assert not missing, f'docs/configuration.md does not name {node}: {missing}'
 
 
-def test_the_controller_declares_its_core_settings_with_the_same_names_and_defaults():
-    specs = declared('bilateral_controller')
-    config = TeleopConfig()
-    for p in params_of(TeleopConfig):
+@pytest.mark.parametrize('node, settings', [('bilateral_controller', TeleopConfig),
+                                            ('trajectory_generator', PlanSettings)])
+def test_a_node_declares_its_core_settings_with_the_same_names_and_defaults(node, settings):
+    specs = declared(node)
+    rows = params_of(settings)
+    assert rows
+    defaults = {f.name: f.default for f in dataclasses.fields(settings)}
+    for p in rows:
         assert specs[p.name] == p
-        value = getattr(config, p.name)
+        value = defaults[p.name]
         assert (list(value) if isinstance(value, tuple) else value) == p.default

@@ -1,4 +1,4 @@
-# Master device: a Geomagic Touch class haptic arm (DESIGN.md section 4).
+# Master device: a Geomagic Touch class haptic arm (docs/design.md, "The robots").
 # SI units throughout (m, rad, s, kg, N, N m, A, V, ohm, H); degrees only in comments.
 # Read by robo_teleop.config.device.load_device_config -> core.haptic_device.TouchParameters.
 #

@@ -1,4 +1,4 @@
-# PUMA 560 slave arm (DESIGN.md section 4): standard Denavit-Hartenberg,
+# PUMA 560 slave arm (docs/design.md, "The robots"): standard Denavit-Hartenberg,
 # theta_i = q_i + theta_offset_i, A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha).
 # Kinematics: Corke's standard-DH PUMA 560 without his 0.672 m pedestal;
 # d6 = 0.1 m is the tool length, so DH frame 6 is the tool frame slave_ee.

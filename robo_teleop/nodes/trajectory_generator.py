@@ -1,6 +1,6 @@
 """Smooth feasible joint trajectories to goals: profiles, Cartesian lines, planners.
 
-Topics and services (DESIGN.md section 2):
+Topics and services (docs/design.md, "Interfaces"):
 
 - in ``slave/joint_states`` (sensor_msgs/JointState, best effort): the current
   state, the start of every trajectory. Goals are refused while none has
@@ -9,7 +9,7 @@ Topics and services (DESIGN.md section 2):
   matched by name (``joint_1`` ... ``joint_6``), positions only.
 - in ``trajectory/goal_pose`` (geometry_msgs/PoseStamped, reliable): a tool
   goal, a pose of ``slave_ee`` in ``slave_base`` (``header.frame_id``
-  ``slave_base``, ``world`` or empty). **Deviation from DESIGN.md**, which
+  ``slave_base``, ``world`` or empty). **Deviation from the design** (docs/design.md), which
   puts both goal types on ``trajectory/goal``: a topic has one type, and
   rclpy refuses a second subscription of another type on the same name in
   one node (``RCLError: Failed to create subscription: invalid allocator``),
@@ -36,7 +36,7 @@ policy (``check_collisions``, ``link_radii``, ``clearance_margin``,
 ``check_resolution``) are :mod:`robo_teleop.core.planning.planner`'s, which
 this node feeds with its parameters of the same names.
 
-Bad input (DESIGN.md section 6) is refused with the reason logged and on
+Bad input (docs/design.md, "Bad input and faults") is refused with the reason logged and on
 ``teleop/status``, and nothing is published: NaN/Inf, wrong joint names, a
 goal outside the joint limits or unreachable, the goal equal to the current
 state (t0 = tf), an infeasible LSPB speed or too short a duration, a start
@@ -64,17 +64,15 @@ from trajectory_msgs.msg import JointTrajectory
 from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain, load_home_q
 from robo_teleop.config.scene import load_scene
+from robo_teleop.core.params import params_of
 from robo_teleop.core.planning.collision import Obstacles
 from robo_teleop.core.planning.planner import (
-    PLANNERS,
     PlanResult,
     PlanSettings,
     joint_limits_reason,
     plan_joint_path,
     plan_line,
 )
-from robo_teleop.core.planning.potential_field import ATTRACTIVE
-from robo_teleop.core.planning.profiles import PROFILES
 from robo_teleop.core.planning.scene import Scene
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.cdr import JointStateDecoder
@@ -90,7 +88,8 @@ from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'trajectory_generator'
 BASE_FRAME = 'slave_base'
-POSE_FRAMES = ('', 'slave_base', 'world')   # world = slave_base by default (DESIGN.md 2)
+# world = slave_base by default (docs/design.md, "Frames, units and QoS")
+POSE_FRAMES = ('', 'slave_base', 'world')
 
 #: Joint acceleration limits at a_max_scale = 1 (the robot file has none), rad/s^2.
 DEFAULT_A_MAX = [3.0, 3.0, 3.0, 6.0, 6.0, 6.0]
@@ -108,59 +107,17 @@ class TrajectoryGenerator(TeleopNode):
     """Smooth feasible joint trajectories to goals: profiles, Cartesian lines, planners."""
 
     PARAMETERS = (
-        Param('profile', 'quintic', 'time profile', choices=PROFILES),
-        Param('planner', 'direct', 'path planner', choices=PLANNERS),
-        Param('sample_rate_hz', 100.0, 'trajectory point rate', 'Hz', range=(1.0, 1000.0)),
+        *params_of(PlanSettings),
         Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
               read_only=True),
         Param('scene', 'scenes/default.yaml', 'obstacles, relative to config/', read_only=True),
-        Param('v_max_scale', 0.5, "fraction of the robot's joint velocity limits",
-              range=(0.01, 1.0)),
         Param('a_max', DEFAULT_A_MAX, 'joint acceleration limits at a_max_scale = 1',
               'rad/s^2'),
-        Param('a_max_scale', 1.0, 'fraction of a_max', range=(0.01, 1.0)),
-        Param('duration_s', 0.0, 'trajectory duration (0: as fast as the limits allow)', 's',
-              range=(0.0, 3600.0)),
-        Param('lspb_speed', 0.0, 'lspb cruise speed with duration_s (0: from the limits); '
-              'rad/s of the joint that moves most, m/s on a Cartesian line', range=(0.0, 100.0)),
         Param('home_q', load_home_q().tolist(),
               "home configuration (default: the robot table's joint homes)", 'rad'),
         Param('joint_state_timeout_s', 1.0, 'refuse goals when the joint state is older',
               's', range=(0.01, 60.0)),
-        Param('cartesian_v_max', 0.1, 'tool speed limit on Cartesian lines', 'm/s',
-              range=(0.001, 2.0)),
-        Param('cartesian_a_max', 0.5, 'tool acceleration limit on Cartesian lines', 'm/s^2',
-              range=(0.001, 20.0)),
-        Param('cartesian_w_max', 0.5, 'tool angular speed limit', 'rad/s', range=(0.001, 10.0)),
-        Param('cartesian_dw_max', 2.0, 'tool angular acceleration limit', 'rad/s^2',
-              range=(0.001, 100.0)),
-        Param('cartesian_step_m', 0.005, 'pose spacing of ~/plan paths', 'm',
-              range=(0.0001, 0.5)),
-        Param('singularity_tol', 0.02, 'refuse lines whose singularity measures drop below',
-              range=(0.0, 0.5)),
-        Param('check_collisions', True, 'check paths against the scene'),
         Param('link_radii', DEFAULT_LINK_RADII, 'capsule radius of each link', 'm'),
-        Param('clearance_margin', 0.01, 'clearance kept from obstacles on top of the '
-              'certified margin', 'm', range=(0.0, 0.5)),
-        Param('check_resolution', 0.02, 'largest joint step between collision checks', 'rad',
-              range=(0.001, 0.5)),
-        Param('prm_samples', 200, 'PRM samples per batch', range=(1, 100000)),
-        Param('prm_max_samples', 2000, 'PRM budget: samples in all', range=(0, 1000000)),
-        Param('prm_neighbours', 10, 'PRM k nearest neighbours', range=(1, 100)),
-        Param('prm_seed', 0, 'PRM random seed', range=(0, 2 ** 31 - 1)),
-        Param('prm_shortcut_iterations', 50, 'random shortcut attempts', range=(0, 100000)),
-        Param('pf_step', 0.01, 'potential field step alpha', 'rad', range=(1e-4, 0.5)),
-        Param('pf_attractive', 'combined', 'attractive well', choices=ATTRACTIVE),
-        Param('pf_zeta', 1.0, 'attractive gain zeta', range=(1e-6, 1e6)),
-        Param('pf_d', 0.1, 'combined well: parabolic within this distance', 'm',
-              range=(1e-4, 10.0)),
-        Param('pf_eta', 1e-4, 'repulsive gain eta', range=(1e-12, 1e3)),
-        Param('pf_rho0', 0.15, 'repulsive region of influence', 'm', range=(1e-3, 2.0)),
-        Param('pf_max_iterations', 3000, 'potential field budget: steps',
-              range=(1, 1000000)),
-        Param('pf_max_random_walks', 10, 'potential field budget: random walks',
-              range=(0, 10000)),
-        Param('pf_seed', 0, 'random-walk seed', range=(0, 2 ** 31 - 1)),
     )
 
     def __init__(self, **node_kwargs) -> None:

@@ -3,7 +3,7 @@
 A node subclasses :class:`TeleopNode`, lists its :class:`Param` rows in
 ``PARAMETERS``, overrides :meth:`status_values` (key -> value shown on
 ``/teleop/status``) and calls :meth:`reject` for every bad input it refuses
-(DESIGN.md section 6: a clear error, logged once per burst, counted on the
+(docs/design.md, "Bad input and faults": a clear error, logged once per burst, counted on the
 status topic, nothing changed).
 """
 from __future__ import annotations
@@ -50,7 +50,7 @@ from robo_teleop.ros.scheduling import (
 )
 
 STATUS_TOPIC = 'teleop/status'
-STATUS_PERIOD_S = 0.1   # 10 Hz, DESIGN.md section 2
+STATUS_PERIOD_S = 0.1   # 10 Hz, docs/design.md, "Interfaces"
 BURST_S = 1.0           # a rejection burst is logged once per this interval
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR

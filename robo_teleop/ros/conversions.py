@@ -4,7 +4,7 @@ ROS messages carry quaternions as (x, y, z, w); robo_teleop.core uses
 (w, x, y, z). The reordering happens here and nowhere else. Readers of
 messages validate what they read (finite values, names, sizes, unit
 quaternions) and raise ``ValueError`` with a clear reason; the node turns
-that into a rejection (DESIGN.md section 6).
+that into a rejection (docs/design.md, "Bad input and faults").
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The graph's QoS profiles (DESIGN.md section 2)."""
+"""The graph's QoS profiles (docs/design.md, "Interfaces")."""
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,

@@ -1,6 +1,6 @@
 """Spin one node the way that holds 1 kHz and still stops cleanly.
 
-DESIGN.md section 5: the EventsExecutor is what makes 1 kHz possible on two
+docs/design.md, "Set-up and environment": the EventsExecutor is what makes 1 kHz possible on two
 cores, and its ``spin()`` ignores SIGINT/SIGTERM in the Jazzy wheel, so we
 spin it in slices (``spin_until_future_complete`` with a timeout) on a Future
 that our SIGINT/SIGTERM handler completes, and look at our stop flag between

@@ -191,7 +191,7 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
                                                               tmp_path, request):
     """The whole teleop loop, each node its own process: the scripted master_device at
     about 0.1 m/s hand speed, the controller at mu = 1 (so the tool also moves at
-    0.1 m/s: DESIGN.md section 7's figure), slave_sim; compared by header stamps."""
+    0.1 m/s: docs/design.md's "Targets" figure), slave_sim; compared by header stamps."""
     session = tmp_path / 'square.yaml'
     session.write_text(SQUARE_SESSION)
     mu = 1.0

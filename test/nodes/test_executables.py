@@ -1,4 +1,4 @@
-"""Every executable of DESIGN.md section 2 is a real node that starts and stops cleanly."""
+"""Every executable of docs/design.md, "Interfaces" is a real node that starts and stops cleanly."""
 from __future__ import annotations
 
 import signal

@@ -36,7 +36,7 @@ TEST_TOPICS = {'/slave/joint_states': 'sensor_msgs/msg/JointState',
 
 
 def joint_state(i: int) -> JointState:
-    # No effort: the Fast CDR 2 padding case of DESIGN.md section 5.
+    # No effort: the Fast CDR 2 padding case of docs/design.md, "Set-up and environment".
     msg = JointState(name=['joint_1', 'joint_2'], position=[0.01 * i, -1.0], velocity=[2.0, i])
     msg.header.stamp.sec, msg.header.frame_id = i, 'slave_base'
     return msg

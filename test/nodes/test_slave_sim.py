@@ -34,7 +34,7 @@ CHAIN = load_chain('puma560')
 NAMES = list(CHAIN.joint_names)
 HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
 RATE_HZ = 1000.0
-#: PyBullet's link poses are single precision (DESIGN.md section 4).
+#: PyBullet's link poses are single precision (docs/design.md, "The robots").
 FLOAT32_POS, FLOAT32_ROT = 2e-6, 2e-6
 
 

@@ -21,7 +21,7 @@ from robo_teleop.sim.arm_sim import ArmSim, GuiUnavailable
 URDF = chain_to_urdf(CHAIN, name='puma560', base_link='slave_base', tool_link='slave_ee')
 HOME = np.radians([0.0, -55.0, 50.0, 0.0, -75.0, 0.0])
 DT = 1e-3
-#: PyBullet's link poses are single precision (DESIGN.md section 4).
+#: PyBullet's link poses are single precision (docs/design.md, "The robots").
 FLOAT32_POS, FLOAT32_ROT = 2e-6, 2e-6
 KP = np.array([2500.0, 2500.0, 600.0, 40.0, 25.0, 4.0])
 KD = np.array([100.0, 100.0, 20.0, 0.4, 0.2, 0.02])

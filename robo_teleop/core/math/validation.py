@@ -1,7 +1,7 @@
 """Input checks shared by the core: finite numbers, shapes, SO(3).
 
 Every public core function validates what it is given and raises
-``ValueError`` naming the argument and the problem (DESIGN.md section 6:
+``ValueError`` naming the argument and the problem (docs/design.md, "Bad input and faults":
 bad input gets a clear error and changes nothing). Hot-path functions may
 skip these checks when they document that they do.
 """

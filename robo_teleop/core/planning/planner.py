@@ -47,6 +47,7 @@ import numpy as np
 
 from robo_teleop.core.kinematics.ik import ik_closest
 from robo_teleop.core.kinematics.serial_chain import SerialChain
+from robo_teleop.core.params import param_field
 from robo_teleop.core.planning.cartesian_path import cartesian_path, cartesian_trajectory
 from robo_teleop.core.planning.collision import (
     ArmModel,
@@ -83,42 +84,57 @@ _NO_OBSTACLES = Obstacles.from_bodies([])
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class PlanSettings:
-    """How to plan and time: every field is a trajectory_generator parameter of that name
-    (the defaults are its defaults; ``a_max`` and ``link_radii`` (n,) have none, they
-    belong to the robot). Units: rad, s, m; see the module docstring for their use."""
+    """How to plan and time. The :func:`~robo_teleop.core.params.param_field` fields are
+    trajectory_generator's parameters of that name, declared from here; ``a_max`` and
+    ``link_radii`` (n,) have no default, they belong to the robot. Units: rad, s, m; see
+    the module docstring for their use."""
 
     a_max: np.ndarray                       # (n,) rad/s^2 at a_max_scale = 1
     link_radii: np.ndarray                  # (n,) m, capsule radius of each link
-    planner: str = 'direct'
-    profile: str = 'quintic'
-    sample_rate_hz: float = 100.0
-    v_max_scale: float = 0.5
-    a_max_scale: float = 1.0
-    duration_s: float = 0.0                 # 0: as fast as the limits allow
-    lspb_speed: float = 0.0                 # 0: from the limits
-    cartesian_v_max: float = 0.1
-    cartesian_a_max: float = 0.5
-    cartesian_w_max: float = 0.5
-    cartesian_dw_max: float = 2.0
-    cartesian_step_m: float = 0.005         # pose spacing of plan_line
-    singularity_tol: float = 0.02
-    check_collisions: bool = True
-    clearance_margin: float = 0.01
-    check_resolution: float = 0.02
-    prm_samples: int = 200
-    prm_max_samples: int = 2000
-    prm_neighbours: int = 10
-    prm_seed: int = 0
-    prm_shortcut_iterations: int = 50       # also shortens potential-field paths
-    pf_step: float = 0.01
-    pf_attractive: str = 'combined'
-    pf_zeta: float = 1.0
-    pf_d: float = 0.1
-    pf_eta: float = 1e-4
-    pf_rho0: float = 0.15
-    pf_max_iterations: int = 3000
-    pf_max_random_walks: int = 10
-    pf_seed: int = 0
+    planner: str = param_field('direct', 'path planner', choices=PLANNERS)
+    profile: str = param_field('quintic', 'time profile', choices=PROFILES)
+    sample_rate_hz: float = param_field(100.0, 'trajectory point rate', 'Hz', range=(1.0, 1000.0))
+    v_max_scale: float = param_field(0.5, "fraction of the robot's joint velocity limits",
+                                     range=(0.01, 1.0))
+    a_max_scale: float = param_field(1.0, 'fraction of a_max', range=(0.01, 1.0))
+    duration_s: float = param_field(0.0, 'trajectory duration (0: as fast as the limits allow)',
+                                    's', range=(0.0, 3600.0))
+    lspb_speed: float = param_field(
+        0.0, 'lspb cruise speed with duration_s (0: from the limits); rad/s of the joint '
+        'that moves most, m/s on a Cartesian line', range=(0.0, 100.0))
+    cartesian_v_max: float = param_field(0.1, 'tool speed limit on Cartesian lines', 'm/s',
+                                         range=(0.001, 2.0))
+    cartesian_a_max: float = param_field(0.5, 'tool acceleration limit on Cartesian lines', 'm/s^2',
+                                         range=(0.001, 20.0))
+    cartesian_w_max: float = param_field(0.5, 'tool angular speed limit', 'rad/s',
+                                         range=(0.001, 10.0))
+    cartesian_dw_max: float = param_field(2.0, 'tool angular acceleration limit', 'rad/s^2',
+                                          range=(0.001, 100.0))
+    cartesian_step_m: float = param_field(0.005, 'pose spacing of ~/plan paths', 'm',
+                                          range=(0.0001, 0.5))
+    singularity_tol: float = param_field(0.02, 'refuse lines whose singularity measures drop below',
+                                         range=(0.0, 0.5))
+    check_collisions: bool = param_field(True, 'check paths against the scene')
+    clearance_margin: float = param_field(0.01,
+        'clearance kept from obstacles on top of the certified margin', 'm', range=(0.0, 0.5))
+    check_resolution: float = param_field(0.02, 'largest joint step between collision checks',
+                                          'rad', range=(0.001, 0.5))
+    prm_samples: int = param_field(200, 'PRM samples per batch', range=(1, 100000))
+    prm_max_samples: int = param_field(2000, 'PRM budget: samples in all', range=(0, 1000000))
+    prm_neighbours: int = param_field(10, 'PRM k nearest neighbours', range=(1, 100))
+    prm_seed: int = param_field(0, 'PRM random seed', range=(0, 2 ** 31 - 1))
+    prm_shortcut_iterations: int = param_field(50, 'random shortcut attempts', range=(0, 100000))
+    pf_step: float = param_field(0.01, 'potential field step alpha', 'rad', range=(1e-4, 0.5))
+    pf_attractive: str = param_field('combined', 'attractive well', choices=ATTRACTIVE)
+    pf_zeta: float = param_field(1.0, 'attractive gain zeta', range=(1e-6, 1e6))
+    pf_d: float = param_field(0.1, 'combined well: parabolic within this distance', 'm',
+                              range=(1e-4, 10.0))
+    pf_eta: float = param_field(1e-4, 'repulsive gain eta', range=(1e-12, 1e3))
+    pf_rho0: float = param_field(0.15, 'repulsive region of influence', 'm', range=(1e-3, 2.0))
+    pf_max_iterations: int = param_field(3000, 'potential field budget: steps', range=(1, 1000000))
+    pf_max_random_walks: int = param_field(10, 'potential field budget: random walks',
+                                           range=(0, 10000))
+    pf_seed: int = param_field(0, 'random-walk seed', range=(0, 2 ** 31 - 1))
 
     def __post_init__(self) -> None:
         for name, value, known in (('planner', self.planner, PLANNERS),

@@ -1,6 +1,6 @@
 """The slave's environment: boxes, spheres and walls the operator can touch and feel.
 
-A scene is plain data, checked once when it is read (DESIGN.md section 6: a
+A scene is plain data, checked once when it is read (docs/design.md, "Bad input and faults": a
 bad scene file is refused with a message naming the field). Lengths are in
 metres, angles in radians, stiffness in N/m, damping in N s/m, all poses in
 ``world`` (which coincides with ``slave_base`` by default).
