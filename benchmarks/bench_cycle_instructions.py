@@ -16,10 +16,10 @@ the interpreter's start-up and the imports taken out:
   PD feedback and gravity feed-forward, the master's pose and an ideal slave
   fed in as the node feeds them (``update_master``, ``update_slave``), the hand
   on a 20 mm circle at 0.1 m/s: the controller node's arithmetic per pose;
-- ``master``: master_device's cycle, the simulated device and hand brought on
-  by 1 ms and read by the driver, then the twist, joint state and amplifier
-  commands for a force of 0.6 N (``MasterDevice._sample`` and ``_finish``),
-  without the DDS publishes;
+- ``master``: master_device's cycle, the device world (``DeviceWorld``: the
+  simulated device and hand) brought on by 1 ms and read by the driver, then
+  the twist, joint state and amplifier commands for a force of 0.6 N
+  (``MasterDevice._sample`` and ``_finish``), without the DDS publishes;
 - ``master_status``: one of master_device's 10 Hz status messages, built and
   published (no subscriber): work its 1 kHz thread does between two cycles;
 - ``fk`` (the peer): one ``SerialChain.fk_fast`` of the PUMA, the FK the
@@ -75,7 +75,7 @@ def _master():
     from robo_teleop.nodes import master_device
     rclpy.init()
     node = _master.node = master_device.MasterDevice()
-    node._session_start = 0.0                  # the scripted operator starts at once
+    node.world.start_session()                 # the scripted operator starts at once
     node._force_cmd = np.array([0.4, -0.3, 0.3])
     node._watchdog = master_device.WATCHDOG_OK
     state = {'k': 0}

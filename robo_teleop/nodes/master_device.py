@@ -1,23 +1,22 @@
 """The haptic master device driver: handle pose and twist out, force feedback in.
 
-Each cycle (``rate_hz``, default 1 kHz) the node runs the device's world and
-then its driver:
+Each cycle (``rate_hz``, default 1 kHz) the node brings the device's world to
+now and then runs its driver:
 
-1. the operator source (``operator``: scripted | replay | keyboard | joy; see
-   :mod:`robo_teleop.operators`) gives the hand's target and the buttons;
-2. the virtual hand, a spring-damper between that target and the *true*
-   handle state (the hand is part of the physical world), pushes on the
-   handle;
-3. the amplifiers get the driver's command for the current force feedback
-   (zero when the watchdog fired), and the simulated Touch integrates up to
-   now (motors, capstans, dynamics, encoders); a late cycle is integrated in
-   steps of at most ``sim_max_step_s``, the hand pulling at each;
-4. the driver reads only what hardware gives (encoder registers, pot ADC
-   codes), turns them into joint angles and rates, handle pose and twist,
-   and publishes them, stamped with the node clock at the moment the device
-   was brought to and sampled at;
-5. the force feedback is turned into ``tau = J^T F`` -> motor currents ->
-   amplifier volts for the next cycle, saturated at the device's peak force.
+1. the world (:class:`~robo_teleop.core.device.device_world.DeviceWorld`):
+   the operator source (``operator``: scripted | replay | keyboard | joy; see
+   :mod:`robo_teleop.operators`) gives the hand's target and the buttons, the
+   virtual hand pulls the true handle towards it, and the simulated Touch
+   integrates up to now with the amplifiers holding the last command; a late
+   cycle is integrated in steps of at most ``sim_max_step_s``;
+2. the driver (:class:`~robo_teleop.core.device.device_backend.TouchDriver`)
+   reads only what hardware gives (encoder registers, pot ADC codes), turns
+   them into joint angles and rates, handle pose and twist, and publishes
+   them, stamped with the node clock at the moment the device was brought to
+   and sampled at;
+3. the force feedback becomes ``tau = J^T F`` -> motor currents -> amplifier
+   volts (zero when the watchdog fired), saturated at the device's peak force,
+   written to the amplifiers for the next cycle.
 
 The operator's clock starts with the node, or, with ``wait_for_subscribers``
 N > 0, once ``master/pose`` has N subscribers (the launch script sets it to the
@@ -49,8 +48,6 @@ buttons, h returns home, Ctrl-C stops the node.
 from __future__ import annotations
 
 import atexit
-import dataclasses
-import math
 import time
 
 import numpy as np
@@ -60,10 +57,9 @@ from sensor_msgs.msg import JointState, Joy
 
 from robo_teleop.config.device import load_device_config
 from robo_teleop.config.session import load_session
-from robo_teleop.core.device.device_backend import SimulatedTouchBackend, TouchDriver
+from robo_teleop.core.device.device_backend import TouchDriver
+from robo_teleop.core.device.device_world import DeviceWorld
 from robo_teleop.core.device.haptic_device import JOINT_NAMES
-from robo_teleop.core.device.virtual_hand import BUTTON_NAMES, VirtualHand
-from robo_teleop.core.math.rotations import rotation_error
 from robo_teleop.core.math.timing import RollingWindow
 from robo_teleop.operators import (
     JoyOperator,
@@ -79,9 +75,7 @@ from robo_teleop.ros.cdr import (
     TwistStampedEncoder,
     decode_wrench_stamped,
 )
-from robo_teleop.ros.conversions import (
-    ns_to_stamp,
-)
+from robo_teleop.ros.conversions import ns_to_stamp
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
@@ -163,21 +157,14 @@ class MasterDevice(TeleopNode):
             raise StartupError(str(exc)) from exc
         atexit.register(self.operator.close)   # a keyboard gives the terminal back
         seed = self.param('seed')
-        # The node steps the world in steps of at most sim_max_step_s (the hand is part of
-        # it); the backend would split anything longer than 1 / rate_hz of its table again.
-        self._max_step = self.param('sim_max_step_s')
-        sim_params = dataclasses.replace(self.params, rate_hz=1.0 / self._max_step)
-        self.backend = SimulatedTouchBackend(
-            sim_params, rng=np.random.default_rng(None if seed < 0 else seed))
+        op = self.operator
+        self.world = DeviceWorld(self.params, op.sample, op.hand, op.start,
+                                 max_step=self.param('sim_max_step_s'),
+                                 rng=np.random.default_rng(None if seed < 0 else seed))
+        self.backend = self.world.backend
         self.driver = TouchDriver(self.params)
         # The device starts in its inkwell (home), where the encoders are zeroed.
         self.driver.calibrate(self.backend.read_encoder_counts())
-        self.backend.step(0.0)        # the world's clock starts with the node's
-        self.hand = self.operator.hand
-        self._hand_rotation = self.backend.handle_pose()[:3, :3].copy()
-        p = self.params
-        self._torque_per_volt = (p.motor_direction * p.ratio * p.transmission_efficiency
-                                 * p.motor.k_t / p.amplifier.r_sense)
 
         # force feedback and its watchdog
         self._force_cmd = np.zeros(3)
@@ -189,8 +176,6 @@ class MasterDevice(TeleopNode):
 
         # loop state and figures
         self._t0 = time.monotonic()
-        self._t = 0.0
-        self._session_start: float | None = None    # world time the operator's clock began
         self._last_cycle: float | None = None
         self._periods = RollingWindow(STATS_WINDOW)
         self._costs = RollingWindow(STATS_WINDOW)
@@ -198,18 +183,14 @@ class MasterDevice(TeleopNode):
         self.stalls = 0              # periods over STALL_PERIODS nominal ones
         self.stalled_s = 0.0         # the time they lost beyond one period each
         self._period = 1.0 / self.param('rate_hz')
-        self._q = np.array(p.geometry.home_joints)
+        self._q = np.array(self.params.geometry.home_joints)
         self._qd = np.zeros_like(self._q)
-        self._target = self.operator.start.copy()
-        self._hand_force = np.zeros(3)
-        self._buttons: tuple[bool, ...] = (False,) * len(BUTTON_NAMES)
         self._buttons_sent: tuple[bool, ...] | None = None
         self._buttons_time = -1e9
         self._cpu_mark = (time.monotonic(), time.process_time())
         self._cpu_percent = 0.0
 
-        # messages reused every cycle
-        # The three 1 kHz streams go out as CDR bytes (ros.conversions encoders).
+        # messages reused every cycle; the three 1 kHz streams go out as CDR bytes
         self._pose_enc = PoseStampedEncoder(BASE_FRAME)
         self._twist_enc = TwistStampedEncoder(BASE_FRAME)
         self._joint_enc = JointStateEncoder(JOINT_NAMES)
@@ -220,8 +201,8 @@ class MasterDevice(TeleopNode):
         self.twist_pub = self.create_publisher(TwistStamped, 'master/twist', SENSOR_QOS)
         self.joint_pub = self.create_publisher(JointState, 'master/joint_states', SENSOR_QOS)
         self.buttons_pub = self.create_publisher(Joy, 'master/buttons', RELIABLE_QOS)
-        # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path), and
-        # polled: each device tick takes what came since the last (ros.polled).
+        # 1 kHz: raw, read straight from the CDR bytes (ros.cdr), and polled: each device
+        # tick takes what came since the last (ros.polled).
         self._force_sub = self.create_polled_subscription(WrenchStamped, 'master/force_feedback',
                                                           SENSOR_QOS)
         if isinstance(self.operator, JoyOperator):
@@ -306,6 +287,9 @@ class MasterDevice(TeleopNode):
 
     def _zero_force(self) -> None:
         self._force_cmd = np.zeros(3)
+        self._zero_volts()
+
+    def _zero_volts(self) -> None:
         self._volts = np.zeros(3)
         self._effort[:] = 0.0
         self.backend.write_amplifier_commands(self._volts)
@@ -324,7 +308,7 @@ class MasterDevice(TeleopNode):
         if have < wanted and waited < self.param('wait_timeout_s'):
             return
         self._wait_timer.cancel()
-        self._session_start = self._t
+        self.world.start_session()
         if have < wanted:
             self.get_logger().warning(f'only {have} of {wanted} subscribers on master/pose '
                                       f'after {waited:.1f} s: the operator starts anyway')
@@ -333,10 +317,11 @@ class MasterDevice(TeleopNode):
 
     def session_time(self) -> float:
         """The operator's clock (s): world time since it started, 0 while it waits."""
-        return 0.0 if self._session_start is None else self._t - self._session_start
+        return self.world.session_time()
 
     def _on_timer(self) -> None:
-        if time.monotonic() - self._t0 <= self._t:
+        world_t = self.world.t
+        if time.monotonic() - self._t0 <= world_t:
             return   # the driver needs time to move on
         # The force feedback first: it drives the amplifiers only from this cycle's
         # _finish on, and taking it after the stamp would put it on the loop's latency.
@@ -346,7 +331,7 @@ class MasterDevice(TeleopNode):
         now = time.monotonic()
         # The simulated device is brought to this moment and sampled at it: the stamp.
         stamp_ns = self.get_clock().now().nanoseconds
-        dt = now - self._t0 - self._t
+        dt = now - self._t0 - world_t
         if self._last_cycle is not None:
             period = now - self._last_cycle
             self._periods.add(period)
@@ -373,7 +358,7 @@ class MasterDevice(TeleopNode):
         if self.cycles % self._aux_divisor == 0:
             self.twist_pub.publish(twist_raw)
             self.joint_pub.publish(joint_raw)
-        buttons = self._buttons
+        buttons = self.world.buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
             b.header.stamp = ns_to_stamp(stamp_ns)
@@ -386,56 +371,31 @@ class MasterDevice(TeleopNode):
     def _sample(self, dt: float, stamp_ns: int) -> bytes:
         """The world ``dt`` s on and the driver's reading of it: the pose message
         (stamped ``stamp_ns``), encoded."""
-        # The world: a late cycle is integrated in steps, the hand pulling at each of them
-        # (the amplifiers hold the driver's last command, as hardware would).
-        steps = max(1, math.ceil(dt / self._max_step - 1e-9))
-        t_start = self._t
-        for k in range(1, steps + 1):
-            self._world_step(t_start + dt * k / steps)
-        t = self._t
-
+        world, backend, driver = self.world, self.backend, self.driver
+        world.advance(dt)
         # The driver's side: registers and ADC codes only.
-        backend, driver = self.backend, self.driver
-        raw, adc = backend.read_encoder_counts(), backend.read_pot_adc()
-        q, qd = driver.update(raw, adc, t)
-        self._q = q
-        self._qd = qd
+        self._q, self._qd = q, _ = driver.update(backend.read_encoder_counts(),
+                                                backend.read_pot_adc(), world.t)
         return self._pose_enc.encode_transform(stamp_ns, driver.handle_pose(q))
 
     def _finish(self, stamp_ns: int) -> tuple[bytes, bytes]:
-        """The rest of the cycle at the sampled state: the driver's force command and the
-        twist and joint-state messages, encoded."""
+        """The rest of the cycle at the sampled state: the amplifier commands for the
+        force feedback (held until the next), and the twist and joint-state messages,
+        encoded."""
         driver, q, qd = self.driver, self._q, self._qd
         v = driver.handle_twist(q, qd)
         if self._watchdog == WATCHDOG_OK and self._force_cmd.any():
-            self._volts = driver.force_to_amplifier_commands(q, self._force_cmd)
-            self._effort[:3] = self._volts * self._torque_per_volt
+            self._volts, self._effort[:3] = driver.force_to_commands(q, self._force_cmd)
+            self.backend.write_amplifier_commands(self._volts)
         elif self._volts.any():
-            self._volts = np.zeros(3)
-            self._effort[:3] = 0.0
-
+            self._zero_volts()
         return (self._twist_enc.encode(stamp_ns, v[:3], v[3:]),
                 self._joint_enc.encode(stamp_ns, q, qd, self._effort))
-
-    def _world_step(self, t: float) -> None:
-        """The operator's hand and the device from the last step to ``t`` (s)."""
-        session_t = 0.0 if self._session_start is None else t - self._session_start
-        target, target_velocity, self._buttons = self.operator.sample(session_t)
-        self._target = target
-        # The hand feels the true handle, not the driver's estimate of it.
-        backend = self.backend
-        self._hand_force, torque = hand_wrench(
-            self.hand, self._hand_rotation, target, target_velocity,
-            backend.handle_pose(), backend.handle_twist())
-        backend.apply_hand_force(self._hand_force, torque)
-        backend.write_amplifier_commands(self._volts)
-        backend.step(t)
-        self._t = t
 
     # -- status and shutdown --------------------------------------------------------------
     def rendered_force(self) -> np.ndarray:
         """The handle force (3,) (N) the current amplifier commands make at the measured q."""
-        return self.driver.currents_to_force(self._q, self._volts / self.params.amplifier.r_sense)
+        return self.driver.commands_to_force(self._q, self._volts)
 
     def status_values(self) -> dict[str, object]:
         wall, cpu = time.monotonic(), time.process_time()
@@ -443,26 +403,27 @@ class MasterDevice(TeleopNode):
         if wall - wall0 > 0.5:
             self._cpu_percent = 100.0 * (cpu - cpu0) / (wall - wall0)
             self._cpu_mark = (wall, cpu)
+        world = self.world
+        session_t = world.session_time()
         values: dict[str, object] = {
             'operator': self.operator.name,
-            'session_time_s': self.session_time(),
-            'device_time_s': self._t,
+            'session_time_s': session_t,
+            'device_time_s': world.t,
             'cycles': self.cycles,
             'stalls': self.stalls,
             'stalled_s': self.stalled_s,
             'watchdog': self._watchdog,
             'force_command_n': float(np.linalg.norm(self._force_cmd)),
             'force_rendered_n': float(np.linalg.norm(self.rendered_force())),
-            'hand_force_n': float(np.linalg.norm(self._hand_force)),
-            'tracking_error_m': float(np.linalg.norm(
-                self._target - self.backend.handle_pose()[:3, 3])),
-            'clutch': bool(self._buttons[0]),
+            'hand_force_n': float(np.linalg.norm(world.hand_force)),
+            'tracking_error_m': world.tracking_error(),
+            'clutch': bool(world.buttons[0]),
             'cpu_percent': self._cpu_percent,
         }
         duration = getattr(self.operator, 'duration', None)
         if duration is not None:
             values['session_duration_s'] = duration
-            values['session_finished'] = self.operator.finished(self.session_time())
+            values['session_finished'] = self.operator.finished(session_t)
         if periods := self._periods:
             cost_p50, cost_p99 = self._costs.percentiles((50, 99))
             values.update({
@@ -489,45 +450,6 @@ class MasterDevice(TeleopNode):
     def on_shutdown(self) -> None:
         self._zero_force()
         self.operator.close()
-
-
-def hand_wrench(hand: VirtualHand, R_target: np.ndarray, x_target: np.ndarray,
-                v_target: np.ndarray, T: np.ndarray, twist: np.ndarray,
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Force (3,) (N) and torque (3,) (N m) of the virtual hand on a handle at pose ``T``
-    (4, 4) moving at ``twist`` (6,): ``hand.force(x_target, p, v_target, v)`` and
-    ``hand.torque(R_target, R, w)`` for the 1 kHz loop.
-
-    Written out on floats without the per-call checks (these are the model's own
-    finite arrays and a rotation); the rotation error is ``rotation_error``'s
-    branch for angles below pi/2, and any larger one is handed to it.
-    """
-    (a, b, c, px), (d, e, f, py), (g, h, i, pz), _ = T.tolist()
-    v0, v1, v2, w0, w1, w2 = twist.tolist()
-    x0, x1, x2 = x_target.tolist()
-    u0, u1, u2 = v_target.tolist()
-    k, damping = hand.stiffness, hand.damping
-    force = np.array([k * (x0 - px) + damping * (u0 - v0), k * (x1 - py) + damping * (u1 - v1),
-                      k * (x2 - pz) + damping * (u2 - v2)])
-    # E = R_target R^T; its rotation vector is vee(E - E^T) / 2 * theta / sin(theta).
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_target.tolist()
-    e01, e02 = r00 * d + r01 * e + r02 * f, r00 * g + r01 * h + r02 * i
-    e10, e12 = r10 * a + r11 * b + r12 * c, r10 * g + r11 * h + r12 * i
-    e20, e21 = r20 * a + r21 * b + r22 * c, r20 * d + r21 * e + r22 * f
-    cos_t = 0.5 * (r00 * a + r01 * b + r02 * c + r10 * d + r11 * e + r12 * f
-                   + r20 * g + r21 * h + r22 * i - 1.0)
-    if cos_t < 0.0:
-        error = rotation_error(R_target, T[:3, :3]).tolist()
-    else:
-        s0, s1, s2 = 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01)
-        theta = math.atan2(math.sqrt(s0 * s0 + s1 * s1 + s2 * s2), cos_t)
-        sin_t = math.sin(theta)
-        scale = theta / sin_t if sin_t > 0.0 else 1.0
-        error = [s0 * scale, s1 * scale, s2 * scale]
-    k, damping = hand.rotational_stiffness, hand.rotational_damping
-    torque = np.array([k * error[0] - damping * w0, k * error[1] - damping * w1,
-                       k * error[2] - damping * w2])
-    return force, torque
 
 
 def main(args=None) -> int:

@@ -32,7 +32,7 @@ from robo_teleop.bag import BagWriter
 from robo_teleop.config.device import load_device_config
 from robo_teleop.config.session import load_session
 from robo_teleop.core.device.haptic_device import JOINT_NAMES, positional_jacobian
-from robo_teleop.nodes.master_device import MasterDevice, hand_wrench
+from robo_teleop.nodes.master_device import MasterDevice
 from robo_teleop.ros.base_node import StartupError
 from robo_teleop.ros.conversions import (
     pose_to_arrays,
@@ -216,12 +216,11 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
     cost_us = float(v1['loop_cost_us_p50'])
     if not too_slow_for_1khz(cost_us):
         assert 1000.0 - node_rate <= 0.05 * 1000.0 + 2.0 * reference_lost
-        # best effort, and the probe shares the machine (a loaded VM lost 18 % here)
+        # best effort, and the probe shares the machine: a loaded one drops some
         assert received_rate >= 0.7 * node_rate
     # Not the 500 Hz kind of bug: 60 % of what its own cycle cost and the machine let it
-    # reach (1 kHz unless a cycle takes over 1 ms: 2.2-2.4 ms, so 360 Hz, with the suite on
-    # one core; or the bare timer alongside starves: 596-633 Hz on a VM 5x slower, where
-    # the node ran at 410-453 Hz with cycles of 1.2 ms).
+    # reach (1 kHz unless a cycle takes over 1 ms, as on a slow or loaded machine, or the
+    # bare timer alongside starves, and the node with it).
     assert node_rate >= 0.6 * min(1000.0, 1e6 / cost_us, reference_rate)
     assert received_rate >= 0.4 * node_rate         # the stream flows
     # every stream carries what DESIGN.md section 2 names
@@ -251,7 +250,7 @@ def test_shutdown_zeroes_the_amplifiers(device, tmp_path):
     assert np.abs(node.backend.currents).max() > 0.05
     node.on_shutdown()
     # The current loops settle in ~80 us (L/R) of the model's steps, which the node's timer
-    # takes: a fixed 50 ms wait failed when a loaded VM held the timer back.
+    # takes: waited for, not a fixed wait, as a loaded machine holds the timer back.
     assert wait_until(lambda: np.allclose(node.backend.currents, 0.0, atol=1e-6), 2.0), \
         node.backend.currents
 
@@ -263,7 +262,7 @@ def test_scripted_session_is_reproduced_within_the_hand_tracking_error(device, t
     session = load_session(path)
     node, io = device(session=path)
     # session time of a message: its stamp minus the node's start on the same (system) clock
-    assert wait_until(lambda: node._t > session.duration + 0.3, 15.0)
+    assert wait_until(lambda: node.world.t > session.duration + 0.3, 15.0)
     wall_start = time.time() - (time.monotonic() - node._t0)
     errors, late = [], []
     for msg in list(io['pose'].messages):
@@ -296,7 +295,7 @@ def test_the_operator_waits_for_the_pose_subscribers(device, ros_context, tmp_pa
     path = write_session(tmp_path, PATH_SESSION)
     node, io = device(session=path, wait_for_subscribers=2)   # io's pose collector is one
     time.sleep(1.0)
-    assert node.session_time() == 0.0 and node._t > 0.8      # the device runs, the hand waits
+    assert node.session_time() == 0.0 and node.world.t > 0.8      # the device runs, the hand waits
     held = np.array([position(m) for m in list(io['pose'].messages)])
     assert np.abs(held - HOME).max() < 2e-3 and np.ptp(held, axis=0).max() < 5e-4
     second = Node('second_reader', context=ros_context)
@@ -313,7 +312,7 @@ def test_the_operator_starts_anyway_after_the_wait_timeout(device, tmp_path):
     assert wait_until(lambda: node.session_time() > 0.0, 5.0)
     # Its world time when the session started: after the 0.5 s timeout, long before the
     # 5 s the subscribers were awaited (the world time now also counts the test's delays).
-    assert 0.45 <= node._session_start < 3.0
+    assert 0.45 <= node.world.session_start < 3.0
 
 
 def test_malformed_session_names_the_field_and_entry(device, ros_context, tmp_path):
@@ -475,7 +474,7 @@ def test_replay_plays_a_recorded_pose_stream(device, tmp_path):
             msg.pose.orientation.w = 1.0
             bag.write(ch, serialize_message(msg), int((50 + t) * 1e9))
     node, io = device(operator='replay', replay_bag=str(folder))
-    assert wait_until(lambda: node._t > 2.8, 10.0)
+    assert wait_until(lambda: node.world.t > 2.8, 10.0)
     wall_start = time.time() - (time.monotonic() - node._t0)
     errors, moving = [], 0
     for msg in list(io['pose'].messages):
@@ -513,7 +512,7 @@ def test_joy_drives_the_target_with_the_dead_man_held(device):
     moved = position(io['pose'].messages[-1]) - HOME
     # 0.4 s at joy_speed 0.05 m/s: 20 mm, give or take the messages' delivery (0.15 s slack)
     assert 0.015 < moved[0] < 0.0275 and abs(moved[1]) < 1e-3 and abs(moved[2]) < 1e-3
-    target = node._target                         # the last target the hand pulled to
+    target = node.world.target                    # the last target the hand pulled to
     np.testing.assert_allclose(HOME + moved, target, atol=1e-3)   # the hand got there
     assert wait_until(lambda: io['buttons'].messages[-1].buttons[0] == 1, 2.0)
     send([0.0, 1.0], held, 0.1)                      # too few axes for the mapping
@@ -554,29 +553,6 @@ def test_keyboard_in_a_terminal_moves_the_handle_and_gives_the_terminal_back(
         os.close(slave)
     assert 'Traceback' not in out, out
     assert restored[3] == before[3]                 # canonical mode and echo are back
-
-
-def test_hand_wrench_fast_path_matches_the_validated_virtual_hand():
-    from robo_teleop.core.device.virtual_hand import VirtualHand
-    from robo_teleop.core.math.rotations import rotvec_to_rot
-    rng = np.random.default_rng(13)
-    hand = VirtualHand(stiffness=300.0, damping=3.0, rotational_stiffness=0.2,
-                       rotational_damping=0.01)
-    large = 0
-    for _ in range(400):
-        R_target = rotvec_to_rot(rng.normal(0.0, 0.5, 3))
-        T = np.eye(4)
-        # errors up to a half turn: both of rotation_error's branches
-        T[:3, :3] = rotvec_to_rot(rng.normal(0.0, 1.2, 3)) @ R_target
-        T[:3, 3] = rng.uniform(-0.2, 0.2, 3)
-        twist, x, v = rng.normal(size=6), rng.uniform(-0.2, 0.2, 3), rng.normal(size=3)
-        force, torque = hand_wrench(hand, R_target, x, v, T, twist)
-        np.testing.assert_allclose(force, hand.force(x, T[:3, 3], v, twist[:3]),
-                                   rtol=0, atol=1e-12)
-        np.testing.assert_allclose(torque, hand.torque(R_target, T[:3, :3], twist[3:]),
-                                   rtol=0, atol=1e-12)
-        large += int(np.trace(R_target @ T[:3, :3].T) < 1.0)      # angle over pi/2
-    assert large > 20
 
 
 def test_aux_divisor_thins_twist_and_joint_states_but_not_the_pose(device, tmp_path):

@@ -16,6 +16,7 @@ from robo_teleop.core.device.device_backend import (  # noqa: F401
     SimulatedTouchBackend,
     TouchDriver,
 )
+from robo_teleop.core.device.device_world import DeviceWorld, OperatorSource  # noqa: F401
 from robo_teleop.core.device.encoder import (  # noqa: F401
     GRAY_SEQUENCE,
     EncoderVelocityEstimator,
@@ -115,6 +116,8 @@ __all__ = [
     'DeviceBackend',
     'SimulatedTouchBackend',
     'TouchDriver',
+    'DeviceWorld',
+    'OperatorSource',
     'BUTTON_NAMES',
     'PROFILES',
     'OperatorSession',

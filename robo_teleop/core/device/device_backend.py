@@ -96,8 +96,7 @@ class SimulatedTouchBackend:
         self._pot_noise = np.array([pot.noise_std for pot in params.potentiometers])
         self.currents = np.zeros(3)
         self._volts = np.zeros(3)
-        self._hand_force = np.zeros(3)
-        self._hand_torque = np.zeros(3)
+        self._hand_wrench = np.zeros(6)        # [force; torque] of the hand at the handle
         self._t: float | None = None
 
     # -- the DeviceBackend interface ------------------------------------------------------
@@ -127,7 +126,7 @@ class SimulatedTouchBackend:
         p = self.params
         n = max(1, math.ceil(dt * p.rate_hz - 1e-9))
         h = dt / n
-        wrench = np.concatenate([self._hand_force, self._hand_torque])
+        wrench = self._hand_wrench
         drive = p.amplifier.drive_one_unchecked
         motor, dynamics = p.motor, self.dynamics
         gain, torque_per_amp, volts = self._gain_list, self._torque_per_amp_list, self._volts_list
@@ -147,9 +146,14 @@ class SimulatedTouchBackend:
     def apply_hand_force(self, force, torque=None) -> None:
         """Set the force (3,) (N) and torque (3,) (N m) the hand applies at the handle,
         in ``master_base``; held until the next call."""
-        self._hand_force = as_finite_vector(force, 'force', 3).copy()
-        self._hand_torque = (np.zeros(3) if torque is None
-                             else as_finite_vector(torque, 'torque', 3).copy())
+        self._hand_wrench = np.concatenate([
+            as_finite_vector(force, 'force', 3),
+            np.zeros(3) if torque is None else as_finite_vector(torque, 'torque', 3)])
+
+    def apply_hand_wrench(self, wrench) -> None:
+        """Set the hand's wrench ``[force; torque]`` (6,) (N, N m) at the handle in
+        ``master_base`` (:meth:`apply_hand_force` in one vector); held until the next call."""
+        self._hand_wrench = as_finite_vector(wrench, 'wrench', 6).copy()
 
     @property
     def joint_positions(self) -> np.ndarray:
@@ -199,6 +203,9 @@ class TouchDriver:
         self._gain_list = self._gain.tolist()
         self._torque_per_amp_list = (self._gain * params.transmission_efficiency
                                      * params.motor.k_t).tolist()
+        # joint torque (N m) per amplifier volt: r_sense turns volts into amps
+        self._torque_per_volt = (self._gain * params.transmission_efficiency * params.motor.k_t
+                                 / params.amplifier.r_sense)
         self._kinematics_key: bytes | None = None
         self._kinematics: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -306,6 +313,21 @@ class TouchDriver:
     def force_to_amplifier_commands(self, q, force) -> np.ndarray:
         """Amplifier command voltages (3,) (V) for ``force`` (3,) (N) at joints ``q`` (6,)."""
         return self.force_to_currents(q, force) * self.params.amplifier.r_sense
+
+    def force_to_commands(self, q, force) -> tuple[np.ndarray, np.ndarray]:
+        """Amplifier command voltages (3,) (V) for ``force`` (3,) (N) at joints ``q`` (6,),
+        and the joint torques (3,) (N m) they command (the joint states' effort)."""
+        volts = self.force_to_currents(q, force) * self.params.amplifier.r_sense
+        return volts, volts * self._torque_per_volt
+
+    def commands_to_force(self, q, volts) -> np.ndarray:
+        """Handle force (3,) (N) that amplifier commands ``volts`` (3,) (V) make statically
+        at ``q`` (6,): :meth:`currents_to_force` of their currents ``volts / r_sense``."""
+        p = self.params
+        J = positional_jacobian(as_finite_vector(q, 'q', 6)[:3], p.geometry)
+        tau = (as_finite_array(volts, 'volts', (3,)) / p.amplifier.r_sense * p.motor.k_t
+               * self._gain * p.transmission_efficiency)
+        return np.linalg.solve(J.T, tau)
 
     def currents_to_force(self, q, currents) -> np.ndarray:
         """Handle force (3,) (N) that motor ``currents`` (3,) (A) make statically at ``q`` (6,):

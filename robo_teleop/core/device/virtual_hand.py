@@ -154,6 +154,51 @@ class VirtualHand:
         return (self.rotational_stiffness * rotation_error(R_target, R)
                 - self.rotational_damping * w)
 
+    def wrench(self, x_target: np.ndarray, v_target: np.ndarray, R_target: np.ndarray,
+               T: np.ndarray, twist: np.ndarray) -> np.ndarray:
+        """Wrench ``[force; torque]`` (6,) (N, N m) on a handle at pose ``T`` (4, 4) moving at
+        ``twist`` ``[v; w]`` (6,), towards the target position ``x_target`` (3,) (m), velocity
+        ``v_target`` (3,) (m/s) and orientation ``R_target`` (3, 3): :meth:`force` and
+        :meth:`torque` in one call, for the device's 1 kHz world.
+
+        Written out on floats without the per-call checks (the callers pass the model's
+        own finite float arrays and a rotation; numpy calls on 3-vectors cost the loop
+        more): the rotation error is ``rotation_error``'s branch for angles below pi/2,
+        and any larger one is handed to it.
+
+        >>> hand = VirtualHand(stiffness=300.0, damping=3.0, rotational_stiffness=0.2)
+        >>> T = np.eye(4)
+        >>> T[:3, 3] = 0.19, 0.0, 0.0
+        >>> hand.wrench(np.array([0.2, 0.0, 0.0]), np.zeros(3), np.eye(3),
+        ...             T, np.zeros(6)).round(6) + 0.0
+        array([3., 0., 0., 0., 0., 0.])
+        """
+        (a, b, c, px), (d, e, f, py), (g, h, i, pz), _ = T.tolist()
+        v0, v1, v2, w0, w1, w2 = twist.tolist()
+        x0, x1, x2 = x_target.tolist()
+        u0, u1, u2 = v_target.tolist()
+        k, damping = self.stiffness, self.damping
+        f0, f1, f2 = (k * (x0 - px) + damping * (u0 - v0), k * (x1 - py) + damping * (u1 - v1),
+                      k * (x2 - pz) + damping * (u2 - v2))
+        # E = R_target R^T; its rotation vector is vee(E - E^T) / 2 * theta / sin(theta).
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_target.tolist()
+        e01, e02 = r00 * d + r01 * e + r02 * f, r00 * g + r01 * h + r02 * i
+        e10, e12 = r10 * a + r11 * b + r12 * c, r10 * g + r11 * h + r12 * i
+        e20, e21 = r20 * a + r21 * b + r22 * c, r20 * d + r21 * e + r22 * f
+        cos_t = 0.5 * (r00 * a + r01 * b + r02 * c + r10 * d + r11 * e + r12 * f
+                       + r20 * g + r21 * h + r22 * i - 1.0)
+        if cos_t < 0.0:
+            error = rotation_error(R_target, T[:3, :3]).tolist()
+        else:
+            s0, s1, s2 = 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01)
+            theta = math.atan2(math.sqrt(s0 * s0 + s1 * s1 + s2 * s2), cos_t)
+            sin_t = math.sin(theta)
+            scale = theta / sin_t if sin_t > 0.0 else 1.0
+            error = [s0 * scale, s1 * scale, s2 * scale]
+        k, damping = self.rotational_stiffness, self.rotational_damping
+        return np.array([f0, f1, f2, k * error[0] - damping * w0, k * error[1] - damping * w1,
+                         k * error[2] - damping * w2])
+
 
 class OperatorSession:
     """A scripted operator session; build it with :meth:`from_dict`.

@@ -201,3 +201,37 @@ def test_bad_inputs_elsewhere():
     s = OperatorSession.from_dict(_session(hold(1.0)))
     with pytest.raises(ValueError, match='t must be finite'):
         s.sample(float('nan'))
+
+
+def test_wrench_fast_path_matches_the_validated_force_and_torque():
+    from robo_teleop.core.math.rotations import rotvec_to_rot
+    rng = np.random.default_rng(13)
+    hand = VirtualHand(stiffness=300.0, damping=3.0, rotational_stiffness=0.2,
+                       rotational_damping=0.01)
+    large = 0
+    for _ in range(400):
+        R_target = rotvec_to_rot(rng.normal(0.0, 0.5, 3))
+        T = np.eye(4)
+        # errors up to a half turn: both of rotation_error's branches
+        T[:3, :3] = rotvec_to_rot(rng.normal(0.0, 1.2, 3)) @ R_target
+        T[:3, 3] = rng.uniform(-0.2, 0.2, 3)
+        twist, x, v = rng.normal(size=6), rng.uniform(-0.2, 0.2, 3), rng.normal(size=3)
+        wrench = hand.wrench(x, v, R_target, T, twist)
+        assert wrench.shape == (6,)
+        force, torque = wrench[:3], wrench[3:]
+        np.testing.assert_allclose(force, hand.force(x, T[:3, 3], v, twist[:3]),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(torque, hand.torque(R_target, T[:3, :3], twist[3:]),
+                                   rtol=0, atol=1e-12)
+        large += int(np.trace(R_target @ T[:3, :3].T) < 1.0)      # angle over pi/2
+    assert large > 20
+
+
+def test_wrench_at_the_target_and_at_rest_is_zero():
+    hand = VirtualHand(stiffness=300.0, damping=3.0, rotational_stiffness=0.2,
+                       rotational_damping=0.01)
+    T = np.eye(4)
+    T[:3, :3] = rot_z(0.3)
+    T[:3, 3] = START
+    wrench = hand.wrench(np.array(START), np.zeros(3), rot_z(0.3), T, np.zeros(6))
+    np.testing.assert_allclose(wrench, 0.0, atol=1e-15)
