@@ -223,7 +223,7 @@ def test_default_node_publishes_at_its_rate_and_stops_on_sigint(ros_context, spi
     # bare timer alongside starves, and the node with it).
     assert node_rate >= 0.6 * min(1000.0, 1e6 / cost_us, reference_rate)
     assert received_rate >= 0.4 * node_rate         # the stream flows
-    # every stream carries what DESIGN.md section 2 names
+    # every stream carries what docs/design.md, "Interfaces" names
     pose = poses.messages[-1]
     assert pose.header.frame_id == 'master_base'
     assert np.linalg.norm(position(pose) - HOME) < 0.1
