@@ -81,9 +81,14 @@ def _master():
     state = {'k': 0}
 
     def cycle():
-        state['k'] += 1
-        node._sample(0.001, state['k'])
-        node._finish(state['k'])
+        # One device cycle as _on_timer runs it with every message published (divisors 1),
+        # less the publishes themselves.
+        k = state['k'] = state['k'] + 1
+        node._sample(0.001)
+        node._pose_enc.encode_transform(k, node.driver.handle_pose(node._q))
+        v = node._finish()
+        node._twist_enc.encode(k, v[:3], v[3:])
+        node._joint_enc.encode(k, node._q, node._qd, node._effort)
 
     def close():
         node.destroy_node()

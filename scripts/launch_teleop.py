@@ -60,6 +60,8 @@ PR_SET_PDEATHSIG = 1
 REALTIME_CHOICES = ('auto', 'on', 'off')
 REALTIME_MIN_CORES_WITH_RECORDER = 4   # --realtime auto: why in loop_scheduling
 SMALL_MACHINE_AUX_DIVISOR = 2          # what auto thins the streams to there (500 Hz)
+DEVICE_RATE_HZ = 1000.0                # the device's servo and the slave's physics, local
+EXCHANGE_RATES_HZ = (1000.0, 500.0, 250.0, 200.0, 125.0, 100.0)   # whole divisors of it
 
 
 class LaunchError(Exception):
@@ -99,6 +101,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                         f'{LOOP_RATE_RANGE_HZ[0]:g} to {LOOP_RATE_RANGE_HZ[1]:g}, for a machine '
                         'too slow for 1 kHz; the physics keeps its own rate, and the report '
                         'then judges tracking only (the timing targets are for 1 kHz)')
+    p.add_argument('--exchange-rate-hz', type=float, default=None, metavar='HZ',
+                   help='rate of the loop\'s exchange between the nodes (master pose, slave '
+                        'command and joint states, force feedback), one of '
+                        f'{", ".join(f"{r:g}" for r in EXCHANGE_RATES_HZ)}; the device\'s '
+                        f'servo and force rendering and the slave\'s physics and servo stay '
+                        f'at {DEVICE_RATE_HZ:g} Hz, local, the servo interpolating the '
+                        'commands (default: 1000)')
     p.add_argument('--realtime', choices=REALTIME_CHOICES, default='auto',
                    help='on: the params files\' realtime_priority and realtime_budget (the '
                         'loop\'s three nodes and the recorder ask for SCHED_FIFO, their main '
@@ -176,6 +185,15 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('master_device', 'aux_divisor', aux_divisor)
         put('slave_sim', 'wrench_divisor', aux_divisor)
         put('kinematics', 'ee_pose_divisor', aux_divisor)
+    if args.exchange_rate_hz is not None:
+        if args.exchange_rate_hz not in EXCHANGE_RATES_HZ:
+            raise LaunchError('--exchange-rate-hz must be one of '
+                              f'{", ".join(f"{r:g}" for r in EXCHANGE_RATES_HZ)}, got '
+                              f'{args.exchange_rate_hz:g}')
+        if args.loop_rate_hz is not None:
+            raise LaunchError('--exchange-rate-hz and --loop-rate-hz exclude each other')
+        for node, name, value in exchange_parameters(args.exchange_rate_hz, aux_divisor):
+            put(node, name, value)
     if args.loop_rate_hz is not None:
         lo, hi = LOOP_RATE_RANGE_HZ
         if not lo <= args.loop_rate_hz <= hi:
@@ -193,6 +211,31 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         for node in wanted:
             put(node, 'use_sim_time', 'true')
     return extra
+
+
+def exchange_parameters(rate_hz: float, aux_divisor: int | None
+                        ) -> list[tuple[str, str, object]]:
+    """(node, parameter, value) for an exchange at ``rate_hz`` between device-rate local
+    loops: master_device publishes its pose every Nth device cycle, the controller runs at
+    the exchange rate, slave_sim publishes its joint states every Nth physics step and its
+    servo interpolates each command over one exchange period; the streams the loop does not
+    read keep ``aux_divisor`` (every cycle when None) of the device rate, and no faster
+    than the exchange.
+
+    >>> exchange_parameters(500.0, 10)[:3]
+    [('master_device', 'publish_divisor', 2), ('bilateral_controller', 'rate_hz', 500.0), \
+('slave_sim', 'state_divisor', 2)]
+    """
+    n = round(DEVICE_RATE_HZ / rate_hz)
+    aux = max(aux_divisor or 1, n)
+    return [('master_device', 'publish_divisor', n),
+            ('bilateral_controller', 'rate_hz', rate_hz),
+            ('slave_sim', 'state_divisor', n),
+            ('slave_sim', 'command_interpolation_s', 1.0 / rate_hz),
+            ('master_device', 'aux_divisor', aux),
+            ('slave_sim', 'wrench_divisor', aux),
+            # kinematics counts the joint states it receives, which come every n steps
+            ('kinematics', 'ee_pose_divisor', max(1, round(aux / n)))]
 
 
 def loop_scheduling(choice: str, wanted: list[str], cores: int,

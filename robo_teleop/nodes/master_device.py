@@ -137,8 +137,11 @@ class MasterDevice(TeleopNode):
               'a late cycle up to this long is one step, not two', 's', range=(1.0e-5, 0.005)),
         Param('seed', -1, 'seed of the simulated sensor noise (-1: fresh)', '',
               range=(-1, 2**31 - 1)),
+        Param('publish_divisor', 1, 'publish master/pose every Nth device cycle (1: every '
+              'cycle; the exchange rate of a loop slower than the device, whose servo and '
+              'force rendering stay at rate_hz)', '', range=(1, 1000)),
         Param('aux_divisor', 1, 'publish master/twist and master/joint_states every Nth '
-              'cycle (1: every cycle, the DESIGN rate; the controller reads neither)', '',
+              'cycle (1: every cycle, the design rate; the controller reads neither)', '',
               range=(1, 1000)),
         Param('wait_for_subscribers', 0, 'the operator\'s clock starts once master/pose has '
               'this many subscribers (the hand holds at its start until then; 0: at once), so '
@@ -252,6 +255,7 @@ class MasterDevice(TeleopNode):
         self._max_force = self.param('max_force_n')
         self._buttons_period = 1.0 / self.param('buttons_rate_hz')
         self._aux_divisor = self.param('aux_divisor')
+        self._publish_divisor = self.param('publish_divisor')
 
     def _apply_parameters(self, params) -> None:
         self._cache_parameters()
@@ -353,11 +357,15 @@ class MasterDevice(TeleopNode):
             self._watchdog = WATCHDOG_OK
 
         # The pose goes out as soon as it is known: the loop waits on it, not on the rest.
-        self.pose_pub.publish(self._sample(dt, stamp_ns))
-        twist_raw, joint_raw = self._finish(stamp_ns)
+        self._sample(dt)
+        if self.cycles % self._publish_divisor == 0:
+            self.pose_pub.publish(self._pose_enc.encode_transform(
+                stamp_ns, self.driver.handle_pose(self._q)))
+        v = self._finish()
         if self.cycles % self._aux_divisor == 0:
-            self.twist_pub.publish(twist_raw)
-            self.joint_pub.publish(joint_raw)
+            self.twist_pub.publish(self._twist_enc.encode(stamp_ns, v[:3], v[3:]))
+            self.joint_pub.publish(self._joint_enc.encode(stamp_ns, self._q, self._qd,
+                                                          self._effort))
         buttons = self.world.buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
@@ -368,20 +376,17 @@ class MasterDevice(TeleopNode):
         self.cycles += 1
         self._costs.add(time.perf_counter() - start)
 
-    def _sample(self, dt: float, stamp_ns: int) -> bytes:
-        """The world ``dt`` s on and the driver's reading of it: the pose message
-        (stamped ``stamp_ns``), encoded."""
+    def _sample(self, dt: float) -> None:
+        """The world ``dt`` s on and the driver's reading of it (joint angles and rates)."""
         world, backend, driver = self.world, self.backend, self.driver
         world.advance(dt)
         # The driver's side: registers and ADC codes only.
-        self._q, self._qd = q, _ = driver.update(backend.read_encoder_counts(),
-                                                backend.read_pot_adc(), world.t)
-        return self._pose_enc.encode_transform(stamp_ns, driver.handle_pose(q))
+        self._q, self._qd = driver.update(backend.read_encoder_counts(),
+                                          backend.read_pot_adc(), world.t)
 
-    def _finish(self, stamp_ns: int) -> tuple[bytes, bytes]:
+    def _finish(self) -> np.ndarray:
         """The rest of the cycle at the sampled state: the amplifier commands for the
-        force feedback (held until the next), and the twist and joint-state messages,
-        encoded."""
+        force feedback (held until the next); the handle's twist (6,)."""
         driver, q, qd = self.driver, self._q, self._qd
         v = driver.handle_twist(q, qd)
         if self._watchdog == WATCHDOG_OK and self._force_cmd.any():
@@ -389,8 +394,7 @@ class MasterDevice(TeleopNode):
             self.backend.write_amplifier_commands(self._volts)
         elif self._volts.any():
             self._zero_volts()
-        return (self._twist_enc.encode(stamp_ns, v[:3], v[3:]),
-                self._joint_enc.encode(stamp_ns, q, qd, self._effort))
+        return v
 
     # -- status and shutdown --------------------------------------------------------------
     def rendered_force(self) -> np.ndarray:

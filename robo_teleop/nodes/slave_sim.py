@@ -111,8 +111,14 @@ class SlaveSim(TeleopNode):
         Param('home_q', load_home_q().tolist(),
               "home configuration (default: the robot table's joint homes)", 'rad'),
         Param('wrench_divisor', 1, 'publish slave/wrench every Nth physics step (1: every '
-              'step, the DESIGN rate; force reflection wants every step)', '',
+              'step, the design rate; force reflection wants every step)', '',
               range=(1, 1000)),
+        Param('state_divisor', 1, 'publish slave/joint_states every Nth physics step (1: '
+              'every step; the exchange rate of a graph whose loop runs slower than the '
+              'physics)', '', range=(1, 1000)),
+        Param('command_interpolation_s', 0.0, "between commands the servo's set-point moves "
+              "along the command's velocity for up to this long (0: held until the next)",
+              's', range=(0.0, 0.1)),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -177,6 +183,8 @@ class SlaveSim(TeleopNode):
                                                             SENSOR_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._wrench_divisor = self.param('wrench_divisor')
+        self._state_divisor = self.param('state_divisor')
+        self.servo.set_interpolation(self.param('command_interpolation_s'))
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # Physics runs on the steady clock: with use_sim_time the node's own
         # clock is driven by the /clock this timer publishes.
@@ -225,6 +233,10 @@ class SlaveSim(TeleopNode):
                 self.sim.set_friction(self.param('friction'), self.param('damping'))
             elif p.name == 'wrench_divisor':
                 self._wrench_divisor = p.value
+            elif p.name == 'state_divisor':
+                self._state_divisor = p.value
+            elif p.name == 'command_interpolation_s':
+                self.servo.set_interpolation(p.value)
             elif p.name == 'gravity_compensation':
                 self.gravity_compensation = bool(p.value)
             elif p.name == 'command_timeout_s':
@@ -291,10 +303,11 @@ class SlaveSim(TeleopNode):
             sim.step(self.tau)
             sim.read()
             self.q_measured = self.encoder.read(sim.q)
-            # Every physics step is published, stamped with the instant it stands
-            # for: the steps of a late tick are not all "now", and stamps never go back.
+            # Each step is published (every state_divisor-th), stamped with the instant it
+            # stands for: the steps of a late tick are not all "now", and stamps never go back.
             stamp_ns = self._step_stamp()
-            self._publish_state(stamp_ns)
+            if not self._publish_state(stamp_ns):
+                continue
             if self._command_stamp_ns:    # on the clock, not the step's stamp: a late
                 # tick's catch-up steps stand for instants before the command came
                 self._state_latency.add(
@@ -314,14 +327,20 @@ class SlaveSim(TeleopNode):
             return sec_to_stamp(self.sim.sim_time)
         return self.get_clock().now().to_msg()
 
-    def _publish_state(self, stamp_ns: int) -> None:
+    def _publish_state(self, stamp_ns: int) -> bool:
+        """Publish this step's clock, and its joint state and wrench when their divisors
+        say so; whether the joint state went out."""
         if self._clock_pub is not None:
             self._clock_pub.publish(encode_clock(stamp_ns))
-        self._state_pub.publish(
-            self._state_enc.encode(stamp_ns, self.q_measured, self.sim.qdot, self.tau))
-        if self.sim.steps % self._wrench_divisor == 0:
+        steps = self.sim.steps
+        published = steps % self._state_divisor == 0
+        if published:
+            self._state_pub.publish(
+                self._state_enc.encode(stamp_ns, self.q_measured, self.sim.qdot, self.tau))
+        if steps % self._wrench_divisor == 0:
             force, torque = self.sim.tool_wrench()
             self._wrench_pub.publish(self._wrench_enc.encode(stamp_ns, force, torque))
+        return published
 
     def _publish_markers(self) -> None:
         stamp = self._stamp()

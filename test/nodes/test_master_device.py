@@ -74,6 +74,7 @@ spin(float(sys.argv[1]))
 print(count[0] - c0 and (count[0] - c0) / (time.monotonic() - t0))
 """
 REFERENCE_WARMUP_S = 1.5
+RATE_HZ = 1000.0                    # the node's default rate_hz
 RATE_WINDOW_S = 4.0
 REFERENCE_TIMER = REFERENCE_TIMER % REFERENCE_WARMUP_S
 
@@ -569,3 +570,23 @@ def test_aux_divisor_thins_twist_and_joint_states_but_not_the_pose(device, tmp_p
     assert not node.set_parameters([Parameter('aux_divisor', value=0)])[0].successful
     assert node.set_parameters([Parameter('aux_divisor', value=1)])[0].successful
     assert node._aux_divisor == 1
+
+
+def test_publish_divisor_sends_every_nth_pose_while_the_device_keeps_its_rate(
+        ros_context, spin, node_process):
+    probe = Node('probe', context=ros_context)
+    poses = Collector(probe, PoseStamped, '/master/pose', SENSOR_QOS)
+    status = Collector(probe, DiagnosticArray, '/teleop/status', RELIABLE_QOS)
+    spin(probe)
+    proc = node_process('master_device', '--ros-args', '-p', 'publish_divisor:=2')
+    poses.wait_for(100, 20.0)
+    assert wait_until(lambda: device_status(status)[0], 5.0)
+    v0, n0 = device_status(status)[0], len(poses)
+    time.sleep(3.0)
+    v1, n1 = device_status(status)[0], len(poses)
+    proc.stop_cleanly()
+    cycles = int(v1['cycles']) - int(v0['cycles'])
+    assert cycles > 0.8 * 3.0 * RATE_HZ                     # the device loop kept its rate
+    assert n1 - n0 == pytest.approx(cycles / 2, rel=0.15)
+    gaps = np.diff([stamp_to_sec(m.header.stamp) for m in list(poses.messages)[-200:]])
+    assert np.median(gaps) == pytest.approx(2.0 / RATE_HZ, rel=0.05)

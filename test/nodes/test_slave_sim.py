@@ -129,6 +129,27 @@ def test_joint_states_arrive_at_95_percent_of_the_rate_over_5_s(ros_context, spi
     assert len(msgs[-1].position) == len(msgs[-1].velocity) == len(msgs[-1].effort) == 6
 
 
+def test_state_divisor_publishes_every_nth_physics_step(ros_context, spin, node_process):
+    # The exchange of a loop slower than the physics: the physics and the servo stay at
+    # rate_hz, the joint states go out every 2nd step, stamped 2 steps apart.
+    probe = Probe(ros_context)
+    states = Collector(probe.node, JointState, '/slave/joint_states', DEEP_SENSOR_QOS)
+    spin(probe.node)
+    proc = node_process('slave_sim', '--ros-args', '-p', 'state_divisor:=2')
+    states.wait_for(100, 20.0)
+    v0, _ = probe.slave_status(after=time.monotonic())
+    states.clear()
+    time.sleep(3.0)
+    msgs = list(states.messages)
+    v1, _ = probe.slave_status(after=time.monotonic())
+    proc.stop_cleanly()
+    steps = int(v1['physics_steps']) - int(v0['physics_steps'])
+    assert steps > 0.9 * 3.0 * RATE_HZ                        # the physics kept its rate
+    assert len(msgs) == pytest.approx(steps / 2, rel=0.1)
+    gaps = np.diff([stamp_to_sec(m.header.stamp) for m in msgs])
+    assert np.median(gaps) == pytest.approx(2.0 / RATE_HZ, rel=0.01)
+
+
 # -- the servo: a real arm, not a puppet ---------------------------------------------------
 
 def test_step_command_settles_in_the_time_the_gains_and_inertia_predict(slave):

@@ -116,6 +116,7 @@ class JointServo:
         self.torque_limit = limit
         self.set_gains(kp, kd)
         self.set_timeout(timeout_s)
+        self.interpolation_s = 0.0
         self._q_des = np.zeros(self.n)
         self._qdot_des = np.zeros(self.n)
         self._tau_ff = np.zeros(self.n)
@@ -134,6 +135,19 @@ class JointServo:
         if timeout_s <= 0:
             raise ValueError(f'timeout_s must be > 0 s, got {timeout_s}')
         self.timeout_s = timeout_s
+
+    def set_interpolation(self, horizon_s: float) -> None:
+        """Between commands, move the set-point on along the command's velocity for up to
+        ``horizon_s`` s (>= 0; 0 holds it until the next command).
+
+        For commands that come slower than the servo runs (a 500 Hz exchange, a 1 kHz
+        servo): the set-point moves between them as the sender meant, instead of in
+        steps. It never runs further than the horizon past a command.
+        """
+        horizon_s = as_finite_scalar(horizon_s, 'horizon_s')
+        if horizon_s < 0:
+            raise ValueError(f'horizon_s must be >= 0 s, got {horizon_s}')
+        self.interpolation_s = horizon_s
 
     def command(self, position, velocity=None, effort=None, *, t: float) -> None:
         """Take a new set-point at time ``t`` s: ``position`` (n,) rad, optional
@@ -172,7 +186,10 @@ class JointServo:
         else:
             self._hold = None
             self.holding = False
-            tau = (self.kp * (self._q_des - q) + self.kd * (self._qdot_des - qdot)
+            q_des = self._q_des
+            if self.interpolation_s > 0.0:
+                q_des = q_des + self._qdot_des * min(t - self._t_command, self.interpolation_s)
+            tau = (self.kp * (q_des - q) + self.kd * (self._qdot_des - qdot)
                    + self._tau_ff)
         if gravity is not None:
             tau = tau + gravity

@@ -239,3 +239,17 @@ def test_ideal_encoder_returns_a_copy_of_the_truth():
 def test_bad_encoder_configuration_is_refused(kw, message):
     with pytest.raises(ValueError, match=message):
         EncoderModel(**kw)
+
+
+def test_interpolation_moves_the_set_point_along_the_command_velocity_up_to_its_horizon():
+    servo = JointServo(kp=[100.0], kd=[0.0], torque_limit=[1e6], timeout_s=0.1)
+    servo.command([1.0], [2.0], t=0.0)
+    assert servo.torque(np.array([1.0]), np.zeros(1), 0.001)[0] == pytest.approx(0.0)  # held
+    servo.set_interpolation(0.002)
+    # 1 ms after the command the set-point is 1.0 + 2.0 * 0.001
+    assert servo.torque(np.array([1.0]), np.zeros(1), 0.001)[0] == pytest.approx(0.2)
+    # never further than the horizon: 1.0 + 2.0 * 0.002
+    assert servo.torque(np.array([1.0]), np.zeros(1), 0.05)[0] == pytest.approx(0.4)
+    with pytest.raises(ValueError, match='horizon_s must be >= 0'):
+        servo.set_interpolation(-1.0)
+    assert servo.interpolation_s == 0.002
