@@ -35,6 +35,21 @@ at the moment: one FK (the interpreter's speed, against the README's) and a
 JointState round trip between two fresh rclpy processes (a wake-up across
 processes, against docs/design.md's "Set-up and environment" 0.22 ms): the loop's cost per cycle
 follows the second more than the first.
+
+The machine's room: the graph's CPU (its processes' sum, % of one core, out of
+``100 * cores``) and the machine's idle and steal from /proc/stat over the same
+window (% of all cores), the rest split into the graph, the peer and probe, and
+everything else (this script, other users). A user beside the graph: once every
+stream has a publisher, benchmarks/user_probe.py (a plain rclpy subscriber,
+typed messages, best effort depth 100, ``rclpy.spin_once``, normal scheduler, the
+user's environment without the graph's Fast DDS profile unless
+``--probe-profile``) subscribes to every 1 kHz-class stream; per stream the bench
+prints its discovery time and its receive rate over the window against what the
+graph published over that window -- the bag's messages whose publish (source)
+stamp falls inside, plus the samples the recorder counted missed (sequence gaps):
+the publishers' output as one reader saw it, not what that reader happened to
+keep. The issue's targets: >= 95 % of each stream, discovery within 3 s.
+``--no-probe`` runs without it.
 """
 from __future__ import annotations
 
@@ -309,6 +324,102 @@ def throttle_off(restore: int | None) -> None:
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))   # so that atexit runs
 
 
+def machine_ticks() -> list[float] | None:
+    """/proc/stat's first line, the whole machine since boot in clock ticks: user, nice,
+    system, idle, iowait, irq, softirq, steal (guest time is inside user); None without."""
+    try:
+        with open('/proc/stat') as f:
+            return [float(v) for v in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+
+
+def machine_shares(before: list[float] | None, after: list[float] | None) -> dict | None:
+    """Between two :func:`machine_ticks`: the machine's idle (idle and iowait), steal (the
+    VM's host ran something else on the vCPUs) and busy, each in % of all cores' time."""
+    if not before or not after:
+        return None
+    d = [b - a for a, b in zip(before, after)]
+    total = sum(d)
+    if total <= 0:
+        return None
+    idle, steal = d[3] + d[4], d[7]
+    return {'idle_percent': 100.0 * idle / total, 'steal_percent': 100.0 * steal / total,
+            'busy_percent': 100.0 * (total - idle - steal) / total, 'ticks': total}
+
+
+# The 1 kHz-class streams each kind of run publishes: the user probe's topics.
+PROBE_TOPICS = {
+    'graph': ('/master/pose', '/master/twist', '/master/joint_states',
+              '/master/force_feedback', '/slave/joint_command', '/slave/joint_states',
+              '/slave/wrench', '/slave/ee_pose'),
+    'loop': ('/master/pose', '/master/twist', '/master/joint_states',
+             '/master/force_feedback', '/slave/joint_command', '/slave/joint_states',
+             '/slave/wrench'),                                  # no kinematics: no ee pose
+    'controller': ('/master/pose', '/master/force_feedback', '/slave/joint_command',
+                   '/slave/joint_states'),                      # the feeder and the controller
+}
+PROBE_SHARE_TARGET = 95.0       # % of each stream's published rate (issue 24)
+PROBE_DISCOVERY_TARGET_S = 3.0
+
+
+def wait_for_publishers(node, topics, timeout_s: float = 20.0) -> list[str]:
+    """Wait until each topic has a publisher (the graph is up, as a user would find it);
+    the topics still without one at the timeout."""
+    end = time.monotonic() + timeout_s
+    while True:
+        missing = [t for t in topics if not node.count_publishers(t)]
+        if not missing or time.monotonic() >= end:
+            return missing
+        time.sleep(0.1)
+
+
+def published_in_window(bag: Path, series: dict, topics, since: float, until: float
+                        ) -> dict[str, dict | None]:
+    """What the graph published on each topic in [since, until] (s, system time), as the
+    recorder saw it: the bag's messages whose publish time (the writer's source stamp)
+    falls inside, plus the recorder's own count of the samples it missed there (gaps in
+    the writer's sequence numbers, its ``missed.<topic>`` status, whose 10 Hz steps bound
+    the window's ends to 0.1 s). None for a topic the bag does not record."""
+    from mcap.reader import make_reader
+
+    from robo_teleop.bag import _complete_records, bag_files, has_footer
+    lo, hi = int(since * 1e9), int(until * 1e9)
+    counts = dict.fromkeys(topics, 0)
+    recorded = set()
+    for file in bag_files(bag):
+        if has_footer(file):
+            with open(file, 'rb') as f:
+                reader = make_reader(f)
+                if (summary := reader.get_summary()) is not None:
+                    recorded.update(c.topic for c in summary.channels.values())
+                for _, channel, message in reader.iter_messages(topics=list(topics)):
+                    recorded.add(channel.topic)
+                    if lo <= message.publish_time <= hi:
+                        counts[channel.topic] += 1
+        else:
+            for _, channel, message in _complete_records(file):
+                recorded.add(channel.topic)
+                if channel.topic in counts and lo <= message.publish_time <= hi:
+                    counts[channel.topic] += 1
+    history = series.get('_status_history', {}).get('recorder', [])
+
+    def missed(topic: str, at: float) -> int:
+        before = [v for t, v in history if t <= at]
+        return int(float(before[-1].get(f'missed.{topic}', 0))) if before else 0
+
+    seconds = until - since
+    out: dict[str, dict | None] = {}
+    for topic in topics:
+        if topic not in recorded:
+            out[topic] = None
+            continue
+        gaps = missed(topic, until) - missed(topic, since)
+        out[topic] = {'in_bag': counts[topic], 'missed_by_recorder': gaps,
+                      'rate_hz': (counts[topic] + gaps) / seconds if seconds > 0 else None}
+    return out
+
+
 def pose_stamp_gaps(series: dict, since: float, until: float) -> dict | None:
     """Gaps over 5 ms between the stamps of the master poses received in [since, until]
     (the bag's receive clock): where the master itself, not the controller, stood still."""
@@ -343,12 +454,19 @@ def main() -> int:
                          '(kernel.sched_rt_runtime_us -1, restored after): real-time tasks '
                          'that used 950 ms of a CPU in a second are otherwise stopped there '
                          'for the rest of it')
+    ap.add_argument('--no-probe', action='store_true',
+                    help='no user probe (benchmarks/user_probe.py: a plain rclpy subscriber '
+                         'on every 1 kHz-class stream, started once the graph is up)')
+    ap.add_argument('--probe-profile', action='store_true',
+                    help="the user probe with the graph's Fast DDS profile "
+                         "(config/fastdds_profile.xml); default: the user's own environment")
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
     args = ap.parse_args()
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '142')}
+    user_env = dict(env)           # the probe's: what a user's shell has, no graph profile
     use_fastdds_profile(env)       # the peer, the feeder and this process as the nodes
     stalls = machine_stalls()
     speed = machine_speed()
@@ -387,6 +505,23 @@ def main() -> int:
     import rclpy
     rclpy.init()
     client_node = rclpy.create_node('bench_teleop_loop')
+    probe = probe_handle = None
+    probe_topics = PROBE_TOPICS[args.nodes]
+    if not args.no_probe:
+        # A user starts their node once the graph is up (every stream has a publisher),
+        # before the run: its joining the domain is not inside the measured window.
+        not_up = wait_for_publishers(client_node, probe_topics)
+        probe_started = time.monotonic()
+        probe = subprocess.Popen(
+            [sys.executable, str(ROOT / 'benchmarks' / 'user_probe.py'), '--window', 'stdin',
+             '--topics', ','.join(probe_topics)],
+            cwd=ROOT, env=env if args.probe_profile else user_env,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        line = probe.stdout.readline()
+        if not line.startswith('discovered '):
+            raise SystemExit('the user probe did not start')
+        probe_wait_s = time.monotonic() - probe_started
+        probe_handle = psutil.Process(probe.pid)
     peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds), str(args.rate_hz)],
                             cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, text=True)
@@ -397,22 +532,68 @@ def main() -> int:
     measured_from = time.time()     # the bag's receive clock: the recorder's system time
     handles = {n: psutil.Process(p.pid) for n, p in procs.items()}
     handles['peer_timer'] = psutil.Process(peer.pid)
-    for h in handles.values():
-        h.cpu_percent(None)
+    for h in [*handles.values(), probe_handle]:
+        if h is not None:
+            h.cpu_percent(None)
+    if probe is not None:
+        try:
+            probe.stdin.write('start\n')
+            probe.stdin.flush()
+        except BrokenPipeError:
+            pass                                      # it died: no result below
+    ticks_from = machine_ticks()
     steal_from = steal_s_per_cpu()
     throttles = ThrottleCount()
     time.sleep(args.seconds)
     cpu = {n: h.cpu_percent(None) for n, h in handles.items()}
+    probe_cpu = probe_handle.cpu_percent(None) if probe_handle is not None else None
+    machine = machine_shares(ticks_from, machine_ticks())
     steal_ms = steal_ms_since(steal_from)
     throttle_counts = throttles.stop()
     measured_until = time.time()
     peer_stats = json.loads(peer.communicate(timeout=30)[0].strip().splitlines()[-1])
+    probe_out = None
+    if probe is not None:
+        lines = probe.communicate('stop\n', timeout=30)[0].strip().splitlines()
+        probe_out = json.loads(lines[-1]) if lines and lines[-1].startswith('{') else None
+        if probe_out is None:
+            print(f'the user probe gave no result (exit {probe.returncode})', file=sys.stderr)
     client_node.destroy_node()
     rclpy.try_shutdown()
     for name in reversed(list(procs)):               # the recorder last: a complete bag
         procs[name].send_signal(2)
         procs[name].wait(timeout=30)
     series = load_series(bag)
+    probe_result = None
+    if probe_out is not None:
+        since = probe_out.get('window_from', measured_from)
+        until = probe_out.get('window_until', measured_until)
+        published = published_in_window(bag, series, probe_topics, since, until)
+        streams = {}
+        for topic, got in probe_out['topics'].items():
+            sent = published.get(topic)
+            sent_hz = sent['rate_hz'] if sent else None
+            share = (100.0 * got['rate_hz'] / sent_hz
+                     if sent_hz and got['rate_hz'] is not None else None)
+            disc = got['discovery_s']
+            streams[topic] = {
+                'discovery_s': disc, 'first_message_s': got['first_message_s'],
+                'received': got['received'], 'received_hz': got['rate_hz'],
+                'published': sent, 'published_hz': sent_hz, 'received_percent': share,
+                # None: not judged, the bag does not record the topic (--nodes loop)
+                'ok': None if sent is None else (
+                    share is not None and share >= PROBE_SHARE_TARGET
+                    and disc is not None and disc <= PROBE_DISCOVERY_TARGET_S)}
+        probe_result = {
+            'streams': streams, 'cpu_percent': probe_cpu,
+            'startup_s': probe_out['startup_s'], 'depth': probe_out['depth'],
+            'executor': probe_out['executor'], 'fastdds_profile': probe_out['fastdds_profile'],
+            'window_s': probe_out.get('window_s'), 'started_until_discovered_s': probe_wait_s,
+            'topics_without_publisher_at_start': not_up,
+            'published_from': 'the bag: messages whose publish (source) stamp falls in the '
+                              "probe's window, plus the recorder's missed samples there",
+            'targets': {'received_percent_min': PROBE_SHARE_TARGET,
+                        'discovery_s_max': PROBE_DISCOVERY_TARGET_S}}
     shutil.rmtree(work)
     scheduling = {n: s.get('scheduling', '?') for n, s in last_status(series).items()
                   if n in procs}
@@ -430,12 +611,18 @@ def main() -> int:
     loop_hz = metrics.get('controller_rate_hz')
     cycle_us = {n: c * 1e4 / loop_hz for n, c in cpu.items()
                 if n not in ('peer_timer', 'feeder')} if loop_hz else {}
+    graph_cpu = sum(c for n, c in cpu.items() if n in procs)
     result = {
         'seconds': args.seconds, 'nodes': args.nodes, 'aux_divisor': args.aux_divisor,
         'rate_hz': args.rate_hz, 'cpu_us_per_cycle': cycle_us,
         'statistics_restarted': reset, 'scheduling': scheduling,
         'cpu_percent': cpu,
         'cpu_total_percent': sum(cpu.values()), 'cores': psutil.cpu_count(),
+        # The graph: the processes this bench started for it (not the peer, not the probe).
+        'graph_cpu_percent': graph_cpu,
+        'graph_cpu_share_percent': graph_cpu / psutil.cpu_count(),
+        'machine_cpu': machine,
+        'user_probe': probe_result,
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',
             'controller_rate_hz', 'controller_period_p50_ms', 'controller_period_p99_ms',
@@ -525,6 +712,18 @@ def main() -> int:
           + '; the bare timer: other')
     print('CPU % of one core: ' + ', '.join(f'{n} {c:.0f}' for n, c in cpu.items()))
     print(f'CPU total {result["cpu_total_percent"]:.0f} % of {100 * psutil.cpu_count()} %')
+    cores = psutil.cpu_count()
+    print(f'graph CPU ({", ".join(procs)}): {graph_cpu:.0f} % of one core, '
+          f'{graph_cpu / cores:.1f} % of the machine\'s {100 * cores} %')
+    if machine:
+        ours = (sum(cpu.values()) + (probe_cpu or 0.0)) / cores
+        print(f'machine over the run (/proc/stat, % of all cores): idle '
+              f'{machine["idle_percent"]:.1f} ({machine["idle_percent"] * cores:.0f} % of one '
+              f'core left), steal '
+              f'{machine["steal_percent"]:.1f}, busy {machine["busy_percent"]:.1f}: the graph '
+              f'{graph_cpu / cores:.1f}, peer and probe '
+              f'{ours - graph_cpu / cores:.1f}, everything else (this script, other users) '
+              f'{machine["busy_percent"] - ours:.1f}')
     if cycle_us:
         print(f'CPU per loop cycle [us] at {result["loop"]["controller_rate_hz"]:.0f} Hz: '
               + ', '.join(f'{n} {us:.0f}' for n, us in cycle_us.items())
@@ -535,6 +734,32 @@ def main() -> int:
     for key, check in (metrics.get('targets') or {}).items() if judged else ():
         print(f'  {"PASS" if check["ok"] else "FAIL"} {key}: {check["value"]:.3f} '
               f'(bound {check["bound"]})')
+    if probe_result:
+        pr = probe_result
+        print(f'\nuser probe (benchmarks/user_probe.py: typed messages, best effort depth '
+              f'{pr["depth"]}, {pr["executor"]}, normal scheduler; Fast DDS profile '
+              f'{pr["fastdds_profile"] or "none"}): started once the graph was up, '
+              f'{pr["startup_s"]:.2f} s to its subscriptions, CPU {probe_cpu:.0f} % of one core')
+        print(f'{"stream":24s} {"discovery [s]":>13s} {"received [Hz]":>13s} '
+              f'{"published [Hz]":>14s} {"received [%]":>12s}')
+        def f(v, spec):
+            return '-' if v is None else format(v, spec)
+        for topic, st in pr['streams'].items():
+            print(f'{topic:24s} {f(st["discovery_s"], ".2f"):>13s} '
+                  f'{f(st["received_hz"], ".1f"):>13s} {f(st["published_hz"], ".1f"):>14s} '
+                  f'{f(st["received_percent"], ".1f"):>12s}')
+        print('discovery: from the probe\'s subscription to its first matched publisher; '
+              'published: the recorder\'s bag, messages whose publish (source) stamp falls in '
+              'the probe\'s window, plus the samples the recorder counted missed there')
+        for topic, st in pr['streams'].items():
+            if st['ok'] is None:
+                print(f'  not judged: user probe {topic}: not recorded in this run, its '
+                      f'published rate unknown; discovery {f(st["discovery_s"], ".2f")} s')
+                continue
+            print(f'  {"PASS" if st["ok"] else "FAIL"} user probe {topic}: '
+                  f'{f(st["received_percent"], ".1f")} % of published (bound >= '
+                  f'{PROBE_SHARE_TARGET:g}), discovery {f(st["discovery_s"], ".2f")} s '
+                  f'(bound <= {PROBE_DISCOVERY_TARGET_S:g})')
     print(json.dumps(result, indent=2, default=float))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2, default=float) + '\n')
