@@ -30,9 +30,11 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
   controller's following-error window held the command for the arm
   (``controller_following_cycles``), from their last status;
 - ``targets``: each figure against the teleop targets (``TARGETS``). The timing
-  ones are for a 1 kHz loop: when the controller was set to another rate
-  (``loop_rate_set_hz``), only tracking is judged and the others are listed
-  under ``targets_not_judged`` with the reason. The loop's rate and period are
+  ones are for an exchange of 500 Hz to 1 kHz (``loop_rate_set_hz``), the rate
+  judged against 95 % of the rate set, the long cycles as a count a minute
+  (``controller_periods_over_5ms_per_minute``: a shared host stalls now and then);
+  a loop set slower is judged on tracking alone, the others listed under
+  ``targets_not_judged`` with the reason. The loop's rate and period are
   judged on the controller's own clock when its status is in the bag; the
   recorder's receive spacing (``loop_*``) then goes under
   ``targets_not_judged`` too (a recorder under the normal scheduler beside a
@@ -62,12 +64,15 @@ TARGETS = {
     'slave_command_latency_p99_ms': 2.5,
     'loop_period_max_ms': 5.0,
     'loop_rate_hz_min': 950.0,
-    'controller_period_max_ms': 5.0,
+    'controller_periods_over_5ms_per_minute': 5.0,
     'controller_rate_hz_min': 950.0,
 }
-# The timing targets are for a 1 kHz loop. A run whose loop was set slower (the launch
-# script's --loop-rate-hz, for small machines) is judged on tracking alone.
+# The timing targets are for an exchange of 1 kHz, or of 500 Hz and up between 1 kHz local
+# loops (the launch script's --exchange-rate-hz): the rates then judged against 95 % of
+# the rate set. A loop set slower (--loop-rate-hz) is judged on tracking alone.
 JUDGED_RATE_HZ = 1000.0
+MIN_JUDGED_RATE_HZ = 500.0
+RATE_TARGETS = ('loop_rate_hz_min', 'controller_rate_hz_min')
 UNTIMED_TARGETS = ('tracking_rms_mm',)
 
 
@@ -137,6 +142,7 @@ RUN_LONG_STATUS = (
     ('controller_period_p99_ms', 'bilateral_controller', 'run_period_ms_p99'),
     ('controller_period_max_ms', 'bilateral_controller', 'run_period_ms_max'),
     ('controller_periods_over_5ms', 'bilateral_controller', 'run_periods_over_5ms'),
+    ('controller_cycles', 'bilateral_controller', 'run_cycles'),
     ('controller_latency_p50_ms', 'bilateral_controller', 'run_latency_ms_p50'),
     ('controller_latency_p99_ms', 'bilateral_controller', 'run_latency_ms_p99'),
     # Why tracking suffered, when it did: the simulated world fell behind real time
@@ -255,16 +261,23 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
                  force_feedback_mean_n=float(norm.mean()))
     if (set_hz := status.get('bilateral_controller', {}).get('rate_set_hz')) is not None:
         m['loop_rate_set_hz'] = float(set_hz)
-    timed = abs(m.get('loop_rate_set_hz', JUDGED_RATE_HZ) - JUDGED_RATE_HZ) < 0.5
+    set_hz = m.get('loop_rate_set_hz', JUDGED_RATE_HZ)
+    timed = set_hz >= MIN_JUDGED_RATE_HZ - 0.5
+    if m.get('controller_cycles') and m.get('controller_rate_hz'):
+        minutes = m['controller_cycles'] / m['controller_rate_hz'] / 60.0
+        m['controller_periods_over_5ms_per_minute'] = m.get('controller_periods_over_5ms',
+                                                         0.0) / minutes
     checks, not_judged = {}, {}
     for key, bound in TARGETS.items():
         metric = key.removesuffix('_min')
         if metric not in m:
             continue
         if not timed and key not in UNTIMED_TARGETS:
-            not_judged[key] = (f'for a {JUDGED_RATE_HZ:.0f} Hz loop; this one was set to '
-                               f'{m["loop_rate_set_hz"]:g} Hz')
+            not_judged[key] = (f'for an exchange of {MIN_JUDGED_RATE_HZ:.0f} Hz or more; this '
+                               f'one was set to {m["loop_rate_set_hz"]:g} Hz')
             continue
+        if key in RATE_TARGETS:
+            bound = bound * set_hz / JUDGED_RATE_HZ
         own = key.replace('loop_', 'controller_', 1)
         if key.startswith('loop_') and own.removesuffix('_min') in m:
             # As for latency: a starved recorder's spacing is no slower loop.

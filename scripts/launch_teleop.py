@@ -34,7 +34,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))      # the project's modules, run from a checkout too
@@ -58,8 +60,14 @@ LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
 SHORT_OF_RATE = 0.9          # a loop below this fraction of its set rate: say what to try
 PR_SET_PDEATHSIG = 1
 REALTIME_CHOICES = ('auto', 'on', 'off')
-REALTIME_MIN_CORES_WITH_RECORDER = 4   # --realtime auto: why in loop_scheduling
-SMALL_MACHINE_AUX_DIVISOR = 2          # what auto thins the streams to there (500 Hz)
+SMALL_MACHINE_CORES = 4                # fewer: a small machine (machine_plan says why)
+SMALL_MACHINE_AUX_DIVISOR = 10         # the streams no node of the loop reads: 100 Hz there
+SMALL_MACHINE_EXCHANGE_HZ = 500.0      # the exchange there when 1 kHz does not fit
+#: One forward kinematics (``SerialChain.fk_fast``, the fastest of a few batches) at or
+#: under which the whole graph at a 1 kHz exchange fits in 110 % of two cores
+#: (docs/performance.md, "Headroom"); on a slower machine the exchange is 500 Hz.
+FK_US_1KHZ_FITS = 1.75
+REALTIME_PARAMS = ROOT / 'config' / 'realtime.yaml'
 DEVICE_RATE_HZ = 1000.0                # the device's servo and the slave's physics, local
 EXCHANGE_RATES_HZ = (1000.0, 500.0, 250.0, 200.0, 125.0, 100.0)   # whole divisors of it
 
@@ -109,14 +117,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                         f'at {DEVICE_RATE_HZ:g} Hz, local, the servo interpolating the '
                         'commands (default: 1000)')
     p.add_argument('--realtime', choices=REALTIME_CHOICES, default='auto',
-                   help='on: the params files\' realtime_priority and realtime_budget (the '
-                        'loop\'s three nodes and the recorder ask for SCHED_FIFO, their main '
-                        'threads for SCHED_DEADLINE budgets, where the OS grants them: '
+                   help=f'on: the loop and the recorder ask for real-time scheduling '
+                        f'({REALTIME_PARAMS.relative_to(ROOT)}: SCHED_FIFO priorities and '
+                        'SCHED_DEADLINE budgets, where the OS grants them: '
                         'robo_teleop/ros/scheduling.py); off: every node under the normal '
-                        f'scheduler; auto (default): on; with the recorder beside the loop on '
-                        f'fewer than {REALTIME_MIN_CORES_WITH_RECORDER} cores, on with '
-                        f'--aux-divisor {SMALL_MACHINE_AUX_DIVISOR} unless --aux-divisor is '
-                        f'given, and off if it is given below {SMALL_MACHINE_AUX_DIVISOR}')
+                        f'scheduler; auto (default): on from {SMALL_MACHINE_CORES} cores, off '
+                        'below, where the budgets would leave the user less than a core')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
     return p.parse_args(argv)
@@ -143,6 +149,7 @@ def plan(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     if args.duration is not None and not args.duration > 0:
         raise LaunchError(f'--duration must be > 0 seconds, got {args.duration}')
     extra = overrides(args, wanted)
+    realtime = ['--params-file', str(REALTIME_PARAMS)] if args.machine.realtime else []
     if args.out is not None:
         prepare_out(args.out)
         if 'recorder' in extra:
@@ -150,7 +157,7 @@ def plan(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     commands = []
     for node in (n for n in NODES if n in wanted):
         commands.append((node, [*executable(node), '--ros-args',
-                                '--params-file', str(params[node]), *extra[node]]))
+                                '--params-file', str(params[node]), *realtime, *extra[node]]))
     return commands
 
 
@@ -180,11 +187,6 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('slave_sim', 'gui', 'true')
     if args.aux_divisor is not None and not 1 <= args.aux_divisor <= 1000:
         raise LaunchError(f'--aux-divisor must be 1 to 1000, got {args.aux_divisor}')
-    realtime, aux_divisor = scheduling(args, wanted)
-    if aux_divisor is not None:
-        put('master_device', 'aux_divisor', aux_divisor)
-        put('slave_sim', 'wrench_divisor', aux_divisor)
-        put('kinematics', 'ee_pose_divisor', aux_divisor)
     if args.exchange_rate_hz is not None:
         if args.exchange_rate_hz not in EXCHANGE_RATES_HZ:
             raise LaunchError('--exchange-rate-hz must be one of '
@@ -192,7 +194,14 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
                               f'{args.exchange_rate_hz:g}')
         if args.loop_rate_hz is not None:
             raise LaunchError('--exchange-rate-hz and --loop-rate-hz exclude each other')
-        for node, name, value in exchange_parameters(args.exchange_rate_hz, aux_divisor):
+    machine = args.machine = machine_plan(args, wanted)
+    if machine.aux_divisor is not None:
+        put('master_device', 'aux_divisor', machine.aux_divisor)
+        put('slave_sim', 'wrench_divisor', machine.aux_divisor)
+        put('kinematics', 'ee_pose_divisor', machine.aux_divisor)
+    if machine.exchange_rate_hz is not None:
+        for node, name, value in exchange_parameters(machine.exchange_rate_hz,
+                                                     machine.aux_divisor):
             put(node, name, value)
     if args.loop_rate_hz is not None:
         lo, hi = LOOP_RATE_RANGE_HZ
@@ -203,9 +212,6 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     # The operator's clock starts when the pose has its readers: the whole session in the
     # bag and in front of the controller, however slowly the nodes came up.
     put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))
-    if not realtime:
-        for node in wanted:
-            put(node, 'realtime_priority', 0)
     if args.sim_time:
         # slave_sim then publishes /clock from its physics, and everybody follows it.
         for node in wanted:
@@ -238,40 +244,81 @@ def exchange_parameters(rate_hz: float, aux_divisor: int | None
             ('kinematics', 'ee_pose_divisor', max(1, round(aux / n)))]
 
 
-def loop_scheduling(choice: str, wanted: list[str], cores: int,
-                    aux_divisor: int | None) -> tuple[bool, int | None]:
-    """Whether the nodes keep their params files' realtime_priority (and budgets), and the
-    ``--aux-divisor`` in effect (None: the params files'), for ``--realtime choice``.
+class MachinePlan(NamedTuple):
+    """What the launch fits to the machine: real-time or not, the rate of the streams the
+    loop does not read (``aux_divisor``, None: every cycle), the loop's exchange rate
+    (None: the nodes' own, 1 kHz), and why, in a line for each choice it made."""
 
-    With the recorder beside the loop on fewer than four cores the graph at
-    the design's rates does not fit: with the loop real-time, the recorder under the
-    normal scheduler goes without CPU and misses messages; with every node under the
-    normal scheduler, the bag is whole but the loop falls short of its rate. The
-    four streams the loop does not read at 500 Hz instead (2,000 messages a second
-    fewer) and the recorder real-time above the loop (its params file) leave room
-    for both. So there auto runs the loop real-time with
-    :data:`SMALL_MACHINE_AUX_DIVISOR`, unless ``--aux-divisor`` says otherwise:
-    below it (the design's rates), under the normal scheduler.
+    realtime: bool
+    aux_divisor: int | None
+    exchange_rate_hz: float | None
+    notes: tuple[str, ...] = ()
 
-    >>> loop = ['recorder', 'bilateral_controller', 'master_device', 'slave_sim']
-    >>> loop_scheduling('auto', loop, 2, None), loop_scheduling('auto', loop, 2, 1)
-    ((True, 2), (False, 1))
-    >>> loop_scheduling('auto', loop, 8, None), loop_scheduling('off', loop, 2, None)
-    ((True, None), (False, None))
+
+def plan_for_machine(realtime: str, wanted: list[str], cores: int, *,
+                     aux_divisor: int | None = None, exchange_rate_hz: float | None = None,
+                     fk_us: Callable[[], float] = lambda: 0.0) -> MachinePlan:
+    """The :class:`MachinePlan` for ``--realtime realtime`` and the user's own
+    ``--aux-divisor`` and ``--exchange-rate-hz`` (None: not given) on ``cores`` cores.
+
+    On a small machine (fewer than :data:`SMALL_MACHINE_CORES`) the graph must leave
+    the user a core: the loop's real-time budgets would not (auto leaves them off), the
+    streams no node of the loop reads go at 100 Hz, and the exchange is 1 kHz only where
+    this machine's speed (``fk_us()``, one forward kinematics in us, asked only then)
+    says the graph fits in 110 % of two cores at it, else 500 Hz; the device's servo and
+    the slave's physics stay at 1 kHz either way.
+
+    >>> graph = ['recorder', 'master_device', 'bilateral_controller', 'slave_sim']
+    >>> plan_for_machine('auto', graph, 2, fk_us=lambda: 3.0)[:3]
+    (False, 10, 500.0)
+    >>> plan_for_machine('auto', graph, 2, fk_us=lambda: 1.5)[:3]
+    (False, 10, None)
+    >>> plan_for_machine('auto', graph, 8)[:3], plan_for_machine('on', graph, 2, \
+exchange_rate_hz=1000.0, aux_divisor=1)[:3]
+    ((True, None, None), (True, 1, 1000.0))
     """
-    if choice != 'auto':
-        return choice == 'on', aux_divisor
+    small = cores < SMALL_MACHINE_CORES
+    notes = []
+    on = realtime == 'on' or (realtime == 'auto' and not small)
+    if realtime == 'auto' and small:
+        notes.append(f'real-time off on {cores} cores (--realtime on asks for it: its '
+                     'budgets would leave the user less than a core)')
+    if aux_divisor is None and small:
+        aux_divisor = SMALL_MACHINE_AUX_DIVISOR
+        notes.append(f'the streams the loop does not read at '
+                     f'{DEVICE_RATE_HZ / aux_divisor:g} Hz (--aux-divisor {aux_divisor}; '
+                     '1 for the design\'s rates)')
     loop = {'master_device', 'bilateral_controller', 'slave_sim'} & set(wanted)
-    if not (loop and 'recorder' in wanted and cores < REALTIME_MIN_CORES_WITH_RECORDER):
-        return True, aux_divisor
-    if aux_divisor is None:
-        return True, SMALL_MACHINE_AUX_DIVISOR
-    return aux_divisor >= SMALL_MACHINE_AUX_DIVISOR, aux_divisor
+    if exchange_rate_hz is None and small and loop:
+        speed = fk_us()
+        fits = speed <= FK_US_1KHZ_FITS
+        if not fits:
+            exchange_rate_hz = SMALL_MACHINE_EXCHANGE_HZ
+        notes.append(f'the loop exchanges at {exchange_rate_hz or DEVICE_RATE_HZ:g} Hz: one FK '
+                     f'takes {speed:.2f} us here, and the graph fits in 110 % of two cores at '
+                     f'1 kHz up to {FK_US_1KHZ_FITS:g} us (--exchange-rate-hz sets it; the '
+                     f'device and the physics stay at {DEVICE_RATE_HZ:g} Hz)')
+    return MachinePlan(on, aux_divisor, exchange_rate_hz, tuple(notes))
 
 
-def scheduling(args: argparse.Namespace, wanted: list[str]) -> tuple[bool, int | None]:
-    """:func:`loop_scheduling` for these options on this machine."""
-    return loop_scheduling(args.realtime, wanted, os.cpu_count() or 1, args.aux_divisor)
+def machine_fk_us(batches: int = 7, calls: int = 2000) -> float:
+    """This machine's speed now: one PUMA forward kinematics (us), the fastest batch."""
+    from robo_teleop.config.robot import load_chain
+    fk, q = load_chain('puma560').fk_fast, [0.1, -0.5, 0.3, 0.2, 0.7, -0.4]
+    best = math.inf
+    for _ in range(batches):
+        t = time.perf_counter()
+        for _ in range(calls):
+            fk(q)
+        best = min(best, (time.perf_counter() - t) / calls)
+    return best * 1e6
+
+
+def machine_plan(args: argparse.Namespace, wanted: list[str]) -> MachinePlan:
+    """:func:`plan_for_machine` for these options on this machine."""
+    return plan_for_machine(args.realtime, wanted, os.cpu_count() or 1,
+                            aux_divisor=args.aux_divisor,
+                            exchange_rate_hz=args.exchange_rate_hz, fk_us=machine_fk_us)
 
 
 def default_duration(args: argparse.Namespace) -> float | None:
@@ -380,6 +427,37 @@ class Graph:
         for pump in self._pumps:
             pump.join(timeout=1.0)
         return codes
+
+
+class CpuShare:
+    """The graph's share of the machine between two readings: each node's CPU (% of one
+    core, of ``100 * cores``) and the machine's idle time (% of one core, likewise)."""
+
+    def __init__(self, procs: dict[str, subprocess.Popen]) -> None:
+        import psutil
+        self._psutil = psutil
+        self._procs = {n: psutil.Process(p.pid) for n, p in procs.items() if p.poll() is None}
+        self._start = self._read()
+
+    def _read(self) -> tuple[float, dict[str, float], float]:
+        used = {}
+        for node, proc in self._procs.items():
+            try:
+                t = proc.cpu_times()
+                used[node] = t.user + t.system
+            except self._psutil.Error:       # a node that died meanwhile
+                pass
+        return time.monotonic(), used, self._psutil.cpu_times().idle
+
+    def line(self) -> str:
+        (t0, used0, idle0), (t1, used1, idle1) = self._start, self._read()
+        wall = max(t1 - t0, 1e-9)
+        share = {n: 100.0 * (used1[n] - used0[n]) / wall for n in used1 if n in used0}
+        cores = os.cpu_count() or 1
+        nodes = ', '.join(f'{n} {v:.0f} %' for n, v in sorted(share.items(), key=lambda x: -x[1]))
+        return (f'the graph used {sum(share.values()):.0f} % of the {100 * cores} % CPU '
+                f'({cores} cores) over {wall:.0f} s of the session, leaving '
+                f'{100.0 * (idle1 - idle0) / wall:.0f} % idle ({nodes})')
 
 
 def status_line(latest: dict[str, dict[str, str]], elapsed: float) -> str:
@@ -559,6 +637,7 @@ def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
     print('launch: report:', flush=True)
     for key in ('duration_s', 'loop_rate_hz', 'loop_period_p99_ms', 'loop_period_max_ms',
                 'controller_rate_hz', 'controller_period_p99_ms', 'controller_period_max_ms',
+                'controller_periods_over_5ms_per_minute',
                 'latency_p50_ms', 'latency_p99_ms', 'controller_latency_p99_ms',
                 'slave_command_latency_p99_ms', 'slave_state_latency_p50_ms',
                 'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm',
@@ -592,12 +671,9 @@ def main(argv=None) -> int:
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
 
-    _, aux_divisor = scheduling(args, [n for n, _ in commands])
-    if aux_divisor != args.aux_divisor:
-        print(f'launch: {os.cpu_count()} cores for the whole graph: the loop asks for real-time '
-              f'and the streams it does not read go out one cycle in {aux_divisor} '
-              f'(--aux-divisor {aux_divisor}); --aux-divisor 1 keeps the design\'s rates, the '
-              'loop then under the normal scheduler', flush=True)
+    aux_divisor = args.machine.aux_divisor
+    for note in args.machine.notes:
+        print(f'launch: {os.cpu_count()} cores: {note}', flush=True)
     stop_requested = threading.Event()
 
     def on_signal(signum, _frame):
@@ -627,6 +703,7 @@ def main(argv=None) -> int:
     deadline = None if duration is None or waiting else start + duration
     next_line = start + StatusMonitor.PERIOD_S
     reset_at = None
+    cpu: CpuShare | None = None
     failed: list[tuple[str, int]] = []
     while not stop_requested.is_set():
         now = time.monotonic()
@@ -642,6 +719,10 @@ def main(argv=None) -> int:
             # start-up's stalls (participants joining, the first poses) are not the loop's.
             reset_at = None
             restarted = monitor.reset_statistics(RUN_LONG_NODES)
+            try:
+                cpu = CpuShare(graph.procs)
+            except ImportError:
+                cpu = None
             print(f'launch: run-long figures restarted {SETTLE_S:g} s into the session: '
                   f'{", ".join(restarted) or "none answered"}', flush=True)
         if deadline is not None and now >= deadline:
@@ -655,6 +736,7 @@ def main(argv=None) -> int:
         stop_requested.wait(0.1)
 
     steal_ms = steal_ms_since(steal_from)
+    cpu_line = cpu.line() if cpu is not None else None
     codes = graph.stop()
     if any(code < 0 for code in codes.values()):
         print(f'launch: a node was killed; shared memory: {clean_shared_memory()}', flush=True)
@@ -663,6 +745,8 @@ def main(argv=None) -> int:
     if monitor is not None:
         print(monitor.summary(), flush=True)
         monitor.close()
+    if cpu_line is not None:
+        print(f'launch: {cpu_line}', flush=True)
     if any(steal_ms):
         # A vCPU the host takes stands still with the loop on it: stalls no node causes.
         print(f'launch: the VM\'s host took {sum(steal_ms):.0f} ms of CPU during the run '

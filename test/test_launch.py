@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -151,54 +152,67 @@ def test_a_loop_rate_out_of_range_starts_nothing(rate):
             else "invalid float value: 'fast'" in out)
 
 
-def test_realtime_off_puts_every_node_under_the_normal_scheduler():
+def test_realtime_is_the_realtime_params_file_added_to_every_node_or_not():
     lt = launch_module()
     nodes = 'master_device,bilateral_controller,slave_sim,recorder'
-    for flag, want in (('on', None), ('off', '0')):
+    for flag, want in (('on', True), ('off', False)):
         for node, cmd in lt.plan(lt.parse_args(['--nodes', nodes, '--realtime', flag])):
-            set_here = [a.split(':=')[1] for a in cmd if a.startswith('realtime_priority:=')]
-            assert set_here == ([want] if want else []), (node, cmd)   # else: its params file
-    params = {n: yaml.safe_load((ROOT / 'config' / 'nodes' / f'{n}.yaml').read_text())
-              [n]['ros__parameters'] for n in nodes.split(',')}
+            assert (str(lt.REALTIME_PARAMS) in cmd) is want, (node, cmd)
+    # the params files themselves ask for none: real-time is opt-in
+    for node in nodes.split(','):
+        table = yaml.safe_load((ROOT / 'config' / 'nodes' / f'{node}.yaml').read_text())
+        assert 'realtime_priority' not in (table[node]['ros__parameters'] or {})
+    params = {n: v['ros__parameters']
+              for n, v in yaml.safe_load(lt.REALTIME_PARAMS.read_text()).items()}
     # The loop asks for SCHED_FIFO in its order, the master first (ros/scheduling.py); the
     # recorder above it: beside a real-time loop under the normal scheduler (or below it)
-    # it went seconds without CPU on a busy two cores and lost up to 47 % of the bag.
+    # it went seconds without CPU on a busy two cores and lost messages.
     assert params['recorder']['realtime_priority'] > \
         params['master_device']['realtime_priority'] > \
         params['bilateral_controller']['realtime_priority'] > \
         params['slave_sim']['realtime_priority'] > 0
 
 
-def test_realtime_auto_beside_the_recorder_on_few_cores_thins_the_unread_streams():
+def test_a_small_machine_leaves_the_user_a_core_and_fits_the_exchange_to_its_speed():
     lt = launch_module()
     loop = ['master_device', 'bilateral_controller', 'slave_sim']
     graph = [*loop, 'recorder']
-    assert lt.loop_scheduling('auto', loop, 2, None) == (True, None)
-    assert lt.loop_scheduling('auto', graph, 2, None) == (True, lt.SMALL_MACHINE_AUX_DIVISOR)
-    assert lt.loop_scheduling('auto', graph, 2, 10) == (True, 10)       # the user's own
-    assert lt.loop_scheduling('auto', graph, 2, 1) == (False, 1)        # the design's rates
-    assert lt.loop_scheduling('auto', graph, 4, None) == (True, None)
-    assert lt.loop_scheduling('auto', ['recorder', 'kinematics'], 2, None) == (True, None)
-    assert lt.loop_scheduling('on', graph, 2, None) == (True, None)
-    assert lt.loop_scheduling('off', loop, 64, 3) == (False, 3)
+    fast, slow = (lambda: lt.FK_US_1KHZ_FITS * 0.9), (lambda: lt.FK_US_1KHZ_FITS * 2)
+    plan = lt.plan_for_machine('auto', graph, 2, fk_us=slow)
+    assert plan[:3] == (False, lt.SMALL_MACHINE_AUX_DIVISOR, lt.SMALL_MACHINE_EXCHANGE_HZ)
+    assert any('exchanges at 500 Hz' in note for note in plan.notes)
+    assert lt.plan_for_machine('auto', graph, 2, fk_us=fast)[:3] == \
+        (False, lt.SMALL_MACHINE_AUX_DIVISOR, None)
+    # the user's own choices stand; the speed is not even asked for then
+    asked = []
+    assert lt.plan_for_machine('on', graph, 2, aux_divisor=1, exchange_rate_hz=1000.0,
+                               fk_us=lambda: asked.append(1) or 9.9)[:3] == (True, 1, 1000.0)
+    assert not asked
+    # from 4 cores: real-time, the design's rates
+    assert lt.plan_for_machine('auto', graph, 4, fk_us=slow)[:3] == (True, None, None)
+    assert lt.plan_for_machine('off', loop, 64)[:3] == (False, None, None)
+    assert lt.plan_for_machine('auto', ['recorder', 'kinematics'], 2)[2] is None
     code, out = run('--nodes', 'kinematics', '--realtime', 'sometimes')
     assert code == 2 and "invalid choice: 'sometimes'" in out
 
 
-def test_the_plan_on_two_cores_thins_the_unread_streams_and_keeps_the_loop_real_time(
-        monkeypatch):
+def test_the_plan_on_two_cores_sets_the_exchange_parameters(monkeypatch):
     lt = launch_module()
     monkeypatch.setattr(lt.os, 'cpu_count', lambda: 2)
-    divisor = str(lt.SMALL_MACHINE_AUX_DIVISOR)
-    for divisor_arg, want_divisor, want_priority in ((None, divisor, []), ('1', '1', ['0'])):
-        argv = [] if divisor_arg is None else ['--aux-divisor', divisor_arg]
-        commands = dict(lt.plan(lt.parse_args(argv)))
-        for node, name in (('master_device', 'aux_divisor'), ('slave_sim', 'wrench_divisor'),
-                           ('kinematics', 'ee_pose_divisor')):
-            assert f'{name}:={want_divisor}' in commands[node], (node, commands[node])
-        for node, cmd in commands.items():
-            set_here = [a.split(':=')[1] for a in cmd if a.startswith('realtime_priority:=')]
-            assert set_here == want_priority, (node, cmd)
+    monkeypatch.setattr(lt, 'machine_fk_us', lambda: lt.FK_US_1KHZ_FITS * 2)
+    commands = dict(lt.plan(lt.parse_args([])))
+    for node, name, value in (('master_device', 'publish_divisor', 2),
+                              ('bilateral_controller', 'rate_hz', 500.0),
+                              ('slave_sim', 'state_divisor', 2),
+                              ('slave_sim', 'command_interpolation_s', 0.002),
+                              ('master_device', 'aux_divisor', 10),
+                              ('slave_sim', 'wrench_divisor', 10),
+                              ('kinematics', 'ee_pose_divisor', 5)):
+        assert f'{name}:={value}' in commands[node], (node, commands[node])
+    for node, cmd in commands.items():
+        assert str(lt.REALTIME_PARAMS) not in cmd, (node, cmd)
+    code, out = run('--nodes', 'kinematics', '--exchange-rate-hz', '300')
+    assert code == 2 and '--exchange-rate-hz must be one of 1000, 500, 250' in out
 
 
 def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
@@ -297,8 +311,11 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     assert metrics['controller_period_max_ms'] >= metrics['controller_period_p99_ms'] > 0.0
     assert ('run-long figures restarted 1 s into the session: bilateral_controller, '
             'slave_sim') in output
-    assert 'controller_period_max_ms' in metrics['targets']
+    assert 'controller_periods_over_5ms_per_minute' in metrics['targets']
     assert f'report in {report.resolve()}' in output
+    # the graph's share of the machine, and what it left
+    assert re.search(r'the graph used \d+ % of the \d+ % CPU \(\d+ cores\) over \d+ s of '
+                     r'the session, leaving \d+ % idle \(', output), output[-3000:]
 
 
 def test_sigint_mid_run_leaves_a_complete_bag(tmp_path):
@@ -316,7 +333,8 @@ def test_sigint_mid_run_leaves_a_complete_bag(tmp_path):
     assert all(has_footer(f) for f in bag.glob('*.mcap'))
     with Reader(bag) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 1000
+    # (on fewer than 4 cores ee_pose goes at 100 Hz: --aux-divisor 10 by default there)
+    assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 300
 
 
 def zombie_segments() -> list[str]:
@@ -387,7 +405,8 @@ def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_p
     out, counts = kill_mid_run(tmp_path, 'recorder,slave_sim,kinematics', 'slave_sim')
     assert 'zombie segments cleaned' in out, out[-3000:]
     assert zombie_segments() == [], 'slave_sim left its Fast DDS shared memory behind'
-    assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 1000
+    # (on fewer than 4 cores ee_pose goes at 100 Hz: --aux-divisor 10 by default there)
+    assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 300
 
 
 def test_a_killed_recorder_is_named_and_its_bag_is_recovered_complete(tmp_path):
@@ -467,8 +486,8 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     metrics = json.loads((tmp_path / 'a' / 'report' / 'metrics.json').read_text())
     assert metrics['loop_rate_set_hz'] == 250.0 and 'tracking_rms_mm' in metrics['targets']
     assert 'controller_rate_hz_min' not in metrics['targets']
-    assert ('targets not judged, for a 1000 Hz loop; this one was set to 250 Hz: '
-            'controller_latency_p50_ms, ') in out
+    assert ('targets not judged, for an exchange of 500 Hz or more; this one was set to '
+            '250 Hz: controller_latency_p50_ms, ') in out
     code, out = run(*args, '--replay-bag', str(tmp_path / 'a' / 'bag'), '--duration', '9',
                     '--out', str(tmp_path / 'b'), timeout=120)
     assert code == 0, out[-3000:]

@@ -76,18 +76,21 @@ def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
                              'state_latency_ms_p50': '1.40', 'state_latency_ms_p99': '3.3',
                              'dropped_steps': '120'})],
         'bilateral_controller': [(1.5, {'run_rate_hz': '912.5', 'run_period_ms_max': '7.25',
-                                        'run_periods_over_5ms': '3',
+                                        'run_periods_over_5ms': '60', 'run_cycles': '27375',
                                         'run_latency_ms_p99': '1.9',
                                         'following_cycles': '40'})]}
     m = compute_metrics(series)
     assert (m['slave_command_latency_p50_ms'], m['slave_state_latency_p99_ms']) == (0.85, 3.3)
     assert (m['controller_rate_hz'], m['controller_period_max_ms'],
             m['controller_periods_over_5ms'], m['controller_latency_p99_ms']) == \
-        (912.5, 7.25, 3, 1.9)
+        (912.5, 7.25, 60, 1.9)
     # why tracking suffered: the world behind real time, the command waiting for it
     assert (m['slave_dropped_steps'], m['controller_following_cycles']) == (120, 40)
-    # the controller's own cycle is judged against the teleop targets, and here misses them
-    assert m['targets']['controller_period_max_ms'] == {'value': 7.25, 'bound': 5.0, 'ok': False}
+    # the controller's own cycle is judged against the teleop targets, and here misses them:
+    # 60 cycles over 5 ms in 27,375 at 912.5 Hz (30 s) is 120 a minute
+    assert m['targets']['controller_periods_over_5ms_per_minute'] == {
+        'value': pytest.approx(120.0), 'bound': 5.0, 'ok': False}
+    assert 'controller_period_max_ms' not in m['targets']     # shown, counted per minute
     assert m['targets']['controller_rate_hz_min']['ok'] is False
     # latency is judged where the loop sends and the slave receives, not at the recorder
     assert m['targets']['slave_command_latency_p50_ms'] == {'value': 0.85, 'bound': 1.0,
@@ -98,7 +101,7 @@ def test_the_run_long_figures_are_the_nodes_own_from_their_last_status():
     assert 'slave_state_latency_p50_ms' not in bare and 'controller_rate_hz' not in bare
 
 
-def test_a_loop_set_below_1_khz_is_judged_on_tracking_alone():
+def test_a_loop_set_below_500_hz_is_judged_on_tracking_alone():
     series = _series(offset=1e-3)
     status = {'run_rate_hz': '248.1', 'run_period_ms_max': '7.25', 'run_latency_ms_p99': '3.1'}
     series['_status_history'] = {'bilateral_controller': [(1.5, dict(status,
@@ -107,9 +110,8 @@ def test_a_loop_set_below_1_khz_is_judged_on_tracking_alone():
     assert m['loop_rate_set_hz'] == 250.0
     assert list(m['targets']) == ['tracking_rms_mm'] and m['targets']['tracking_rms_mm']['ok']
     assert m['targets_not_judged']['controller_rate_hz_min'] == \
-        'for a 1000 Hz loop; this one was set to 250 Hz'
-    assert {'controller_period_max_ms', 'controller_latency_p99_ms',
-            'loop_period_max_ms'} <= set(m['targets_not_judged'])
+        'for an exchange of 500 Hz or more; this one was set to 250 Hz'
+    assert {'controller_latency_p99_ms', 'loop_period_max_ms'} <= set(m['targets_not_judged'])
     # set to 1 kHz, the same figures are judged (and missed)
     series['_status_history'] = {'bilateral_controller': [(1.5, dict(status,
                                                                      rate_set_hz='1000.0'))]}
@@ -153,3 +155,15 @@ def test_a_window_with_an_end_judges_the_commands_and_the_statuses_up_to_it():
     assert m['loop_period_max_ms'] == pytest.approx(1.0, abs=1e-6)
     assert m['controller_period_max_ms'] == 1.2          # the status before the end
     assert compute_metrics(series, since=0.5)['controller_period_max_ms'] == 301.0
+
+
+def test_an_exchange_of_500_hz_is_judged_against_95_percent_of_its_rate():
+    series = _series()
+    status = {'run_rate_hz': '480.0', 'run_cycles': '28800', 'run_periods_over_5ms': '2',
+              'run_latency_ms_p50': '0.5', 'run_latency_ms_p99': '1.2', 'rate_set_hz': '500.0'}
+    series['_status_history'] = {'bilateral_controller': [(1.5, status)]}
+    m = compute_metrics(series)
+    assert m['targets']['controller_rate_hz_min'] == {'value': 480.0, 'bound': 475.0, 'ok': True}
+    assert m['targets']['controller_periods_over_5ms_per_minute']['value'] == pytest.approx(2.0)
+    series['_status_history']['bilateral_controller'][0][1]['run_rate_hz'] = '470.0'
+    assert compute_metrics(series)['targets']['controller_rate_hz_min']['ok'] is False

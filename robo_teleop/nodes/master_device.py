@@ -190,6 +190,7 @@ class MasterDevice(TeleopNode):
         self._qd = np.zeros_like(self._q)
         self._buttons_sent: tuple[bool, ...] | None = None
         self._buttons_time = -1e9
+        self._pose_time = -1e9              # monotonic time of the last pose published
         self._cpu_mark = (time.monotonic(), time.process_time())
         self._cpu_percent = 0.0
 
@@ -255,7 +256,8 @@ class MasterDevice(TeleopNode):
         self._max_force = self.param('max_force_n')
         self._buttons_period = 1.0 / self.param('buttons_rate_hz')
         self._aux_divisor = self.param('aux_divisor')
-        self._publish_divisor = self.param('publish_divisor')
+        # A pose when this long has passed since the last: half a cycle short of the divisor.
+        self._publish_gap_s = (self.param('publish_divisor') - 0.5) / self.param('rate_hz')
 
     def _apply_parameters(self, params) -> None:
         self._cache_parameters()
@@ -358,9 +360,12 @@ class MasterDevice(TeleopNode):
 
         # The pose goes out as soon as it is known: the loop waits on it, not on the rest.
         self._sample(dt)
-        if self.cycles % self._publish_divisor == 0:
+        # Every publish_divisor-th cycle, by time: after a late cycle the next pose goes at
+        # once rather than up to a divisor later.
+        if now - self._pose_time >= self._publish_gap_s:
             self.pose_pub.publish(self._pose_enc.encode_transform(
                 stamp_ns, self.driver.handle_pose(self._q)))
+            self._pose_time = now
         v = self._finish()
         if self.cycles % self._aux_divisor == 0:
             self.twist_pub.publish(self._twist_enc.encode(stamp_ns, v[:3], v[3:]))
