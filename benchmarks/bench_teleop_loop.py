@@ -16,12 +16,13 @@ come from the bag (robo_teleop.report): the controller's own run-long cycle
 rate, period and latency (its last /teleop/status), the command rate and
 spacing as the recorder received them, master stamp -> command latency at
 the recorder and at slave_sim, tracking error.
-CPU per process comes from psutil. The nodes run with their params files'
+CPU per process comes from psutil. The nodes run with config/realtime.yaml's
 scheduling (master_device, bilateral_controller and slave_sim SCHED_FIFO where
-the OS grants it, their main threads SCHED_DEADLINE with the params files'
-``realtime_budget``, ros.scheduling; each node's is printed); ``--no-budget`` runs
-the main threads under SCHED_FIFO too, ``--no-realtime`` every node under the
-normal scheduler.
+the OS grants it, their main threads SCHED_DEADLINE with its ``realtime_budget``,
+ros.scheduling; each node's is printed), as the launch's ``--realtime on`` runs
+them; ``--no-budget`` runs the main threads under SCHED_FIFO too,
+``--no-realtime`` every node under the normal scheduler (the launch's default on
+fewer than 4 cores).
 
 The peer in the same run: a bare rclpy process with a 1 kHz timer and nothing
 else (EventsExecutor, as every node) under the normal scheduler, whose period
@@ -305,10 +306,11 @@ def reset_statistics(client_node, nodes: list[str]) -> list[str]:
 
 def node_command(exe: str, *args: str, realtime: bool = True, budget: bool = True
                  ) -> list[str]:
-    normal = () if realtime else ('-p', 'realtime_priority:=0')
+    # Real-time is opt-in (config/realtime.yaml), as the launch's --realtime on adds it.
+    rt = ('--params-file', 'config/realtime.yaml') if realtime else ()
     fifo = () if budget else ('-p', 'realtime_budget:=0.0')
-    return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *args,
-            *normal, *fifo]
+    return [str(BIN / exe), '--ros-args', '--params-file', f'config/nodes/{exe}.yaml', *rt,
+            *args, *fifo]
 
 
 def throttle_off(restore: int | None) -> None:
@@ -445,10 +447,10 @@ def main() -> int:
                          "the README's, 1000/N Hz loads each cycle as 1 kHz loads it there")
     ap.add_argument('--no-realtime', action='store_true',
                     help='every node under the normal scheduler (default: their params '
-                         "files' realtime_priority, granted or not)")
+                         "config/realtime.yaml's realtime_priority, granted or not)")
     ap.add_argument('--no-budget', action='store_true',
                     help="every node's main thread under SCHED_FIFO like its other threads "
-                         "(default: the params files' realtime_budget, SCHED_DEADLINE)")
+                         "(default: config/realtime.yaml's realtime_budget, SCHED_DEADLINE)")
     ap.add_argument('--no-rt-throttle', action='store_true',
                     help='root: the kernel\'s real-time throttle off for the run '
                          '(kernel.sched_rt_runtime_us -1, restored after): real-time tasks '
