@@ -257,9 +257,11 @@ class MachinePlan(NamedTuple):
 
 def plan_for_machine(realtime: str, wanted: list[str], cores: int, *,
                      aux_divisor: int | None = None, exchange_rate_hz: float | None = None,
+                     loop_rate_hz: float | None = None,
                      fk_us: Callable[[], float] = lambda: 0.0) -> MachinePlan:
     """The :class:`MachinePlan` for ``--realtime realtime`` and the user's own
-    ``--aux-divisor`` and ``--exchange-rate-hz`` (None: not given) on ``cores`` cores.
+    ``--aux-divisor``, ``--exchange-rate-hz`` and ``--loop-rate-hz`` (None: not given) on
+    ``cores`` cores (a loop rate of the user's own leaves the exchange alone).
 
     On a small machine (fewer than :data:`SMALL_MACHINE_CORES`) the graph must leave
     the user a core: the loop's real-time budgets would not (auto leaves them off), the
@@ -289,7 +291,7 @@ exchange_rate_hz=1000.0, aux_divisor=1)[:3]
                      f'{DEVICE_RATE_HZ / aux_divisor:g} Hz (--aux-divisor {aux_divisor}; '
                      '1 for the design\'s rates)')
     loop = {'master_device', 'bilateral_controller', 'slave_sim'} & set(wanted)
-    if exchange_rate_hz is None and small and loop:
+    if exchange_rate_hz is None and loop_rate_hz is None and small and loop:
         speed = fk_us()
         fits = speed <= FK_US_1KHZ_FITS
         if not fits:
@@ -318,7 +320,8 @@ def machine_plan(args: argparse.Namespace, wanted: list[str]) -> MachinePlan:
     """:func:`plan_for_machine` for these options on this machine."""
     return plan_for_machine(args.realtime, wanted, os.cpu_count() or 1,
                             aux_divisor=args.aux_divisor,
-                            exchange_rate_hz=args.exchange_rate_hz, fk_us=machine_fk_us)
+                            exchange_rate_hz=args.exchange_rate_hz,
+                            loop_rate_hz=args.loop_rate_hz, fk_us=machine_fk_us)
 
 
 def default_duration(args: argparse.Namespace) -> float | None:

@@ -192,6 +192,8 @@ def test_a_small_machine_leaves_the_user_a_core_and_fits_the_exchange_to_its_spe
     assert lt.plan_for_machine('auto', graph, 4, fk_us=slow)[:3] == (True, None, None)
     assert lt.plan_for_machine('off', loop, 64)[:3] == (False, None, None)
     assert lt.plan_for_machine('auto', ['recorder', 'kinematics'], 2)[2] is None
+    # a loop rate of the user's own (--loop-rate-hz) is not thinned again by an exchange
+    assert lt.plan_for_machine('auto', graph, 2, loop_rate_hz=250.0, fk_us=slow)[2] is None
     code, out = run('--nodes', 'kinematics', '--realtime', 'sometimes')
     assert code == 2 and "invalid choice: 'sometimes'" in out
 
