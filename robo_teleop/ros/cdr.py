@@ -10,7 +10,10 @@ little-endian XCDR1, as Fast DDS writes it: offsets count from after the
 unusual (big-endian, other joint names or order) falls back to rclpy's own
 deserializer and :mod:`robo_teleop.ros.conversions`, so the fast path changes
 speed, never results; readers validate like the message functions do and
-raise the same ``ValueError`` s.
+raise the same ``ValueError`` s. Truncated or garbage bytes raise ``ValueError``
+too, never ``struct.error`` or rclpy's ``RMWError``: a malformed message must
+not end a node (docs/design.md, "Bad input and faults"). The fast path pays
+nothing for that: one ``try`` around each parse, no length checks.
 """
 from __future__ import annotations
 
@@ -55,11 +58,27 @@ def _align(offset: int, n: int) -> int:
     return (offset + n - 1) & ~(n - 1)
 
 
+def _malformed(what: str, raw: bytes, exc: Exception) -> ValueError:
+    """The one error of truncated or garbage CDR: what it was meant to be, and why not."""
+    return ValueError(f'malformed {what} CDR ({len(raw)} bytes): {exc}')
+
+
+def _deserialize(raw: bytes, msg_type):
+    """rclpy's deserializer, its failure on bad bytes (RMWError) as a ValueError."""
+    try:
+        return deserialize_message(raw, msg_type)
+    except (RuntimeError, TypeError) as exc:      # RMWError is a RuntimeError
+        raise _malformed(msg_type.__name__, raw, exc) from None
+
+
 def raw_stamp(raw: bytes) -> Time:
     """header.stamp, exactly, of a raw Header-first message (e.g. JointState)."""
     if raw[:2] != _CDR_LE:
-        return deserialize_message(raw, JointState).header.stamp
-    sec, nanosec = struct.unpack_from('<iI', raw, 4)
+        return _deserialize(raw, JointState).header.stamp
+    try:
+        sec, nanosec = struct.unpack_from('<iI', raw, 4)
+    except struct.error as exc:
+        raise _malformed('Header', raw, exc) from None
     return Time(sec=sec, nanosec=nanosec)
 
 
@@ -68,7 +87,10 @@ def raw_stamp_ns(raw: bytes) -> int:
     if raw[:2] != _CDR_LE:
         stamp = raw_stamp(raw)
         return stamp.sec * 1_000_000_000 + stamp.nanosec
-    sec, nanosec = struct.unpack_from('<iI', raw, 4)
+    try:
+        sec, nanosec = struct.unpack_from('<iI', raw, 4)
+    except struct.error as exc:
+        raise _malformed('Header', raw, exc) from None
     return sec * 1_000_000_000 + nanosec
 
 
@@ -78,9 +100,20 @@ def _header_end(raw: bytes) -> tuple[float, int]:
     return sec + nanosec * 1e-9, 12 + length
 
 
+class _Truncated(ValueError):
+    """Doubles past the end of the bytes (numpy's own message does not say so)."""
+
+
 def _doubles(raw: bytes, offset: int, count: int) -> tuple[np.ndarray, int]:
     start = 4 + offset
-    return np.frombuffer(raw, '<f8', count, start), offset + 8 * count
+    try:
+        return np.frombuffer(raw, '<f8', count, start), offset + 8 * count
+    except ValueError:
+        raise _Truncated(f'{count} doubles at byte {start} run past its end') from None
+
+
+#: What a parse of bad bytes raises, turned into one ValueError by the decoders.
+_PARSE_ERRORS = (struct.error, IndexError, UnicodeDecodeError, _Truncated, OverflowError)
 
 
 def _cdr_string(text: str) -> bytes:
@@ -110,29 +143,32 @@ class JointStateDecoder:
 
     def decode(self, raw: bytes):
         if raw[:2] == _CDR_LE:
-            stamp, off = _header_end(raw)
-            off = _align(off, 4)
-            n = len(self.names)
-            if raw[4 + off:4 + off + len(self._names_cdr)] == self._names_cdr:
-                off += len(self._names_cdr)
-                fields = []
-                for field in ('position', 'velocity', 'effort'):
-                    off = _align(off, 4)
-                    (count,) = struct.unpack_from('<I', raw, 4 + off)
-                    off += 4
-                    if count == 0:
-                        if field in self.require:
-                            raise ValueError(f'{field} is empty')
-                        fields.append(None)
-                        continue
-                    if count != n:
-                        raise ValueError(f'{field} has {count} values for {n} names')
-                    arr, off = _doubles(raw, _align(off, 8), count)
-                    if not all_finite(arr):
-                        raise ValueError(f'{field} contains NaN or Inf: {arr}')
-                    fields.append(arr.copy())
-                return (stamp, *fields)
-        msg = deserialize_message(raw, JointState)
+            try:
+                stamp, off = _header_end(raw)
+                off = _align(off, 4)
+                n = len(self.names)
+                if raw[4 + off:4 + off + len(self._names_cdr)] == self._names_cdr:
+                    off += len(self._names_cdr)
+                    fields = []
+                    for field in ('position', 'velocity', 'effort'):
+                        off = _align(off, 4)
+                        (count,) = struct.unpack_from('<I', raw, 4 + off)
+                        off += 4
+                        if count == 0:
+                            if field in self.require:
+                                raise ValueError(f'{field} is empty')
+                            fields.append(None)
+                            continue
+                        if count != n:
+                            raise ValueError(f'{field} has {count} values for {n} names')
+                        arr, off = _doubles(raw, _align(off, 8), count)
+                        if not all_finite(arr):
+                            raise ValueError(f'{field} contains NaN or Inf: {arr}')
+                        fields.append(arr.copy())
+                    return (stamp, *fields)
+            except _PARSE_ERRORS as exc:
+                raise _malformed('JointState', raw, exc) from None
+        msg = _deserialize(raw, JointState)
         if self.strict:
             unknown = [n for n in msg.name if n not in self.names]
             if unknown:
@@ -147,10 +183,13 @@ def decode_pose_stamped(raw: bytes) -> tuple[float, np.ndarray, np.ndarray]:
     Validates like :func:`pose_to_arrays` (same errors).
     """
     if raw[:2] != _CDR_LE:
-        msg = deserialize_message(raw, PoseStamped)
+        msg = _deserialize(raw, PoseStamped)
         return (stamp_to_sec(msg.header.stamp), *pose_to_arrays(msg.pose))
-    stamp, off = _header_end(raw)
-    v, _ = _doubles(raw, _align(off, 8), 7)          # x y z, then qx qy qz qw
+    try:
+        stamp, off = _header_end(raw)
+        v, _ = _doubles(raw, _align(off, 8), 7)          # x y z, then qx qy qz qw
+    except _PARSE_ERRORS as exc:
+        raise _malformed('PoseStamped', raw, exc) from None
     if not all_finite(v):
         raise ValueError(f'pose contains NaN or Inf: position {v[:3]}, orientation {v[3:]}')
     quat = np.array([v[6], v[3], v[4], v[5]])
@@ -163,13 +202,16 @@ def decode_pose_stamped(raw: bytes) -> tuple[float, np.ndarray, np.ndarray]:
 def decode_wrench_stamped(raw: bytes) -> tuple[float, str, np.ndarray, np.ndarray]:
     """Raw geometry_msgs/WrenchStamped -> (stamp s, frame_id, force (3,), torque (3,))."""
     if raw[:2] != _CDR_LE:
-        msg = deserialize_message(raw, WrenchStamped)
+        msg = _deserialize(raw, WrenchStamped)
         return (stamp_to_sec(msg.header.stamp), msg.header.frame_id,
                 *wrench_to_arrays(msg.wrench))
-    stamp, off = _header_end(raw)
-    (length,) = struct.unpack_from('<I', raw, 12)
-    frame_id = raw[16:16 + length - 1].decode()
-    v, _ = _doubles(raw, _align(off, 8), 6)
+    try:
+        stamp, off = _header_end(raw)
+        (length,) = struct.unpack_from('<I', raw, 12)
+        frame_id = raw[16:16 + length - 1].decode()
+        v, _ = _doubles(raw, _align(off, 8), 6)
+    except _PARSE_ERRORS as exc:
+        raise _malformed('WrenchStamped', raw, exc) from None
     if not all_finite(v):
         raise ValueError(f'wrench contains NaN or Inf: force {v[:3]}, torque {v[3:]}')
     return stamp, frame_id, v[:3].copy(), v[3:].copy()

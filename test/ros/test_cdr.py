@@ -191,3 +191,54 @@ def test_diagnostic_status_encoder_reads_back_as_the_message(stamp, level, name,
 def test_joint_state_encoder_refuses_a_wrong_length():
     with pytest.raises(ValueError, match=r'\(5,\) values for 6 joint names'):
         JointStateEncoder(NAMES).encode(0, np.zeros(5))
+
+
+# -- malformed bytes: a ValueError with a reason, never struct.error or RMWError ----------
+from robo_teleop.ros.cdr import (  # noqa: E402
+    raw_stamp,
+)
+
+_DECODERS = {
+    'joint_state': JointStateDecoder(NAMES).decode,
+    'joint_command': JointStateDecoder(NAMES, strict=True).decode,
+    'pose': decode_pose_stamped,
+    'wrench': decode_wrench_stamped,
+    'raw_stamp': raw_stamp,
+    'raw_stamp_ns': raw_stamp_ns,
+}
+
+
+def _valid(kind: str) -> bytes:
+    if kind in ('pose', 'raw_stamp', 'raw_stamp_ns'):
+        return PoseStampedEncoder('base').encode(1_000, [0.1, 0.2, 0.3], [1.0, 0, 0, 0])
+    if kind == 'wrench':
+        return WrenchStampedEncoder('slave_ee').encode(1_000, [1, 2, 3], [0, 0, 0])
+    return JointStateEncoder(NAMES).encode(1_000, np.zeros(6), np.zeros(6), np.zeros(6))
+
+
+@pytest.mark.parametrize('kind', sorted(_DECODERS))
+@pytest.mark.parametrize('cut', [0, 1, 2, 4, 8, 12, 15, 16, 20, 40, -9, -1])
+def test_truncated_cdr_is_a_value_error(kind, cut):
+    raw = _valid(kind)[:cut]
+    if kind.startswith('raw_stamp') and len(raw) >= 12:
+        return      # the stamp is all there: read
+    with pytest.raises(ValueError, match='malformed|empty|values for'):
+        _DECODERS[kind](raw)
+
+
+@pytest.mark.parametrize('kind', sorted(_DECODERS))
+@given(st.binary(max_size=200), st.booleans())
+def test_garbage_cdr_is_a_value_error_or_a_message(kind, garbage, little_endian_header):
+    raw = (b'\x00\x01\x00\x00' + garbage) if little_endian_header else garbage
+    try:
+        _DECODERS[kind](raw)
+    except ValueError as exc:
+        assert str(exc)
+    # any other exception fails the test: a node would die of it
+
+
+def test_truncated_pose_says_why():
+    with pytest.raises(ValueError, match=r'malformed PoseStamped CDR \(12 bytes\)'):
+        decode_pose_stamped(_valid('pose')[:12])
+    with pytest.raises(ValueError, match=r'malformed PoseStamped CDR \(40 bytes\).*past'):
+        decode_pose_stamped(_valid('pose')[:40])
