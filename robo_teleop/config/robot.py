@@ -73,6 +73,10 @@ def _to_si(data: dict) -> dict:
     units = data.pop('units', None)
     if not isinstance(units, dict):
         raise ValueError('missing field units (a mapping, e.g. {angle: deg, ...})')
+    unknown = sorted(str(k) for k in units if k not in _SI_UNITS
+                     and k not in ('angle', 'angular_velocity'))
+    if unknown:
+        raise ValueError(f'units: unknown field(s) {", ".join(unknown)}')
     for key, si in _SI_UNITS.items():
         if key in units and units[key] != si:
             raise ValueError(f'units.{key} must be {si!r}, got {units[key]!r}')
@@ -133,7 +137,9 @@ def load_home_q(name_or_path: str | Path = 'puma560') -> np.ndarray:
 def load_chain(name_or_path: str | Path = 'puma560') -> SerialChain:
     """Load a robot YAML (a name under ``config/robots/`` or a path) as a ``SerialChain``.
 
-    A missing or ill-typed field raises ``ValueError`` naming the field and the file.
+    A missing, ill-typed or unknown field raises ``ValueError`` naming the field and the
+    file; every joint must give positive ``velocity`` and ``effort`` limits (a robot file
+    that leaves one out would otherwise mean an unlimited joint).
 
     >>> load_chain('puma560').joint_names[0]
     'joint_1'
@@ -141,6 +147,6 @@ def load_chain(name_or_path: str | Path = 'puma560') -> SerialChain:
     path = robot_config_path(name_or_path)
     data = load_robot_dict(path)
     try:
-        return SerialChain.from_dict(data)
+        return SerialChain.from_dict(data, require_limits=True)
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from exc

@@ -112,3 +112,31 @@ def test_default_session_runs_on_the_default_device():
         q = dev.joint_positions
         assert np.all(q >= PARAMS.joint_limits[:, 0]) and np.all(q <= PARAMS.joint_limits[:, 1])
     assert worst < 2e-3
+
+
+# -- strictness (issue 25 item 6) ----------------------------------------------------------
+def _device(tmp_path, edit):
+    raw = yaml.safe_load((config_dir() / 'devices' / 'touch.yaml').read_text())
+    edit(raw)
+    path = tmp_path / 'device.yaml'
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+@pytest.mark.parametrize('edit, match', [
+    (lambda r: r['amplifier'].update(current_limt=r['amplifier'].pop('current_limit')),
+     r'missing field amplifier\.current_limit'),
+    (lambda r: r.update(peak_forse=1.0), r'unknown field\(s\) peak_forse'),
+    (lambda r: r['motor'].update(k_e=0.02), r'unknown field\(s\) motor\.k_e'),
+    (lambda r: r.pop('peak_force'), r'missing field peak_force'),
+    (lambda r: r.update(peak_force=-3.3), r'peak_force must be > 0.0, got -3\.3'),
+    (lambda r: r['amplifier'].update(current_limit=0.0),
+     r'amplifier\.current_limit must be > 0.0, got 0\.0'),
+    (lambda r: r['amplifier'].update(supply_voltage=-12.0),
+     r'amplifier\.supply_voltage must be > 0.0'),
+])
+def test_device_file_misspelled_missing_negative_or_unknown_is_refused(tmp_path, edit, match):
+    path = _device(tmp_path, edit)
+    with pytest.raises(ValueError, match=match) as info:
+        load_device_config(path)
+    assert str(path) in str(info.value)

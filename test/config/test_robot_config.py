@@ -106,3 +106,57 @@ def test_missing_file_and_bad_yaml(tmp_path):
     path.write_text('- just a list\n')
     with pytest.raises(ValueError, match='must hold a mapping, got list'):
         load_chain(path)
+
+
+# -- strictness (issue 25 item 6): a misspelled, missing or non-positive limit stops the load --
+@pytest.mark.parametrize('edit, match', [
+    # misspelled: it used to mean "unlimited"
+    (lambda r: r['joints'][2]['limits'].update(velocty=r['joints'][2]['limits'].pop('velocity')),
+     r'joints\[2\]\.limits: unknown field\(s\) velocty'),
+    (lambda r: r['joints'][0]['limits'].pop('effort'),
+     r'missing field joints\[0\]\.limits\.effort'),
+    (lambda r: r['joints'][4]['limits'].pop('velocity'),
+     r'missing field joints\[4\]\.limits\.velocity'),
+    (lambda r: r['joints'][1]['limits'].update(velocity=-110.0),
+     r'joints\[1\]\.limits\.velocity must be > 0, got -1\.9'),
+    (lambda r: r['joints'][3]['limits'].update(effort=0),
+     r'joints\[3\]\.limits\.effort must be > 0, got 0'),
+    (lambda r: r.update(payload=2.0), r'robot: unknown field\(s\) payload'),
+    (lambda r: r['joints'][0].update(gear=3), r'joints\[0\]: unknown field\(s\) gear'),
+    (lambda r: r['joints'][0]['dh'].update(theta=1.0), r'joints\[0\]\.dh: unknown.*theta'),
+    (lambda r: r['joints'][5]['link'].update(masss=1.0), r'joints\[5\]\.link: unknown.*masss'),
+    (lambda r: r['tool'].update(xzy=[0, 0, 0]), r'tool: unknown field\(s\) xzy'),
+    (lambda r: r['units'].update(force='N'), r'units: unknown field\(s\) force'),
+])
+def test_a_misspelled_missing_or_non_positive_limit_or_unknown_key_is_refused(
+        tmp_path, edit, match):
+    path = _write(tmp_path, edit)
+    with pytest.raises(ValueError, match=match) as info:
+        load_chain(path)
+    assert str(path) in str(info.value)
+
+
+def test_a_chain_built_in_code_may_still_leave_limits_out():
+    from robo_teleop.core.kinematics.serial_chain import SerialChain
+    chain = SerialChain.from_dict({'name': 'r', 'joints': [{
+        'name': 'j', 'type': 'revolute', 'dh': {'a': 1.0, 'd': 0.0, 'alpha': 0.0},
+        'limits': {'lower': -1.0, 'upper': 1.0}}]})
+    assert chain.velocity_limit[0] == math.inf
+    with pytest.raises(ValueError, match=r'missing field joints\[0\]\.limits\.velocity'):
+        SerialChain.from_dict({'name': 'r', 'joints': [{
+            'name': 'j', 'type': 'revolute', 'dh': {'a': 1.0, 'd': 0.0, 'alpha': 0.0},
+            'limits': {'lower': -1.0, 'upper': 1.0}}]}, require_limits=True)
+
+
+def test_slave_sim_stops_at_start_naming_the_field(tmp_path):
+    import subprocess
+    import sys
+    path = _write(tmp_path, lambda r: r['joints'][2]['limits'].update(
+        velocty=r['joints'][2]['limits'].pop('velocity')))
+    proc = subprocess.run(
+        [sys.executable, '-m', 'robo_teleop.nodes.slave_sim', '--ros-args',
+         '-p', f'robot:={path}', '-p', 'gui:=false'],
+        capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0
+    out = proc.stdout + proc.stderr
+    assert 'cannot start' in out and 'joints[2].limits: unknown field(s) velocty' in out, out

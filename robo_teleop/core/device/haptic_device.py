@@ -317,23 +317,37 @@ def force_to_joint_torques(J, F) -> np.ndarray:
 
 
 class _Fields:
-    """Reads a nested config dict, naming the full path of a missing or bad field."""
+    """Reads a nested config dict, naming the full path of a missing, bad or unknown field."""
 
     def __init__(self, d, path: str) -> None:
         if not isinstance(d, dict):
             raise ValueError(f'device config: {path or "top level"} must be a mapping, '
                              f'got {type(d).__name__}')
         self.d, self.path = d, path
+        self._read: set = set()
+        self._subs: list[_Fields] = []
+
+    def refuse_unknown(self) -> None:
+        """Raise on a key no reader asked for (a misspelling would go unnoticed)."""
+        unknown = sorted(str(k) for k in self.d if k not in self._read)
+        if unknown:
+            raise ValueError(f'device config: unknown field(s) '
+                             f'{", ".join(self._name(k) for k in unknown)}')
+        for sub in self._subs:
+            sub.refuse_unknown()
 
     def _name(self, key: str) -> str:
         return f'{self.path}.{key}' if self.path else key
 
     def sub(self, key: str) -> _Fields:
-        return _Fields(self._raw(key), self._name(key))
+        sub = _Fields(self._raw(key), self._name(key))
+        self._subs.append(sub)
+        return sub
 
     def _raw(self, key: str):
         if key not in self.d:
             raise ValueError(f'device config: missing field {self._name(key)}')
+        self._read.add(key)
         return self.d[key]
 
     def scalar(self, key: str, *, minimum: float | None = 0.0, strict: bool = True) -> float:
@@ -418,7 +432,8 @@ class TouchParameters:
 
     @classmethod
     def from_dict(cls, d: dict) -> TouchParameters:
-        """Parse the device table; a missing or bad field raises ``ValueError`` naming it."""
+        """Parse the device table; a missing, bad or unknown field raises ``ValueError``
+        naming it (every field is required; limits and rates must be > 0)."""
         top = _Fields(d, '')
         g = top.sub('geometry')
         geometry = DeviceGeometry(
@@ -463,7 +478,7 @@ class TouchParameters:
                                       bits=p.integer('adc_bits', 1, 32),
                                       noise_std=p.scalar('noise_std', strict=False)))
         dyn = top.sub('dynamics')
-        return cls(
+        params = cls(
             geometry=geometry,
             joint_limits=limits,
             cycles_per_rev=enc.scalar('cycles_per_rev'),
@@ -490,6 +505,8 @@ class TouchParameters:
             rate_hz=top.scalar('rate_hz'),
             velocity_cutoff_hz=top.scalar('velocity_cutoff_hz'),
         )
+        top.refuse_unknown()
+        return params
 
 
 class DeviceDynamics:

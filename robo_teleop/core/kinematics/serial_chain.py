@@ -117,6 +117,24 @@ def _field(mapping: Mapping, key: str, where: str):
     return mapping[key]
 
 
+_ROBOT_KEYS = frozenset(('name', 'joints', 'base', 'tool'))
+_JOINT_KEYS = frozenset(('name', 'type', 'dh', 'limits', 'link', 'home'))
+_DH_KEYS = frozenset(('a', 'd', 'alpha', 'theta_offset'))
+_LIMIT_KEYS = frozenset(('lower', 'upper', 'velocity', 'effort'))
+_LINK_KEYS = frozenset(('mass', 'com', 'inertia'))
+_POSE_KEYS = frozenset(('xyz', 'rpy'))
+
+
+def _known(mapping, keys: frozenset, where: str) -> None:
+    """Refuse a key not in ``keys``: a misspelled optional field would silently default."""
+    if not isinstance(mapping, Mapping):
+        return      # _field says what it should be
+    unknown = sorted(str(k) for k in mapping if k not in keys)
+    if unknown:
+        raise ValueError(f'{where}: unknown field(s) {", ".join(unknown)} '
+                         f'(known: {", ".join(sorted(keys))})')
+
+
 def _number(mapping: Mapping, key: str, where: str, default: float | None = None) -> float:
     if default is not None and (not isinstance(mapping, Mapping) or key not in mapping):
         return default
@@ -141,6 +159,7 @@ def _pose_from_dict(value, where: str) -> np.ndarray:
     T = np.eye(4)
     if value is None:
         return T
+    _known(value, _POSE_KEYS, where)
     T[:3, 3] = _vector(value, 'xyz', where, 3, default=(0.0, 0.0, 0.0))
     T[:3, :3] = rpy_to_rot(*_vector(value, 'rpy', where, 3, default=(0.0, 0.0, 0.0)))
     return T
@@ -221,7 +240,7 @@ class SerialChain:
     # --- construction ---------------------------------------------------------
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> SerialChain:
+    def from_dict(cls, data: Mapping, *, require_limits: bool = False) -> SerialChain:
         """Build a chain from a plain dict in SI units (the robot YAML after unit conversion).
 
         Layout: ``name``; ``joints``, a list of mappings with ``name``,
@@ -229,14 +248,19 @@ class SerialChain:
         theta_offset?}``, ``limits: {lower, upper, velocity?, effort?}``,
         ``link?: {mass, com: [3], inertia: [Ixx, Iyy, Izz, Ixy, Iyz, Ixz]}``;
         optional ``base`` and ``tool`` as ``{xyz: [3], rpy: [3]}``. Fields
-        marked ? default to 0 (inf for velocity and effort limits). A missing
-        or ill-typed field raises ``ValueError`` naming it.
+        marked ? default to 0 (inf for velocity and effort limits; with
+        ``require_limits``, as a robot file is read, they must be given). A
+        velocity or effort limit must be > 0. A missing, ill-typed or unknown
+        field (a misspelled ``velocty`` would otherwise mean "unlimited")
+        raises ``ValueError`` naming it. A joint's ``home`` is the config
+        layer's (``load_home_q``) and is let through.
 
         >>> SerialChain.from_dict({'name': 'x', 'joints': [{'name': 'j1', 'type': 'revolute'}]})
         Traceback (most recent call last):
         ...
         ValueError: missing field joints[0].dh
         """
+        _known(data, _ROBOT_KEYS, 'robot')
         name = _field(data, 'name', 'robot')
         if not isinstance(name, str):
             raise ValueError(f'robot.name must be a string, got {name!r}')
@@ -254,9 +278,13 @@ class SerialChain:
                 raise ValueError(f'{where}.name must be a string, got {jname!r}')
             if jtype not in JOINT_TYPES:
                 raise ValueError(f'{where}.type must be one of {JOINT_TYPES}, got {jtype!r}')
+            _known(joint, _JOINT_KEYS, where)
             dh = _field(joint, 'dh', where)
             limits = _field(joint, 'limits', where)
             link = joint.get('link', {})
+            _known(dh, _DH_KEYS, f'{where}.dh')
+            _known(limits, _LIMIT_KEYS, f'{where}.limits')
+            _known(link, _LINK_KEYS, f'{where}.link')
             cols['joint_names'].append(jname)
             cols['joint_types'].append(jtype)
             for key in ('a', 'd', 'alpha'):
@@ -267,8 +295,12 @@ class SerialChain:
             if cols['lower'][-1] > cols['upper'][-1]:
                 raise ValueError(f'{where}.limits: lower {cols["lower"][-1]} > upper '
                                  f'{cols["upper"][-1]}')
-            cols['velocity_limit'].append(_number(limits, 'velocity', f'{where}.limits', math.inf))
-            cols['effort_limit'].append(_number(limits, 'effort', f'{where}.limits', math.inf))
+            for key, col in (('velocity', 'velocity_limit'), ('effort', 'effort_limit')):
+                value = _number(limits, key, f'{where}.limits',
+                                None if require_limits else math.inf)
+                if not value > 0:
+                    raise ValueError(f'{where}.limits.{key} must be > 0, got {value}')
+                cols[col].append(value)
             cols['mass'].append(_number(link, 'mass', f'{where}.link', 0.0))
             if cols['mass'][-1] < 0:
                 raise ValueError(f'{where}.link.mass must be >= 0, got {cols["mass"][-1]}')
