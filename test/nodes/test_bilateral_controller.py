@@ -211,8 +211,9 @@ def test_position_mode_tracks_the_scaled_hand_within_2_mm_rms(ros_context, spin,
     node_process(*SLAVE, '-p', 'scene:=scenes/empty.yaml', '-p', 'wrench_divisor:=10', *rate)
     # A stall of the master's process longer than the 50 ms default would make the
     # controller hold and then glide back at 5 cm/s: what is measured here is tracking,
-    # not the stale-input rule (its own test below), so short stalls are ridden through.
-    node_process(*CONTROLLER, '-p', f'scale:={mu}', '-p', 'master_timeout_s:=0.25', *rate)
+    # not the stale-input rule (its own test below), so short stalls are ridden through
+    # (0.2 s: the longest master_timeout_s the controller takes).
+    node_process(*CONTROLLER, '-p', f'scale:={mu}', '-p', 'master_timeout_s:=0.2', *rate)
     slave.wait_for(200, 30.0)
     # The operator starts once the controller and this probe read its poses (on a slow
     # machine discovery and start-up take seconds); the session holds 4 s first, so the
@@ -360,9 +361,9 @@ def test_status_keeps_the_run_long_cycle_and_latency_on_the_controllers_own_cloc
 
 def test_pressing_into_the_wall_pushes_the_hand_back(loop):
     # home tool at x = 0.404, the default wall's face at x = 0.55: 7.3 cm of hand at mu = 2
-    # (a stall of this test's publisher under 0.25 s is ridden through, not held: the
+    # (a stall of this test's publisher under 0.2 s is ridden through, not held: the
     # stale-input rule has its own test below)
-    op = loop(scene='scenes/default.yaml', controller=('-p', 'master_timeout_s:=0.25'))
+    op = loop(scene='scenes/default.yaml', controller=('-p', 'master_timeout_s:=0.2'))
     op.follow(lambda t: (np.array([min(0.03 * t, 0.09), 0.0, 0.0]), np.eye(3)))
     started = time.monotonic()
 
@@ -423,7 +424,7 @@ def test_a_slave_that_stops_is_waited_for_not_run_away_from(ros_context, spin, n
         node.get_clock().now().nanoseconds, slave['q'], np.zeros(6), None)))
     spin(node)
     node_process(*CONTROLLER, *NORMAL_SCHEDULER, '-p', f'following_error_limit:={limit}',
-                 '-p', 'master_timeout_s:=0.25')
+                 '-p', 'master_timeout_s:=0.2')
     op.commands.wait_for(200, 30.0)
     op.follow(lambda t: (np.array([0.0, 0.03 * min(t, 2.5), 0.0]), np.eye(3)))
     time.sleep(0.8)
@@ -487,7 +488,9 @@ def test_path_through_the_wrist_singularity_has_no_flip_and_bounded_speeds(loop)
     traj.points = [JointTrajectoryPoint(positions=q_near.tolist(),
                                         velocities=[0.0] * 6, accelerations=[0.0] * 6)]
     traj.points[0].time_from_start.sec = 2
-    op.traj_pub.publish(traj)                    # switches the controller to trajectory mode
+    # Engaged in position mode, a trajectory is refused: the mode changes by intent first.
+    _set_mode(op.node, 'trajectory')
+    op.traj_pub.publish(traj)
     # 2 s of trajectory; waited for, not slept: a starved test process receives late.
     wait_until(lambda: np.allclose(op.commands.messages[-1].position, q_near, atol=1e-5)
                if op.commands.messages else False, 10.0)

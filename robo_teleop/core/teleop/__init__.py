@@ -27,6 +27,7 @@ from robo_teleop.core.teleop.safety import (  # noqa: F401
     clamp_to_limits_with_margin,
     limit_joint_step,
     singularity_speed_scale,
+    trajectory_points_reason,
 )
 from robo_teleop.core.teleop.teleop_controller import (  # noqa: F401
     FEEDBACK,
@@ -54,6 +55,7 @@ __all__ = [
     'clamp_to_limits_with_margin',
     'limit_joint_step',
     'singularity_speed_scale',
+    'trajectory_points_reason',
     'EncoderModel',
     'JointServo',
     'pd_feedforward_torque',

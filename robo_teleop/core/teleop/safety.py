@@ -15,7 +15,7 @@ import numpy as np
 from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
 
 __all__ = ['Watchdog', 'WorkspaceBox', 'clamp_to_limits_with_margin', 'limit_joint_step',
-           'singularity_speed_scale']
+           'singularity_speed_scale', 'trajectory_points_reason']
 
 
 class WorkspaceBox:
@@ -95,6 +95,44 @@ def singularity_speed_scale(condition: float, *, slow_at: float, stop_at: float)
         return 0.0
     # scalar math: the controller calls this every cycle, and np.clip on a float is dearer
     return min(max((stop_at - condition) / (stop_at - slow_at), 0.0), 1.0)
+
+
+def trajectory_points_reason(positions, velocities=None, *, lower, upper, v_max=None,
+                             names=None) -> str:
+    """Why a trajectory's points are refused ('' when they are not): every point's
+    positions (K, n) rad within [lower, upper], and, given, every point's velocities
+    (K, n) rad/s within +-v_max; the first offending point and joint are named.
+
+    Every point, not only the end: a path out of the limits between its ends would
+    otherwise be followed to the limit and along it.
+
+    >>> lower, upper = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    >>> trajectory_points_reason([[0, 0], [1.5, 0], [0, 0.5]], lower=lower, upper=upper)
+    'trajectory point 1: joint 1 at 1.5 rad is outside its limits [-1, 1]'
+    >>> trajectory_points_reason([[0, 0], [0.5, 0]], [[0, 0], [0, -3]], lower=lower,
+    ...                          upper=upper, v_max=np.array([2.0, 2.0]))
+    'trajectory point 1: joint 2 at -3 rad/s is over its velocity limit 2'
+    """
+    pos = np.asarray(positions, dtype=float)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+
+    def joint(j: int) -> str:
+        return str(names[j]) if names is not None else str(j + 1)
+
+    bad = (pos < lower) | (pos > upper) | ~np.isfinite(pos)
+    if bad.any():
+        k, j = (int(i) for i in np.argwhere(bad)[0])
+        return (f'trajectory point {k}: joint {joint(j)} at {pos[k, j]:.4g} rad is outside '
+                f'its limits [{lower[j]:.4g}, {upper[j]:.4g}]')
+    if velocities is not None and v_max is not None:
+        vel = np.asarray(velocities, dtype=float)
+        v_max = np.asarray(v_max, dtype=float)
+        bad = (np.abs(vel) > v_max) | ~np.isfinite(vel)
+        if bad.any():
+            k, j = (int(i) for i in np.argwhere(bad)[0])
+            return (f'trajectory point {k}: joint {joint(j)} at {vel[k, j]:.4g} rad/s is over '
+                    f'its velocity limit {v_max[j]:.4g}')
+    return ''
 
 
 class Watchdog:

@@ -25,6 +25,16 @@ force is zero; the reason is in :attr:`StepResult.hold_reason`. When a stale
 stream comes back the mapping is kept: the tool follows the hand at once and
 closes the gap the hold opened at ``rejoin_speed``; after a mode change, disable or e-stop the
 mapping is re-aligned to where the tool is (no motion at all).
+
+A slave that jumps (a reset or restart of the simulator or the drive, an arm
+pushed away) is re-aligned to, not driven back: measured joints further from
+the command than the following window (plus ``JUMP_MARGIN``), or joint states
+that stop for ``SLAVE_TIMEOUT_S`` and come back, make the controller hold for
+``REALIGN_HOLD_S`` with the reason, take its command from the measured joints,
+drop a running trajectory and re-engage like after a mode change. The mode
+changes only by intent: a trajectory is refused while position or rate mode
+is engaged, and while the e-stop is latched (an e-stop also drops the running
+trajectory: after the reset a new one must be sent).
 """
 from __future__ import annotations
 
@@ -47,7 +57,12 @@ from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory
 from robo_teleop.core.teleop.clutch import ClutchedScaling
 from robo_teleop.core.teleop.force_feedback import reflected_force
 from robo_teleop.core.teleop.rate_control import centering_force, rate_command
-from robo_teleop.core.teleop.safety import Watchdog, WorkspaceBox, singularity_speed_scale
+from robo_teleop.core.teleop.safety import (
+    Watchdog,
+    WorkspaceBox,
+    singularity_speed_scale,
+    trajectory_points_reason,
+)
 
 __all__ = ['MODES', 'FEEDBACK', 'StepResult', 'TeleopConfig', 'TeleopController']
 
@@ -56,6 +71,11 @@ CLUTCH_HISTORY = 2048     # master poses kept by stamp for the clutch (2 s at 1 
 CLUTCH_MATCH_S = 0.05     # a clutch stamp farther than this from every kept pose: the newest
 COS_MARGIN = 1e-12        # well above the rounding of a cosine read off a trace (~1e-15)
 FEEDBACK = ('bilateral_pd', 'force_reflection', 'none')
+# A slave that jumps is re-aligned to (see the module's docstring).
+JUMP_MARGIN = 0.02        # rad past the following window: measured joints there jumped
+SLAVE_TIMEOUT_S = 0.5     # joint states silent this long (and SLAVE_STALE_CYCLES cycles): lost
+SLAVE_STALE_CYCLES = 20   # (a controller that itself stalled sees fresh states at once)
+REALIGN_HOLD_S = 0.3      # the hold after a jump: the arm settles, the status shows why
 
 
 @dataclass
@@ -67,10 +87,12 @@ class TeleopConfig:
     scale: float = param_field(2.0, 'position scaling mu: slave motion per master motion', '',
                                range=(0.01, 100.0))
     feedback: str = param_field('bilateral_pd', 'force feedback law', choices=FEEDBACK)
+    # The PD's gains and the centering spring are rendered by the device: no more than a
+    # Touch-class device renders stably (400 N/m, 4 N s/m: docs/performance.md, Targets).
     kp_force: float = param_field(150.0, 'bilateral PD stiffness on the master', 'N/m',
-                                  range=(0.0, 2000.0))
+                                  range=(0.0, 400.0))
     kd_force: float = param_field(2.0, 'bilateral PD damping on the master', 'N s/m',
-                                  range=(0.0, 50.0))
+                                  range=(0.0, 4.0))
     reflection_gain: float = param_field(0.1, 'master force per slave contact force', '',
                                          range=(0.0, 1.0))
     force_limit: float = param_field(3.3, 'saturation of the master force (the device peak)',
@@ -79,23 +101,28 @@ class TeleopConfig:
                                     '1/s', range=(0.0, 50.0))
     rate_deadband: float = param_field(0.005, 'rate mode deadband', 'm', range=(0.0, 0.05))
     centering_k: float = param_field(100.0, 'rate mode centering spring', 'N/m',
-                                     range=(0.0, 1000.0))
+                                     range=(0.0, 400.0))
+    # Longer than 0.2 s, a hand that lets go moves the slave a long way before it holds.
     master_timeout_s: float = param_field(
-        0.05, 'hold the slave after this long without master input', 's', range=(0.001, 10.0))
+        0.05, 'hold the slave after this long without master input', 's', range=(0.001, 0.2))
     joint_margin: float = param_field(0.1, 'keep commands this far inside the joint limits',
                                       'rad', range=(0.0, 0.5))
     velocity_scale: float = param_field(0.5, 'fraction of the joint velocity limits allowed',
                                         '', range=(0.01, 1.0))
     condition_slow: float = param_field(
-        17.0, 'Jacobian condition number where motion slows (MoveIt Servo\'s default)', '',
-        range=(1.0, 1e6))
+        17.0, 'Jacobian condition number where motion slows (MoveIt Servo\'s default); '
+        'below condition_stop', '', range=(1.0, 1e6))
     condition_stop: float = param_field(
-        30.0, 'condition number where motion towards it stops', '', range=(1.0, 1e6))
+        30.0, 'condition number where motion towards it stops; above condition_slow', '',
+        range=(1.0, 1e6))
     orientation_rate: float = param_field(3.0, 'fastest turn of the tool target', 'rad/s',
                                           range=(0.01, 20.0))
+    # The servo's whole following error is torque: a window wider than 0.2 rad lets a
+    # stopped arm be driven at its torque limits when it moves again.
     following_error_limit: float = param_field(
-        0.05, 'the most the command may lead a measured joint: further, it waits', 'rad',
-        range=(0.001, 3.2))
+        0.05, 'the most the command may lead a measured joint: further, it waits; measured '
+        'joints further than this from the command jumped, and are re-aligned to', 'rad',
+        range=(0.001, 0.2))
     workspace_lower: tuple = param_field((-0.9, -0.9, -0.4), 'workspace box lower corner', 'm')
     workspace_upper: tuple = param_field((0.9, 0.9, 1.1), 'workspace box upper corner', 'm')
     gravity_feedforward: bool = param_field(
@@ -116,6 +143,9 @@ class TeleopConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name} must be finite and > 0, got {value}')
+        if not self.condition_slow < self.condition_stop:
+            raise ValueError(f'condition_slow {self.condition_slow} must be below '
+                             f'condition_stop {self.condition_stop}')
 
 
 @dataclass
@@ -131,6 +161,9 @@ class StepResult:
     tracking_error: float = 0.0    # |x_s,des - x_s| m, measured slave vs target
     condition: float = float('nan')  # Jacobian condition number at the command
     following_error: float = 0.0   # max |q - q_measured| rad: how far the command leads
+    # False while the slave's joint states are lost: send no command then (a slave that
+    # restarts must not be driven to the command it had before)
+    send: bool = True
 
 
 class TeleopController:
@@ -197,6 +230,15 @@ class TeleopController:
         self._history_t = np.full(CLUTCH_HISTORY, -np.inf)
         self._history_x = np.zeros((CLUTCH_HISTORY, 3))
         self._history_n = 0
+        # The slave's joint states: cycles since the last (update_slave), when it came,
+        # whether they stopped; the hold after a jump (_realign).
+        self._slave_quiet = 0
+        self._slave_seen = 0.0
+        self.slave_lost = False
+        self._realign_until = -math.inf
+        self._realign_reason = ''
+        self.realignments = 0          # how many times the slave jumped and was re-aligned to
+        self.last_realign = ''         # and the last one's reason
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float, *, stamp: float | None = None) -> None:
@@ -267,11 +309,22 @@ class TeleopController:
         self.slave_force = np.asarray(force, dtype=float)
 
     def update_slave(self, q, qd=None, force=None) -> None:
+        self._slave_quiet = 0
         self.slave_q = np.asarray(q, dtype=float)
         if qd is not None:
             self.slave_qd = np.asarray(qd, dtype=float)
         if force is not None:
             self.slave_force = np.asarray(force, dtype=float)
+
+    def emergency_stop(self) -> None:
+        """Latch the e-stop: hold, and drop the running trajectory (it does not resume)."""
+        self.estopped = True
+        self.trajectory = None
+
+    def clear_emergency_stop(self) -> None:
+        """Clear the e-stop; the next following cycle re-aligns (a trajectory is sent anew)."""
+        self.estopped = False
+        self.engaged = False
 
     def set_mode(self, mode: str) -> None:
         """Change mode; the next cycle re-aligns, so the slave does not jump."""
@@ -293,10 +346,34 @@ class TeleopController:
         self.box = WorkspaceBox(lower, upper)
         self.config.workspace_lower, self.config.workspace_upper = tuple(lower), tuple(upper)
 
+    def trajectory_refusal(self) -> str:
+        """Why a trajectory would be refused now ('' when it would be taken): the mode
+        changes only by intent, so not while position or rate mode follows the master,
+        and not while the e-stop is latched."""
+        if self.estopped:
+            return 'emergency stop latched: reset it, then send the trajectory'
+        if self.engaged and self.mode in ('position', 'rate'):
+            return (f'engaged in {self.mode} mode: a trajectory does not change the mode '
+                    "(set the parameter mode to 'trajectory' first)")
+        return ''
+
+    def check_trajectory_points(self, positions, velocities=None) -> None:
+        """Raise ValueError unless every point (K, n) is inside the joint limits and
+        every velocity (K, n), if given, within the joint velocity limits."""
+        reason = trajectory_points_reason(
+            positions, velocities, lower=self.chain.lower, upper=self.chain.upper,
+            v_max=self._v_max, names=self.chain.joint_names)
+        if reason:
+            raise ValueError(reason)
+
     def set_trajectory(self, traj: JointSpaceTrajectory, now: float) -> None:
-        """Execute ``traj`` from ``now`` (its t0 maps to now); switches to trajectory mode."""
+        """Execute ``traj`` from ``now`` (its t0 maps to now); switches to trajectory mode.
+        Raises ValueError, changing nothing, when :meth:`trajectory_refusal` says so."""
         if traj.n_joints != self.chain.n:
             raise ValueError(f'trajectory has {traj.n_joints} joints, the arm {self.chain.n}')
+        refusal = self.trajectory_refusal()
+        if refusal:
+            raise ValueError(refusal)
         self.trajectory = traj
         self.trajectory_start = now - traj.t0
         self.set_mode('trajectory')
@@ -308,6 +385,17 @@ class TeleopController:
             return None
         if self.q_cmd is None:                      # first cycle: hold where the arm is
             self.q_cmd = self.chain.clamp_to_limits(self.slave_q)
+        # Joint states that stop (a slave that died or restarts) and come back: re-align.
+        quiet = self._slave_quiet = self._slave_quiet + 1
+        if quiet == 1:
+            if self.slave_lost:
+                self._realign(now, f'slave joint states back after '
+                                   f'{(now - self._slave_seen) * 1e3:.0f} ms (restart?): '
+                                   're-aligning')
+            self._slave_seen = now
+        elif (quiet > SLAVE_STALE_CYCLES and not self.slave_lost
+              and now - self._slave_seen > SLAVE_TIMEOUT_S):
+            self.slave_lost = True
         dt = max(float(dt), 0.0)
         if self.mode == 'position' and self.config.feedback == 'bilateral_pd':
             # The PD's slave velocity needs J at the measured joints: one pass for both.
@@ -353,7 +441,15 @@ class TeleopController:
         lead = float(np.abs(q_new - self.slave_q).max())
         if lead > self.config.following_error_limit:
             lead_now = float(np.abs(self.q_cmd - self.slave_q).max())
-            if lead > lead_now:
+            if lead_now > self.config.following_error_limit + JUMP_MARGIN:
+                # Only the measured joints move the command past the window: the slave
+                # jumped (a reset, a restart, a push). Take the command from them.
+                reason = self._realign(now, f'slave jumped {lead_now:.2f} rad '
+                                            '(reset or restart): re-aligning')
+                q_new, force = self.q_cmd, np.zeros(3)
+                lead = float(np.abs(q_new - self.slave_q).max())
+                limited.append('realigned')
+            elif lead > lead_now:
                 q_new, lead = self.q_cmd, lead_now
                 limited.append('following')
                 if target is not None and target[0] is not None:
@@ -375,7 +471,23 @@ class TeleopController:
             effort = gravity
         return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
                           hold_reason=reason, limited=limited, tracking_error=err,
-                          condition=self._condition, following_error=lead)
+                          condition=self._condition, following_error=lead,
+                          send=not self.slave_lost)
+
+    def _realign(self, now: float, reason: str) -> str:
+        """The slave jumped: command where it is, hold ``REALIGN_HOLD_S`` saying why, drop
+        the trajectory, and re-engage the mapping afterwards (no jump of the target)."""
+        self.q_cmd = self.chain.clamp_to_limits(self.slave_q)
+        self.qd_cmd = np.zeros(self.chain.n)
+        self.engaged = False
+        self.trajectory = None
+        self._rejoining, self._rejoin_gap = False, None
+        self.slave_lost = False
+        self._realign_until = now + REALIGN_HOLD_S
+        self._realign_reason = reason
+        self.realignments += 1
+        self.last_realign = reason
+        return reason
 
     def _limits_with_margin(self) -> tuple[np.ndarray, np.ndarray]:
         # Kept between cycles: the margin changes only when a parameter is set.
@@ -390,6 +502,11 @@ class TeleopController:
             return 'emergency stop'
         if not self.enabled:
             return 'disabled'
+        if self.slave_lost:
+            return (f'slave joint states stale ({(now - self._slave_seen) * 1e3:.0f} ms): '
+                    'holding, no command sent')
+        if now < self._realign_until:
+            return self._realign_reason
         if self.mode == 'hold':
             return 'hold mode'
         if self.mode in ('position', 'rate'):

@@ -12,6 +12,7 @@ from robo_teleop.core.teleop.safety import (
     clamp_to_limits_with_margin,
     limit_joint_step,
     singularity_speed_scale,
+    trajectory_points_reason,
 )
 
 q6 = st.lists(st.floats(-5, 5), min_size=6, max_size=6).map(np.array)
@@ -79,3 +80,19 @@ def test_watchdog_goes_stale_after_timeout():
 def test_bad_input_is_refused(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_trajectory_points_name_the_first_point_outside_the_limits():
+    lower, upper = np.array([-1.0, -2.0]), np.array([1.0, 2.0])
+    points = np.array([[0.0, 0.0], [0.5, 2.5], [1.5, 0.0], [0.0, 0.0]])
+    reason = trajectory_points_reason(points, lower=lower, upper=upper, names=('a', 'b'))
+    assert reason == 'trajectory point 1: joint b at 2.5 rad is outside its limits [-2, 2]'
+    assert trajectory_points_reason(points[[0, 3]], lower=lower, upper=upper) == ''
+    # velocities only with their limits; zeros (points that carry none) pass
+    v_max = np.array([1.0, 1.0])
+    ok = points[[0, 3]]
+    assert trajectory_points_reason(ok, np.zeros((2, 2)), lower=lower, upper=upper,
+                                    v_max=v_max) == ''
+    assert 'point 0: joint 1 at -1.2 rad/s' in trajectory_points_reason(
+        ok, [[-1.2, 0.0], [0.0, 0.0]], lower=lower, upper=upper, v_max=v_max)
+    assert 'outside' in trajectory_points_reason([[np.nan, 0.0]], lower=lower, upper=upper)

@@ -409,6 +409,8 @@ def test_force_reflection_scales_the_contact_force():
     ({'scale': 0.0}, 'scale must be finite and > 0'),
     ({'master_timeout_s': float('nan')}, 'master_timeout_s must be finite'),
     ({'following_error_limit': 0.0}, 'following_error_limit must be finite and > 0'),
+    ({'condition_slow': 30.0, 'condition_stop': 30.0}, 'condition_slow 30.0 must be below'),
+    ({'condition_slow': 40.0}, 'must be below condition_stop 30.0'),
 ])
 def test_bad_config_is_refused(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -422,3 +424,196 @@ def test_emergency_stop_and_disable_hold():
     assert rig.step().hold_reason == 'emergency stop'
     rig.c.estopped, rig.c.enabled = False, False
     assert rig.step().hold_reason == 'disabled'
+
+
+# -- a slave that jumps (docs/design.md, "Bad input and faults") ----------------------
+def _hold_for(rig, seconds, **kw):
+    return [rig.step(**kw) for _ in range(int(round(seconds / DT)))]
+
+
+def test_a_slave_that_jumps_is_re_aligned_to_not_driven_back():
+    # A reset of the simulator puts the arm home while the command is elsewhere: the next
+    # cycle commands where the arm is, holds saying why, then follows the hand again.
+    rig = Rig(scale=2.0)
+    for k in range(300):
+        rig.T_m[1, 3] = 0.03 * (k + 1) / 300    # the tool moves 6 cm
+        rig.step()
+    away = rig.q.copy()
+    rig.q = away - np.array([0.8, 0.0, 0.0, 0.0, 0.0, 0.0])   # reset (to its home)
+    rig.c.update_slave(rig.q, np.zeros(6))
+    r = rig.step()
+    assert r.hold_reason == 'slave jumped 0.80 rad (reset or restart): re-aligning'
+    assert 'realigned' in r.limited and np.all(r.force == 0.0)
+    np.testing.assert_array_equal(r.q, rig.q)          # where the arm is, not back to `away`
+    assert r.following_error == 0.0
+    assert rig.c.realignments == 1 and 'jumped' in rig.c.last_realign
+    held = _hold_for(rig, 0.29)
+    assert all(h.hold_reason == r.hold_reason for h in held)
+    assert all(np.array_equal(h.q, r.q) for h in held)
+    # Re-engaged like after a mode change: no jump of the target, then the hand leads.
+    x0 = rig.tool()
+    for _ in range(20):
+        r = rig.step()
+    assert not r.hold_reason and rig.c.engaged
+    assert np.linalg.norm(rig.tool() - x0) < 1e-9
+    rig.T_m[1, 3] += 0.005
+    for _ in range(300):
+        r = rig.step()
+    np.testing.assert_allclose(rig.tool() - x0, [0, 0.01, 0], atol=2e-4)
+
+
+def test_measured_joints_within_the_window_are_not_a_jump():
+    rig = Rig(following_error_limit=0.05)
+    for _ in range(20):
+        rig.step()
+    rig.q = rig.q + np.array([0.0, 0.06, 0.0, 0.0, 0.0, 0.0])   # under the window + margin
+    r = rig.step(follow=False)
+    assert not r.hold_reason and 'realigned' not in r.limited
+    assert rig.c.realignments == 0
+
+
+def test_a_jump_while_holding_is_re_aligned_too():
+    # E-stopped (or in hold mode), the command stays; a reset meanwhile must not leave
+    # the old command to be driven to when the stop clears.
+    rig = Rig()
+    rig.step()
+    rig.c.emergency_stop()
+    rig.step()
+    rig.q = rig.q + np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
+    rig.c.update_slave(rig.q, np.zeros(6))
+    r = rig.step()
+    assert 'jumped' in r.hold_reason
+    np.testing.assert_array_equal(r.q, rig.q)
+    assert rig.step().hold_reason == 'emergency stop'
+
+
+def test_joint_states_that_stop_and_come_back_are_re_aligned():
+    rig = Rig()
+    for _ in range(50):
+        rig.step()
+    before = rig.q.copy()
+    # The slave stops publishing (a crash): the commands go on as they were, then hold,
+    # and none is sent (a restarted slave must not be driven to the old command).
+    results = []
+    for _ in range(700):
+        rig.t += DT
+        rig.c.update_master(rig.T_m.copy(), np.zeros(3), rig.t)
+        results.append(rig.c.step(rig.t, DT))
+    assert not results[100].hold_reason and results[100].send
+    assert results[-1].hold_reason.startswith('slave joint states stale')
+    assert not results[-1].send and rig.c.slave_lost
+    # It comes back where the restart put it, 0.02 rad away: within the window, and still
+    # re-aligned, because its states stopped.
+    rig.q = before + np.array([0.02, 0.0, 0.0, 0.0, 0.0, 0.0])
+    rig.c.update_slave(rig.q, np.zeros(6))
+    r = rig.step(follow=False)
+    assert r.hold_reason.startswith('slave joint states back after') and r.send
+    assert 're-aligning' in r.hold_reason
+    np.testing.assert_array_equal(r.q, rig.q)
+    held = _hold_for(rig, 0.25)
+    assert all('back after' in h.hold_reason for h in held)
+    for _ in range(100):
+        r = rig.step()
+    assert not r.hold_reason and rig.c.engaged
+
+
+def test_a_controller_that_stalled_itself_does_not_take_the_slave_for_lost():
+    # Fresh joint states on the first cycle after a long cycle gap: not a lost slave.
+    rig = Rig()
+    for _ in range(20):
+        rig.step()
+    rig.t += 1.0
+    rig.c.update_master(rig.T_m.copy(), np.zeros(3), rig.t)
+    rig.c.update_slave(rig.q, np.zeros(6))
+    r = rig.c.step(rig.t, 1.0)
+    assert not r.hold_reason and r.send and rig.c.realignments == 0
+
+
+def test_a_jump_during_a_trajectory_drops_it():
+    rig = Rig(mode='trajectory')
+    rig.step()
+    goal = HOME + np.radians([20, 10, -10, 30, 15, -20])
+    traj = synchronized_profiles(HOME, goal, profile='quintic', v_max=CHAIN.velocity_limit * 0.3,
+                                 a_max=np.full(6, 2.0))
+    rig.c.set_trajectory(traj, rig.t)
+    for _ in range(200):
+        rig.step()
+    rig.q = rig.q - np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])   # pushed mid-trajectory
+    jumped = rig.q.copy()
+    rig.c.update_slave(rig.q, np.zeros(6))
+    assert 'jumped' in rig.step().hold_reason
+    for _ in range(int(traj.duration / DT)):
+        r = rig.step()
+    assert r.hold_reason == 'no trajectory'
+    np.testing.assert_array_equal(rig.q, jumped)
+
+
+# -- mode changes only by intent ----------------------------------------------------------
+def _traj_to(goal):
+    return synchronized_profiles(HOME, goal, profile='quintic', v_max=CHAIN.velocity_limit * 0.3,
+                                 a_max=np.full(6, 2.0))
+
+
+def test_a_trajectory_is_refused_while_position_or_rate_mode_is_engaged():
+    for mode in ('position', 'rate'):
+        rig = Rig(mode=mode)
+        rig.step()
+        assert rig.c.engaged
+        with pytest.raises(ValueError, match=f'engaged in {mode} mode'):
+            rig.c.set_trajectory(_traj_to(HOME + 0.1), rig.t)
+        assert rig.c.mode == mode and rig.c.trajectory is None
+        assert not rig.step().hold_reason
+    # Not engaged (no master yet), the trajectory is taken and switches the mode.
+    rig = Rig()
+    rig.step(master=False)
+    rig.c.set_trajectory(_traj_to(HOME + 0.1), rig.t)
+    assert rig.c.mode == 'trajectory'
+
+
+def test_an_estop_drops_the_trajectory_and_the_reset_does_not_resume_it():
+    rig = Rig(mode='trajectory')
+    rig.step()
+    traj = _traj_to(HOME + np.radians([20, 10, -10, 30, 15, -20]))
+    rig.c.set_trajectory(traj, rig.t)
+    for _ in range(300):
+        rig.step()
+    rig.c.emergency_stop()
+    stopped = rig.q.copy()
+    assert rig.step().hold_reason == 'emergency stop'
+    with pytest.raises(ValueError, match='emergency stop latched'):
+        rig.c.set_trajectory(traj, rig.t)              # none queued for after the reset
+    rig.c.clear_emergency_stop()
+    for _ in range(int(traj.duration / DT)):
+        r = rig.step()
+    assert r.hold_reason == 'no trajectory'
+    np.testing.assert_array_equal(rig.q, stopped)
+    rig.c.set_trajectory(_traj_to(rig.q), rig.t)       # a new one is taken
+    assert not rig.step().hold_reason
+
+
+def test_every_trajectory_point_is_checked_against_the_limits():
+    c = TeleopController(CHAIN)
+    inside = np.vstack([HOME, HOME + 0.1, HOME])
+    c.check_trajectory_points(inside)
+    out = inside.copy()
+    out[1, 2] = CHAIN.upper[2] + 0.1                   # the middle point only
+    with pytest.raises(ValueError, match='point 1: joint .* outside its limits'):
+        c.check_trajectory_points(out)
+    fast = np.zeros_like(inside)
+    fast[2, 0] = CHAIN.velocity_limit[0] * 1.1
+    with pytest.raises(ValueError, match='point 2: joint .* over its velocity limit'):
+        c.check_trajectory_points(inside, fast)
+    c.check_trajectory_points(inside, np.zeros_like(inside))
+
+
+# -- the control plane ---------------------------------------------------------------------
+def test_unsafe_settings_are_out_of_the_declared_ranges():
+    from robo_teleop.core.params import check_value, params_of
+    spec = {p.name: p for p in params_of(TeleopConfig)}
+    for name, bad, good in [('following_error_limit', 0.25, 0.2), ('master_timeout_s', 0.3, 0.2),
+                            ('kp_force', 500.0, 400.0), ('kd_force', 5.0, 4.0),
+                            ('centering_k', 500.0, 400.0)]:
+        assert check_value(spec[name], bad), name
+        assert check_value(spec[name], good) is None, name
+    for p in spec.values():            # every default inside its own range
+        assert check_value(p, p.default) is None, p.name
