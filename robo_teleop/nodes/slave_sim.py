@@ -11,6 +11,22 @@ by joint name and refused (counted on ``teleop/status``) with NaN/Inf,
 unknown, missing or duplicate names, or positions outside the limits; after
 ``command_timeout_s`` without one the servo holds where the arm is.
 
+The drive's own authority (:mod:`robo_teleop.core.teleop.drive`), whatever a
+controller sends: a command with a zero stamp, older than ``command_max_age_s``
+or more than 5 ms ahead of the node clock is refused (``rejected.joint_command``);
+commands are followed only while ``command_owner`` is the one publisher of
+``slave/joint_command`` (the graph is read every ``COMMANDER_CHECK_S``); the
+servo's set-point moves towards the command within the joint velocity limits x
+``velocity_scale`` and a tool speed of ``max_tool_speed``, and the command's effort
+is bounded by the gravity torque at the measured joints plus ``effort_margin``.
+``~/estop`` latches a controlled stop (IEC 60204-1 category 2: the set-point
+decelerates to rest, then holds with gravity compensation); only ``~/release``
+clears it. After an e-stop or a second commander the drive follows only a command
+within ``resume_window`` of the measured joints. Gains (``kp``, ``kd``) the 1 ms
+explicit step would not keep stable are refused (:func:`gain_bound_reason`, with
+the joints' effective inertias at ``home_q``). Status: ``estop``, ``hold_reason``,
+``resume_pending``, ``drive_limited``.
+
 Out: ``slave/joint_states`` every step (encoder positions, true velocities,
 applied torques), ``slave/wrench`` (the environment's force on the tool in
 ``slave_ee``, tool weight tared), ``robot_description`` (the URDF PyBullet
@@ -43,7 +59,14 @@ from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain, load_home_q
 from robo_teleop.config.scene import load_scene
 from robo_teleop.core.math.timing import LatencyHistogram, StepPacer
+from robo_teleop.core.params import params_of
 from robo_teleop.core.planning.scene import Scene
+from robo_teleop.core.teleop.drive import (
+    Drive,
+    DriveSettings,
+    commander_reason,
+    gain_bound_reason,
+)
 from robo_teleop.core.teleop.joint_servo import EncoderModel, JointServo
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.cdr import (
@@ -84,6 +107,10 @@ DEFAULT_DAMPING = [1.0, 1.0, 0.5, 0.01, 0.01, 0.002]
 
 _ARRAYS_NON_NEGATIVE = ('kp', 'kd', 'friction', 'damping')
 _ARRAYS = (*_ARRAYS_NON_NEGATIVE, 'home_q')
+#: How often the publishers of slave/joint_command are read (command_owner).
+COMMANDER_CHECK_S = 0.1
+DRIVE_PARAMS = params_of(DriveSettings)
+DRIVE_NAMES = frozenset(p.name for p in DRIVE_PARAMS)
 
 
 class SlaveSim(TeleopNode):
@@ -119,6 +146,7 @@ class SlaveSim(TeleopNode):
         Param('command_interpolation_s', 0.0, "between commands the servo's set-point moves "
               "along the command's velocity for up to this long (0: held until the next)",
               's', range=(0.0, 0.1)),
+        *DRIVE_PARAMS,
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -144,6 +172,20 @@ class SlaveSim(TeleopNode):
             raise StartupError(str(exc)) from None
         self.sim.add_scene(scene)
         self.sim.set_friction(self.param('friction'), self.param('damping'))
+        # The joints' effective inertias (the others free) at home bound the gains.
+        self._inertia = 1.0 / np.diag(np.linalg.inv(
+            self.sim.mass_matrix(np.array(self.param('home_q'), dtype=float))))
+        reason = gain_bound_reason(self.param('kp'), self.param('kd'), self._inertia, self.dt)
+        if reason:
+            raise StartupError(reason)
+        self.drive = Drive(
+            velocity_limit=chain.velocity_limit, lower=chain.lower, upper=chain.upper,
+            effort_limit=chain.effort_limit, tool_position=lambda q: chain.fk_fast(q)[:3, 3],
+            settings=DriveSettings(**{name: self.param(name) for name in DRIVE_NAMES}))
+        self._commander: str | None = None      # why the publishers are not the owner alone
+        self._next_commander_check = 0.0
+        self.hold_reason: str | None = 'no command yet'
+        self.drive_limited = False
         self.servo = JointServo(kp=self.param('kp'), kd=self.param('kd'),
                                 torque_limit=chain.effort_limit,
                                 timeout_s=self.param('command_timeout_s'))
@@ -182,6 +224,8 @@ class SlaveSim(TeleopNode):
         self._command_sub = self.create_polled_subscription(JointState, 'slave/joint_command',
                                                             SENSOR_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/estop', self._on_estop)
+        self.create_service(Trigger, '~/release', self._on_release)
         self._wrench_divisor = self.param('wrench_divisor')
         self._state_divisor = self.param('state_divisor')
         self.servo.set_interpolation(self.param('command_interpolation_s'))
@@ -217,13 +261,26 @@ class SlaveSim(TeleopNode):
         self.sim.reset(home)
         self.q_measured = self.encoder.read(self.sim.q)
         self.servo.hold(home)
+        self.drive.reset(home)
 
     # -- parameters -------------------------------------------------------------
     def validate_parameter(self, name: str, value) -> str | None:
+        if name == 'command_owner':
+            owner = str(value).strip()
+            if not owner or owner != value or ' ' in owner:
+                return f'command_owner must be a node name, got {value!r}'
+            return None
         if name not in _ARRAYS:
             return None
         kind = 'limits' if name == 'home_q' else 'non_negative'
-        return joint_array_reason(name, value, chain=self._chain, kind=kind)
+        reason = joint_array_reason(name, value, chain=self._chain, kind=kind)
+        if reason is None and name in ('kp', 'kd') and hasattr(self, '_inertia'):
+            # Judged together: a set of kp alone is checked with the kd in force.
+            reason = gain_bound_reason(self.pending_value('kp'), self.pending_value('kd'),
+                                       self._inertia, self.dt)
+            if reason:
+                reason = f'unstable gains refused: {reason}'
+        return reason
 
     def _on_parameters_set(self, params: list[Parameter]) -> None:
         for p in params:
@@ -244,28 +301,66 @@ class SlaveSim(TeleopNode):
             elif p.name in ('position_noise_std', 'encoder_resolution'):
                 self.encoder.configure(resolution=self.param('encoder_resolution'),
                                        noise_std=self.param('position_noise_std'))
+            elif p.name in DRIVE_NAMES:
+                self.drive.configure(**{p.name: p.value})
+                if p.name == 'command_owner':
+                    self._next_commander_check = 0.0      # at the next tick
 
     # -- input --------------------------------------------------------------------
-    def _on_command(self, raw: bytes, received_ns: int) -> None:
-        """One command; ``received_ns``: when the middleware received it (system clock)."""
+    def _on_command(self, raw: bytes, received_ns: int, now_ns: int) -> None:
+        """One command; ``received_ns``: when the middleware received it (system clock);
+        ``now_ns``: the node clock at this tick, which its stamp is judged on."""
         try:
             _, position, velocity, effort = self._command_decoder.decode(raw)
             chain = self._chain
             if np.any((position < self._lower_tol) | (position > self._upper_tol)):
                 raise ValueError(f'position outside the joint limits: {position.tolist()}')
             position = np.clip(position, chain.lower, chain.upper)
+            stamp_ns = raw_stamp_ns(raw)
+            reason = self.drive.admit(stamp_ns * 1e-9, now_ns * 1e-9)
+            if reason:
+                raise ValueError(reason)
             self.servo.command(position, velocity, effort, t=self.sim.sim_time)
         except ValueError as exc:
             self.reject('joint_command', str(exc))
             return
         self.commands += 1
-        stamp_ns = raw_stamp_ns(raw)
-        if stamp_ns > 0:                  # an unstamped command has no latency
-            # Its arrival, not this tick: DDS's receive time shares the stamps' system clock.
-            arrived = (self.get_clock().now().nanoseconds if self.use_sim_time
-                       else received_ns)
-            self._command_latency.add((arrived - stamp_ns) * 1e-9)
-            self._command_stamp_ns = stamp_ns
+        # Its arrival, not this tick: DDS's receive time shares the stamps' system clock.
+        arrived = now_ns if self.use_sim_time else received_ns
+        self._command_latency.add((arrived - stamp_ns) * 1e-9)
+        self._command_stamp_ns = stamp_ns
+
+    def _check_commanders(self) -> None:
+        """Who publishes slave/joint_command: ``command_owner`` alone, or why not."""
+        infos = self.get_publishers_info_by_topic(self._command_sub.topic)
+        names = [f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos]
+        reason = commander_reason(names, self.drive.settings.command_owner)
+        if reason != self._commander:
+            log = self.get_logger()
+            (log.warning if reason else log.info)(
+                f'holding: {reason}' if reason else
+                f'{self.drive.settings.command_owner} is the one commander again')
+        self._commander = reason
+
+    def _on_estop(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        self.drive.estop()
+        response.success = True
+        response.message = ('e-stop latched: controlled stop, then holding with gravity '
+                            'compensation; only /slave_sim/release clears it')
+        self.get_logger().warning(response.message)
+        return response
+
+    def _on_release(self, request: Trigger.Request, response: Trigger.Response
+                    ) -> Trigger.Response:
+        was = self.drive.release()
+        response.success = True
+        window = self.drive.settings.resume_window
+        response.message = (f'e-stop released: following again only a command within '
+                            f'resume_window {window:g} rad of the joints' if was
+                            else 'no e-stop was latched')
+        self.get_logger().info(response.message)
+        return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
@@ -284,22 +379,44 @@ class SlaveSim(TeleopNode):
     # -- the physics loop -------------------------------------------------------------
     def _tick(self) -> None:
         start = time.monotonic()
-        for raw, info in self._command_sub.take_all():
-            self._on_command(raw, info['received_timestamp'])
+        if start >= self._next_commander_check:
+            self._next_commander_check = start + COMMANDER_CHECK_S
+            self._check_commanders()
+        taken = self._command_sub.take_all()
+        if taken:
+            now_ns = self.get_clock().now().nanoseconds
+            for raw, info in taken:
+                self._on_command(raw, info['received_timestamp'], now_ns)
         if self._pacer.wall0 is None:   # real time anchored at the first tick
             self._ros0_ns = self.get_clock().now().nanoseconds - round(self.dt * 1e9)
         due = self._pacer.due(start, self.sim.steps)
         if due <= 0:
             return
-        sim, servo = self.sim, self.servo
+        sim, servo, drive, dt = self.sim, self.servo, self.drive, self.dt
         for _ in range(due):
             q = self.q_measured
-            # Holding on a stale command, the sender's feed-forward is gone: the
-            # servo then holds the arm up itself, whatever gravity_compensation says.
-            stale = servo.command_age(sim.sim_time) > servo.timeout_s
-            gravity = (sim.gravity_torques(q) if self.gravity_compensation or stale
-                       else None)
-            self.tau = servo.torque(q, sim.qdot, sim.sim_time, gravity)
+            target = servo.target(sim.sim_time)
+            reason = drive.gate(None if target is None else target[0], q, self._commander)
+            if reason is None and target is not None:
+                set_point, velocity = drive.follow(target[0], target[1], dt)
+                self.drive_limited = not np.array_equal(set_point, target[0])
+                effort = target[2]
+                gravity = (sim.gravity_torques(q) if self.gravity_compensation
+                           or effort.any() else None)
+                if effort.any():
+                    effort = drive.bound_effort(effort, gravity)
+                if not self.gravity_compensation:
+                    gravity = None
+                self.hold_reason = None
+            else:
+                # Holding (a stale command, an e-stop, another commander): the set-point
+                # comes to rest within the limits, the sender's feed-forward is gone and
+                # the drive holds the arm up itself, whatever gravity_compensation says.
+                set_point, velocity = drive.stop(dt)
+                effort, gravity = None, sim.gravity_torques(q)
+                self.drive_limited = False
+                self.hold_reason = reason or self._stale_reason()
+            self.tau = servo.pd(set_point, velocity, effort, q, sim.qdot, gravity)
             sim.step(self.tau)
             sim.read()
             self.q_measured = self.encoder.read(sim.q)
@@ -370,7 +487,11 @@ class SlaveSim(TeleopNode):
             'max_tick_ms': self.max_tick_s * 1e3,
             'commands': self.commands,
             'command_age_s': self.servo.command_age(t),
-            'holding': self.servo.holding,
+            'holding': self.hold_reason is not None,
+            'hold_reason': self.hold_reason or 'none',
+            'estop': self.drive.estopped,
+            'resume_pending': self.drive.resume_pending,
+            'drive_limited': self.drive_limited,
             'gravity_compensation': self.gravity_compensation,
             'contact_force_n': float(np.linalg.norm(contact)),
             'wrist_force_n': float(np.linalg.norm(force)),
@@ -382,13 +503,17 @@ class SlaveSim(TeleopNode):
     def status_level(self) -> tuple[int, str]:
         if self._n is None or not hasattr(self, 'servo'):
             return ERROR, 'starting'
-        if self.servo.holding:
-            age = self.servo.command_age(self.sim.sim_time)
-            why = 'no command yet' if math.isinf(age) else f'no command for {age:.3f} s'
-            return WARN, f'holding position: {why}'
+        if self.drive.estopped:
+            return ERROR, 'e-stop: holding position (call /slave_sim/release)'
+        if self.hold_reason is not None:
+            return WARN, f'holding position: {self.hold_reason}'
         if self._rtf and self._rtf < 0.9:
             return WARN, f'physics behind real time (factor {self._rtf:.2f})'
         return OK, 'following commands'
+
+    def _stale_reason(self) -> str:
+        age = self.servo.command_age(self.sim.sim_time)
+        return 'no command yet' if math.isinf(age) else f'no command for {age:.3f} s'
 
     def on_shutdown(self) -> None:
         if hasattr(self, 'sim'):

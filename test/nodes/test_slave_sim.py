@@ -51,17 +51,20 @@ class Probe:
         self.reset_client = self.node.create_client(Trigger, '/slave_sim/reset')
 
     def command(self, position, velocity=None, effort=None, *, names=NAMES, repeat=3) -> None:
-        for _ in range(repeat):   # best effort: send a few
-            self.command_pub.publish(make_joint_state(names, position, velocity, effort))
+        for _ in range(repeat):   # best effort: send a few, each stamped now (fresh)
+            self.command_pub.publish(self.stamped(
+                make_joint_state(names, position, velocity, effort)))
             time.sleep(0.002)
+
+    def stamped(self, msg: JointState, age_s: float = 0.0) -> JointState:
+        stamp = self.node.get_clock().now().nanoseconds - round(age_s * 1e9)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
+        return msg
 
     def command_aged(self, age_s: float, count: int) -> None:
         """``count`` home commands, each stamped ``age_s`` before it is sent."""
         for _ in range(count):
-            stamp = self.node.get_clock().now().nanoseconds - round(age_s * 1e9)
-            msg = make_joint_state(NAMES, HOME)
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
-            self.publish(msg, repeat=1)
+            self.publish(self.stamped(make_joint_state(NAMES, HOME), age_s), repeat=1)
 
     def publish(self, msg: JointState, repeat=3) -> None:
         for _ in range(repeat):
@@ -93,6 +96,7 @@ class Probe:
 def slave(ros_context, spin):
     """Start an in-process slave_sim with parameter overrides, and a probe node."""
     def start(**overrides):
+        overrides = {'command_owner': 'probe', **overrides}   # the probe commands
         params = [Parameter(k, value=v) for k, v in overrides.items()]
         node = SlaveSim(context=ros_context, parameter_overrides=params)
         probe = Probe(ros_context)
@@ -153,17 +157,20 @@ def test_state_divisor_publishes_every_nth_physics_step(ros_context, spin, node_
 # -- the servo: a real arm, not a puppet ---------------------------------------------------
 
 def test_step_command_settles_in_the_time_the_gains_and_inertia_predict(slave):
-    node, probe = slave(command_timeout_s=10.0)
+    # The servo's dynamics: the drive's tool speed out of the way; its set-point still
+    # ramps to the step at the joint velocity limits.
+    node, probe = slave(command_timeout_s=10.0, max_tool_speed=10.0)
     step = np.array([0.1, 0.1, -0.1, 0.0, 0.0, 0.0])
     target = HOME + step
     M = node.sim.mass_matrix(HOME)
     kp, kd = np.array(node.param('kp')), np.array(node.param('kd'))
+    ramp = np.max(np.abs(step) / CHAIN.velocity_limit)
     # Second-order joint i: 2 % settling time 4 / (zeta omega_n) = 8 M_ii / kd_i.
     t_settle = max(8.0 * M[i, i] / kd[i] for i in range(3))
     probe.states.clear()
     t_cmd = node.get_clock().now().nanoseconds * 1e-9
     probe.command(target)
-    time.sleep(max(3.0 * t_settle, 0.6))
+    time.sleep(max(3.0 * t_settle + ramp, 0.6))
     msgs = list(probe.states.messages)
     t = np.array([stamp_to_sec(m.header.stamp) for m in msgs]) - t_cmd
     q = np.array([m.position for m in msgs])
@@ -172,10 +179,10 @@ def test_step_command_settles_in_the_time_the_gains_and_inertia_predict(slave):
     early = t < 0.02
     assert early.any() and np.all(err[early] > 0.5)
     # Settled (2 % of the step plus the friction dead band fc / kp) by twice the
-    # predicted time, and stays settled.
+    # predicted time after the set-point's ramp, and stays settled.
     fc = np.array(node.param('friction'))[:3]
     tol = 0.02 + fc / kp[:3] / np.abs(step[:3])
-    late = t > 2.0 * t_settle
+    late = t > 2.0 * t_settle + ramp
     assert late.any()
     assert np.all(err[late] <= tol), (err[late].max(axis=0), tol, t_settle)
     np.testing.assert_allclose(q[-1, 3:], HOME[3:], atol=2e-3)
@@ -244,11 +251,12 @@ def test_reset_statistics_restarts_the_latency_figures(slave):
     assert float(values['command_latency_ms_p99']) < 15.0, values
 
 
-def test_an_unstamped_command_has_no_latency_figure(slave):
+def test_an_unstamped_command_is_refused_and_has_no_latency_figure(slave):
     node, probe = slave()
-    probe.command(HOME, repeat=20)
+    probe.publish(make_joint_state(NAMES, HOME), repeat=20)     # header stamp zero
     values, _ = probe.slave_status(after=time.monotonic() + 0.2)
-    assert int(values['commands']) >= 15
+    assert int(values['commands']) == 0 and int(values['rejected.joint_command']) >= 15
+    assert 'zero stamp' in values['last_rejection']
     assert 'command_latency_ms_p50' not in values and 'state_latency_ms_p50' not in values
 
 
@@ -410,8 +418,12 @@ def test_bad_gain_arrays_are_refused_at_run_time(slave):
         result = node.set_parameters([Parameter(name, value=value)])[0]
         assert not result.successful and name in result.reason
     assert node.param('kp') == pytest.approx([2500.0, 2500.0, 600.0, 40.0, 25.0, 4.0])
-    assert node.set_parameters([Parameter('kp', value=[100.0] * 6)])[0].successful
-    np.testing.assert_allclose(node.servo.kp, 100.0)
+    # Above what the 1 ms explicit step keeps stable for the 40 g m^2-class wrist: refused.
+    result = node.set_parameters([Parameter('kp', value=[100.0] * 6)])[0]
+    assert not result.successful and 'kp of joint 6' in result.reason
+    stable = [100.0, 100.0, 100.0, 20.0, 20.0, 4.0]
+    assert node.set_parameters([Parameter('kp', value=stable)])[0].successful
+    np.testing.assert_allclose(node.servo.kp, stable)
 
 
 def test_bad_scene_file_refuses_to_start_naming_the_field(node_process, tmp_path):

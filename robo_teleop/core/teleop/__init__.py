@@ -4,6 +4,13 @@ limits and the joint servo.
 from robo_teleop.core.teleop.clutch import (  # noqa: F401
     ClutchedScaling,
 )
+from robo_teleop.core.teleop.drive import (  # noqa: F401
+    Drive,
+    DriveSettings,
+    commander_reason,
+    gain_bound_reason,
+    step_towards,
+)
 from robo_teleop.core.teleop.force_feedback import (  # noqa: F401
     bilateral_pd_force,
     reflected_force,
@@ -56,6 +63,11 @@ __all__ = [
     'limit_joint_step',
     'singularity_speed_scale',
     'trajectory_points_reason',
+    'Drive',
+    'DriveSettings',
+    'commander_reason',
+    'gain_bound_reason',
+    'step_towards',
     'EncoderModel',
     'JointServo',
     'pd_feedforward_torque',

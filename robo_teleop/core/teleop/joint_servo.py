@@ -171,6 +171,46 @@ class JointServo:
         """Seconds since the last command at time ``t`` (inf before the first one)."""
         return t - self._t_command
 
+    def target(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The command to track at time ``t`` s: (position (n,) rad, interpolated along
+        its velocity per :meth:`set_interpolation`; velocity (n,) rad/s; effort (n,)
+        N m), or None when it is stale (older than ``timeout_s``; :attr:`holding` says
+        so too). For a caller that shapes the set-point itself (the drive,
+        :mod:`robo_teleop.core.teleop.drive`) before :meth:`pd`.
+
+        >>> servo = JointServo(kp=[1.0], kd=[0.0], torque_limit=[5.0], timeout_s=0.1)
+        >>> servo.set_interpolation(0.01); servo.command([1.0], [2.0], t=0.0)
+        >>> servo.target(0.005)[0], servo.target(0.2)
+        (array([1.01]), None)
+        """
+        if t - self._t_command > self.timeout_s:
+            self.holding = True
+            return None
+        self._hold = None
+        self.holding = False
+        q_des = self._q_des
+        if self.interpolation_s > 0.0:
+            q_des = q_des + self._qdot_des * min(t - self._t_command, self.interpolation_s)
+        return q_des, self._qdot_des, self._tau_ff
+
+    def pd(self, q_des: np.ndarray, qdot_des: np.ndarray, tau_ff: np.ndarray | None,
+           q: np.ndarray, qdot: np.ndarray, gravity: np.ndarray | None = None
+           ) -> np.ndarray:
+        """The servo law on a set-point the caller gives: saturated torques (n,) N m
+        ``kp (q_des - q) + kd (qdot_des - qdot) + tau_ff + gravity`` (every argument
+        (n,) or None for ``tau_ff``/``gravity``). Hot path: not checked.
+
+        >>> JointServo(kp=[100.0], kd=[1.0], torque_limit=[5.0], timeout_s=0.1).pd(
+        ...     np.array([0.02]), np.zeros(1), None, np.zeros(1), np.zeros(1))
+        array([2.])
+        """
+        tau = self.kp * (q_des - q) + self.kd * (qdot_des - qdot)
+        if tau_ff is not None:
+            tau = tau + tau_ff
+        if gravity is not None:
+            tau = tau + gravity
+        return np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
+
     def torque(self, q: np.ndarray, qdot: np.ndarray, t: float,
                gravity: np.ndarray | None = None) -> np.ndarray:
         """Saturated joint torques (n,) N m for the measured ``q``, ``qdot`` (n,) at time
