@@ -22,6 +22,16 @@ every chunk that was completed and flushed, but no footer and no
 ``metadata.yaml``: ``rosbags`` and seeking MCAP readers refuse it,
 ``read_bag(..., truncated_ok=True)`` reads its complete chunks, and
 :func:`recover_bag` rewrites it into a complete bag (like ``ros2 bag reindex``).
+
+Durability: a chunk closes when it reaches ``chunk_size`` or, with
+``chunk_max_s``, when its first message is that old (:meth:`BagWriter.close_chunk_if_due`),
+so a kill loses at most that much. With ``fsync`` each closed chunk and
+``metadata.yaml`` are on the disk, not only in the page cache, before they
+count. :attr:`BagWriter.committed` counts the messages of closed chunks only:
+what a reader will find. A write that fails (a full disk) leaves the writer
+``failed``; :meth:`BagWriter.abort` cuts the file back to its last closed chunk
+and ends it there (:func:`recover_bag` in place). ``reserve_bytes`` keeps a
+file of that size in the folder, deleted to make room for that ending.
 """
 from __future__ import annotations
 
@@ -31,6 +41,7 @@ import re
 import shutil
 import struct
 import sys
+import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import NamedTuple
@@ -38,7 +49,7 @@ from typing import NamedTuple
 import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
@@ -56,6 +67,11 @@ COMPRESSIONS = ('none', 'lz4', 'zstd')
 NO_MESSAGES_START_NS = 2**63 - 1  # rosbag2's starting_time of an empty bag
 LIBRARY = f'robo_teleop recorder; {LIBRARY_IDENTIFIER}'
 TRUNCATED_SUFFIX = '.truncated'
+RESERVE_FILE = '.reserve'
+#: mcap's own size trigger is off (BagWriter closes its chunks): a size it never reaches.
+_NO_MCAP_CHUNKING = 2**62
+#: A message record's bytes besides its data (opcode, length, channel, sequence, 2 times).
+_MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
 
 _MAGIC = b'\x89MCAP0\r\n'
 _FOOTER_RECORD_SIZE = 1 + 8 + 20
@@ -206,13 +222,17 @@ class BagWriter:
     """
 
     def __init__(self, folder: str | Path, *, chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 compression: str = 'none', file_name: str | None = None) -> None:
+                 compression: str = 'none', file_name: str | None = None,
+                 chunk_max_s: float | None = None, fsync: bool = False,
+                 reserve_bytes: int = 0) -> None:
         self.folder = Path(folder)
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {list(COMPRESSIONS)}, '
                              f'got {compression!r}')
         if not isinstance(chunk_size, int) or chunk_size < 1:
             raise ValueError(f'chunk_size must be a positive number of bytes, got {chunk_size!r}')
+        if chunk_max_s is not None and not chunk_max_s > 0:
+            raise ValueError(f'chunk_max_s must be > 0 s, got {chunk_max_s!r}')
         if compression == 'zstd':
             try:
                 import zstandard  # noqa: F401  (mcap's writer compresses with it)
@@ -226,19 +246,37 @@ class BagWriter:
         except OSError as exc:
             raise ValueError(f'cannot create {self.path}: {exc.strerror}') from None
         self.compression = compression
+        self.chunk_size, self.chunk_max_s, self.fsync = chunk_size, chunk_max_s, fsync
         self._writer = Writer(
-            self._file, chunk_size=chunk_size,
+            self._file, chunk_size=_NO_MCAP_CHUNKING,
             compression=CompressionType[compression.upper()],
             enable_crcs=True, enable_data_crcs=False)
-        self._writer.start(profile=PROFILE, library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._topics: dict[int, _Topic] = {}
         self._channels: dict[str, int] = {}
-        self.counts: dict[int, int] = {}
+        self.counts: dict[int, int] = {}        # messages given to write()
+        self.committed: dict[int, int] = {}     # of those, in closed chunks: in the file
+        self._chunk_bytes = 0
+        self._chunk_opened: float | None = None  # monotonic s of the open chunk's first message
         self._start_ns = NO_MESSAGES_START_NS
         self._end_ns = 0
         self._bytes_written = 0
         self.closed = False
+        self.failed: BaseException | None = None
+        self._reserve = self.folder / RESERVE_FILE
+        try:
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            self._file.flush()
+            self._good_end = self._file.tell()     # the end of the last complete record
+            if reserve_bytes:
+                with open(self._reserve, 'wb') as f:
+                    f.write(b'\0' * reserve_bytes)
+            if fsync:
+                os.fsync(self._file.fileno())
+                _fsync_dir(self.folder)
+        except OSError as exc:
+            self._file.close()
+            raise ValueError(f'cannot write {self.path}: {exc.strerror}') from None
 
     def __enter__(self) -> BagWriter:
         return self
@@ -272,11 +310,16 @@ class BagWriter:
         self._topics[channel_id] = _Topic(topic, type_name, profiles, type_hash)
         self._channels[topic] = channel_id
         self.counts[channel_id] = 0
+        self.committed[channel_id] = 0
         return channel_id
 
     def write(self, channel_id: int, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
-        """Append one serialized (CDR) message; hot path, so ``channel_id`` is not checked."""
+        """Append one serialized (CDR) message; hot path, so ``channel_id`` is not checked.
+
+        It is in the file once its chunk closes (here, at ``chunk_size``, or at
+        :meth:`close_chunk_if_due`); an ``OSError`` of that write is raised from here.
+        """
         self._writer.add_message(
             channel_id=channel_id, log_time=log_time_ns, data=data,
             publish_time=log_time_ns if publish_time_ns is None else publish_time_ns)
@@ -285,6 +328,43 @@ class BagWriter:
             self._start_ns = log_time_ns
         if log_time_ns > self._end_ns:
             self._end_ns = log_time_ns
+        if self._chunk_opened is None:
+            self._chunk_opened = time.monotonic()
+        self._chunk_bytes += len(data) + _MESSAGE_OVERHEAD
+        if self._chunk_bytes >= self.chunk_size:
+            self.close_chunk()
+
+    @property
+    def pending(self) -> int:
+        """Messages written to the open chunk, not yet in the file."""
+        return 0 if self.failed else self.message_count - sum(self.committed.values())
+
+    def close_chunk(self) -> None:
+        """Write the open chunk (and fsync it, with ``fsync``); then its messages count."""
+        if self.failed is not None:
+            raise OSError(f'the bag failed before: {self.failed}')
+        if self._chunk_opened is None:
+            return
+        try:
+            self._writer.flush()          # the chunk, its message indexes; the file's buffer
+            if self.fsync:
+                os.fsync(self._file.fileno())
+            self._good_end = self._file.tell()
+        except BaseException as exc:
+            self.failed = exc
+            raise
+        self.committed = dict(self.counts)
+        self._chunk_bytes = 0
+        self._chunk_opened = None
+
+    def close_chunk_if_due(self, now: float | None = None) -> bool:
+        """Close the open chunk if its first message is ``chunk_max_s`` old; whether it did."""
+        if self._chunk_opened is None or self.chunk_max_s is None:
+            return False
+        if (time.monotonic() if now is None else now) - self._chunk_opened < self.chunk_max_s:
+            return False
+        self.close_chunk()
+        return True
 
     @property
     def message_count(self) -> int:
@@ -305,49 +385,107 @@ class BagWriter:
 
     def metadata(self) -> dict:
         """The bag's metadata.yaml content (``rosbag2_bagfile_information``)."""
-        count = self.message_count
-        start = self._start_ns if count else NO_MESSAGES_START_NS
-        duration = self._end_ns - self._start_ns if count else 0
-        file_name = self.path.name
-        return {
-            'version': METADATA_VERSION,
-            'storage_identifier': STORAGE_ID,
-            'duration': {'nanoseconds': duration},
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': count,
-            'topics_with_message_count': [
-                {'topic_metadata': {
-                    'name': t.name, 'type': t.type_name,
-                    'serialization_format': MESSAGE_ENCODING,
-                    'offered_qos_profiles': t.offered_qos_profiles,
-                    'type_description_hash': t.type_hash},
-                 'message_count': self.counts[cid]}
-                for cid, t in self._topics.items()],
-            'compression_format': '',
-            'compression_mode': '',
-            'relative_file_paths': [file_name],
-            'files': [{'path': file_name,
-                       'starting_time': {'nanoseconds_since_epoch': start},
-                       'duration': {'nanoseconds': duration},
-                       'message_count': count}],
-            'custom_data': None,
-            'ros_distro': ROS_DISTRO,
-        }
+        return _metadata(self.path.name, [(t, self.counts[cid]) for cid, t in self._topics.items()],
+                         self._start_ns, self._end_ns)
 
     def close(self) -> None:
-        """Write the last chunk, the summary, the footer and metadata.yaml (idempotent)."""
+        """Write the last chunk, the summary, the footer and metadata.yaml (idempotent).
+
+        A writer that ``failed`` is aborted instead (:meth:`abort`).
+        """
         if self.closed:
+            return
+        if self.failed is not None:
+            self.abort()
             return
         self.closed = True
         info = self.metadata()
         try:
             self._writer.add_metadata('rosbag2', {'serialized_metadata': _dump_yaml(info)})
             self._writer.finish()
-        finally:
+            self._file.flush()
+            if self.fsync:
+                os.fsync(self._file.fileno())
             self._file.close()
-        tmp = self.folder / (METADATA_FILE + '.tmp')
-        tmp.write_text(_dump_yaml({'rosbag2_bagfile_information': info}))
-        tmp.replace(self.folder / METADATA_FILE)
+        except BaseException as exc:     # a full disk: end the file at its last chunk
+            self.failed = exc
+            self._cut_back()
+            recover_bag(self.folder, in_place=True)
+            raise
+        self._reserve.unlink(missing_ok=True)
+        self.committed = dict(self.counts)
+        _write_metadata(self.folder, info, fsync=self.fsync)
+
+    def abort(self) -> int:
+        """After a failed write: cut the file back to its last closed chunk and end it
+        there (:func:`recover_bag` in place, the reserve file deleted first); the
+        messages kept, which are :attr:`committed`. Idempotent."""
+        if not self.closed:
+            self.closed = True
+            if self.failed is None:
+                self.failed = OSError('aborted')
+            self._cut_back()
+        return recover_bag(self.folder, in_place=True)
+
+    def _cut_back(self) -> None:
+        try:
+            self._file.close()       # its buffer may hold the failed chunk: dropped
+        except (OSError, ValueError):
+            pass
+        os.truncate(self.path, self._good_end)
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a new or renamed entry of ``folder`` durable."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_metadata(folder: Path, info: dict, *, fsync: bool) -> None:
+    tmp = folder / (METADATA_FILE + '.tmp')
+    with open(tmp, 'w') as f:
+        f.write(_dump_yaml({'rosbag2_bagfile_information': info}))
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
+    tmp.replace(folder / METADATA_FILE)
+    if fsync:
+        _fsync_dir(folder)
+
+
+def _metadata(file_name: str, topics: list[tuple[_Topic, int]], start_ns: int,
+              end_ns: int) -> dict:
+    """metadata.yaml's ``rosbag2_bagfile_information`` of one file's topics and counts."""
+    count = sum(n for _, n in topics)
+    start = start_ns if count else NO_MESSAGES_START_NS
+    duration = end_ns - start_ns if count else 0
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': STORAGE_ID,
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': count,
+        'topics_with_message_count': [
+            {'topic_metadata': {
+                'name': t.name, 'type': t.type_name,
+                'serialization_format': MESSAGE_ENCODING,
+                'offered_qos_profiles': t.offered_qos_profiles,
+                'type_description_hash': t.type_hash},
+             'message_count': n}
+            for t, n in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [file_name],
+        'files': [{'path': file_name,
+                   'starting_time': {'nanoseconds_since_epoch': start},
+                   'duration': {'nanoseconds': duration},
+                   'message_count': count}],
+        'custom_data': None,
+        'ros_distro': ROS_DISTRO,
+    }
 
 
 def _dump_yaml(data: dict) -> str:
@@ -431,8 +569,10 @@ def read_bag(path: str | Path, *, truncated_ok: bool = False) -> Iterator[BagMes
                              'recover_bag() rewrites it')
 
 
-def _complete_records(file: Path) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """(schema, channel, message) of every complete, CRC-valid record, in file order."""
+def _complete_records(file: Path, ends: list[int] | None = None
+                      ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """(schema, channel, message) of every complete, CRC-valid record, in file order,
+    up to the data section's end. ``ends`` gets the offset after each such record."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     size = file.stat().st_size
@@ -458,6 +598,10 @@ def _complete_records(file: Path) -> Iterator[tuple[Schema | None, Channel, Mess
                            if isinstance(record, Chunk) else [record])
             except (McapError, struct.error, ValueError):
                 return
+            if isinstance(record, (DataEnd, Footer)):
+                return
+            if ends is not None:
+                ends.append(f.tell())
             for record in records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
@@ -470,7 +614,7 @@ def _complete_records(file: Path) -> Iterator[tuple[Schema | None, Channel, Mess
                     return
 
 
-def recover_bag(folder: str | Path) -> int:
+def recover_bag(folder: str | Path, *, in_place: bool | None = None) -> int:
     """Rewrite a bag whose recorder was killed into a complete one; the messages kept.
 
     Reads the complete records of the folder's .mcap (everything before the
@@ -478,8 +622,15 @@ def recover_bag(folder: str | Path) -> int:
     and footer, and writes metadata.yaml. The original is kept beside it as
     ``<file>.truncated``. Topics without a message in the complete part are
     not kept. A complete bag is left alone.
+
+    ``in_place`` (True, or None when the copy fails for want of space: the disk
+    filled): the file is cut after its last complete record and ended there
+    with a data end and a footer without summary, which every reader accepts
+    (they scan it); no ``.truncated`` copy is kept. The recorder's reserve file
+    is deleted first, to make room for the ending and ``metadata.yaml``.
     """
     folder = Path(folder)
+    (folder / RESERVE_FILE).unlink(missing_ok=True)
     files = sorted(folder.glob('*.mcap'))
     if len(files) != 1:
         raise ValueError(f'folder {folder} must hold exactly one .mcap file, found {len(files)}')
@@ -487,6 +638,17 @@ def recover_bag(folder: str | Path) -> int:
     if has_footer(damaged) and (folder / METADATA_FILE).is_file():
         info = yaml.safe_load((folder / METADATA_FILE).read_text())
         return info['rosbag2_bagfile_information']['message_count']
+    if in_place:
+        return _recover_in_place(damaged)
+    try:
+        return _recover_by_copy(folder, damaged)
+    except OSError:
+        if in_place is None:
+            return _recover_in_place(damaged)
+        raise
+
+
+def _recover_by_copy(folder: Path, damaged: Path) -> int:
     staging = folder / '.recovering'
     try:
         with BagWriter(staging, file_name=damaged.name) as writer:
@@ -495,8 +657,7 @@ def recover_bag(folder: str | Path) -> int:
                 if channel.id not in ids:
                     ids[channel.id] = writer.add_topic(
                         channel.topic, schema.name if schema else '',
-                        offered_qos_profiles=yaml.safe_load(
-                            channel.metadata.get('offered_qos_profiles', '[]')) or [],
+                        offered_qos_profiles=_channel_qos(channel),
                         type_hash=channel.metadata.get('topic_type_hash', ''),
                         definition=schema.data.decode() if schema else '')
                 writer.write(ids[channel.id], message.data, message.log_time,
@@ -504,6 +665,42 @@ def recover_bag(folder: str | Path) -> int:
         damaged.replace(damaged.with_name(damaged.name + TRUNCATED_SUFFIX))
         (staging / damaged.name).replace(damaged)
         (staging / METADATA_FILE).replace(folder / METADATA_FILE)
+    except ValueError as exc:          # BagWriter's, for an OSError: the disk
+        raise OSError(str(exc)) from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return writer.message_count
+
+
+def _channel_qos(channel: Channel) -> list:
+    return yaml.safe_load(channel.metadata.get('offered_qos_profiles', '[]')) or []
+
+
+def _recover_in_place(file: Path) -> int:
+    """Cut ``file`` after its last complete record, end it there; metadata.yaml. The count."""
+    ends: list[int] = []
+    topics: dict[int, _Topic] = {}
+    counts: dict[int, int] = {}
+    start, end = NO_MESSAGES_START_NS, 0
+    for schema, channel, message in _complete_records(file, ends):
+        if channel.id not in topics:
+            topics[channel.id] = _Topic(channel.topic, schema.name if schema else '',
+                                        _channel_qos(channel),
+                                        channel.metadata.get('topic_type_hash', ''))
+            counts[channel.id] = 0
+        counts[channel.id] += 1
+        start, end = min(start, message.log_time), max(end, message.log_time)
+    if not ends:
+        raise ValueError(f'{file} holds no complete MCAP record to keep')
+    # DataEnd (crc 0: not computed), Footer (no summary), the closing magic.
+    tail = (struct.pack('<BQI', 0x0F, 4, 0) + struct.pack('<BQQQI', 0x02, 20, 0, 0, 0)
+            + _MAGIC)
+    with open(file, 'r+b') as f:
+        f.truncate(ends[-1])
+        f.seek(ends[-1])
+        f.write(tail)
+        f.flush()
+        os.fsync(f.fileno())
+    _write_metadata(file.parent, _metadata(
+        file.name, [(topics[cid], counts[cid]) for cid in topics], start, end), fsync=True)
+    return sum(counts.values())

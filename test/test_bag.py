@@ -389,3 +389,63 @@ def test_complete_chunks_survive_the_cut(complete_bag, tmp_path):
     folder.mkdir()
     (folder / 'bag_0.mcap').write_bytes(path.read_bytes()[:footer.summary_start])
     assert [(m.topic, m.log_time_ns) for m in read_bag(folder, truncated_ok=True)] == everything
+
+
+# -- durability (issue 25 item 7) ---------------------------------------------------------
+def _header_cdr(i: int) -> bytes:
+    from std_msgs.msg import Header
+    msg = Header()
+    msg.stamp.nanosec = i
+    return serialize_message(msg)
+
+
+def _stamps(folder: Path) -> list[int]:
+    return [m.msg.stamp.nanosec for m in read_bag(folder)]
+
+
+def test_a_chunk_closes_by_time_and_only_closed_chunks_count(tmp_path):
+    bag = BagWriter(tmp_path / 'b', chunk_max_s=0.05, fsync=True, reserve_bytes=4096)
+    ch = bag.add_topic('/h', 'std_msgs/msg/Header')
+    bag.write(ch, _header_cdr(1), 1)
+    assert (bag.committed[ch], bag.pending) == (0, 1)
+    assert not bag.close_chunk_if_due(bag._chunk_opened + 0.01)
+    assert bag.close_chunk_if_due(bag._chunk_opened + 0.06)
+    assert (bag.committed[ch], bag.pending) == (1, 0)
+    assert [m.msg.stamp.nanosec for m in read_bag(bag.path, truncated_ok=True)] == [1]
+    bag.write(ch, _header_cdr(2), 2)
+    bag.close()
+    assert sorted(p.name for p in (tmp_path / 'b').iterdir()) == ['b_0.mcap', 'metadata.yaml']
+    assert _stamps(tmp_path / 'b') == [1, 2]
+
+
+def test_a_failed_write_ends_the_bag_at_its_last_chunk_in_place(tmp_path):
+    bag = BagWriter(tmp_path / 'b', chunk_size=4096, reserve_bytes=4096)
+    ch = bag.add_topic('/h', 'std_msgs/msg/Header')
+    for i in range(300):
+        bag.write(ch, _header_cdr(i), i)
+    kept_before = bag.committed[ch]
+    assert 0 < kept_before < 300
+    bag._file.write(b'half a chunk')       # what a failing write leaves behind
+    bag.failed = OSError(28, 'No space left on device')
+    assert bag.abort() == kept_before
+    assert has_footer(bag.path) and not (tmp_path / 'b' / '.reserve').exists()
+    assert _stamps(tmp_path / 'b') == list(range(kept_before))
+    with Reader(tmp_path / 'b') as reader:           # rosbags scans a summary-less file
+        assert reader.message_count == kept_before
+        assert sum(1 for _ in reader.messages()) == kept_before
+
+
+def test_recover_in_place_when_there_is_no_room_for_a_copy(tmp_path, monkeypatch):
+    from robo_teleop import bag as bagmod
+    writer = bagmod.BagWriter(tmp_path / 'b', chunk_size=4096)
+    ch = writer.add_topic('/h', 'std_msgs/msg/Header')
+    for i in range(300):
+        writer.write(ch, _header_cdr(i), i)
+    kept = writer.committed[ch]
+    writer._file.flush()                     # killed: no footer, no metadata.yaml
+
+    def full(*_a, **_k):
+        raise OSError(28, 'No space left on device')
+    monkeypatch.setattr(bagmod, '_recover_by_copy', full)
+    assert bagmod.recover_bag(tmp_path / 'b') == kept
+    assert _stamps(tmp_path / 'b') == list(range(kept))

@@ -19,10 +19,20 @@ in Jazzy's rmw_fastrtps taking one while a DDS thread reports a loss can
 deadlock the two (ros2/rmw_fastrtps#890); the sequence gaps count the same
 losses. SIGINT/SIGTERM close the bag (last chunk, summary, footer,
 metadata.yaml); after a SIGKILL ``robo_teleop.bag.recover_bag`` repairs it.
+
+Durability: a chunk closes at ``chunk_size`` or once its first message is
+``chunk_max_s`` old, so a SIGKILL or power loss loses at most that much; with
+``fsync`` each closed chunk and metadata.yaml are on the disk first. Only
+messages in closed chunks count as ``written``; those of the open chunk are
+``buffered``. A write error (a full disk) stops the recording: the bag is cut
+back to its last closed chunk and ended there (``BagWriter.abort``), the
+messages lost count as ``dropped``, and the process exits
+``EXIT_WRITE_FAILED`` (3), not 0.
 """
 from __future__ import annotations
 
 import re
+import signal
 import time
 from dataclasses import dataclass
 from operator import itemgetter
@@ -36,10 +46,14 @@ from robo_teleop.bag import COMPRESSIONS, DEFAULT_CHUNK_SIZE, BagWriter, qos_to_
 from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.graph import adapted_qos, is_hidden, message_class
 from robo_teleop.ros.params import Param
-from robo_teleop.ros.runner import run_node
+from robo_teleop.ros.runner import EXIT_OK, run_node
 
 NODE_NAME = 'recorder'
 ALL_TOPICS = 'all'
+EXIT_WRITE_FAILED = 3
+#: Kept free in the bag folder until a write fails: room to end the bag and write
+#: metadata.yaml on a full disk.
+RESERVE_BYTES = 256 * 1024
 
 
 @dataclass
@@ -82,9 +96,18 @@ class Recorder(TeleopNode):
               range=(0.05, 10.0), read_only=True),
         Param('drain_period', 0.01, 'how often the queued messages are written', 's',
               range=(0.001, 0.2), read_only=True),
+        Param('chunk_max_s', 0.25, 'a chunk closes once its first message is this old, '
+              'whatever its size: what a kill or power loss can lose', 's',
+              range=(0.01, 60.0), read_only=True),
+        Param('fsync', True, 'fsync each closed chunk and metadata.yaml (durable on the '
+              'disk before it counts as written)', read_only=True),
     )
 
-    def __init__(self, **node_kwargs) -> None:
+    def __init__(self, *, stop_on_failure: bool = False, **node_kwargs) -> None:
+        """``stop_on_failure``: a write error ends the process (SIGTERM to itself, which
+        ros.runner's handler turns into a clean stop); :func:`main` asks for it."""
+        self._stop_on_failure = stop_on_failure
+        self.failed = False
         super().__init__(NODE_NAME, **node_kwargs)
         self._wanted = self._wanted_topics(self.param('topics'))
         try:
@@ -104,7 +127,9 @@ class Recorder(TeleopNode):
         if output:
             try:
                 self._bag = BagWriter(output, chunk_size=self.param('chunk_size'),
-                                      compression=self.param('compression'))
+                                      compression=self.param('compression'),
+                                      chunk_max_s=self.param('chunk_max_s'),
+                                      fsync=self.param('fsync'), reserve_bytes=RESERVE_BYTES)
             except ValueError as exc:
                 raise StartupError(f'output: {exc}') from None
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -148,7 +173,10 @@ class Recorder(TeleopNode):
             elif name not in self._refused and self._selected(name):
                 self._start(name, types)
         if self._bag is not None and not self._write_error:
-            self._bag.flush()
+            try:
+                self._bag.flush()
+            except Exception as exc:
+                self._on_write_error(exc)
 
     def _refuse(self, topic: str, reason: str) -> None:
         self._refused.add(topic)
@@ -225,23 +253,38 @@ class Recorder(TeleopNode):
             self._count_missed(recorded, taken)
             batch.extend((info['received_timestamp'], info['source_timestamp'], recorded, data)
                          for data, info in taken)
-        if self._bag is None or self._write_error or not batch:
+        if self._bag is None or self._write_error:
             return
-        batch.sort(key=itemgetter(0))
-        # The receive stamps are system time; with sim time they move onto the node's clock.
-        shift = self.get_clock().now().nanoseconds - time.time_ns() if self._sim_time else 0
         bag = self._bag
-        for received_ns, sent_ns, recorded, data in batch:
-            try:
-                # max: before a simulated clock starts it reads 0, and MCAP times are unsigned
-                bag.write(recorded.channel, data, max(received_ns + shift, 0),
-                          max(sent_ns + shift, 0))
-            except Exception as exc:   # disk full, I/O error: say it once, count the rest
-                self._write_error = f'{type(exc).__name__}: {exc}'
-                self.get_logger().error(
-                    f'writing {bag.path} failed, recording stopped: {self._write_error}')
-                return
-            recorded.written += 1
+        try:
+            if batch:
+                batch.sort(key=itemgetter(0))
+                # The receive stamps are system time; with sim time they move onto the
+                # node's clock.
+                shift = (self.get_clock().now().nanoseconds - time.time_ns()
+                         if self._sim_time else 0)
+                for received_ns, sent_ns, recorded, data in batch:
+                    # max: before a simulated clock starts it reads 0; MCAP times are unsigned
+                    bag.write(recorded.channel, data, max(received_ns + shift, 0),
+                              max(sent_ns + shift, 0))
+            bag.close_chunk_if_due(now)
+        except Exception as exc:   # disk full, I/O error: say it once, count the rest
+            self._on_write_error(exc)
+        self._count_written()
+
+    def _count_written(self) -> None:
+        committed = self._bag.committed
+        for recorded in self.topics.values():
+            recorded.written = committed.get(recorded.channel, 0)
+
+    def _on_write_error(self, exc: Exception) -> None:
+        self._write_error = f'{type(exc).__name__}: {exc}'
+        self.failed = True
+        self._count_written()
+        self.get_logger().error(
+            f'writing {self._bag.path} failed, recording stopped: {self._write_error}')
+        if self._stop_on_failure:
+            signal.raise_signal(signal.SIGTERM)     # the runner stops; on_shutdown ends the bag
 
     @staticmethod
     def _count_missed(recorded: RecordedTopic, taken: list) -> None:
@@ -262,11 +305,13 @@ class Recorder(TeleopNode):
 
     # -- status -----------------------------------------------------------------------------
     def totals(self) -> dict[str, int]:
-        """received, written, dropped (received, not written) and missed."""
+        """received, written (in closed chunks: in the file), buffered (in the open chunk),
+        dropped (received, neither written nor buffered: lost) and missed."""
         received = sum(t.received for t in self.topics.values())
         written = sum(t.written for t in self.topics.values())
-        return {'received': received, 'written': written,
-                'dropped': received - written if self._bag is not None else 0,
+        buffered = self._bag.pending if self._bag is not None else 0
+        return {'received': received, 'written': written, 'buffered': buffered,
+                'dropped': received - written - buffered if self._bag is not None else 0,
                 'missed': sum(t.missed for t in self.topics.values())}
 
     def status_values(self) -> dict[str, object]:
@@ -277,10 +322,12 @@ class Recorder(TeleopNode):
             'drain_gap_ms_max': self._drain_gap_max * 1e3,
             'full_queues': sum(t.full_queues for t in self.topics.values()),
         }
+        counts = self._bag.counts if self._bag is not None and not self._bag.failed else {}
         for t in self.topics.values():
             values[f'received.{t.name}'] = t.received
-            if self._bag is not None and t.received != t.written:
-                values[f'dropped.{t.name}'] = t.received - t.written
+            kept = counts.get(t.channel, t.written)     # written or buffered
+            if self._bag is not None and t.received != kept:
+                values[f'dropped.{t.name}'] = t.received - kept
             if t.missed:
                 values[f'missed.{t.name}'] = t.missed
             if t.full_queues:
@@ -311,11 +358,28 @@ class Recorder(TeleopNode):
             log.info(f"counted {totals['received']} messages on "
                                    f'{len(self.topics)} topics (not recording)')
             return
+        if self._write_error:
+            try:
+                kept = self._bag.abort()
+            except Exception as exc:
+                log.error(f'the bag {self._bag.folder} could not be ended after the write '
+                          f'error ({exc}): robo_teleop.bag.recover_bag() may repair it')
+                return
+            self._count_written()
+            totals = self.totals()
+            log.error(f'recorder failed: {self._write_error}; bag {self._bag.folder} ended '
+                      f'at its last complete chunk: {kept} of {totals["received"]} messages '
+                      f'written, {totals["dropped"]} lost')
+            return
         try:
             self._bag.close()
         except Exception as exc:
-            log.error(f'closing {self._bag.path} failed: {exc}')
+            self.failed = True
+            self._write_error = f'{type(exc).__name__}: {exc}'
+            log.error(f'recorder failed: closing {self._bag.path} failed: {exc}')
             return
+        self._count_written()
+        totals = self.totals()
         level = log.warning if totals['dropped'] or totals['missed'] else log.info
         level(f"bag {self._bag.folder} closed: {totals['written']} of {totals['received']} "
               f"messages on {len(self.topics)} topics written, {totals['dropped']} dropped, "
@@ -323,7 +387,16 @@ class Recorder(TeleopNode):
 
 
 def main(args=None) -> int:
-    return run_node(Recorder, NODE_NAME, args)
+    made: list[Recorder] = []
+
+    def make() -> Recorder:
+        made.append(Recorder(stop_on_failure=True))
+        return made[-1]
+
+    code = run_node(make, NODE_NAME, args)
+    if code == EXIT_OK and made and made[0].failed:
+        return EXIT_WRITE_FAILED
+    return code
 
 
 if __name__ == '__main__':

@@ -182,7 +182,8 @@ def test_in_process_recording_is_exact_and_status_says_nothing_dropped(ros_conte
                        if h.event_type == QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST]
     finally:
         recorder.stop()
-    assert status['received'] == status['written']
+    # written: in closed chunks (at most chunk_max_s old); the open chunk's are buffered
+    assert int(status['received']) == int(status['written']) + int(status['buffered'])
     assert (status['dropped'], status['full_queues']) == ('0', '0')
     # No message-lost event on any subscription: taking one deadlocks rmw_fastrtps's
     # Jazzy build against the DDS thread that reports a loss (nodes/recorder.py).
@@ -381,7 +382,8 @@ def test_samples_a_full_queue_overwrote_are_counted_as_missed(ros_context, graph
             threading.Event().wait(0.001)
         assert wait_until(lambda: topic.received + topic.missed == 100, 10.0), \
             (topic.received, topic.missed)
-        assert topic.missed > 30 and topic.written == topic.received
+        assert topic.missed > 30
+        assert wait_until(lambda: topic.written == topic.received, 5.0)   # its chunk closed
         assert recorder.node.status_level()[1].endswith(f'{topic.missed} missed')
         # the status says where: drains that found the queue full, 0.2 s apart
         values = recorder.node.status_values()
