@@ -23,6 +23,12 @@ from robo_teleop.core.teleop.joint_servo import (  # noqa: F401
     quantize,
     saturate_torque,
 )
+from robo_teleop.core.teleop.link_model import (  # noqa: F401
+    JITTER_SLOPE,
+    MIN_TURN_MEAN_S,
+    LinkModel,
+    gilbert_elliott_transitions,
+)
 from robo_teleop.core.teleop.rate_control import (  # noqa: F401
     centering_force,
     deadband,
@@ -73,4 +79,8 @@ __all__ = [
     'pd_feedforward_torque',
     'quantize',
     'saturate_torque',
+    'JITTER_SLOPE',
+    'MIN_TURN_MEAN_S',
+    'LinkModel',
+    'gilbert_elliott_transitions',
 ]
