@@ -5,7 +5,7 @@ from setuptools import find_packages, setup
 
 PACKAGE = 'robo_teleop'
 EXECUTABLES = ('master_device', 'slave_sim', 'kinematics', 'trajectory_generator',
-               'bilateral_controller', 'recorder', 'link')
+               'bilateral_controller', 'recorder', 'link', 'live_view')
 
 
 def config_data_files():

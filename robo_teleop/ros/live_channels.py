@@ -1,0 +1,347 @@
+"""What live_view forwards over the Foxglove WebSocket protocol, and how much of it.
+
+- :class:`ForwardedTopic`: one ROS topic as a Foxglove channel, raw CDR with its
+  ``ros2msg`` schema (``robo_teleop.bag.message_definition``, the recorder's), fed from a
+  polled raw subscription (``ros.polled``) and throttled: at each forwarding tick the
+  newest message of each publisher goes out, the rest is counted as ``skipped``. A
+  best-effort stream is taken with keep-last 1, so a 1 kHz topic costs DDS's receive and
+  30 takes a second, nothing per message in Python.
+- :class:`ClientWatch`: the Foxglove SDK bounds each client's outbox
+  (``message_backlog_size``) and drops the oldest message when it is full, but does not
+  say so. The watch reads the kernel's state of each client's TCP connection (send queue,
+  bytes acknowledged): a connection whose queue is full and that has acknowledged nothing
+  for ``STALL_S`` is stalled, and what is forwarded to it after its outbox has filled is
+  counted as dropped. The SDK does not tell which connection is which client, so that
+  count takes every channel with a subscriber: exact for one client or clients that
+  subscribe alike, an upper bound otherwise.
+- :func:`link_transforms`, :func:`scene_entities`, :func:`force_arrow`: the arm, the
+  scene and the contact force as ``foxglove.messages`` for the 3D panel. Link frames are
+  the URDF's (``core.kinematics.urdf``): ``link_i`` is DH frame ``i`` moved back by
+  ``link_transform(chain, i - 1)``, from the core FK, no tf2.
+"""
+from __future__ import annotations
+
+import fcntl
+import math
+import os
+import socket
+import struct
+import termios
+import time
+from dataclasses import dataclass, field
+
+import foxglove
+import numpy as np
+import psutil
+from foxglove.messages import (
+    ArrowPrimitive,
+    Color,
+    CubePrimitive,
+    Duration,
+    FrameTransform,
+    FrameTransforms,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    SpherePrimitive,
+    Timestamp,
+    Vector3,
+)
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+from robo_teleop.bag import MESSAGE_ENCODING, SCHEMA_ENCODING, message_definition
+from robo_teleop.core.kinematics import SerialChain, link_transform
+from robo_teleop.core.math.quaternions import rot_to_quat
+from robo_teleop.core.planning.scene import Box, Scene
+from robo_teleop.ros.graph import adapted_qos
+
+__all__ = [
+    'ClientWatch',
+    'ForwardedTopic',
+    'force_arrow',
+    'link_transforms',
+    'scene_entities',
+]
+
+#: Keep-last depth of a reliable topic's subscription (status: every node's at 10 Hz).
+RELIABLE_DEPTH = 10
+#: A connection that acknowledged nothing this long with a full send queue is stalled.
+STALL_S = 0.5
+#: ... and "full" means at least this much waiting in the kernel for the client.
+STALL_MIN_QUEUE_B = 16 * 1024
+_TCP_INFO_LEN = 232
+_BYTES_ACKED_OFFSET = 120    # struct tcp_info: tcpi_bytes_acked (u64), Linux >= 4.1
+
+
+@dataclass
+class ForwardedTopic:
+    """One ROS topic forwarded as a Foxglove channel (raw CDR, ros2msg schema)."""
+
+    name: str
+    type_name: str
+    channel: foxglove.Channel
+    subscription: object = None
+    publishers: int = 0
+    reliable: bool = True
+    latched: bool = False
+    received: int = 0       # taken from DDS
+    forwarded: int = 0      # logged on the channel (to every subscribed client)
+    skipped: int = 0        # published, not forwarded: older than a newer one at the tick
+    last_sequence: int = 0
+    latest: bytes | None = None    # a latched topic's last message, for new subscribers
+    latest_time: int = 0
+
+    @classmethod
+    def open(cls, node, name: str, type_name: str, msg_type, publisher_qos: list,
+             context: foxglove.Context) -> ForwardedTopic:
+        """Subscribe ``node`` to ``name`` (QoS matching its publishers) and advertise it.
+        ValueError if the type's ``.msg`` files are not installed."""
+        schema = foxglove.Schema(name=type_name, encoding=SCHEMA_ENCODING,
+                                 data=message_definition(type_name).encode())
+        channel = foxglove.Channel(name, schema=schema, message_encoding=MESSAGE_ENCODING,
+                                   context=context)
+        topic = cls(name, type_name, channel, publishers=len(publisher_qos))
+        topic.subscribe(node, msg_type, publisher_qos)
+        return topic
+
+    def subscribe(self, node, msg_type, publisher_qos: list) -> None:
+        probe = adapted_qos(publisher_qos, 1)
+        self.reliable = probe.reliability == ReliabilityPolicy.RELIABLE
+        self.latched = probe.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        # Best effort: the streams, newest wins, keep last 1. Reliable: a few per publisher.
+        qos = adapted_qos(publisher_qos, RELIABLE_DEPTH if self.reliable else 1)
+        self.subscription = node.create_polled_subscription(msg_type, self.name, qos,
+                                                            raw=True)
+
+    def wants(self, publisher_qos: list) -> bool:
+        """Whether a publisher that joined needs a weaker subscription (as the recorder)."""
+        probe = adapted_qos(publisher_qos, 1)
+        return ((probe.reliability == ReliabilityPolicy.BEST_EFFORT and self.reliable)
+                or (probe.durability == DurabilityPolicy.VOLATILE and self.latched))
+
+    def take(self) -> list[tuple[bytes, dict]]:
+        """This tick's messages to forward: the newest one per publisher (of what DDS
+        queued since the last tick), oldest first; the others are counted as skipped."""
+        taken = self.subscription.take_all()
+        if not taken:
+            return []
+        self.received += len(taken)
+        keep = max(1, self.publishers)
+        chosen = taken[-keep:]
+        self.skipped += len(taken) - len(chosen)
+        if self.publishers == 1:
+            # keep-last 1 overwrote what came between two ticks: the sequence gaps say how many
+            last = self.last_sequence
+            for _, info in taken:
+                sequence = info['publication_sequence_number']
+                if sequence is None:
+                    continue
+                if last and sequence > last + 1:
+                    self.skipped += sequence - last - 1
+                last = sequence
+            self.last_sequence = last
+        else:
+            self.last_sequence = 0
+        if self.latched:
+            self.latest, info = chosen[-1]
+            self.latest_time = info['received_timestamp']
+        return chosen
+
+    def forward(self, data: bytes, log_time: int) -> None:
+        self.channel.log(data, log_time=log_time)
+        self.forwarded += 1
+
+    def close(self, node) -> None:
+        node.destroy_polled_subscription(self.subscription)
+        self.channel.close()
+
+
+# -- the clients' connections ---------------------------------------------------------------
+
+@dataclass
+class _Connection:
+    acked: int = -1
+    queued: int = 0
+    since: float = 0.0          # when it last made progress
+    stalled: bool = False
+    owed: int = 0               # forwarded while stalled, not yet beyond the outbox
+    dropped: int = 0
+
+
+@dataclass
+class ClientWatch:
+    """The clients' TCP connections to the server on ``port``, from the kernel."""
+
+    port: int
+    backlog: int
+    connections: dict[tuple, _Connection] = field(default_factory=dict)
+    dropped_closed: int = 0     # drops of connections since closed
+    error: str = ''
+
+    def poll(self, now: float | None = None) -> None:
+        """Read every connection's send queue and acknowledged bytes (cheap: a few syscalls
+        per client)."""
+        now = time.monotonic() if now is None else now
+        seen = set()
+        try:
+            conns = psutil.Process().net_connections('tcp')
+        except (psutil.Error, OSError) as exc:
+            self.error = f'cannot list connections: {exc}'
+            return
+        for c in conns:
+            if c.status != psutil.CONN_ESTABLISHED or not c.raddr or c.laddr.port != self.port:
+                continue
+            key = (c.raddr.ip, c.raddr.port)
+            state = _socket_state(c.fd, c.family)
+            if state is None:
+                continue
+            seen.add(key)
+            acked, queued = state
+            conn = self.connections.setdefault(key, _Connection(since=now))
+            if acked != conn.acked or queued < STALL_MIN_QUEUE_B:
+                conn.since, conn.stalled = now, False
+                conn.owed = 0
+            elif now - conn.since >= STALL_S:
+                conn.stalled = True
+            conn.acked, conn.queued = acked, queued
+        for key in set(self.connections) - seen:
+            self.dropped_closed += self.connections.pop(key).dropped
+
+    def forwarded(self, count: int) -> None:
+        """``count`` messages went out on channels with subscribers: a stalled connection's
+        outbox takes the first ``backlog`` of them, the SDK drops one old message for
+        each after that."""
+        if not count:
+            return
+        for conn in self.connections.values():
+            if not conn.stalled:
+                continue
+            room = max(0, self.backlog - conn.owed)
+            conn.owed += count
+            conn.dropped += max(0, count - room)
+
+    @property
+    def clients(self) -> int:
+        return len(self.connections)
+
+    @property
+    def stalled(self) -> int:
+        return sum(c.stalled for c in self.connections.values())
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_closed + sum(c.dropped for c in self.connections.values())
+
+
+def _socket_state(fd: int, family) -> tuple[int, int] | None:
+    """(bytes acknowledged, bytes in the send queue) of this process's socket ``fd``."""
+    if fd is None or fd < 0:
+        return None
+    try:
+        with socket.socket(family, socket.SOCK_STREAM, fileno=os.dup(fd)) as sock:
+            info = sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, _TCP_INFO_LEN)
+            queued = struct.unpack('i', fcntl.ioctl(sock.fileno(), termios.TIOCOUTQ,
+                                                    b'\0' * 4))[0]
+    except OSError:
+        return None     # closed meanwhile
+    if len(info) < _BYTES_ACKED_OFFSET + 8:
+        return None
+    (acked,) = struct.unpack_from('<Q', info, _BYTES_ACKED_OFFSET)
+    return acked, queued
+
+
+# -- the 3D panel -------------------------------------------------------------------------
+
+def _timestamp(stamp_ns: int) -> Timestamp:
+    return Timestamp(sec=stamp_ns // 10**9, nsec=stamp_ns % 10**9)
+
+
+def _pose(T: np.ndarray) -> tuple[Vector3, Quaternion]:
+    x, y, z, w = rot_to_quat(T[:3, :3], order='xyzw').tolist()
+    px, py, pz = (float(v) for v in T[:3, 3])
+    return Vector3(x=px, y=py, z=pz), Quaternion(x=x, y=y, z=z, w=w)
+
+
+def link_transforms(chain: SerialChain, q, stamp_ns: int, *, world: str, base: str,
+                    tool: str) -> FrameTransforms:
+    """The URDF's frames at joint values ``q``: ``world`` -> ``base`` (identity: slave_base
+    is DH frame 0, docs/design.md), ``base`` -> ``link_1`` -> ... -> ``link_n`` ->
+    ``tool``, each in its URDF parent, as robot_state_publisher would send them."""
+    frames = chain.fk_all(q, include_tool=True)         # DH 0..n, then the tool, in base
+    poses = [frames[i + 1] @ np.linalg.inv(link_transform(chain, i)) for i in range(chain.n)]
+    stamp = _timestamp(stamp_ns)
+    out = [FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=base,
+                          translation=Vector3(x=0.0, y=0.0, z=0.0),
+                          rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))]
+    parent_name, parent_T = base, np.eye(4)
+    for i, T in enumerate([*poses, frames[-1]]):
+        child = f'link_{i + 1}' if i < chain.n else tool
+        translation, rotation = _pose(np.linalg.inv(parent_T) @ T)
+        out.append(FrameTransform(timestamp=stamp, parent_frame_id=parent_name,
+                                  child_frame_id=child, translation=translation,
+                                  rotation=rotation))
+        parent_name, parent_T = child, T
+    return FrameTransforms(transforms=out)
+
+
+def scene_entities(scene: Scene, stamp_ns: int, frame_id: str) -> SceneUpdate:
+    """One entity per obstacle of ``scene`` (walls as their boxes), named, lasting forever."""
+    stamp, entities = _timestamp(stamp_ns), []
+    for body in scene.bodies():
+        r, g, b, a = (float(c) for c in body.colour)
+        colour = Color(r=r, g=g, b=b, a=a)
+        T = np.eye(4)
+        T[:3, 3] = body.position
+        if isinstance(body, Box):
+            T[:3, :3] = body.rotation
+            position, orientation = _pose(T)
+            sx, sy, sz = (float(v) for v in body.size)
+            shapes = {'cubes': [CubePrimitive(pose=Pose(position=position,
+                                                        orientation=orientation),
+                                              size=Vector3(x=sx, y=sy, z=sz), color=colour)]}
+        else:
+            position, orientation = _pose(T)
+            d = 2.0 * float(body.radius)
+            shapes = {'spheres': [SpherePrimitive(pose=Pose(position=position,
+                                                            orientation=orientation),
+                                                  size=Vector3(x=d, y=d, z=d), color=colour)]}
+        entities.append(SceneEntity(timestamp=stamp, frame_id=frame_id, id=f'scene/{body.name}',
+                                    lifetime=Duration(sec=0, nsec=0), frame_locked=True,
+                                    **shapes))
+    return SceneUpdate(entities=entities)
+
+
+#: The contact arrow: metres per newton (slave_sim's markers use the same), and the least
+#: force drawn.
+ARROW_M_PER_N = 0.01
+ARROW_MIN_N = 0.5
+_ARROW_ID = 'contact_force'
+
+
+def force_arrow(force, stamp_ns: int, frame_id: str) -> SceneUpdate:
+    """An arrow from the origin of ``frame_id`` (the tool) along ``force`` (N, in that
+    frame), ``ARROW_M_PER_N`` long per newton; a deletion below ``ARROW_MIN_N``."""
+    f = np.asarray(force, dtype=float)
+    magnitude = float(np.linalg.norm(f))
+    stamp = _timestamp(stamp_ns)
+    if not math.isfinite(magnitude) or magnitude < ARROW_MIN_N:
+        return SceneUpdate(deletions=[SceneEntityDeletion(
+            timestamp=stamp, type=SceneEntityDeletionType.MatchingId, id=_ARROW_ID)])
+    x = f / magnitude                         # the arrow points along its pose's +x
+    helper = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    y = np.cross(helper, x)
+    y /= np.linalg.norm(y)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
+    position, orientation = _pose(T)
+    length = magnitude * ARROW_M_PER_N
+    arrow = ArrowPrimitive(pose=Pose(position=position, orientation=orientation),
+                           shaft_length=0.8 * length, shaft_diameter=0.01,
+                           head_length=0.2 * length, head_diameter=0.02,
+                           color=Color(r=1.0, g=0.8, b=0.0, a=1.0))
+    return SceneUpdate(entities=[SceneEntity(
+        timestamp=stamp, frame_id=frame_id, id=_ARROW_ID, lifetime=Duration(sec=0, nsec=0),
+        frame_locked=True, arrows=[arrow])])
