@@ -106,7 +106,6 @@ def test_each_way_the_messages_arrive_with_the_set_delay_and_loss(site, node_pro
             stamp_now(buttons)
             io['buttons'].publish(buttons)
     time.sleep(DELAY_MS * 1e-3 + 0.5)
-    link = status_of(io['status'], 'link')
     wait_until(lambda: int(status_of(io['status'], 'link').get('forward.queued', 1)) == 0
                and int(status_of(io['status'], 'link').get('backward.queued', 1)) == 0, 2.0)
     link = status_of(io['status'], 'link')
@@ -177,10 +176,11 @@ def test_bad_sets_are_refused_the_link_goes_on_and_status_reports_it(ros_context
         time.sleep(0.002)
     assert wait_until(lambda: len(io['pose_out'].pairs) >= 40, 5.0)
     assert wait_until(lambda: 'jitter_ms' in status_of(io['status'], 'link').get(
-        'last_rejection', ''), 3.0)
+        'last_rejection', '') and int(status_of(io['status'], 'link').get(
+            'forward.delivered', 0)) >= 40, 3.0)    # a status after the messages
     status = status_of(io['status'], 'link')
     assert float(status['delay_ms']) == 10.0 and int(status['rejected.parameter']) >= 3
-    assert int(status['forward.delivered']) >= 40 and status['forward.dropped'] == '0'
+    assert status['forward.dropped'] == '0'
     for key in ('forward.delay_ms_p50', 'forward.delay_ms_p99', 'backward.delivered',
                 'backward.dropped', 'backward.bursts', 'forward.bursts'):
         assert key in status
