@@ -11,7 +11,7 @@ from ros_harness import Collector, has_status_from, wait_until
 from robo_teleop.ros.qos import RELIABLE_QOS
 
 EXECUTABLES = ('master_device', 'slave_sim', 'kinematics', 'trajectory_generator',
-               'bilateral_controller', 'recorder')
+               'bilateral_controller', 'recorder', 'link')
 
 
 def _wait_for_status_from(collector: Collector, node_name: str, timeout: float) -> None:
