@@ -59,6 +59,8 @@ POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/p
 LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
 SHORT_OF_RATE = 0.9          # a loop below this fraction of its set rate: say what to try
 PR_SET_PDEATHSIG = 1
+FAILED_MARK = 'recorder failed: '      # the recorder's last words after a write error
+RECORDER_WRITE_FAILED = 3              # its exit code then (nodes/recorder.py)
 REALTIME_CHOICES = ('auto', 'on', 'off')
 SMALL_MACHINE_CORES = 4                # fewer: a small machine (machine_plan says why)
 SMALL_MACHINE_AUX_DIVISOR = 10         # the streams no node of the loop reads: 100 Hz there
@@ -388,6 +390,7 @@ class Graph:
         self.procs: dict[str, subprocess.Popen] = {}
         self._pumps: list[threading.Thread] = []
         self.stopping = False
+        self.failures: dict[str, str] = {}    # node -> the reason it gave ('... failed: why')
 
     def start(self, node: str, cmd: list[str], env: dict[str, str]) -> None:
         proc = subprocess.Popen(
@@ -395,16 +398,19 @@ class Graph:
             env=env, cwd=ROOT, start_new_session=True, preexec_fn=_die_with_parent,
             text=True, bufsize=1)
         self.procs[node] = proc
-        pump = threading.Thread(target=self._pump, args=(node, proc), daemon=True)
+        pump = threading.Thread(target=self._pump, args=(node, proc, self.failures),
+                                daemon=True)
         pump.start()
         self._pumps.append(pump)
 
     @staticmethod
-    def _pump(node: str, proc: subprocess.Popen) -> None:
+    def _pump(node: str, proc: subprocess.Popen, failures: dict[str, str]) -> None:
         width = max(len(n) for n in NODES)
         for line in proc.stdout:
             sys.stdout.write(f'[{node:<{width}}] {line}')
             sys.stdout.flush()
+            if FAILED_MARK in line:
+                failures[node] = line.split(FAILED_MARK, 1)[1].strip()
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
@@ -600,15 +606,17 @@ def wait_until_up(graph: Graph, monitor: StatusMonitor | None,
         stop_requested.wait(0.05)
 
 
-def recover(bag: Path) -> str:
+def recover(bag: Path, killed: bool = True) -> str:
     """Complete the bag of a recorder that was killed (no summary, no metadata.yaml), as
-    ``ros2 bag reindex`` would; what was done, in a line."""
+    ``ros2 bag reindex`` would, or that failed to write (a full disk: ended in place if
+    a copy does not fit); what was done, in a line."""
     from robo_teleop.bag import recover_bag
+    what = 'was killed' if killed else 'failed'
     try:
         kept = recover_bag(bag)
     except (OSError, ValueError) as exc:
-        return f'the recorder was killed and its bag {bag} could not be recovered: {exc}'
-    return (f'the recorder was killed: its bag {bag} recovered, {kept} messages kept '
+        return f'the recorder {what} and its bag {bag} could not be recovered: {exc}'
+    return (f'the recorder {what}: its bag {bag} recovered, {kept} messages kept '
             '(those of the chunk it was writing are lost)')
 
 
@@ -743,8 +751,12 @@ def main(argv=None) -> int:
     codes = graph.stop()
     if any(code < 0 for code in codes.values()):
         print(f'launch: a node was killed; shared memory: {clean_shared_memory()}', flush=True)
-    if args.out is not None and codes.get('recorder', 0) < 0:
-        print(f'launch: {recover(args.out / "bag")}', flush=True)
+    recorder_code = codes.get('recorder', 0)
+    if recorder_code == RECORDER_WRITE_FAILED or 'recorder' in graph.failures:
+        print(f'launch: the recorder failed: '
+              f'{graph.failures.get("recorder", f"exit code {recorder_code}")}', flush=True)
+    if args.out is not None and (recorder_code < 0 or recorder_code == RECORDER_WRITE_FAILED):
+        print(f'launch: {recover(args.out / "bag", killed=recorder_code < 0)}', flush=True)
     if monitor is not None:
         print(monitor.summary(), flush=True)
         monitor.close()
