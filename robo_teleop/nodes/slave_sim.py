@@ -109,6 +109,10 @@ _ARRAYS_NON_NEGATIVE = ('kp', 'kd', 'friction', 'damping')
 _ARRAYS = (*_ARRAYS_NON_NEGATIVE, 'home_q')
 #: How often the publishers of slave/joint_command are read (command_owner).
 COMMANDER_CHECK_S = 0.1
+#: How soon it is read again while a publisher's node name is not yet discovered.
+IDENTIFY_CHECK_S = 0.01
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+IDENTIFYING = 'identifying a new publisher of slave/joint_command'
 DRIVE_PARAMS = params_of(DriveSettings)
 DRIVE_NAMES = frozenset(p.name for p in DRIVE_PARAMS)
 
@@ -184,6 +188,7 @@ class SlaveSim(TeleopNode):
             settings=DriveSettings(**{name: self.param(name) for name in DRIVE_NAMES}))
         self._commander: str | None = None      # why the publishers are not the owner alone
         self._next_commander_check = 0.0
+        self._identifying = False
         self.hold_reason: str | None = 'no command yet'
         self.drive_limited = False
         self.servo = JointServo(kp=self.param('kp'), kd=self.param('kd'),
@@ -333,13 +338,20 @@ class SlaveSim(TeleopNode):
     def _check_commanders(self) -> None:
         """Who publishes slave/joint_command: ``command_owner`` alone, or why not."""
         infos = self.get_publishers_info_by_topic(self._command_sub.topic)
+        # A publisher is discovered a moment before its node's name: until it is known
+        # the drive holds (not followed, not yet a second commander) and looks again soon.
+        self._identifying = any(i.node_name == UNKNOWN_NODE for i in infos)
+        if self._identifying:
+            self._next_commander_check = time.monotonic() + IDENTIFY_CHECK_S
+            return
         names = [f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos]
         reason = commander_reason(names, self.drive.settings.command_owner)
         if reason != self._commander:
-            log = self.get_logger()
-            (log.warning if reason else log.info)(
-                f'holding: {reason}' if reason else
-                f'{self.drive.settings.command_owner} is the one commander again')
+            if reason:
+                self.get_logger().warning(f'holding: {reason}')
+            else:
+                self.get_logger().info(
+                    f'{self.drive.settings.command_owner} is the one commander again')
         self._commander = reason
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response
@@ -397,6 +409,8 @@ class SlaveSim(TeleopNode):
             q = self.q_measured
             target = servo.target(sim.sim_time)
             reason = drive.gate(None if target is None else target[0], q, self._commander)
+            if reason is None and self._identifying:
+                reason = IDENTIFYING
             if reason is None and target is not None:
                 set_point, velocity = drive.follow(target[0], target[1], dt)
                 self.drive_limited = not np.array_equal(set_point, target[0])

@@ -29,8 +29,13 @@ Units: rad, rad/s, m, m/s, N m, s. ``n`` is the number of joints.
 >>> drive = Drive(velocity_limit=[1.0], lower=[-3.0], upper=[3.0], effort_limit=[10.0],
 ...               tool_position=lambda q: np.array([0.1 * q[0], 0.0, 0.0]))
 >>> drive.reset([0.0])
->>> drive.follow([1.0], [0.0], dt=0.01)[0]          # 1 rad/s x 10 ms, not a jump
-array([0.01])
+>>> q, v = drive.follow([1.0], [0.0], dt=0.01)       # from rest: ramping up, no jump
+>>> q, v
+(array([0.0005]), array([0.05]))
+>>> for _ in range(30):
+...     q, v = drive.follow([1.0], [0.0], dt=0.01)
+>>> v                                                # at the 1 rad/s limit by 0.2 s
+array([1.])
 >>> drive.admit(stamp_s=0.0, now_s=1.0)
 'zero stamp (an unstamped command)'
 """
@@ -179,7 +184,7 @@ class Drive:
     >>> import numpy as np
     >>> drive = Drive(velocity_limit=[2.0], lower=[-1.0], upper=[1.0],
     ...               effort_limit=[10.0], tool_position=lambda q: np.zeros(3))
-    >>> drive.reset([0.0]); drive.follow([0.5], [0.0], dt=0.1)[0]
+    >>> drive.reset([0.0]); drive.follow([0.5], [0.0], dt=0.1)[0]    # 2 rad/s x 0.1 s
     array([0.2])
     >>> drive.estop(); drive.gate([0.5], [0.2])
     'e-stop (call /slave_sim/release)'
@@ -317,9 +322,11 @@ class Drive:
 
     def follow(self, command, command_velocity, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Move the set-point one step of ``dt`` s towards ``command`` (n,) rad; the new
-        (set-point (n,) rad, its velocity (n,) rad/s) for the servo. Unlimited, the
-        velocity is ``command_velocity`` (n,) rad/s (the sender's); limited, the
-        set-point's own."""
+        (set-point (n,) rad, its velocity (n,) rad/s) for the servo. A command within
+        one step at the limits is taken exactly, with ``command_velocity`` (n,) rad/s
+        (the sender's, scaled into the joint limits); a farther one is approached at the
+        limits, its speed ramped up from the set-point's over ``stop_time_s``, with the
+        set-point's own velocity."""
         command = np.asarray(command, dtype=float)
         if dt <= 0.0:
             return self.set_point.copy(), self.velocity.copy()
@@ -327,6 +334,16 @@ class Drive:
         new, k = step_towards(s0, np.clip(command, self.lower, self.upper),
                               self.max_velocity * dt)
         new, k = self._tool_limited(s0, new, k, dt, self._tool)
+        if k * self.settings.stop_time_s < 0.5 * dt:
+            # A far command (farther than a ramp to full speed covers): the speed along
+            # the way ramps up from the set-point's own by dt / stop_time_s of the allowed
+            # speed a step, as the stop ramps down, so the arm is not kicked from rest
+            # into full speed. A near one (a sender's few late steps) is not ramped.
+            full = new - s0
+            size = float(np.linalg.norm(full))
+            ramp = min(1.0, float(np.linalg.norm(self.velocity)) * dt / size
+                       + dt / self.settings.stop_time_s) if size > 0 else 1.0
+            new, k = s0 + ramp * full, k * ramp
         self.velocity = (new - s0) / dt
         self.set_point = new
         self._tool = np.asarray(self.tool_position(new), dtype=float)

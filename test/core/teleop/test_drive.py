@@ -71,9 +71,14 @@ def test_it_converges_to_a_reachable_command_and_stays(target):
 def test_a_far_command_is_approached_along_the_straight_joint_line():
     drive = make_drive(max_tool_speed=10.0)
     target = HOME + np.array([1.0, 0.5, 0.0, 0.0, 0.0, 0.0])
-    s, _ = drive.follow(target, np.zeros(6), DT)
-    # joint 1 binds (2.0 rad/s): 2 mrad, and joint 2 half that, not its own limit
-    np.testing.assert_allclose(s - HOME, [2.007e-3, 1.0036e-3, 0, 0, 0, 0], rtol=1e-3)
+    for i in range(300):
+        s, v = drive.follow(target, np.zeros(6), DT)
+        # along the line: joint 2 moves half as far as joint 1, whatever the speed
+        assert (s - HOME)[1] == pytest.approx(0.5 * (s - HOME)[0], rel=1e-9)
+        if i == 0:          # from rest, not at once at full speed
+            assert v[0] == pytest.approx(CHAIN.velocity_limit[0] * DT / 0.2)
+    # at full speed by stop_time_s: joint 1 binds (2.0 rad/s), joint 2 at half that
+    np.testing.assert_allclose(v[:2], [CHAIN.velocity_limit[0], CHAIN.velocity_limit[0] / 2])
     assert drive.limit(HOME, target, DT)[1] < 1.0
 
 
