@@ -35,6 +35,9 @@
   <exec_depend>python3-psutil</exec_depend>
   <!-- No rosdep key: the MCAP reader/writer robo_teleop/bag.py imports, PyPI's "mcap"
        (mcap-ros2-support brings it; pip install -r requirements.txt installs all) -->
+  <!-- No rosdep key for the Python SDK: the Foxglove WebSocket server live_view imports
+       as "foxglove", PyPI's "foxglove-sdk" (requirements.txt). The apt packages
+       ros-jazzy-foxglove-bridge and ros-jazzy-foxglove-msgs are other things. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
