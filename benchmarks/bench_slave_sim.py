@@ -166,6 +166,8 @@ class Observer:
 
     def _send(self) -> None:
         if self.commanding:
+            # The drive follows fresh stamps from its command_owner only (set at its start).
+            self._command.header.stamp = self.node.get_clock().now().to_msg()
             self._pub.publish(self._command)
 
     def latest(self) -> tuple[float, dict]:
@@ -212,7 +214,8 @@ def run_node(seconds: float, rate: float) -> dict[str, dict]:
     observer = Observer(rate)
     exe = VENV_BIN / 'slave_sim'
     cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'robo_teleop.nodes.slave_sim']
-    proc = subprocess.Popen([*cmd, '--ros-args', '-p', f'rate_hz:={rate}'], cwd=ROOT,
+    proc = subprocess.Popen([*cmd, '--ros-args', '-p', f'rate_hz:={rate}',
+                             '-p', 'command_owner:=bench_slave_sim'], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 20.0
