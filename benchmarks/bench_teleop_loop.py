@@ -385,7 +385,7 @@ def published_in_window(bag: Path, series: dict, topics, since: float, until: fl
     the window's ends to 0.1 s). None for a topic the bag does not record."""
     from mcap.reader import make_reader
 
-    from robo_teleop.bag import _complete_records, bag_files, has_footer
+    from robo_teleop.bag import bag_files, complete_records, has_footer
     lo, hi = int(since * 1e9), int(until * 1e9)
     counts = dict.fromkeys(topics, 0)
     recorded = set()
@@ -400,7 +400,7 @@ def published_in_window(bag: Path, series: dict, topics, since: float, until: fl
                     if lo <= message.publish_time <= hi:
                         counts[channel.topic] += 1
         else:
-            for _, channel, message in _complete_records(file):
+            for _, channel, message in complete_records(file):
                 recorded.add(channel.topic)
                 if channel.topic in counts and lo <= message.publish_time <= hi:
                     counts[channel.topic] += 1

@@ -560,7 +560,7 @@ def read_bag(path: str | Path, *, truncated_ok: bool = False) -> Iterator[BagMes
                         log_time_order=True):
                     yield BagMessage(channel.topic, decoded, message.log_time)
         elif truncated_ok:
-            for schema, channel, message in _complete_records(file):
+            for schema, channel, message in complete_records(file):
                 decode = decoders.decoder_for(channel.message_encoding, schema)
                 yield BagMessage(channel.topic, decode(message.data), message.log_time)
         else:
@@ -569,7 +569,7 @@ def read_bag(path: str | Path, *, truncated_ok: bool = False) -> Iterator[BagMes
                              'recover_bag() rewrites it')
 
 
-def _complete_records(file: Path, ends: list[int] | None = None
+def complete_records(file: Path, ends: list[int] | None = None
                       ) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """(schema, channel, message) of every complete, CRC-valid record, in file order,
     up to the data section's end. ``ends`` gets the offset after each such record."""
@@ -653,7 +653,7 @@ def _recover_by_copy(folder: Path, damaged: Path) -> int:
     try:
         with BagWriter(staging, file_name=damaged.name) as writer:
             ids: dict[int, int] = {}
-            for schema, channel, message in _complete_records(damaged):
+            for schema, channel, message in complete_records(damaged):
                 if channel.id not in ids:
                     ids[channel.id] = writer.add_topic(
                         channel.topic, schema.name if schema else '',
@@ -682,7 +682,7 @@ def _recover_in_place(file: Path) -> int:
     topics: dict[int, _Topic] = {}
     counts: dict[int, int] = {}
     start, end = NO_MESSAGES_START_NS, 0
-    for schema, channel, message in _complete_records(file, ends):
+    for schema, channel, message in complete_records(file, ends):
         if channel.id not in topics:
             topics[channel.id] = _Topic(channel.topic, schema.name if schema else '',
                                         _channel_qos(channel),

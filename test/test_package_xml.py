@@ -17,6 +17,7 @@ PYTHON_KEYS = {
     'pybullet': 'python3-pybullet-pip',
     'mcap_ros2': 'mcap-ros2-support',
     'mcap': None,
+    'foxglove': None,                    # foxglove-sdk: no rosdep key (a pip install)
     'psutil': 'python3-psutil',          # the loop bench's CPU per process
 }
 OPTIONAL = {'zstandard'}                 # bag.py's 'zstd' compression, asked for by name

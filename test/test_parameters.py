@@ -20,7 +20,7 @@ from robo_teleop.ros.base_node import REALTIME_BUDGET, REALTIME_PRIORITY, Teleop
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ('master_device', 'slave_sim', 'kinematics', 'trajectory_generator',
-         'bilateral_controller', 'recorder', 'link')
+         'bilateral_controller', 'recorder', 'link', 'live_view')
 
 
 def declared(node: str) -> dict:

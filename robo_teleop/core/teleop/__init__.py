@@ -5,6 +5,7 @@ from robo_teleop.core.teleop.clutch import (  # noqa: F401
     ClutchedScaling,
 )
 from robo_teleop.core.teleop.drive import (  # noqa: F401
+    FUTURE_TOLERANCE_S,
     Drive,
     DriveSettings,
     commander_reason,
@@ -51,6 +52,7 @@ from robo_teleop.core.teleop.teleop_controller import (  # noqa: F401
 )
 
 __all__ = [
+    'FUTURE_TOLERANCE_S',
     'MODES',
     'FEEDBACK',
     'StepResult',
