@@ -23,6 +23,17 @@ command sent): the loop's own figures, whatever a starved subscriber receives;
 ``timer_cycles`` counts the cycles the loop timer ran (no pose drove them);
 ``engaged`` says whether the master's mapping is aligned with the slave (False
 from a mode change or a hold until the next following cycle aligns it).
+
+Faults (docs/design.md, "Bad input and faults"): a slave that jumps (a
+``/slave_sim/reset``, a restart, joint states that stop and come back) is
+re-aligned to, not driven back (the controller's docstring); ``realignments``
+and ``last_realign`` on the status count and tell them, and while the joint
+states are lost no command is sent. A trajectory is refused while position or
+rate mode is engaged or the e-stop is latched, and when any point is outside the
+joint limits or any velocity over the velocity limits. ``~/estop`` also asks the
+drive to stop (``/slave_sim/estop``, asynchronously: the answer is
+``drive_estop`` on the status); ``~/reset`` clears the controller's e-stop only,
+the drive's is released by ``/slave_sim/release``.
 """
 from __future__ import annotations
 
@@ -66,6 +77,8 @@ NODE_NAME = 'bilateral_controller'
 STATS_WINDOW = 1000          # cycles kept for the rate, jitter and latency figures
 ZERO3 = np.zeros(3)
 WATCH_PERIOD_S = 0.005       # how soon a silent master hands the cycle to the loop timer
+DRIVE_ESTOP = '/slave_sim/estop'
+DRIVE_RELEASE = '/slave_sim/release'
 
 # The controller's settings, declared from TeleopConfig's fields (same names).
 CONFIG_PARAMS = params_of(TeleopConfig)
@@ -123,6 +136,9 @@ class BilateralController(TeleopNode):
         self.create_service(SetBool, '~/clutch', self._srv_clutch)
         self.create_service(Trigger, '~/estop', self._srv_estop)
         self.create_service(Trigger, '~/reset', self._srv_reset)
+        # The drive's own latched stop, asked for by ~/estop (never waited for).
+        self._drive_estop_client = self.create_client(Trigger, DRIVE_ESTOP)
+        self._drive_estop = 'not asked'
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._period = 1.0 / self.param('rate_hz')
         # The loop timer runs the cycle when master poses do not (trajectory and hold
@@ -149,6 +165,12 @@ class BilateralController(TeleopNode):
                     and not all(lo < hi for lo, hi in zip(lower, upper)):
                 return (f'workspace_lower {list(lower)} must be below workspace_upper '
                         f'{list(upper)} on every axis')
+        if name in ('condition_slow', 'condition_stop'):
+            slow, stop = self.pending_value('condition_slow'), self.pending_value('condition_stop')
+            if slow is not None and stop is not None and not slow < stop:
+                # Judged together: a crossed pair would stop the slow-down (and raise) every
+                # cycle.
+                return f'condition_slow {slow} must be below condition_stop {stop}'
         if name == 'rate_hz' and hasattr(self, 'controller'):
             return 'rate_hz is fixed once the node runs'
         return None
@@ -230,6 +252,9 @@ class BilateralController(TeleopNode):
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
+            refusal = self.controller.trajectory_refusal()   # before the work of reading it
+            if refusal:
+                raise ValueError(refusal)
             traj = self._trajectory_from_msg(msg)
             self.controller.set_trajectory(traj, time.monotonic())
         except ValueError as exc:
@@ -243,8 +268,8 @@ class BilateralController(TeleopNode):
     def _trajectory_from_msg(self, msg: JointTrajectory):
         times, pos, vel, acc = joint_trajectory_to_arrays(msg, self.names)
         n = len(self.names)
-        if not self.chain.within_limits(pos[-1]):
-            raise ValueError(f'trajectory ends outside the joint limits: {pos[-1]}')
+        # Every point, not only the end; velocities a point leaves out read as zeros.
+        self.controller.check_trajectory_points(pos, vel)
         if times[0] > 0.0:   # start from where the command is now
             start = self.controller.q_cmd if self.controller.q_cmd is not None else pos[0]
             times = np.r_[0.0, times]
@@ -267,15 +292,46 @@ class BilateralController(TeleopNode):
         return response
 
     def _srv_estop(self, request, response):
-        self.controller.estopped = True
+        self.controller.emergency_stop()
         self.get_logger().warning('emergency stop: holding the slave')
-        response.success, response.message = True, 'emergency stop engaged; call reset to clear'
+        message = 'emergency stop engaged (the trajectory, if any, dropped); call reset to clear'
+        # The drive latches a stop of its own: asked for, not waited for (an answer comes
+        # through the executor, never on the loop's cycle).
+        if self._drive_estop_client.service_is_ready():
+            self._drive_estop = 'asked'
+            future = self._drive_estop_client.call_async(Trigger.Request())
+            future.add_done_callback(self._on_drive_estop)
+            message += f'; {DRIVE_ESTOP} called (the drive holds until {DRIVE_RELEASE})'
+        else:
+            self._drive_estop = 'unavailable'
+            message += (f'; {DRIVE_ESTOP} is not available: the drive was not stopped, '
+                        'the controller holds the slave')
+            self.get_logger().warning(f'{DRIVE_ESTOP} is not available: only the controller '
+                                      'holds')
+        response.success, response.message = True, message
         return response
 
+    def _on_drive_estop(self, future) -> None:
+        try:
+            result = future.result()
+        except Exception as exc:   # noqa: BLE001 - a failed call is told, not raised
+            self._drive_estop = f'failed: {exc}'
+        else:
+            self._drive_estop = ('latched' if result.success
+                                 else f'refused: {result.message}')
+        if self._drive_estop != 'latched':
+            self.get_logger().warning(f'{DRIVE_ESTOP}: {self._drive_estop}')
+
     def _srv_reset(self, request, response):
-        self.controller.estopped = False
-        self.controller.engaged = False
-        response.success, response.message = True, 'emergency stop cleared'
+        self.controller.clear_emergency_stop()
+        message = 'emergency stop cleared (a dropped trajectory must be sent again)'
+        if self._drive_estop in ('asked', 'latched'):
+            # This reset is the controller's alone: the drive's stop is released only by its
+            # own service (whether someone did since, the controller cannot tell cheaply).
+            what = 'latched' if self._drive_estop == 'latched' else 'was asked for'
+            message += (f'; the drive {what} the e-stop of the last ~/estop ({DRIVE_ESTOP}) '
+                        f'and this reset does not release it: {DRIVE_RELEASE} does')
+        response.success, response.message = True, message
         return response
 
     def reset_statistics(self) -> None:
@@ -325,7 +381,9 @@ class BilateralController(TeleopNode):
             self._held_cycles += 1
         if 'following' in result.limited:
             self._following_cycles += 1
-        self.cmd_pub.publish(self._cmd_enc.encode(stamp, result.q, result.qd, result.effort))
+        if result.send:    # not while the slave's joint states are lost (it may restart)
+            self.cmd_pub.publish(self._cmd_enc.encode(stamp, result.q, result.qd,
+                                                      result.effort))
         if master_stamp_ns is not None:
             # Master stamp -> command sent, on the node's clock, which is the master's
             # too (sim time with use_sim_time); the force feedback goes out after it.
@@ -352,7 +410,11 @@ class BilateralController(TeleopNode):
                                      'held_cycles': self._held_cycles,
                                      'following_cycles': self._following_cycles,
                                      'timer_cycles': self._timer_cycles,
-                                     'rate_set_hz': 1.0 / self._period}
+                                     'rate_set_hz': 1.0 / self._period,
+                                     'realignments': c.realignments,
+                                     'last_realign': c.last_realign or 'none',
+                                     'slave_lost': c.slave_lost,
+                                     'drive_estop': self._drive_estop}
         # How long since the last master pose arrived (what the stale-input watchdog reads):
         # the status's stamp minus it is when that pose was received.
         if (age := c.master_watchdog.age(time.monotonic())) < float('inf'):
