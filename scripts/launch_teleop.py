@@ -47,6 +47,23 @@ PARAMS_DIR = ROOT / 'config' / 'nodes'
 # Start order; shutdown is the reverse, so the recorder sees everything.
 NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
          'bilateral_controller', 'master_device')
+# Started only by their options (--link-*, --live), in this start order among NODES.
+OPTIONAL_NODES = ('link', 'live_view')
+START_ORDER = ('recorder', 'live_view', 'link', 'slave_sim', 'kinematics',
+               'trajectory_generator', 'bilateral_controller', 'master_device')
+# --respawn: a node is restarted at most RESPAWN_LIMIT times in RESPAWN_WINDOW_S; one more
+# death in that window stops the run (a node that dies at once would only spin).
+RESPAWN_LIMIT = 3
+RESPAWN_WINDOW_S = 60.0
+# --link-*: the link's parameters (docs/link.md): name -> (option, low, high).
+LINK_PARAMETERS = {'delay_ms': ('--link-delay-ms', 0.0, 2000.0),
+                   'jitter_ms': ('--link-jitter-ms', 0.0, 500.0),
+                   'loss': ('--link-loss', 0.0, 1.0),
+                   'burst_ms': ('--link-burst-ms', 0.0, 10000.0)}
+LINK_SEED_RANGE = (0, 2**31 - 1)
+# master_device's topics the link carries, each way: onto the master site's names.
+LINK_SITE_PREFIX = '/master_site'
+LINK_CARRIED = ('master/pose', 'master/buttons', 'master/force_feedback')
 OPERATORS = ('scripted', 'replay', 'keyboard', 'joy')
 MODES = ('position', 'rate', 'trajectory', 'hold')
 STOP_TIMEOUT_S = 10.0
@@ -127,6 +144,29 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'below, where the budgets would leave the user less than a core')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
+    p.add_argument('--respawn', action='store_true',
+                   help=f'restart a node that dies with the same command (at most '
+                        f'{RESPAWN_LIMIT} times in {RESPAWN_WINDOW_S:g} s, then the run stops); '
+                        'a restarted recorder writes DIR/bag_1/, bag_2/, ... next to DIR/bag/. '
+                        'Without it a node that dies ends the run')
+    link = p.add_argument_group('link', 'any of these starts the link node between the sites '
+                                '(docs/link.md); the figures are one way, the round trip '
+                                'twice them')
+    link.add_argument('--link-delay-ms', type=float, default=None, metavar='MS',
+                      help='one-way delay, each direction (0 to 2000)')
+    link.add_argument('--link-jitter-ms', type=float, default=None, metavar='MS',
+                      help='half-width of the uniform spread about the delay (0 to 500, at '
+                           'most the delay)')
+    link.add_argument('--link-loss', type=float, default=None, metavar='FRACTION',
+                      help='fraction of the messages lost, each direction (0 to 1)')
+    link.add_argument('--link-burst-ms', type=float, default=None, metavar='MS',
+                      help='mean length of a loss burst (0: independent losses; to 10000)')
+    link.add_argument('--link-seed', type=int, default=None, metavar='N',
+                      help='seed of the loss and the jitter (0 to 2^31-1): the same seed, '
+                           'the same link')
+    p.add_argument('--live', action='store_true',
+                   help='start live_view: the graph over the Foxglove WebSocket protocol '
+                        '(config/nodes/live_view.yaml: ws://127.0.0.1:8765)')
     return p.parse_args(argv)
 
 
@@ -138,13 +178,22 @@ def plan(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
         raise LaunchError(f'unknown node(s) {", ".join(unknown)}; known: {", ".join(NODES)}')
     if not wanted:
         raise LaunchError('--nodes names no node')
+    if link_values(args):
+        wanted.append('link')
+    if args.live:
+        wanted.append('live_view')
     params = {n: PARAMS_DIR / f'{n}.yaml' for n in wanted}
     for item in args.params:
         node, sep, file = item.partition('=')
-        if not sep or node not in NODES:
+        if not sep or node not in START_ORDER:
             raise LaunchError(f'--params {item!r}: expected NODE=FILE with NODE one of '
-                              f'{", ".join(NODES)}')
+                              f'{", ".join(START_ORDER)}')
         params[node] = Path(file)
+    if args.live and not params['live_view'].is_file():
+        raise LaunchError(f'--live: live_view\'s params file not found: {params["live_view"]}')
+    if args.live and not executable_exists('live_view'):
+        raise LaunchError('--live: the live_view node is not installed (no live_view '
+                          f'executable next to {sys.executable}, no robo_teleop.nodes.live_view)')
     for node in wanted:
         if not params[node].is_file():
             raise LaunchError(f'params file for {node} not found: {params[node]}')
@@ -157,7 +206,7 @@ def plan(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
         if 'recorder' in extra:
             extra['recorder'] += ['-p', f'output:={(args.out / "bag").resolve()}']
     commands = []
-    for node in (n for n in NODES if n in wanted):
+    for node in (n for n in START_ORDER if n in wanted):
         commands.append((node, [*executable(node), '--ros-args',
                                 '--params-file', str(params[node]), *realtime, *extra[node]]))
     return commands
@@ -211,14 +260,52 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
             raise LaunchError(f'--loop-rate-hz must be {lo:g} to {hi:g}, got {args.loop_rate_hz:g}')
         put('master_device', 'rate_hz', args.loop_rate_hz)
         put('bilateral_controller', 'rate_hz', args.loop_rate_hz)
+    link = link_values(args)
+    for name, value in link.items():
+        put('link', name, value)
+    if link and 'master_device' in extra:
+        # master_device on the master site's names of the topics the link carries; the
+        # link writes the graph's names on the slave side (docs/link.md).
+        for topic in LINK_CARRIED:
+            extra['master_device'] += ['-r', f'{topic}:={LINK_SITE_PREFIX}/{topic}']
     # The operator's clock starts when the pose has its readers: the whole session in the
-    # bag and in front of the controller, however slowly the nodes came up.
-    put('master_device', 'wait_for_subscribers', sum(n in wanted for n in POSE_READERS))
+    # bag and in front of the controller, however slowly the nodes came up. With the link
+    # the master's pose is the master site's: the link reads it (and the recorder), and
+    # the controller reads the link's.
+    readers = ('recorder', 'link') if link else POSE_READERS
+    put('master_device', 'wait_for_subscribers', sum(n in wanted for n in readers))
     if args.sim_time:
         # slave_sim then publishes /clock from its physics, and everybody follows it.
         for node in wanted:
             put(node, 'use_sim_time', 'true')
     return extra
+
+
+def link_values(args: argparse.Namespace) -> dict[str, object]:
+    """The link's ``-p`` values when any ``--link-*`` option is given (empty: no link),
+    all five, an option not given at the link's default (0); the figures as doubles
+    (``50.0``: rclpy refuses an integer for a double parameter), the seed an integer.
+    Raises LaunchError for one out of the link's range."""
+    options = [*(o for o, _, _ in LINK_PARAMETERS.values()), '--link-seed']
+    if all(getattr(args, o[2:].replace('-', '_')) is None for o in options):
+        return {}
+    values: dict[str, object] = {}
+    for name, (option, lo, hi) in LINK_PARAMETERS.items():
+        value = getattr(args, option[2:].replace('-', '_'))
+        value = 0.0 if value is None else value
+        if not lo <= value <= hi:        # NaN too
+            raise LaunchError(f'{option} must be {lo:g} to {hi:g}, got {value:g}')
+        values[name] = repr(float(value))
+    seed = 0 if args.link_seed is None else args.link_seed
+    lo, hi = LINK_SEED_RANGE
+    if not lo <= seed <= hi:
+        raise LaunchError(f'--link-seed must be {lo} to {hi}, got {seed}')
+    values['seed'] = int(seed)
+    jitter, delay = float(values['jitter_ms']), float(values['delay_ms'])
+    if jitter > delay:
+        raise LaunchError(f'--link-jitter-ms ({jitter:g}) must be at most the delay '
+                          f'--link-delay-ms ({delay:g}): a delay is never negative')
+    return values
 
 
 def exchange_parameters(rate_hz: float, aux_divisor: int | None
@@ -351,6 +438,13 @@ def prepare_out(out: Path) -> None:
         raise LaunchError(f'--out folder {out} is not writable: {exc.strerror}') from None
 
 
+def executable_exists(node: str) -> bool:
+    """Is the node installed: its console script next to this Python, or its module?"""
+    import importlib.util
+    return ((Path(sys.executable).parent / node).exists()
+            or importlib.util.find_spec(f'robo_teleop.nodes.{node}') is not None)
+
+
 def executable(node: str) -> list[str]:
     """The node's console script next to this Python, or the module as a fallback."""
     exe = Path(sys.executable).parent / node
@@ -388,11 +482,14 @@ class Graph:
 
     def __init__(self) -> None:
         self.procs: dict[str, subprocess.Popen] = {}
+        self.commands: dict[str, tuple[list[str], dict[str, str]]] = {}
         self._pumps: list[threading.Thread] = []
         self.stopping = False
         self.failures: dict[str, str] = {}    # node -> the reason it gave ('... failed: why')
+        self.restarts: dict[str, list[float]] = {}   # node -> when it was restarted
 
     def start(self, node: str, cmd: list[str], env: dict[str, str]) -> None:
+        self.commands[node] = (cmd, env)
         proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             env=env, cwd=ROOT, start_new_session=True, preexec_fn=_die_with_parent,
@@ -405,7 +502,7 @@ class Graph:
 
     @staticmethod
     def _pump(node: str, proc: subprocess.Popen, failures: dict[str, str]) -> None:
-        width = max(len(n) for n in NODES)
+        width = max(len(n) for n in START_ORDER)
         for line in proc.stdout:
             sys.stdout.write(f'[{node:<{width}}] {line}')
             sys.stdout.flush()
@@ -414,6 +511,20 @@ class Graph:
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
+
+    def may_restart(self, node: str, now: float) -> bool:
+        """Whether ``node`` has been restarted fewer than RESPAWN_LIMIT times in the last
+        RESPAWN_WINDOW_S (--respawn's budget)."""
+        recent = [t for t in self.restarts.get(node, []) if now - t < RESPAWN_WINDOW_S]
+        return len(recent) < RESPAWN_LIMIT
+
+    def restart(self, node: str, now: float, cmd: list[str] | None = None) -> None:
+        """Start ``node`` again, with its last command or ``cmd`` (its start order kept:
+        ``procs`` keeps the node's place, so the stop order stays the reverse)."""
+        old_cmd, env = self.commands[node]
+        self.restarts.setdefault(node, []).append(now)
+        self.failures.pop(node, None)
+        self.start(node, cmd if cmd is not None else old_cmd, env)
 
     def stop(self) -> dict[str, int]:
         """SIGINT each node in reverse start order, waiting for each; the exit codes."""
@@ -669,6 +780,42 @@ def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
     print(f'launch: bag in {bag.resolve()}, report in {(out / "report").resolve()}', flush=True)
 
 
+def respawn(graph: Graph, dead: list[tuple[str, int]], bags: list[Path],
+            now: float) -> list[tuple[str, int]]:
+    """--respawn: restart each dead node with its command; the nodes that died once too
+    often (RESPAWN_LIMIT restarts in RESPAWN_WINDOW_S), which end the run.
+
+    A restarted recorder records to a new folder next to the first (``bag_1``, ``bag_2``,
+    ...: a bag is never overwritten), once the one it left is complete (recovered when it
+    was killed or failed)."""
+    for node, code in dead:
+        if not graph.may_restart(node, now):
+            print(f'launch: {node} died (code {code}) after {RESPAWN_LIMIT} restarts in '
+                  f'{RESPAWN_WINDOW_S:g} s: not restarting it again (--respawn); stopping '
+                  'the run', flush=True)
+            return [(node, code)]
+    for node, code in dead:
+        print(f'launch: {node} died (code {code}): restarting it (--respawn)', flush=True)
+        if code < 0:
+            print(f'launch: shared memory: {clean_shared_memory()}', flush=True)
+        cmd = None
+        if node == 'recorder' and bags:
+            if code == RECORDER_WRITE_FAILED or node in graph.failures:
+                print(f'launch: the recorder failed: '
+                      f'{graph.failures.get(node, f"exit code {code}")}', flush=True)
+            if code < 0 or code == RECORDER_WRITE_FAILED:
+                print(f'launch: {recover(bags[-1], killed=code < 0)}', flush=True)
+            k = len(bags)
+            while (bag := bags[0].with_name(f'{bags[0].name}_{k}')).exists():
+                k += 1                    # left by an earlier run in the same --out
+            bags.append(bag)
+            cmd = [f'output:={bag.resolve()}' if arg.startswith('output:=') else arg
+                   for arg in graph.commands[node][0]]
+            print(f'launch: the recorder records to {bag} from here', flush=True)
+        graph.restart(node, now, cmd)
+    return []
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
@@ -716,6 +863,7 @@ def main(argv=None) -> int:
     reset_at = None
     cpu: CpuShare | None = None
     failed: list[tuple[str, int]] = []
+    bags = [args.out / 'bag'] if args.out is not None else []   # the recorder's, in turn
     while not stop_requested.is_set():
         now = time.monotonic()
         if waiting and (monitor.operator_started() or now - start > STARTUP_TIMEOUT_S):
@@ -739,6 +887,8 @@ def main(argv=None) -> int:
         if deadline is not None and now >= deadline:
             break
         failed = graph.dead()
+        if failed and args.respawn and not stop_requested.is_set():
+            failed = respawn(graph, failed, bags, now)
         if failed:
             break
         if monitor is not None and not args.no_status and now >= next_line:
@@ -755,8 +905,8 @@ def main(argv=None) -> int:
     if recorder_code == RECORDER_WRITE_FAILED or 'recorder' in graph.failures:
         print(f'launch: the recorder failed: '
               f'{graph.failures.get("recorder", f"exit code {recorder_code}")}', flush=True)
-    if args.out is not None and (recorder_code < 0 or recorder_code == RECORDER_WRITE_FAILED):
-        print(f'launch: {recover(args.out / "bag", killed=recorder_code < 0)}', flush=True)
+    if bags and (recorder_code < 0 or recorder_code == RECORDER_WRITE_FAILED):
+        print(f'launch: {recover(bags[-1], killed=recorder_code < 0)}', flush=True)
     if monitor is not None:
         print(monitor.summary(), flush=True)
         monitor.close()
@@ -774,6 +924,13 @@ def main(argv=None) -> int:
             print(f'launch: report failed: {exc!r}', flush=True)
     for node, code in failed:
         print(f'launch: {node} died unexpectedly with exit code {code}', flush=True)
+    if graph.restarts:
+        print('launch: restarted under --respawn: ' + ', '.join(
+            f'{node} {len(times)} time{"s" if len(times) > 1 else ""}'
+            for node, times in graph.restarts.items()), flush=True)
+        if len(bags) > 1:
+            print(f'launch: the recorder\'s bags, in turn: {", ".join(map(str, bags))} '
+                  f'(the report is of the first)', flush=True)
     bad = {n: c for n, c in codes.items() if c != 0}
     if failed or bad:
         for node, code in bad.items():

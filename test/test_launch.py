@@ -521,3 +521,56 @@ def test_the_status_monitor_runs_with_the_nodes_fast_dds_profile(monkeypatch):
             ROOT / 'config' / 'fastdds_profile.xml')
     finally:
         monitor.close()
+
+
+# -- --respawn ------------------------------------------------------------------------
+
+def kill_child(proc: subprocess.Popen, victim: str) -> None:
+    """SIGKILL the launch's child whose command line ends with ``victim``."""
+    import psutil
+    child = next(c for c in psutil.Process(proc.pid).children()
+                 if any(part.endswith(victim) for part in c.cmdline()))
+    child.kill()
+
+
+def test_respawn_restarts_a_dead_node_and_a_recorder_into_a_new_bag(tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    from robo_teleop.bag import has_footer
+
+    out = tmp_path / 'o'
+    proc = launch('--nodes', 'recorder,slave_sim,kinematics', '--respawn', '--out', str(out),
+                  '--duration', '16', '--no-status')
+    time.sleep(7.0)
+    kill_child(proc, 'kinematics')
+    time.sleep(2.0)
+    kill_child(proc, 'recorder')
+    output, _ = proc.communicate(timeout=90)
+    # the run went on to its end, and says what it restarted
+    assert proc.returncode == 0, output[-3000:]
+    assert 'launch: kinematics died (code -9): restarting it (--respawn)' in output
+    assert 'launch: recorder died (code -9): restarting it (--respawn)' in output
+    assert f'launch: the recorder was killed: its bag {out / "bag"} recovered' in output
+    assert 'launch: restarted under --respawn: kinematics 1 time, recorder 1 time' in output
+    assert 'launch: all nodes stopped cleanly' in output
+    # the first bag, recovered, up to the kill; the second from the restart on
+    counts = []
+    for bag in (out / 'bag', out / 'bag_1'):
+        assert all(has_footer(f) for f in bag.glob('*.mcap')), bag
+        with Reader(bag) as reader:
+            counts.append({c.topic: c.msgcount for c in reader.connections})
+    assert counts[0]['/slave/joint_states'] > 1000 and counts[1]['/slave/joint_states'] > 1000
+    # the restarted kinematics published again, into the second bag
+    assert counts[1].get('/slave/ee_pose', 0) > 100, counts[1]
+
+
+def test_respawn_gives_up_on_a_node_that_keeps_dying(tmp_path):
+    bad = tmp_path / 'kin.yaml'
+    bad.write_text('kinematics:\n  ros__parameters:\n    marker_rate_hz: 1000.0\n')
+    code, out = run('--nodes', FAST_NODES, '--params', f'kinematics={bad}', '--respawn',
+                    '--duration', '60', '--no-status', timeout=120)
+    assert code == 1, out[-3000:]
+    assert out.count('launch: kinematics died (code 1): restarting it (--respawn)') == 3, out
+    assert ('launch: kinematics died (code 1) after 3 restarts in 60 s: not restarting it '
+            'again (--respawn); stopping the run') in out
+    assert 'launch: kinematics died unexpectedly with exit code 1' in out
