@@ -476,7 +476,7 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
 
     args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status',
             '--aux-divisor', '10', '--loop-rate-hz', '250',
-            '--params', params('bilateral_controller', master_timeout_s=0.25),
+            '--params', params('bilateral_controller', master_timeout_s=0.2),
             '--params', params('slave_sim', rate_hz=250.0),
             '--params', params('recorder', topics=['/master/pose', '/master/buttons',
                                                    '/slave/joint_states',
