@@ -304,6 +304,14 @@ def reset_statistics(client_node, nodes: list[str]) -> list[str]:
     return [n for n, f in futures.items() if f.done() and f.result().success]
 
 
+def free_port() -> int:
+    """A TCP port nothing listens on now (for live_view's server)."""
+    import socket
+    with socket.socket() as sock:
+        sock.bind(('127.0.0.1', 0))
+        return sock.getsockname()[1]
+
+
 def node_command(exe: str, *args: str, realtime: bool = True, budget: bool = True
                  ) -> list[str]:
     # Real-time is opt-in (config/realtime.yaml), as the launch's --realtime on adds it.
@@ -462,6 +470,9 @@ def main() -> int:
     ap.add_argument('--probe-profile', action='store_true',
                     help="the user probe with the graph's Fast DDS profile "
                          "(config/fastdds_profile.xml); default: the user's own environment")
+    ap.add_argument('--live', action='store_true',
+                    help='run live_view beside the graph with a viewer subscribed to every '
+                         'channel (benchmarks/live_client.py), as a user watching in Foxglove')
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
@@ -496,6 +507,10 @@ def main() -> int:
             commands['kinematics'] = node('kinematics', '-p', f'ee_pose_divisor:={n}')
         commands['master_device'] = node('master_device', '-p', 'loop_session:=true',
                                          '-p', f'aux_divisor:={n}', *rate)
+    live_port = None
+    if args.live:
+        live_port = free_port()
+        commands['live_view'] = node('live_view', '-p', f'port:={live_port}')
     procs = {}
     for name, cmd in commands.items():
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
@@ -524,6 +539,13 @@ def main() -> int:
             raise SystemExit('the user probe did not start')
         probe_wait_s = time.monotonic() - probe_started
         probe_handle = psutil.Process(probe.pid)
+    viewer = None
+    if live_port is not None:
+        viewer = subprocess.Popen([sys.executable, str(ROOT / 'benchmarks' / 'live_client.py'),
+                                   str(live_port)], cwd=ROOT, env=user_env,
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        if viewer.stdout.readline().strip() != 'connected':
+            raise SystemExit('the live viewer did not connect')
     peer = subprocess.Popen([sys.executable, '-c', PEER, str(args.seconds), str(args.rate_hz)],
                             cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, text=True)
@@ -560,6 +582,9 @@ def main() -> int:
         probe_out = json.loads(lines[-1]) if lines and lines[-1].startswith('{') else None
         if probe_out is None:
             print(f'the user probe gave no result (exit {probe.returncode})', file=sys.stderr)
+    viewer_line = None
+    if viewer is not None:
+        viewer_line = viewer.communicate('stop\n', timeout=30)[0].strip().splitlines()[-1]
     client_node.destroy_node()
     rclpy.try_shutdown()
     for name in reversed(list(procs)):               # the recorder last: a complete bag
@@ -625,6 +650,8 @@ def main() -> int:
         'graph_cpu_share_percent': graph_cpu / psutil.cpu_count(),
         'machine_cpu': machine,
         'user_probe': probe_result,
+        'live_view': {'cpu_percent': cpu.get('live_view'), 'viewer': viewer_line}
+        if args.live else None,
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',
             'controller_rate_hz', 'controller_period_p50_ms', 'controller_period_p99_ms',
@@ -643,6 +670,9 @@ def main() -> int:
         'rt_throttles_per_cpu': throttle_counts,
         'targets': metrics.get('targets'),
     }
+    if args.live:
+        print(f'\nlive_view beside the graph: {cpu.get("live_view", 0.0):.1f} % of a core; '
+              f'{viewer_line}')
     print(f'\nteleop loop, {args.nodes}, aux divisor {args.aux_divisor}, {args.seconds:.0f} s, '
           f'{psutil.cpu_count()} cores, load {os.getloadavg()[0]:.2f}')
     print(f'{"figure":28s} {"ours":>10s} {"bare timer":>11s} {"target":>8s}')
