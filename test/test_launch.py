@@ -477,7 +477,9 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     args = ('--nodes', 'recorder,slave_sim,bilateral_controller,master_device', '--no-status',
             '--aux-divisor', '10', '--loop-rate-hz', '250',
             '--params', params('bilateral_controller', master_timeout_s=0.2),
-            '--params', params('slave_sim', rate_hz=250.0),
+            # physics at 250 Hz: a quarter of the wrist's damping keeps the 4 ms step stable
+            '--params', params('slave_sim', rate_hz=250.0,
+                               kd=[100.0, 100.0, 20.0, 0.1, 0.05, 0.005]),
             '--params', params('recorder', topics=['/master/pose', '/master/buttons',
                                                    '/slave/joint_states',
                                                    '/slave/joint_command', '/teleop/status']))

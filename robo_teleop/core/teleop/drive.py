@@ -63,10 +63,12 @@ __all__ = [
 FUTURE_TOLERANCE_S = 0.005
 #: Stability bound of the explicit (semi-implicit Euler) servo + physics step for a
 #: joint of inertia M: with b = kd dt / M and a = kp dt^2 / M the step is stable for
-#: b < 2 and a + 2 b < 4. The drive accepts half of that: b <= KD_BOUND and
-#: a + 2 b <= KP_KD_BOUND (the defaults of the PUMA 560's wrist reach b = 0.5).
-KD_BOUND = 1.0
-KP_KD_BOUND = 2.0
+#: b < 2 and a + 2 b < 4. The drive accepts three quarters of that: b <= KD_BOUND and
+#: a + 2 b <= KP_KD_BOUND. The PUMA 560's default wrist gains reach b = 0.5 at a 1 ms step
+#: (b = 2.0 at 4 ms: physics at 250 Hz wants a quarter of the wrist's kd); in PyBullet its
+#: last joint held at 3.5 times its default kd and diverged at 4.5 times (b = 1.75, 2.25).
+KD_BOUND = 1.5
+KP_KD_BOUND = 3.0
 
 
 @dataclass
@@ -145,12 +147,13 @@ def gain_bound_reason(kp, kd, inertia, dt: float) -> str | None:
     ``inertia`` (n,) kg m^2 under an explicit step of ``dt`` s, or None when they are not.
 
     Refused when, for a joint, ``kd dt / M > KD_BOUND`` or ``(kp dt^2 + 2 kd dt) / M >
-    KP_KD_BOUND`` (half the semi-implicit Euler stability limit; see those constants).
+    KP_KD_BOUND`` (three quarters of the semi-implicit Euler stability limit; see those
+    constants).
 
     >>> gain_bound_reason([2500.0], [100.0], [1.5], 1e-3) is None
     True
     >>> gain_bound_reason([40.0], [4.0], [1.8e-3], 1e-3)
-    'kd of joint 1 is 4 N m s/rad, above its stable bound 1.8 (kd dt/M <= 1, M 0.0018 kg m^2)'
+    'kd of joint 1 is 4 N m s/rad, above its stable bound 2.7 (kd dt/M <= 1.5, M 0.0018 kg m^2)'
     """
     kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
     M = as_finite_array(inertia, 'inertia', kp.shape)

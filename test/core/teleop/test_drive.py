@@ -215,15 +215,20 @@ def test_a_bad_setting_raises_and_changes_nothing():
 
 # -- gains ----------------------------------------------------------------------------------
 
-def test_gain_bound_accepts_the_defaults_and_refuses_twice_the_wrist_kd_bound():
+def test_gain_bound_accepts_the_defaults_and_refuses_the_wrist_past_its_stable_kd():
     # Effective inertias of the PUMA 560 at home (PyBullet, 1 / diag(M^-1)).
     M = np.array([1.968, 1.423, 0.3432, 1.822e-3, 6.381e-4, 3.994e-5])
     assert gain_bound_reason(DEFAULT_KP, DEFAULT_KD, M, DT) is None
+    # the physics at 250 Hz: the defaults' wrist is past the bound (joint 5 first; b = 2.0
+    # for joint 6), a quarter of its damping (b as at 1 kHz) is not
+    assert 'of joint 5' in gain_bound_reason(DEFAULT_KP, DEFAULT_KD, M, 4 * DT)
+    assert gain_bound_reason(DEFAULT_KP, np.array(DEFAULT_KD) / 4, M, 4 * DT) is None
     kd = np.array(DEFAULT_KD)
-    kd[5] = 2.1 * kd[5]
+    assert gain_bound_reason(DEFAULT_KP, 2.5 * kd, M, DT) is None   # held in PyBullet at 3.5x
+    kd[5] = 3.1 * kd[5]
     assert 'kd of joint 6' in gain_bound_reason(DEFAULT_KP, kd, M, DT)
     kp = np.array(DEFAULT_KP)
-    kp[3] = 3000.0
+    kp[3] = 5000.0
     assert 'kp of joint 4' in gain_bound_reason(kp, DEFAULT_KD, M, DT)
     with pytest.raises(ValueError):
         gain_bound_reason(DEFAULT_KP, DEFAULT_KD, np.zeros(6), DT)
