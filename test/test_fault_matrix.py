@@ -1,0 +1,305 @@
+"""The fault matrix: each node of the graph SIGKILLed in turn during a launch session.
+
+Every case starts the whole graph with a short scripted session and kills one node
+(``kill -9``: no last words) some 6 s into it. The launch must name the dead node, stop
+the rest in order and exit 1, and the bag must be complete (a footer on every file, or
+recovered when the recorder was the one killed).
+
+Until the launch reacts every other node is safe on its own. The launch reacts within
+0.1 s, before a 50-100 ms watchdog can be seen at work, so these cases run with
+``--respawn``, where the victim is away for 0.3-2 s while it starts again:
+
+- bilateral_controller killed: slave_sim holds the arm on the stale command (its joint
+  states stop moving within ``command_timeout_s`` and a little), master_device zeroes its
+  force within ``force_timeout_s`` (the effort on ``/master/joint_states`` goes to 0);
+- master_device killed: the controller holds (its commands stop moving), zeroes the force
+  feedback within ``master_timeout_s`` and says so on its status;
+- slave_sim killed: it comes back, its joint states resume, the master never paused, the
+  controller goes on and re-aligns to the slave that came back at its start pose.
+
+The kill's instant is read from the bag: the victim's last message as the recorder
+received it, on the recorder's clock, like every other time here.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = ROOT / 'scripts' / 'launch_teleop.py'
+NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
+         'bilateral_controller', 'master_device')
+STOP_ORDER = tuple(reversed(NODES))
+OPERATOR_STARTS = 'subscribers on master/pose: the operator starts'
+KILL_AFTER_S = 6.0
+# The watchdogs (config defaults): slave_sim's command_timeout_s, master_device's
+# force_timeout_s, the controller's master_timeout_s; and what a loaded 2-core machine
+# adds before a node notices (a scheduling delay, a 100 Hz stream's period).
+COMMAND_TIMEOUT_S = 0.1
+FORCE_TIMEOUT_S = 0.1
+MASTER_TIMEOUT_S = 0.05
+REACT_S = 0.1
+SLACK_S = 0.05
+# A --respawn run ends this long after the operator started: the node is back some 2 s
+# after the kill, and the rest of the run shows the session going on.
+RESPAWN_RUN = ('--duration', '11')
+
+# 1 s still, then the hand keeps moving for 12 s: at the kill the slave is on its way.
+SESSION = """
+hand: {stiffness: 300.0, damping: 3.0, rotational_stiffness: 0.02, rotational_damping: 5.0e-4}
+start: [0.1881, 0.0, 0.130]
+segments:
+  - {type: hold, duration: 1.0}
+""" + ''.join(f"""  - {{type: move, to: [0.1881, {y}, {z}], duration: 1.0, profile: minimum_jerk}}
+""" for y, z in [(0.03, 0.150), (-0.03, 0.120), (0.0, 0.130)] * 4)
+
+
+class Run:
+    """A launch whose output is read as it comes (the test waits on a line)."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen([sys.executable, str(LAUNCH), *args], cwd=ROOT,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while not any(text in line for line in self.lines):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.kill_all()
+                pytest.fail(f'no {text!r} in the launch\'s output:\n{self.output[-4000:]}')
+            time.sleep(0.05)
+
+    def kill(self, node: str) -> None:
+        import psutil
+        child = next(c for c in psutil.Process(self.proc.pid).children()
+                     if any(part.endswith(f'/{node}') or part.endswith(f'.{node}')
+                            for part in c.cmdline()))
+        child.kill()
+
+    def finish(self, timeout: float = 90.0) -> tuple[int, str]:
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill_all()
+            raise
+        self._reader.join(timeout=5.0)
+        return self.proc.returncode, self.output
+
+    def kill_all(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+    @property
+    def output(self) -> str:
+        return ''.join(self.lines)
+
+
+def session_file(tmp_path: Path) -> Path:
+    path = tmp_path / 'session.yaml'
+    path.write_text(SESSION)
+    return path
+
+
+def messages(bag: Path, topics: list[str]) -> dict[str, list[tuple[float, object]]]:
+    """(receive time s, decoded message) of each of ``topics``, in time order."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from robo_teleop.bag import bag_files
+    found: dict[str, list[tuple[float, object]]] = {t: [] for t in topics}
+    for file in bag_files(bag):
+        with open(file, 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                    topics=topics, log_time_order=True):
+                found[channel.topic].append((message.log_time * 1e-9, decoded))
+    return found
+
+
+def statuses(rows, node: str) -> list[tuple[float, dict[str, str]]]:
+    """(time, key -> value) of ``node``'s entries on /teleop/status."""
+    out = []
+    for t, msg in rows:
+        for st in msg.status:
+            if st.name.lstrip('/') == node:
+                out.append((t, {kv.key: kv.value for kv in st.values}))
+    return out
+
+
+def kill_during_session(tmp_path: Path, victim: str, *extra: str
+                        ) -> tuple[int, str, Path, float]:
+    """Kill ``victim`` KILL_AFTER_S into the session: the exit code, the output, the bag
+    and the kill's time (the system clock's, as the bag's receive times)."""
+    out = tmp_path / 'o'
+    run = Run('--session', str(session_file(tmp_path)), '--out', str(out), '--no-status',
+              *extra)
+    run.wait_for(OPERATOR_STARTS, timeout=90.0)
+    time.sleep(KILL_AFTER_S)
+    run.kill(victim)
+    killed_at = time.time()
+    code, output = run.finish()
+    return code, output, out / 'bag', killed_at
+
+
+# The node's stream whose last message tells when it stopped (none for the recorder, whose
+# end is the bag's; trajectory_generator's status comes at 10 Hz only, too coarse).
+LAST_WORDS = {'master_device': '/master/pose', 'bilateral_controller': '/slave/joint_command',
+              'kinematics': '/slave/ee_pose', 'slave_sim': '/slave/joint_states'}
+
+
+def assert_named_and_stopped_in_order(code: int, output: str, victim: str, bag: Path) -> None:
+    assert code == 1, output[-4000:]
+    assert f'launch: {victim} died unexpectedly with exit code -9' in output, output[-4000:]
+    # every other node stopped cleanly, on the launch's SIGINT
+    assert 'exited with code' not in output, output[-4000:]
+    assert 'did not stop in' not in output, output[-4000:]
+    if victim == 'recorder':
+        return              # the bag ends with the kill: it cannot show the others' stop
+    # in reverse start order: each node's last message comes after the one stopped before it
+    # (kinematics publishes with each joint state: with slave_sim gone it fell silent too)
+    gone = {victim, 'kinematics'} if victim == 'slave_sim' else {victim}
+    topics = [t for n, t in LAST_WORDS.items() if n not in gone]      # in stop order
+    got = messages(bag, topics)
+    last = [got[t][-1][0] for t in topics]
+    assert last == sorted(last), dict(zip(topics, last))
+
+
+def assert_complete(bag: Path, output: str, victim: str) -> dict[str, int]:
+    from rosbags.rosbag2 import Reader
+
+    from robo_teleop.bag import has_footer
+    if victim == 'recorder':
+        assert f'launch: the recorder was killed: its bag {bag} recovered' in output, \
+            output[-3000:]
+    assert all(has_footer(f) for f in bag.glob('*.mcap')), list(bag.iterdir())
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts.get('/slave/joint_states', 0) > 1000, counts
+    return counts
+
+
+@pytest.mark.parametrize('victim', NODES)
+def test_a_killed_node_is_named_the_rest_stop_in_order_and_the_bag_is_complete(
+        tmp_path, victim):
+    code, output, bag, _ = kill_during_session(tmp_path, victim)
+    assert_named_and_stopped_in_order(code, output, victim, bag)
+    assert_complete(bag, output, victim)
+
+
+def around(times: np.ndarray, at: float) -> tuple[float, float]:
+    """A stream's last message before ``at`` (the kill, to a few ms) and its first after
+    (the node back)."""
+    i = int(np.searchsorted(times, at))
+    assert 0 < i < len(times), f'the stream does not span the kill ({i} of {len(times)})'
+    return float(times[i - 1]), float(times[i])
+
+
+def stamps(rows) -> np.ndarray:
+    return np.array([t for t, _ in rows])
+
+
+# Without --respawn the launch stops the graph within 0.1 s of a death, before a watchdog
+# of 50-100 ms can be seen at work; with it the victim is away for a second or two while
+# it starts again, and the others' safety shows in the bag for all that time.
+
+def test_while_the_controller_is_away_the_slave_holds_and_the_master_force_is_zero(tmp_path):
+    code, output, bag, at = kill_during_session(tmp_path, 'bilateral_controller', '--respawn',
+                                                *RESPAWN_RUN)
+    assert code == 0, output[-4000:]
+    assert 'launch: bilateral_controller died (code -9): restarting it (--respawn)' in output
+    got = messages(bag, ['/slave/joint_command', '/slave/joint_states', '/master/joint_states',
+                         '/master/force_feedback'])
+    killed, back = around(stamps(got['/slave/joint_command']), at)
+    back = min(back, around(stamps(got['/master/force_feedback']), at)[1])
+    assert back - killed > 0.25, (killed, back)
+    # the slave was moving, and holds once its command is stale
+    t_s = stamps(got['/slave/joint_states'])
+    q = np.array([m.position for _, m in got['/slave/joint_states']])
+    before = (t_s > killed - 1.0) & (t_s < killed)
+    assert np.ptp(q[before], axis=0).max() > 0.01, 'the slave was not moving before the kill'
+    held = (t_s > killed + COMMAND_TIMEOUT_S + REACT_S) & (t_s < back)
+    assert held.sum() > 200, held.sum()
+    drift = np.ptp(q[held], axis=0).max()
+    assert drift < 2e-3, f'the slave moved {drift:.4f} rad on a stale command'
+    # master_device's watchdog zeroes the force after force_timeout_s: every effort is 0
+    t_m = stamps(got['/master/joint_states'])
+    effort = np.array([np.abs(m.effort).max() for _, m in got['/master/joint_states']])
+    assert effort[(t_m > killed - 2.0) & (t_m < killed)].max() > 0.0, 'no force before'
+    zeroed = (t_m > killed + FORCE_TIMEOUT_S + SLACK_S) & (t_m < back)
+    assert zeroed.sum() > 20 and effort[zeroed].max() == 0.0, effort[zeroed]
+    # and the restarted controller drives the slave again
+    assert (stamps(got['/slave/joint_command']) > back + 1.0).sum() > 500
+
+
+def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path):
+    code, output, bag, at = kill_during_session(tmp_path, 'master_device', '--respawn',
+                                                *RESPAWN_RUN)
+    assert code == 0, output[-4000:]
+    assert 'launch: master_device died (code -9): restarting it (--respawn)' in output
+    got = messages(bag, ['/master/pose', '/slave/joint_command', '/master/force_feedback',
+                         '/teleop/status'])
+    killed, back = around(stamps(got['/master/pose']), at)
+    assert back - killed > 0.25, (killed, back)
+    after = killed + MASTER_TIMEOUT_S + REACT_S
+    t_c = stamps(got['/slave/joint_command'])
+    q_c = np.array([m.position for _, m in got['/slave/joint_command']])
+    assert np.ptp(q_c[(t_c > killed - 1.0) & (t_c < killed)], axis=0).max() > 0.01
+    held = (t_c > after) & (t_c < back)
+    assert held.sum() > 50, held.sum()
+    assert np.ptp(q_c[held], axis=0).max() < 1e-3, 'the commands moved on a stale master'
+    t_f = stamps(got['/master/force_feedback'])
+    force = np.array([np.linalg.norm([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z])
+                      for _, m in got['/master/force_feedback']])
+    zeroed = (t_f > after) & (t_f < back)
+    assert zeroed.sum() > 200 and force[zeroed].max() == 0.0, force[zeroed].max()
+    # its status says why it holds
+    reasons = {s.get('hold_reason') for t, s in statuses(got['/teleop/status'],
+                                                         'bilateral_controller')
+               if after + 0.1 < t < back}
+    assert reasons and 'none' not in reasons, reasons
+
+
+def test_respawn_brings_a_killed_slave_back_and_the_session_goes_on(tmp_path):
+    code, output, bag, at = kill_during_session(tmp_path, 'slave_sim', '--respawn', *RESPAWN_RUN)
+    assert code == 0, output[-4000:]
+    assert 'launch: slave_sim died (code -9): restarting it (--respawn)' in output
+    assert 'died unexpectedly' not in output and 'exited with code' not in output
+    assert 'launch: restarted under --respawn: slave_sim 1 time\n' in output
+    assert_complete(bag, output, 'slave_sim')
+    got = messages(bag, ['/slave/joint_states', '/master/pose', '/slave/joint_command',
+                         '/teleop/status'])
+    t_s = stamps(got['/slave/joint_states'])
+    killed, back = around(t_s, at)
+    assert back - killed > 0.5, 'no gap in the joint states: was slave_sim killed?'
+    # the joint states resume and run on; the others never stopped meanwhile
+    assert (t_s > back).sum() > 1000, 'the restarted slave_sim published too little'
+    # (the controller's commands pause while it has no slave: its own choice, slave_lost)
+    t = stamps(got['/master/pose'])
+    assert np.diff(t[(t > killed) & (t < back)]).max(initial=0.0) < 0.5, 'the master paused'
+    for topic in ('/master/pose', '/slave/joint_command'):
+        t = stamps(got[topic])
+        assert (t > back + 1.0).sum() > 500, f'{topic} did not go on after the restart'
+    # the controller re-aligned to the slave that came back at its start pose
+    ctrl = statuses(got['/teleop/status'], 'bilateral_controller')
+    # it never died (only slave_sim was restarted, above); its status goes on after the
+    # restart (it paused for 0.85 s around it in one run: the controller's own doing)
+    assert sum(t > back + 1.0 for t, _ in ctrl) >= 5, 'the controller fell silent'
+    realigned = [int(s['realignments']) for t, s in ctrl if t > back and 'realignments' in s]
+    assert realigned and max(realigned) >= 1, realigned[-5:]
