@@ -23,6 +23,7 @@ from __future__ import annotations
 import bisect
 import math
 import os
+import struct
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -187,22 +188,40 @@ class ReplayOperator:
 
         Timing comes from the header stamps (the device's sampling times)
         when they never decrease, else from the recorder's receive times.
-        Raises ValueError when the bag cannot be read or has no poses.
+        Raises ValueError, one line naming the bag and the problem, when the bag
+        cannot be read (missing, damaged, a folder that is not a bag), when its
+        ``pose_topic`` holds another type than PoseStamped (or ``buttons_topic``
+        another than Joy), or when it has no poses.
         """
         # mcap is imported only when a replay needs it
-        from robo_teleop.bag import read_bag
+        import yaml
+        from mcap.exceptions import McapError
+
+        from robo_teleop.bag import bag_files, has_footer, read_bag
 
         poses, buttons = [], []
-        for topic, msg, log_ns in read_bag(path, truncated_ok=True):
-            if topic == pose_topic:
-                p = msg.pose.position
-                poses.append((_stamp(msg), log_ns * 1e-9, (p.x, p.y, p.z)))
-            elif topic == buttons_topic:
-                state = tuple(bool(b) for b in list(msg.buttons)[:len(BUTTON_NAMES)])
-                buttons.append((_stamp(msg), log_ns * 1e-9,
-                                state + NO_BUTTONS[len(state):]))
+        try:
+            for topic, msg, log_ns in read_bag(path, truncated_ok=True):
+                if topic == pose_topic:
+                    _expect_type(msg, POSE_TYPE, path, topic)
+                    p = msg.pose.position
+                    poses.append((_stamp(msg), log_ns * 1e-9, (p.x, p.y, p.z)))
+                elif topic == buttons_topic:
+                    _expect_type(msg, BUTTONS_TYPE, path, topic)
+                    state = tuple(bool(b) for b in list(msg.buttons)[:len(BUTTON_NAMES)])
+                    buttons.append((_stamp(msg), log_ns * 1e-9,
+                                    state + NO_BUTTONS[len(state):]))
+        except _WrongType as exc:
+            raise ValueError(str(exc)) from None
+        except (ValueError, McapError, OSError, KeyError, TypeError, EOFError,
+                struct.error, yaml.YAMLError) as exc:
+            # read_bag's own errors, the mcap reader's (a bad CRC, a cut record), a
+            # metadata.yaml that is not YAML or not rosbag2's
+            raise ValueError(_bag_error(path, exc)) from None
         if not poses:
-            raise ValueError(f'bag {path} has no {pose_topic} messages')
+            cut = [f.name for f in bag_files(path) if not has_footer(f)]
+            why = f' (no MCAP footer in {", ".join(cut)}: cut short?)' if cut else ''
+            raise ValueError(f'bag {path} has no {pose_topic} messages{why}')
         stamps = np.array([s for s, _, _ in poses])
         by_stamp = bool(np.all(stamps > 0.0) and np.all(np.diff(stamps) >= 0.0))
         which = 0 if by_stamp else 1
@@ -236,6 +255,34 @@ class ReplayOperator:
 
 def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+#: What a replayed bag's pose and buttons topics must hold (mcap_ros2's type names).
+POSE_TYPE = 'geometry_msgs/PoseStamped'
+BUTTONS_TYPE = 'sensor_msgs/Joy'
+
+
+class _WrongType(Exception):
+    """A replay topic with another message type (its message names both)."""
+
+
+def _expect_type(msg, want: str, path, topic: str) -> None:
+    have = str(getattr(msg, '_type', type(msg).__name__)).replace('/msg/', '/')
+    if have != want:
+        raise _WrongType(f'bag {path}: {topic} holds {have}, not {want} (is it the bag of '
+                         'another graph? replay_topic names the pose topic)')
+
+
+def _bag_error(path, exc: BaseException) -> str:
+    """One line naming the bag and what is wrong with it."""
+    text = ' '.join(str(exc).split())          # YAML errors come on several lines
+    if isinstance(exc, KeyError):
+        return f'bag {path} cannot be read: its metadata.yaml is not rosbag2\'s (no {text})'
+    if isinstance(exc, FileNotFoundError):
+        return f'bag {path} cannot be read: {exc.strerror}: {exc.filename}'
+    if str(path) in text and type(exc) is ValueError:
+        return text                                # read_bag's, naming the file already
+    return f'bag {path} is damaged or not a bag: {type(exc).__name__}: {text}'
 
 
 class _RateTarget:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import termios
 
 import numpy as np
@@ -140,6 +141,75 @@ def test_replay_errors(tmp_path):
         ReplayOperator([0.0, 1.0], np.zeros((2, 2)))
     with pytest.raises(ValueError, match='positions contains NaN'):
         ReplayOperator([0.0, 1.0], [[0, 0, 0], [0, math.nan, 0]])
+
+
+def _damaged_bags(tmp_path):
+    """(name, bag path, what the error must say) for each way a replay bag can be bad."""
+    from sensor_msgs.msg import JointState
+    good = _write_bag(tmp_path / 'good', [(t, _path(t)) for t in np.arange(0.0, 1.0, 0.001)])
+    data = next(good.glob('*.mcap')).read_bytes()
+
+    def folder(name, files):
+        path = tmp_path / name
+        path.mkdir()
+        for file, content in files.items():
+            (path / file).write_bytes(content if isinstance(content, bytes) else
+                                      content.encode())
+        return path
+
+    flipped = bytearray(data)
+    flipped[len(data) // 2] ^= 0xFF                       # inside the chunk: its CRC fails
+    wrong = tmp_path / 'wrong_type'
+    with BagWriter(wrong) as bag:
+        channel = bag.add_topic('/master/pose', 'sensor_msgs/msg/JointState')
+        bag.write(channel, serialize_message(JointState(name=['a'], position=[1.0])), 1000)
+    return [
+        ('bad crc', folder('crc', {'crc_0.mcap': bytes(flipped)}),
+         r'is damaged or not a bag: CRCValidationError'),
+        ('cut short', folder('cut', {'cut_0.mcap': data[:len(data) // 2]}),
+         r'has no /master/pose messages \(no MCAP footer in cut_0.mcap: cut short\?\)'),
+        ('not mcap', folder('noise', {'noise_0.mcap': os.urandom(4096)}),
+         r'noise_0.mcap is not an MCAP file'),
+        ('no bag', folder('notes', {'notes.txt': 'hello'}),
+         r'has neither metadata.yaml nor .mcap files'),
+        ('bad yaml', folder('yaml', {'metadata.yaml': '{{ not: yaml'}),
+         r'is damaged or not a bag: ParserError'),
+        ('other yaml', folder('other', {'metadata.yaml': 'a: 1\n'}),
+         r"metadata.yaml is not rosbag2's \(no 'rosbag2_bagfile_information'\)"),
+        ('missing file', folder('lost', {'metadata.yaml': (
+            'rosbag2_bagfile_information:\n  relative_file_paths: [lost_0.mcap]\n')}),
+         r'cannot be read: No such file or directory: .*lost_0.mcap'),
+        ('another type', wrong,
+         r'/master/pose holds sensor_msgs/JointState, not geometry_msgs/PoseStamped'),
+    ]
+
+
+def test_a_bad_replay_bag_is_one_line_naming_it_and_the_problem(tmp_path):
+    for name, bag, said in _damaged_bags(tmp_path):
+        with pytest.raises(ValueError, match=said) as info:
+            ReplayOperator.from_bag(bag)
+        message = str(info.value)
+        assert str(bag) in message, (name, message)
+        assert '\n' not in message, (name, message)
+
+
+def test_master_device_stops_at_start_on_a_bad_replay_bag(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+    exe = Path(sys.executable).parent / 'master_device'
+    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m',
+                                           'robo_teleop.nodes.master_device']
+    for name, bag, said in _damaged_bags(tmp_path)[:1] + _damaged_bags(tmp_path / 'x')[-1:]:
+        done = subprocess.run([*cmd, '--ros-args', '-p', 'operator:=replay',
+                               '-p', f'replay_bag:={bag}'], capture_output=True, text=True,
+                              timeout=60, env={**os.environ, 'RCUTILS_COLORIZED_OUTPUT': '0'})
+        output = done.stdout + done.stderr
+        assert done.returncode == 1, (name, output)
+        lines = [line for line in output.splitlines() if 'cannot start' in line]
+        assert len(lines) == 1 and str(bag) in lines[0], (name, output)
+        assert re.search(said, lines[0]), (name, lines[0])
+        assert 'Traceback' not in output, output
 
 
 # -- keyboard -----------------------------------------------------------------------------
