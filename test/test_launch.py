@@ -576,3 +576,99 @@ def test_respawn_gives_up_on_a_node_that_keeps_dying(tmp_path):
     assert ('launch: kinematics died (code 1) after 3 restarts in 60 s: not restarting it '
             'again (--respawn); stopping the run') in out
     assert 'launch: kinematics died unexpectedly with exit code 1' in out
+
+
+# -- the link between the sites --------------------------------------------------------
+
+def test_link_flags_start_the_link_and_put_the_master_on_its_site():
+    lt = launch_module()
+    commands = dict(lt.plan(lt.parse_args(['--link-delay-ms', '50', '--link-seed', '7'])))
+    assert list(commands)[:3] == ['recorder', 'link', 'slave_sim']
+    link = commands['link']
+    assert link[link.index('--params-file') + 1] == str(ROOT / 'config' / 'nodes' / 'link.yaml')
+    # every figure a double (rclpy refuses an int for a double parameter), the seed an int
+    for value in ('delay_ms:=50.0', 'jitter_ms:=0.0', 'loss:=0.0', 'burst_ms:=0.0', 'seed:=7'):
+        assert value in link, link
+    master = commands['master_device']
+    for topic in ('master/pose', 'master/buttons', 'master/force_feedback'):
+        assert ['-r', f'{topic}:=/master_site/{topic}'] == \
+            master[master.index(f'{topic}:=/master_site/{topic}') - 1:][:2], master
+    # the master's pose is read by the link and the recorder; the rest keep their names
+    assert 'wait_for_subscribers:=2' in master
+    assert 'wait_for_subscribers:=1' in dict(lt.plan(lt.parse_args(
+        ['--nodes', 'bilateral_controller,master_device', '--link-loss', '0.1'])))['master_device']
+    for node in ('bilateral_controller', 'slave_sim', 'recorder'):
+        assert '-r' not in commands[node], commands[node]
+    assert 'link' not in dict(lt.plan(lt.parse_args([])))
+    for args, said in ((['--link-loss', '1.5'], '--link-loss must be 0 to 1, got 1.5'),
+                       (['--link-delay-ms', '-1'], '--link-delay-ms must be 0 to 2000'),
+                       (['--link-burst-ms', 'nan'], '--link-burst-ms must be 0 to 10000'),
+                       (['--link-seed', '-3'], '--link-seed must be 0 to 2147483647'),
+                       (['--link-delay-ms', '5', '--link-jitter-ms', '8'],
+                        '--link-jitter-ms (8) must be at most the delay')):
+        code, out = run('--nodes', 'kinematics', *args)
+        assert code == 2 and said in out and 'started' not in out, (args, out)
+
+
+def test_a_run_over_the_link_adds_its_delay_and_the_controller_keeps_running(tmp_path):
+    from robo_teleop.bag import read_bag
+
+    session = tmp_path / 'short.yaml'
+    session.write_text(SHORT_SESSION)
+
+    def pose_delays(bag) -> dict[str, np.ndarray]:
+        """Per pose topic: receive time minus the master's stamp, ms; and under 'holds'
+        the controller's hold reasons while the carried poses came."""
+        delays: dict[str, list[float]] = {}
+        holds, carried = [], []
+        for topic, msg, log_ns in read_bag(bag):
+            if topic.endswith('/master/pose'):
+                stamp = msg.header.stamp.sec * 1e9 + msg.header.stamp.nanosec
+                delays.setdefault(topic, []).append((log_ns - stamp) * 1e-6)
+                if topic == '/master/pose':
+                    carried.append(log_ns)
+            elif topic == '/teleop/status':
+                holds += [(log_ns, kv.value) for st in msg.status
+                          if st.name.lstrip('/') == 'bilateral_controller'
+                          for kv in st.values if kv.key == 'hold_reason']
+        first, last = carried[0] + 0.5e9, carried[-1] - 0.1e9
+        return {**{t: np.array(d) for t, d in delays.items()},
+                'holds': [why for t, why in holds if first < t < last]}
+
+    figures = {}
+    for name, extra in (('direct', ()), ('link', ('--link-delay-ms', '25',
+                                                  '--link-loss', '0.05'))):
+        out = tmp_path / name
+        code, output = run('--session', str(session), '--out', str(out), '--no-status',
+                           '--params', f'recorder={recorder_params(tmp_path)}', *extra,
+                           timeout=180)
+        assert code == 0, failure_context(output)
+        figures[name] = (pose_delays(out / 'bag'), summary_status(output, 'bilateral_controller'),
+                         output)
+    direct, _, _ = figures['direct']
+    carried, ctrl, output = figures['link']
+    assert set(direct) == {'/master/pose', 'holds'}
+    # both sides of the link in the bag: the master site's poses and the carried ones
+    assert set(carried) == {'/master/pose', '/master_site/master/pose', 'holds'}
+    added = np.median(carried['/master/pose']) - np.median(direct['/master/pose'])
+    assert 22.0 < added < 30.0, f'the link added {added:.1f} ms, not 25'
+    site = np.median(carried['/master_site/master/pose']) - np.median(direct['/master/pose'])
+    assert abs(site) < 3.0, f'the master site itself is {site:.1f} ms late'
+    # the link's own figures (the bag misses the carried poses of the first moments,
+    # before the recorder has found the link's publisher)
+    link = summary_status(output, 'link')
+    assert float(link['forward.delay_ms_p50']) == pytest.approx(25.0, abs=1.0), link
+    assert 0.03 < float(link['forward.loss_measured']) < 0.07, link
+    # the controller ran through: 25 ms of delay is inside its 50 ms stale-master hold
+    # (its last status, after the master stopped, holds: only the session's are judged)
+    holds = carried['holds']
+    assert len(holds) > 20 and set(holds) == {'none'}, holds
+    assert float(ctrl['loop_rate_hz']) > 400, ctrl
+
+
+def recorder_params(tmp_path) -> Path:
+    """The recorder on the master's poses, both sides of the link, and the status only."""
+    path = tmp_path / 'recorder.yaml'
+    path.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {'topics': [
+        '/master/pose', '/master_site/master/pose', '/teleop/status']}}}))
+    return path
