@@ -672,3 +672,29 @@ def recorder_params(tmp_path) -> Path:
     path.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {'topics': [
         '/master/pose', '/master_site/master/pose', '/teleop/status']}}}))
     return path
+
+
+# -- --live ----------------------------------------------------------------------------
+
+def test_live_starts_live_view_and_it_reports_status(tmp_path):
+    params = tmp_path / 'live_view.yaml'          # any free port: the suite runs beside users
+    params.write_text('live_view:\n  ros__parameters:\n    port: 0\n')
+    code, out = run('--nodes', FAST_NODES, '--live', '--params', f'live_view={params}',
+                    '--duration', '4', '--no-status', timeout=90)
+    assert code == 0, failure_context(out)
+    assert 'launch: started live_view, kinematics, trajectory_generator' in out, out[-3000:]
+    status = summary_status(out, 'live_view')
+    assert status, out[-3000:]
+    assert 'launch: all nodes stopped cleanly' in out
+
+
+def test_live_refuses_without_the_node_or_its_params_file(tmp_path, monkeypatch, capsys):
+    lt = launch_module()
+    missing = tmp_path / 'nope.yaml'
+    code, out = run('--nodes', 'kinematics', '--live', '--params', f'live_view={missing}')
+    assert code == 2 and 'started' not in out
+    assert f"--live: live_view's params file not found: {missing}" in out
+    monkeypatch.setattr(lt, 'executable_exists', lambda node: node != 'live_view')
+    assert lt.main(['--nodes', 'kinematics', '--live']) == 2
+    assert '--live: the live_view node is not installed' in capsys.readouterr().err
+    assert 'live_view' not in dict(lt.plan(lt.parse_args(['--nodes', 'kinematics'])))
