@@ -7,6 +7,9 @@
     .venv/bin/python scripts/launch_teleop.py --nodes slave_sim,kinematics
     .venv/bin/python scripts/launch_teleop.py --loop-rate-hz 250 --aux-divisor 10   # slow machine
     .venv/bin/python scripts/launch_teleop.py --realtime off     # no SCHED_FIFO for the loop
+    .venv/bin/python scripts/launch_teleop.py --respawn          # restart a node that dies
+    .venv/bin/python scripts/launch_teleop.py --link-delay-ms 25 --link-loss 0.05   # the link
+    .venv/bin/python scripts/launch_teleop.py --live             # live_view (Foxglove)
 
 Every node gets ``--ros-args --params-file config/nodes/<node>.yaml`` (plus the
 overrides the options imply); its output is printed with the node's name in
@@ -16,7 +19,8 @@ controller, the recorder): a slow machine's start-up delays the session, it
 does not cut it. A status line about twice a second shows loop rates, mode, clutch and
 tracking error. Ctrl-C or SIGTERM stops all nodes in reverse start order (the
 recorder, started first, stops last, so the bag is complete) and waits for
-them. A node that dies on its own is named and the run exits non-zero; if one
+them. A node that dies on its own is named and the run exits non-zero (with
+``--respawn`` it is restarted instead, a few times a minute at most); if one
 died of a signal, Fast DDS's ``fastdds shm clean`` then removes the shared
 memory it could not (2.4 MB a node, kept until reboot otherwise). With
 ``--out DIR`` the run is recorded to DIR/bag/ and DIR/report/ gets the plots
