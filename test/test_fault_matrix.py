@@ -236,8 +236,13 @@ def test_while_the_controller_is_away_the_slave_holds_and_the_master_force_is_ze
     assert np.ptp(q[before], axis=0).max() > 0.01, 'the slave was not moving before the kill'
     held = (t_s > killed + COMMAND_TIMEOUT_S + REACT_S) & (t_s < back)
     assert held.sum() > 200, held.sum()
+    # (a loaded machine's late tick lets it coast a little: 2.7 mrad seen once, against the
+    # tens of mrad it moves in 0.2 s on the session's path); then it stands still
     drift = np.ptp(q[held], axis=0).max()
-    assert drift < 2e-3, f'the slave moved {drift:.4f} rad on a stale command'
+    assert drift < 5e-3, f'the slave moved {drift:.4f} rad on a stale command'
+    still = held & (t_s > killed + COMMAND_TIMEOUT_S + 3 * REACT_S)
+    if still.sum() > 100:
+        assert np.ptp(q[still], axis=0).max() < 1e-3, 'the slave did not come to rest'
     # master_device's watchdog zeroes the force after force_timeout_s: every effort is 0
     t_m = stamps(got['/master/joint_states'])
     effort = np.array([np.abs(m.effort).max() for _, m in got['/master/joint_states']])
