@@ -294,7 +294,10 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     # 5x slower than usual (master cycle 1.0-1.2 ms) one run of four missed 3.5 % (1,442 of
     # 40,730), the others none; there 5 % is the bound.
     recorder = summary_status(output, 'recorder')
-    assert int(recorder['dropped']) == 0 and recorder['written'] == recorder['received']
+    # its last status came before its last chunk closed: what it received is written or
+    # still buffered in the open chunk, none dropped
+    assert int(recorder['dropped']) == 0
+    assert int(recorder['written']) + int(recorder['buffered']) == int(recorder['received'])
     assert 'dds_lost' not in recorder      # no message-lost event (nodes/recorder.py: why)
     master_cost = float(summary_status(output, 'master_device')['loop_cost_us_p50'])
     missed_bound = 0.05 if too_slow_for_1khz(master_cost) else 0.01
