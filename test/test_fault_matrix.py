@@ -263,6 +263,13 @@ def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path)
     killed, back = around(stamps(got['/master/pose']), at)
     assert back - killed > 0.25, (killed, back)
     after = killed + MASTER_TIMEOUT_S + REACT_S
+    # Until the controller itself sees the master again: its last status that says so. The
+    # respawned master reaches the controller before the recorder has matched it (the bag's
+    # pose gap, `back`, can end a second later), and from then the controller rejoins.
+    stale = [t for t, st in statuses(got['/teleop/status'], 'bilateral_controller')
+             if str(st.get('hold_reason', '')).startswith('master input stale')]
+    assert stale, 'the controller never said its master input was stale'
+    back = min(back, max(stale))
     t_c = stamps(got['/slave/joint_command'])
     q_c = np.array([m.position for _, m in got['/slave/joint_command']])
     assert np.ptp(q_c[(t_c > killed - 1.0) & (t_c < killed)], axis=0).max() > 0.01
@@ -277,7 +284,7 @@ def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path)
     # its status says why it holds
     reasons = {s.get('hold_reason') for t, s in statuses(got['/teleop/status'],
                                                          'bilateral_controller')
-               if after + 0.1 < t < back}
+               if after + 0.1 < t <= back}
     assert reasons and 'none' not in reasons, reasons
 
 
