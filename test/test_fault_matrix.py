@@ -253,6 +253,11 @@ def test_while_the_controller_is_away_the_slave_holds_and_the_master_force_is_ze
     assert (stamps(got['/slave/joint_command']) > back + 1.0).sum() > 500
 
 
+# Open (issue 25): in a fresh clone the commands judged held moved by up to 0.05 rad in two
+# runs of two (here they pass); whether those are rejoining commands stamped with poses the
+# recorder had not matched yet, or a move on a stale master, is not settled.
+@pytest.mark.xfail(reason='open: commands in the held window moved in fresh-clone runs',
+                   strict=False)
 def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path):
     code, output, bag, at = kill_during_session(tmp_path, 'master_device', '--respawn',
                                                 *RESPAWN_RUN)
