@@ -1,0 +1,283 @@
+"""Time-domain passivity for the delayed channel: the power-network observers and controllers.
+
+The channel between the sites (the link, the two controllers' mapping and scaling) is a
+two-port. At each port the network exerts a force on what is attached there and that
+thing moves with a velocity:
+
+- the master port: ``F_m`` the force the device renders on the handle (N), ``v_m`` the
+  handle's velocity (m/s); the network receives a velocity and returns a force
+  (impedance causality);
+- the slave port: ``F_s`` the force the tool exerts on the environment (N), ``v_s`` the
+  tool's velocity (m/s); the network receives a force and returns a velocity command
+  (admittance causality).
+
+Sign convention: the power the network delivers at a port is ``P = F . v`` (W).
+``P > 0`` leaves the network (the device pushes the hand along its motion, the tool pushes
+into the environment), ``P < 0`` enters it (the hand pushes against the rendered force,
+the environment pushes the tool back). :class:`PortEnergy` splits it by sign into two
+monotone counters,
+
+    E_in(n)  = E_in(n-1)  + max(-P(n), 0) dt,     E_out(n) = E_out(n-1) + max(P(n), 0) dt
+
+The power network (Ryu & Preusche 2007; Artigas et al. 2010): energy that leaves at one
+port must have entered at the other, so each side observes
+
+    E_obs,m(n) = c_m E_in,s(n - T_sm) - E_out,m(n)
+    E_obs,s(n) = c_s E_in,m(n - T_ms) - E_out,s(n)
+
+with ``E_in`` of the far side as its latest packet carried it. ``E_in`` only grows, so an
+older value (a delayed, lost or held packet) is smaller: the observer only errs on the
+safe side. ``c`` is the power scale: a channel that scales force by ``k_f`` (slave to
+master) and motion by ``mu`` (master to slave) turns a slave joule into ``k_f / mu``
+master joules (``c_m = k_f / mu``, ``c_s = mu / k_f``); without it, force scaling would
+look like an active (or a lossy) channel. Since ``E_obs,m + E_obs,s >= 0`` is the two-port's
+passivity (its initial energy zero), keeping each side's observer non-negative at every
+step keeps the channel passive whatever the delay, jitter or loss.
+
+The passivity controllers keep ``E_obs >= 0`` by dissipating exactly the deficit the
+step would open, and nothing while there is none:
+
+- :class:`ImpedancePassivityController` (master): ``F' = F - alpha v`` with
+  ``alpha = (F . v dt - E_obs) / (|v|^2 dt)`` when positive; ``alpha`` renders as a damper
+  up to ``max_damping`` (N s/m, what the device renders without a limit cycle); a deficit
+  beyond that is taken off the force's component along ``v`` -- the force is lowered,
+  never reversed, so ``|F'| <= |F|`` and the device is never asked for more than it
+  received;
+- :class:`AdmittancePassivityController` (slave): ``v' = v - beta F`` with
+  ``beta = (F . v dt - E_obs) / (|F|^2 dt)`` (m/(N s)) when positive: the commanded velocity
+  loses exactly its component along the force that would push more energy into the
+  environment than the master sent. The position it loses is a drift
+  ``d = integral (v - v') dt`` (where the master's mapping puts the tool, minus where it
+  is commanded), fed back as ``v_d = drift_gain d`` (at most ``max_drift_speed``), itself
+  passed through the same controller: free in free space, paid for from the observer's
+  surplus in contact.
+
+The dissipated energy of each controller is counted too (:attr:`energy_dissipated_j`).
+
+>>> master = ImpedancePassivityController()
+>>> master.receive(0.0)                              # the slave has returned nothing yet
+>>> master.step(np.array([-1.0, 0, 0]), np.array([0.1, 0, 0]), 0.001)   # hand pushes in
+array([-1.,  0.,  0.])
+>>> master.energy_in_j                                # 1 N x 0.1 m/s x 1 ms entered
+0.0001
+>>> master.step(np.array([-1.0, 0, 0]), np.array([-0.1, 0, 0]), 0.001)  # pushed back
+array([0., 0., 0.])
+>>> master.energy_observed_j, round(master.energy_dissipated_j, 6)
+(0.0, 0.0001)
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robo_teleop.core.math.validation import (
+    as_finite_vector,
+    as_non_negative_scalar,
+    as_positive_scalar,
+)
+
+__all__ = [
+    'TOUCH_MAX_DAMPING',
+    'AdmittancePassivityController',
+    'ImpedancePassivityController',
+    'PortEnergy',
+]
+
+#: The damping a Touch-class device renders stably (N s/m): docs/performance.md, Targets.
+TOUCH_MAX_DAMPING = 4.0
+#: Drift feedback: its rate (1/s) and top speed (m/s), slow beside the hand's own motion.
+DEFAULT_DRIFT_GAIN = 2.0
+DEFAULT_MAX_DRIFT_SPEED = 0.05
+#: A squared speed or force below this carries no power worth correcting (under 1e-14 W
+#: at the loop's forces and speeds), and dividing by it could overflow.
+_NEGLIGIBLE_SQUARE = 1e-30
+
+
+def _dt(dt) -> float:
+    return as_positive_scalar(dt, 'dt')
+
+
+class PortEnergy:
+    """The energy through one port, split by the sign of its power into monotone counters.
+
+    ``update(force, velocity, dt)``: ``force`` (3,) N the network exerts at the port,
+    ``velocity`` (3,) m/s of the port, ``dt`` s. ``P = force . velocity`` > 0 leaves the
+    network (:attr:`energy_out_j` grows), < 0 enters it (:attr:`energy_in_j`). Returns
+    ``P`` (W).
+
+    >>> port = PortEnergy()
+    >>> port.update(np.array([2.0, 0, 0]), np.array([-0.5, 0, 0]), 0.01)
+    -1.0
+    >>> port.update(np.array([2.0, 0, 0]), np.array([0.25, 0, 0]), 0.01)
+    0.5
+    >>> port.energy_in_j, port.energy_out_j
+    (0.01, 0.005)
+    """
+
+    def __init__(self) -> None:
+        self.energy_in_j = 0.0
+        self.energy_out_j = 0.0
+
+    def update(self, force, velocity, dt: float) -> float:
+        force = as_finite_vector(force, 'force', 3)
+        velocity = as_finite_vector(velocity, 'velocity', 3)
+        dt = _dt(dt)
+        power = float(force @ velocity)
+        self._add(power, dt)
+        return power
+
+    def _add(self, power: float, dt: float) -> None:
+        if power > 0.0:
+            self.energy_out_j += power * dt
+        else:
+            self.energy_in_j -= power * dt
+
+
+class _PortController:
+    """What both sides share: the local counters, the far side's E_in, the bookkeeping."""
+
+    def __init__(self, power_scale: float, enabled: bool) -> None:
+        self.power_scale = as_positive_scalar(power_scale, 'power_scale')
+        if not isinstance(enabled, bool):
+            raise ValueError(f'enabled must be a bool, got {enabled!r}')
+        self.enabled = enabled
+        self.port = PortEnergy()
+        self.remote_energy_in_j = 0.0
+        self.energy_dissipated_j = 0.0
+
+    def receive(self, remote_energy_in_j: float) -> None:
+        """The far side's ``E_in`` (J, in its units) from its newest packet. A value below
+        the one held (an older packet overtaking, a restarted peer) is ignored: the
+        counter only grows, and keeping the larger one is what that packet implied."""
+        e = as_non_negative_scalar(remote_energy_in_j, 'remote_energy_in_j')
+        # A restarted peer counts from zero again: its joules are credited once it passes
+        # the held value, so none is credited twice.
+        if e > self.remote_energy_in_j:
+            self.remote_energy_in_j = e
+
+    @property
+    def energy_in_j(self) -> float:
+        """J that entered the network at this port: send it with every packet."""
+        return self.port.energy_in_j
+
+    @property
+    def energy_out_j(self) -> float:
+        """J that left the network at this port."""
+        return self.port.energy_out_j
+
+    @property
+    def energy_observed_j(self) -> float:
+        """``E_obs = c E_in,remote - E_out`` (J): >= 0 while the controller is enabled."""
+        return self.power_scale * self.remote_energy_in_j - self.port.energy_out_j
+
+    def _surplus(self) -> float:
+        return max(self.energy_observed_j, 0.0)
+
+
+class ImpedancePassivityController(_PortController):
+    """The master side's passivity controller: an adaptive damper on the rendered force.
+
+    ``step(force, velocity, dt)``: ``force`` (3,) N the channel asks the device to render
+    (feedback, already saturated to the device's peak), ``velocity`` (3,) m/s of the
+    handle, ``dt`` s -> the force to render (3,) N. Observes the port with that force.
+    ``max_damping`` N s/m bounds the damper (:attr:`damping`, the last step's alpha); a
+    deficit beyond it is cut off the force along the velocity (:attr:`force_cut`, N,
+    the last step's), never reversing it. ``power_scale`` turns the slave's joules into
+    the master's (``k_f / mu``); ``enabled`` False observes only (the force passes).
+
+    >>> pc = ImpedancePassivityController(max_damping=4.0)
+    >>> pc.receive(0.0005)
+    >>> pc.step([-2.0, 0, 0], [-0.5, 0, 0], 0.001)    # 1 mJ wanted, 0.5 mJ there
+    array([-1.,  0.,  0.])
+    >>> pc.damping, pc.force_cut, pc.energy_observed_j
+    (2.0, 0.0, 0.0)
+    """
+
+    def __init__(self, *, max_damping: float = TOUCH_MAX_DAMPING, power_scale: float = 1.0,
+                 enabled: bool = True) -> None:
+        max_damping = as_non_negative_scalar(max_damping, 'max_damping')
+        super().__init__(power_scale, enabled)
+        self.max_damping = max_damping
+        self.damping = 0.0
+        self.force_cut = 0.0
+
+    def step(self, force, velocity, dt: float) -> np.ndarray:
+        force = as_finite_vector(force, 'force', 3)
+        velocity = as_finite_vector(velocity, 'velocity', 3)
+        dt = _dt(dt)
+        power = float(force @ velocity)
+        self.damping = self.force_cut = 0.0
+        excess = power * dt - self._surplus()
+        speed_sq = float(velocity @ velocity)
+        if self.enabled and excess > 0.0 and speed_sq > _NEGLIGIBLE_SQUARE:
+            alpha = excess / (speed_sq * dt)
+            self.damping = min(alpha, self.max_damping)
+            # Beyond the damper the device is asked for less force, never for a push.
+            self.force_cut = (alpha - self.damping) * math.sqrt(speed_sq)
+            force = force - alpha * velocity
+            power = float(force @ velocity)
+            self.energy_dissipated_j += excess
+        self.port._add(power, dt)
+        return force
+
+
+class AdmittancePassivityController(_PortController):
+    """The slave side's passivity controller: the commanded velocity, cut and drift-corrected.
+
+    ``step(velocity, force, dt)``: ``velocity`` (3,) m/s the master's mapping commands
+    (the change of the tool target over the step), ``force`` (3,) N the tool exerts on
+    the environment (measured, at the start of the step), ``dt`` s -> the velocity to
+    command (3,) m/s; integrate it into the tool target. The port is observed with that
+    force and the commanded velocity (a stiff servo: the tool moves as commanded).
+    :attr:`drift` (3,) m is where the mapping puts the tool minus where it was commanded;
+    ``drift_gain`` (1/s) and ``max_drift_speed`` (m/s) feed it back. ``power_scale`` turns
+    the master's joules into the slave's (``mu / k_f``); ``enabled`` False observes only.
+
+    >>> pc = AdmittancePassivityController(drift_gain=0.0)
+    >>> pc.receive(0.001)                             # the master put 1 mJ in
+    >>> pc.step([0.1, 0, 0], [20.0, 0, 0], 0.001)     # 2 mJ would go into the wall
+    array([0.05, 0.  , 0.  ])
+    >>> pc.drift, pc.energy_observed_j
+    (array([5.e-05, 0.e+00, 0.e+00]), 0.0)
+    """
+
+    def __init__(self, *, drift_gain: float = DEFAULT_DRIFT_GAIN,
+                 max_drift_speed: float = DEFAULT_MAX_DRIFT_SPEED, power_scale: float = 1.0,
+                 enabled: bool = True) -> None:
+        drift_gain = as_non_negative_scalar(drift_gain, 'drift_gain')
+        max_drift_speed = as_non_negative_scalar(max_drift_speed, 'max_drift_speed')
+        super().__init__(power_scale, enabled)
+        self.drift_gain = drift_gain
+        self.max_drift_speed = max_drift_speed
+        self.drift = np.zeros(3)
+        self.beta = 0.0
+
+    def step(self, velocity, force, dt: float) -> np.ndarray:
+        velocity = as_finite_vector(velocity, 'velocity', 3)
+        force = as_finite_vector(force, 'force', 3)
+        dt = _dt(dt)
+        command = velocity
+        if self.enabled and self.drift_gain > 0.0:
+            correction = self.drift_gain * self.drift
+            speed = float(math.sqrt(correction @ correction))
+            if speed > self.max_drift_speed:
+                correction = correction * (self.max_drift_speed / speed)
+            command = velocity + correction
+        power = float(force @ command)
+        self.beta = 0.0
+        excess = power * dt - self._surplus()
+        force_sq = float(force @ force)
+        if self.enabled and excess > 0.0 and force_sq > _NEGLIGIBLE_SQUARE:
+            self.beta = excess / (force_sq * dt)
+            command = command - self.beta * force
+            power = float(force @ command)
+            self.energy_dissipated_j += excess
+        self.port._add(power, dt)
+        if self.enabled:
+            self.drift = self.drift + (velocity - command) * dt
+        return command
+
+    def reset_drift(self) -> None:
+        """Forget the drift (after the mapping is re-aligned: a clutch, a mode change)."""
+        self.drift = np.zeros(3)
