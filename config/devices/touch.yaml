@@ -13,6 +13,10 @@
 rate_hz: 1000.0              # device servo and publishing rate [Hz]
 velocity_cutoff_hz: 20.0     # low-pass on joint velocities, as the Touch driver [Hz]
 peak_force: 3.3              # largest handle force the driver commands [N]
+max_stiffness: 400.0         # stiffest virtual spring rendered stably at rate_hz [N/m]
+max_damping: 4.0             # most virtual damping rendered stably at rate_hz [N s/m]
+# The two maxima are CHAI3D's device table for a Touch-class device; the haptic
+# renderer and the fixture files refuse anything above them.
 # What the motors can make (1 A, 0.24 N m per joint): at home 2.6 N along x,
 # 1.26 N along y, 1.3 N along z, 4.3 N in the strongest direction; at least
 # 1.0 N in every direction anywhere in the workspace. Beyond that the driver

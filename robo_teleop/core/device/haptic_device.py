@@ -411,6 +411,8 @@ class TouchParameters:
     stop_stiffness: float             # N m/rad
     stop_damping: float               # N m s/rad
     peak_force: float                 # N
+    max_stiffness: float              # N/m, the stiffest virtual spring the device renders stably
+    max_damping: float                # N s/m, the most virtual damping it renders stably
     rate_hz: float
     velocity_cutoff_hz: float
 
@@ -502,6 +504,8 @@ class TouchParameters:
             stop_stiffness=dyn.scalar('stop_stiffness'),
             stop_damping=dyn.scalar('stop_damping', strict=False),
             peak_force=top.scalar('peak_force'),
+            max_stiffness=top.scalar('max_stiffness'),
+            max_damping=top.scalar('max_damping'),
             rate_hz=top.scalar('rate_hz'),
             velocity_cutoff_hz=top.scalar('velocity_cutoff_hz'),
         )
