@@ -1,5 +1,5 @@
 """The haptic master device: encoders, potentiometers, capstans, DC motors and amplifiers,
-the device's model and driver, and the operator's hand.
+the device's model and driver, haptic rendering of virtual fixtures, and the operator's hand.
 """
 from robo_teleop.core.device.dc_motor import (  # noqa: F401
     CurrentAmplifier,
@@ -40,6 +40,12 @@ from robo_teleop.core.device.haptic_device import (  # noqa: F401
     handle_position,
     handle_position_to_joints,
     positional_jacobian,
+)
+from robo_teleop.core.device.haptic_rendering import (  # noqa: F401
+    CouplingEnergyObserver,
+    GodObjectRenderer,
+    RenderedForce,
+    saturated_spring_energy,
 )
 from robo_teleop.core.device.potentiometer import (  # noqa: F401
     Potentiometer,
@@ -113,6 +119,10 @@ __all__ = [
     'handle_position',
     'handle_position_to_joints',
     'positional_jacobian',
+    'CouplingEnergyObserver',
+    'GodObjectRenderer',
+    'RenderedForce',
+    'saturated_spring_energy',
     'DeviceBackend',
     'SimulatedTouchBackend',
     'TouchDriver',

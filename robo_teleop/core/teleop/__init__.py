@@ -1,5 +1,5 @@
 """Teleoperation: the bilateral controller, clutch, rate control, force feedback, safety
-limits and the joint servo.
+limits, virtual fixtures and the joint servo.
 """
 from robo_teleop.core.teleop.clutch import (  # noqa: F401
     ClutchedScaling,
@@ -50,6 +50,26 @@ from robo_teleop.core.teleop.teleop_controller import (  # noqa: F401
     TeleopConfig,
     TeleopController,
 )
+from robo_teleop.core.teleop.virtual_fixtures import (  # noqa: F401
+    FRAMES,
+    KINDS,
+    SHAPES,
+    BoxShape,
+    CylinderShape,
+    Enforcement,
+    Fixture,
+    LineShape,
+    PlaneShape,
+    ProxyMotion,
+    SphereShape,
+    enforce_fixtures,
+    fixtures_from_dict,
+    guide_gains,
+    master_to_slave_fixtures,
+    nearest_free_point,
+    slave_to_master_fixtures,
+    slide_proxy,
+)
 
 __all__ = [
     'FUTURE_TOLERANCE_S',
@@ -85,4 +105,22 @@ __all__ = [
     'MIN_TURN_MEAN_S',
     'LinkModel',
     'gilbert_elliott_transitions',
+    'FRAMES',
+    'KINDS',
+    'SHAPES',
+    'BoxShape',
+    'CylinderShape',
+    'Enforcement',
+    'Fixture',
+    'LineShape',
+    'PlaneShape',
+    'ProxyMotion',
+    'SphereShape',
+    'enforce_fixtures',
+    'fixtures_from_dict',
+    'guide_gains',
+    'master_to_slave_fixtures',
+    'nearest_free_point',
+    'slave_to_master_fixtures',
+    'slide_proxy',
 ]
