@@ -6,14 +6,15 @@ the rest in order and exit 1, and the bag must be complete (a footer on every fi
 recovered when the recorder was the one killed).
 
 Until the launch reacts every other node is safe on its own. The launch reacts within
-0.1 s, before a 50-100 ms watchdog can be seen at work, so these cases run with
-``--respawn``, where the victim is away for 0.3-2 s while it starts again:
+0.1 s, before a 50 ms watchdog can be seen at work, so these cases run with
+``--respawn``, where the victim is away for 0.3-2 s while it starts again. Within 0.1 s
+of the kill:
 
-- bilateral_controller killed: slave_sim holds the arm on the stale command (its joint
-  states stop moving within ``command_timeout_s`` and a little), master_device zeroes its
-  force within ``force_timeout_s`` (the effort on ``/master/joint_states`` goes to 0);
-- master_device killed: the controller holds (its commands stop moving), zeroes the force
-  feedback within ``master_timeout_s`` and says so on its status;
+- bilateral_controller killed: slave_sim holds the arm on its last set-point with gravity
+  compensation (its joints at rest), master_device's force is zero (the effort on
+  ``/master/joint_states`` is 0);
+- master_device killed: the controller holds (its commands stop moving), its force
+  feedback is zero and its status says why;
 - slave_sim killed: it comes back, its joint states resume, the master never paused, the
   controller goes on and re-aligns to the slave that came back at its start pose.
 
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_launch import zombie_segments
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'scripts' / 'launch_teleop.py'
@@ -41,11 +43,11 @@ KILL_AFTER_S = 6.0
 # The watchdogs (config defaults): slave_sim's command_timeout_s, master_device's
 # force_timeout_s, the controller's master_timeout_s; and what a loaded 2-core machine
 # adds before a node notices (a scheduling delay, a 100 Hz stream's period).
-COMMAND_TIMEOUT_S = 0.1
-FORCE_TIMEOUT_S = 0.1
-MASTER_TIMEOUT_S = 0.05
-REACT_S = 0.1
-SLACK_S = 0.05
+# Every other node is safe within HOLD_S of a death (issue 25): the arm at rest on its
+# last set-point with gravity compensation, the master's force zero. The watchdogs that
+# make it (slave_sim's command_timeout_s, master_device's force_timeout_s, the
+# controller's master_timeout_s) are 50 ms by default.
+HOLD_S = 0.1
 # A --respawn run ends this long after the operator started: the node is back some 2 s
 # after the kill, and the rest of the run shows the session going on.
 RESPAWN_RUN = ('--duration', '11')
@@ -201,6 +203,9 @@ def test_a_killed_node_is_named_the_rest_stop_in_order_and_the_bag_is_complete(
     code, output, bag, _ = kill_during_session(tmp_path, victim)
     assert_named_and_stopped_in_order(code, output, victim, bag)
     assert_complete(bag, output, victim)
+    # a death by signal leaves Fast DDS shared memory behind: the launch cleans it
+    assert 'zombie segments cleaned' in output, output[-3000:]
+    assert zombie_segments() == [], f'{victim} left its Fast DDS shared memory behind'
 
 
 def around(times: np.ndarray, at: float) -> tuple[float, float]:
@@ -216,52 +221,70 @@ def stamps(rows) -> np.ndarray:
 
 
 # Without --respawn the launch stops the graph within 0.1 s of a death, before a watchdog
-# of 50-100 ms can be seen at work; with it the victim is away for a second or two while
-# it starts again, and the others' safety shows in the bag for all that time.
+# of 50 ms can be seen at work; with it the victim is away for a second or two while it
+# starts again, and the others' safety shows in the bag for all that time.
+#
+# Where the others see it back: a respawned node reaches its peers before the recorder has
+# matched it (77 ms apart in one run), so the bag's gap in its streams ends too late to
+# bound the window. Each watcher's own status says when it saw the node again: the window
+# ends at the last status of the first run after the kill that still says "away", less
+# what a status and a stream that left together can differ on the recorder's clock.
+STATUS_SKEW_S = 0.02
 
-# Open (issue 25): in a fresh clone the slave did not come to rest within the bound in both
-# attempts (here it passes); the drive's hold after a lost commander needs its timing settled.
-@pytest.mark.xfail(reason='open: the slave at rest within the bound failed in a fresh clone',
-                   strict=False)
+
+def away_until(rows, node: str, key: str, away, killed: float) -> float:
+    """The last time after ``killed`` at which ``node``'s status ``key`` still said away
+    (``away(value)``) before it first said otherwise."""
+    last = None
+    for t, st in statuses(rows, node):
+        if t <= killed or key not in st:
+            continue
+        if away(st[key]):
+            last = t
+        elif last is not None:
+            break
+    assert last is not None, f'{node} never said {key} was away after the kill'
+    return last - STATUS_SKEW_S
+
+
 def test_while_the_controller_is_away_the_slave_holds_and_the_master_force_is_zero(tmp_path):
     code, output, bag, at = kill_during_session(tmp_path, 'bilateral_controller', '--respawn',
                                                 *RESPAWN_RUN)
     assert code == 0, output[-4000:]
     assert 'launch: bilateral_controller died (code -9): restarting it (--respawn)' in output
     got = messages(bag, ['/slave/joint_command', '/slave/joint_states', '/master/joint_states',
-                         '/master/force_feedback'])
-    killed, back = around(stamps(got['/slave/joint_command']), at)
-    back = min(back, around(stamps(got['/master/force_feedback']), at)[1])
-    assert back - killed > 0.25, (killed, back)
-    # the slave was moving, and holds once its command is stale
+                         '/teleop/status'])
+    killed, _ = around(stamps(got['/slave/joint_command']), at)
+    rows = got['/teleop/status']
+    slave_back = away_until(rows, 'slave_sim', 'hold_reason',
+                            lambda v: v.startswith('no command for'), killed)
+    master_back = away_until(rows, 'master_device', 'watchdog', lambda v: v == 'timeout',
+                             killed)
+    assert min(slave_back, master_back) - killed > 0.25, (killed, slave_back, master_back)
+    # the slave was moving, and holds within HOLD_S of the kill: its set-point stops after
+    # command_timeout_s, the servo brings the arm to rest on it with gravity compensation
     t_s = stamps(got['/slave/joint_states'])
     q = np.array([m.position for _, m in got['/slave/joint_states']])
+    v = np.array([m.velocity for _, m in got['/slave/joint_states']])
     before = (t_s > killed - 1.0) & (t_s < killed)
-    assert np.ptp(q[before], axis=0).max() > 0.01, 'the slave was not moving before the kill'
-    held = (t_s > killed + COMMAND_TIMEOUT_S + REACT_S) & (t_s < back)
+    assert np.abs(v[before]).max() > 0.1, 'the slave was not moving before the kill'
+    held = (t_s > killed + HOLD_S) & (t_s < slave_back)
     assert held.sum() > 200, held.sum()
-    # (a loaded machine's late tick lets it coast a little: 2.7 mrad seen once, against the
-    # tens of mrad it moves in 0.2 s on the session's path); then it stands still
-    drift = np.ptp(q[held], axis=0).max()
-    assert drift < 5e-3, f'the slave moved {drift:.4f} rad on a stale command'
-    still = held & (t_s > killed + COMMAND_TIMEOUT_S + 3 * REACT_S)
-    if still.sum() > 100:
-        assert np.ptp(q[still], axis=0).max() < 1e-3, 'the slave did not come to rest'
-    # master_device's watchdog zeroes the force after force_timeout_s: every effort is 0
+    drift, speed = np.ptp(q[held], axis=0).max(), np.abs(v[held]).max()
+    assert drift < 3e-3 and speed < 0.1, \
+        f'from {HOLD_S} s after the kill the slave moved {drift:.4f} rad, at {speed:.3f} rad/s'
+    still = held & (t_s > killed + 2 * HOLD_S)
+    assert np.ptp(q[still], axis=0).max() < 1e-3, 'the slave did not come to rest'
+    # master_device's watchdog zeroes the force within HOLD_S: every effort is 0
     t_m = stamps(got['/master/joint_states'])
     effort = np.array([np.abs(m.effort).max() for _, m in got['/master/joint_states']])
     assert effort[(t_m > killed - 2.0) & (t_m < killed)].max() > 0.0, 'no force before'
-    zeroed = (t_m > killed + FORCE_TIMEOUT_S + SLACK_S) & (t_m < back)
+    zeroed = (t_m > killed + HOLD_S) & (t_m < master_back)
     assert zeroed.sum() > 20 and effort[zeroed].max() == 0.0, effort[zeroed]
     # and the restarted controller drives the slave again
-    assert (stamps(got['/slave/joint_command']) > back + 1.0).sum() > 500
+    assert (stamps(got['/slave/joint_command']) > slave_back + 1.0).sum() > 500
 
 
-# Open (issue 25): in a fresh clone the commands judged held moved by up to 0.05 rad in two
-# runs of two (here they pass); whether those are rejoining commands stamped with poses the
-# recorder had not matched yet, or a move on a stale master, is not settled.
-@pytest.mark.xfail(reason='open: commands in the held window moved in fresh-clone runs',
-                   strict=False)
 def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path):
     code, output, bag, at = kill_during_session(tmp_path, 'master_device', '--respawn',
                                                 *RESPAWN_RUN)
@@ -269,16 +292,11 @@ def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path)
     assert 'launch: master_device died (code -9): restarting it (--respawn)' in output
     got = messages(bag, ['/master/pose', '/slave/joint_command', '/master/force_feedback',
                          '/teleop/status'])
-    killed, back = around(stamps(got['/master/pose']), at)
+    killed, _ = around(stamps(got['/master/pose']), at)
+    back = away_until(got['/teleop/status'], 'bilateral_controller', 'hold_reason',
+                      lambda v: v.startswith('master input stale'), killed)
     assert back - killed > 0.25, (killed, back)
-    after = killed + MASTER_TIMEOUT_S + REACT_S
-    # Until the controller itself sees the master again: its last status that says so. The
-    # respawned master reaches the controller before the recorder has matched it (the bag's
-    # pose gap, `back`, can end a second later), and from then the controller rejoins.
-    stale = [t for t, st in statuses(got['/teleop/status'], 'bilateral_controller')
-             if str(st.get('hold_reason', '')).startswith('master input stale')]
-    assert stale, 'the controller never said its master input was stale'
-    back = min(back, max(stale))
+    after = killed + HOLD_S
     t_c = stamps(got['/slave/joint_command'])
     q_c = np.array([m.position for _, m in got['/slave/joint_command']])
     assert np.ptp(q_c[(t_c > killed - 1.0) & (t_c < killed)], axis=0).max() > 0.01
@@ -290,11 +308,6 @@ def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path)
                       for _, m in got['/master/force_feedback']])
     zeroed = (t_f > after) & (t_f < back)
     assert zeroed.sum() > 200 and force[zeroed].max() == 0.0, force[zeroed].max()
-    # its status says why it holds
-    reasons = {s.get('hold_reason') for t, s in statuses(got['/teleop/status'],
-                                                         'bilateral_controller')
-               if after + 0.1 < t <= back}
-    assert reasons and 'none' not in reasons, reasons
 
 
 def test_respawn_brings_a_killed_slave_back_and_the_session_goes_on(tmp_path):

@@ -380,48 +380,6 @@ def test_a_node_that_does_not_stop_prints_its_stacks_before_it_is_killed(monkeyp
     assert 'in hang_in_close' in out, out      # the stack, prefixed as its other output
 
 
-def kill_mid_run(tmp_path, nodes: str, victim: str) -> tuple[str, dict[str, int]]:
-    """Launch ``nodes`` recording to tmp_path/o, SIGKILL ``victim`` (no goodbye) after 8 s;
-    the launch's output and the bag's message counts, once the run is named failed and
-    its bag has been checked complete (footer, readable, a report)."""
-    import psutil
-    from rosbags.rosbag2 import Reader
-
-    from robo_teleop.bag import has_footer
-
-    proc = launch('--nodes', nodes, '--out', str(tmp_path / 'o'), '--no-status',
-                  '--duration', '60')
-    time.sleep(8.0)
-    child = next(c for c in psutil.Process(proc.pid).children()
-                 if any(part.endswith(victim) for part in c.cmdline()))
-    child.kill()
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 1, out[-3000:]
-    assert f'launch: {victim} died unexpectedly with exit code -9' in out, out[-3000:]
-    bag = tmp_path / 'o' / 'bag'
-    assert all(has_footer(f) for f in bag.glob('*.mcap'))
-    with Reader(bag) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections}
-    assert (tmp_path / 'o' / 'report' / 'metrics.json').exists()
-    return out, counts
-
-
-def test_a_node_killed_mid_run_is_named_and_the_bag_up_to_then_is_complete(tmp_path):
-    out, counts = kill_mid_run(tmp_path, 'recorder,slave_sim,kinematics', 'slave_sim')
-    assert 'zombie segments cleaned' in out, out[-3000:]
-    assert zombie_segments() == [], 'slave_sim left its Fast DDS shared memory behind'
-    # (on fewer than 4 cores ee_pose goes at 100 Hz: --aux-divisor 10 by default there)
-    assert counts['/slave/joint_states'] > 1000 and counts['/slave/ee_pose'] > 300
-
-
-def test_a_killed_recorder_is_named_and_its_bag_is_recovered_complete(tmp_path):
-    # Killed, the recorder leaves a bag with neither summary nor metadata.yaml.
-    out, counts = kill_mid_run(tmp_path, 'recorder,slave_sim', 'recorder')
-    bag = tmp_path / 'o' / 'bag'
-    assert f'launch: the recorder was killed: its bag {bag} recovered' in out, out[-3000:]
-    assert counts['/slave/joint_states'] > 1000, counts
-
-
 # A gap this long in a stream the comparison reads means the VM held a process up (a
 # stall); the slave needs SETTLE_S after one to be back on the path. Only the rest is
 # judged: a stall parts the two runs whatever the replay does.

@@ -108,7 +108,7 @@ class MasterDevice(TeleopNode):
         Param('operator', 'scripted', 'operator input source',
               choices=('scripted', 'replay', 'keyboard', 'joy')),
         Param('session', 'sessions/default.yaml', 'scripted session file, relative to config/'),
-        Param('force_timeout_s', 0.1, 'zero the force after this long without a command', 's',
+        Param('force_timeout_s', 0.05, 'zero the force after this long without a command', 's',
               range=(0.001, 10.0)),
         Param('device', 'devices/touch.yaml', 'device data table, relative to config/'),
         Param('max_force_n', 100.0, 'reject force commands above this as absurd (they are '

@@ -127,7 +127,7 @@ class SlaveSim(TeleopNode):
               read_only=True),
         Param('scene', 'scenes/default.yaml', 'scene file, relative to config/', read_only=True),
         Param('gravity_compensation', True, 'add PyBullet inverse-dynamics gravity torques'),
-        Param('command_timeout_s', 0.1, 'hold position after this long without a command', 's',
+        Param('command_timeout_s', 0.05, 'hold position after this long without a command', 's',
               range=(0.001, 10.0)),
         Param('gui', False, 'open the PyBullet GUI (needs a display)', read_only=True),
         Param('kp', DEFAULT_KP, 'servo position gain per joint', 'N m/rad'),
