@@ -116,7 +116,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help='scripted session (config/sessions/...); default: the params file')
     p.add_argument('--replay-bag', type=Path, default=None, metavar='DIR',
                    help='bag whose /master/pose the replay operator plays back')
-    p.add_argument('--scene', default=None, metavar='FILE', help='slave_sim scene file')
+    p.add_argument('--scene', default=None, metavar='FILE',
+                   help='scene file (slave_sim, trajectory_generator, bilateral_controller)')
     p.add_argument('--mode', choices=MODES, default=None, help='bilateral_controller mode')
     p.add_argument('--gui', action='store_true', help='open the PyBullet GUI (needs a display)')
     p.add_argument('--sim-time', action='store_true',
@@ -234,8 +235,9 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('master_device', 'replay_bag', args.replay_bag.resolve())
         if args.operator is None:
             put('master_device', 'operator', 'replay')
-    if args.scene is not None:
-        put('slave_sim', 'scene', args.scene)
+    if args.scene is not None:   # the same obstacles for the physics and both checks
+        for node in ('slave_sim', 'trajectory_generator', 'bilateral_controller'):
+            put(node, 'scene', args.scene)
     if args.mode is not None:
         put('bilateral_controller', 'mode', args.mode)
     if args.gui:

@@ -63,3 +63,7 @@ joints:
 # Pose of DH frame 0 in slave_base, and of the tool frame in DH frame 6.
 base: {xyz: [0.0, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
 tool: {xyz: [0.0, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
+# Collision model (trajectory_generator's planner, the controller's trajectory check): a
+# capsule of radius link_radii[i] along each link i+1, DH frame i to frame i+1 [m]: the
+# simulator's 0.04 m cylinders with room to spare.
+collision: {link_radii: [0.06, 0.05, 0.05, 0.045, 0.045, 0.025]}

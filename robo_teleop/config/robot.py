@@ -19,6 +19,8 @@ from robo_teleop.core.kinematics.serial_chain import SerialChain
 __all__ = [
     'config_dir',
     'load_chain',
+    'load_home_q',
+    'load_link_radii',
     'load_robot_dict',
     'robot_config_path',
 ]
@@ -150,3 +152,28 @@ def load_chain(name_or_path: str | Path = 'puma560') -> SerialChain:
         return SerialChain.from_dict(data, require_limits=True)
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from exc
+
+
+def load_link_radii(name_or_path: str | Path = 'puma560') -> np.ndarray:
+    """The capsule radius (n,) m of each link, from the robot YAML's
+    ``collision.link_radii``: the arm's collision model
+    (:class:`robo_teleop.core.planning.collision.ArmModel`).
+
+    >>> load_link_radii('puma560').tolist()
+    [0.06, 0.05, 0.05, 0.045, 0.045, 0.025]
+    """
+    path = robot_config_path(name_or_path)
+    data = load_robot_dict(path)
+    n = len(data.get('joints') or [])
+    block = data.get('collision')
+    if not isinstance(block, dict) or 'link_radii' not in block:
+        raise ValueError(f'{path}: missing field collision.link_radii (m, one per link)')
+    unknown = sorted(str(k) for k in block if k != 'link_radii')
+    if unknown:
+        raise ValueError(f'{path}: collision: unknown field(s) {", ".join(unknown)}')
+    radii = block['link_radii']
+    if (not isinstance(radii, list) or len(radii) != n
+            or not all(_is_number(r) and math.isfinite(r) and r >= 0 for r in radii)):
+        raise ValueError(f'{path}: collision.link_radii must be {n} finite radii >= 0 (m), '
+                         f'got {radii!r}')
+    return np.array(radii, dtype=float)

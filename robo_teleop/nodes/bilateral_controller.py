@@ -29,8 +29,9 @@ Faults (docs/design.md, "Bad input and faults"): a slave that jumps (a
 re-aligned to, not driven back (the controller's docstring); ``realignments``
 and ``last_realign`` on the status count and tell them, and while the joint
 states are lost no command is sent. A trajectory is refused while position or
-rate mode is engaged or the e-stop is latched, and when any point is outside the
-joint limits or any velocity over the velocity limits. ``~/estop`` also asks the
+rate mode is engaged or the e-stop is latched, when any point is outside the
+joint limits or any velocity over the velocity limits, and when any point or the
+joint edge between two (from the current command on) meets the ``scene``. ``~/estop`` also asks the
 drive to stop (``/slave_sim/estop``, asynchronously: the answer is
 ``drive_estop`` on the status); ``~/reset`` clears the controller's e-stop only,
 the drive's is released by ``/slave_sim/release``.
@@ -47,10 +48,12 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from robo_teleop.config.paths import config_path
-from robo_teleop.config.robot import load_chain
+from robo_teleop.config.robot import load_chain, load_link_radii
+from robo_teleop.config.scene import load_scene
 from robo_teleop.core.math.quaternions import quat_to_rot
 from robo_teleop.core.math.timing import LoopStatistics
 from robo_teleop.core.params import params_of
+from robo_teleop.core.planning.collision import ArmModel, Obstacles, path_collision_reason
 from robo_teleop.core.planning.multi_axis import knots_to_trajectory
 from robo_teleop.core.teleop.teleop_controller import (
     TeleopConfig,
@@ -80,6 +83,10 @@ WATCH_PERIOD_S = 0.005       # how soon a silent master hands the cycle to the l
 DRIVE_ESTOP = '/slave_sim/estop'
 DRIVE_RELEASE = '/slave_sim/release'
 
+#: Largest joint step (rad) between the collision checks of a received trajectory: the
+#: planner's default check_resolution.
+TRAJECTORY_CHECK_RESOLUTION = 0.02
+
 # The controller's settings, declared from TeleopConfig's fields (same names).
 CONFIG_PARAMS = params_of(TeleopConfig)
 CONFIG_NAMES = frozenset(p.name for p in CONFIG_PARAMS)
@@ -94,6 +101,9 @@ class BilateralController(TeleopNode):
         Param('clutch_button', 0, 'index of the clutch in /master/buttons', '', range=(0, 31)),
         Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
               read_only=True),
+        Param('scene', 'scenes/default.yaml',
+              'obstacles every trajectory is checked against, relative to config/',
+              read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -101,6 +111,10 @@ class BilateralController(TeleopNode):
         try:
             self.chain = load_chain(config_path(self.param('robot')))
             self.controller = TeleopController(self.chain, self._config_from_params())
+            # The trajectory check's collision model: the planner's (the robot file's
+            # capsules), against the scene the simulator builds.
+            self.arm = ArmModel(self.chain, load_link_radii(config_path(self.param('robot'))))
+            self.obstacles = Obstacles.from_scene(load_scene(config_path(self.param('scene'))))
         except (OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
         self.names = list(self.chain.joint_names)
@@ -268,14 +282,27 @@ class BilateralController(TeleopNode):
     def _trajectory_from_msg(self, msg: JointTrajectory):
         times, pos, vel, acc = joint_trajectory_to_arrays(msg, self.names)
         n = len(self.names)
-        # Every point, not only the end; velocities a point leaves out read as zeros.
+        # Every point, not only the end; velocities a point leaves out read as zeros. The
+        # scene too: the points and the straight joint edges between them (the spline
+        # between two knots stays near their edge), from where the command is.
         self.controller.check_trajectory_points(pos, vel)
+        self._check_against_scene(pos)
         if times[0] > 0.0:   # start from where the command is now
             start = self.controller.q_cmd if self.controller.q_cmd is not None else pos[0]
+            if path_collision_reason(self.arm, self.obstacles, np.vstack([start, pos[0]]),
+                                     resolution=TRAJECTORY_CHECK_RESOLUTION):
+                raise ValueError('the path from the current command to point 0 meets '
+                                 'the scene')
             times = np.r_[0.0, times]
             pos, vel, acc = (np.vstack([start, pos]), np.vstack([np.zeros(n), vel]),
                              np.vstack([np.zeros(n), acc]))
         return knots_to_trajectory(times, pos, vel, acc)
+
+    def _check_against_scene(self, positions: np.ndarray) -> None:
+        reason = path_collision_reason(self.arm, self.obstacles, positions,
+                                       resolution=TRAJECTORY_CHECK_RESOLUTION)
+        if reason:
+            raise ValueError(reason)
 
     # -- services ---------------------------------------------------------------------
     def _srv_enable(self, request, response):

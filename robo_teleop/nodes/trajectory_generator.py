@@ -62,7 +62,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from robo_teleop.config.paths import config_path
-from robo_teleop.config.robot import load_chain, load_home_q
+from robo_teleop.config.robot import load_chain, load_home_q, load_link_radii
 from robo_teleop.config.scene import load_scene
 from robo_teleop.core.params import params_of
 from robo_teleop.core.planning.collision import Obstacles
@@ -93,8 +93,6 @@ POSE_FRAMES = ('', 'slave_base', 'world')
 
 #: Joint acceleration limits at a_max_scale = 1 (the robot file has none), rad/s^2.
 DEFAULT_A_MAX = [3.0, 3.0, 3.0, 6.0, 6.0, 6.0]
-#: Capsule radii of links 1..6 (m): the simulator's 0.04 m cylinders with room to spare.
-DEFAULT_LINK_RADII = [0.06, 0.05, 0.05, 0.045, 0.045, 0.025]
 
 _LISTS = {'a_max': 'positive', 'home_q': 'limits', 'link_radii': 'non_negative'}
 
@@ -117,7 +115,8 @@ class TrajectoryGenerator(TeleopNode):
               "home configuration (default: the robot table's joint homes)", 'rad'),
         Param('joint_state_timeout_s', 1.0, 'refuse goals when the joint state is older',
               's', range=(0.01, 60.0)),
-        Param('link_radii', DEFAULT_LINK_RADII, 'capsule radius of each link', 'm'),
+        Param('link_radii', load_link_radii().tolist(),
+              "capsule radius of each link (default: the robot table's)", 'm'),
     )
 
     def __init__(self, **node_kwargs) -> None:

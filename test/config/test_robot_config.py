@@ -12,6 +12,7 @@ from robo_teleop.config.robot import (
     config_dir,
     load_chain,
     load_home_q,
+    load_link_radii,
     load_robot_dict,
     robot_config_path,
 )
@@ -160,3 +161,23 @@ def test_slave_sim_stops_at_start_naming_the_field(tmp_path):
     assert proc.returncode != 0
     out = proc.stdout + proc.stderr
     assert 'cannot start' in out and 'joints[2].limits: unknown field(s) velocty' in out, out
+
+
+def test_link_radii_come_from_the_collision_block():
+    radii = load_link_radii('puma560')
+    assert radii.shape == (6,) and np.all(radii > 0)
+    # the simulator's links are 0.04 m cylinders: every capsule covers them
+    assert radii[:5].min() >= 0.04
+
+
+@pytest.mark.parametrize('edit, match', [
+    (lambda r: r.pop('collision'), r'missing field collision\.link_radii'),
+    (lambda r: r['collision'].update(link_radii=[0.05] * 5), r'must be 6 finite radii'),
+    (lambda r: r['collision'].update(link_radii=[-0.05] * 6), r'must be 6 finite radii'),
+    (lambda r: r['collision'].update(radius=1.0), r'collision: unknown field\(s\) radius'),
+])
+def test_a_bad_collision_block_is_refused_naming_the_file(tmp_path, edit, match):
+    path = _write(tmp_path, edit)
+    with pytest.raises(ValueError, match=match) as info:
+        load_link_radii(path)
+    assert str(path) in str(info.value)

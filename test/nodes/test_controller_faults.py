@@ -53,7 +53,8 @@ def rig(ros_context, spin, node_process):
     op.start_slave = start_slave
     op.slave_process = start_slave()
     op.controller_process = node_process(*CONTROLLER, *NORMAL_SCHEDULER,
-                                         '-p', 'master_timeout_s:=0.2')
+                                         '-p', 'master_timeout_s:=0.2',
+                                         '-p', 'scene:=scenes/default.yaml')
     assert wait_until(lambda: len(op.joints) >= 50 and len(op.commands) >= 200, 30.0), \
         (len(op.joints), len(op.commands), op.slave_process.output[-2000:],
          op.controller_process.output[-2000:])
@@ -216,6 +217,18 @@ def test_a_trajectory_while_position_mode_is_engaged_is_refused_and_counted(rig)
     assert wait_until(lambda: int(op.controller_status().get(
         'rejected.trajectory/joint_trajectory', 0)) >= 2, 5.0), op.controller_status()
     assert 'point 1' in op.controller_status()['last_rejection']
+    # So is one whose points are all inside the limits but one meets the controller's scene
+    # (the default one, its wall at x = 0.55 m; slave_sim's here is empty, so only the
+    # controller's check stands between the arm and the wall).
+    through_wall = HOME + np.array([0.0, 0.0, -0.8, 0.0, 0.0, 0.0])
+    assert CHAIN.within_limits(through_wall)
+    bad.points = [JointTrajectoryPoint(positions=p.tolist()) for p in (AWAY, through_wall)]
+    for k, pt in enumerate(bad.points):
+        pt.time_from_start.sec = k + 1
+    _publish(op, bad)
+    assert wait_until(lambda: int(op.controller_status().get(
+        'rejected.trajectory/joint_trajectory', 0)) >= 3, 5.0), op.controller_status()
+    assert 'point 1 of 2 meets the scene' in op.controller_status()['last_rejection']
     time.sleep(0.5)
     np.testing.assert_allclose(_measured_q(op), HOME, atol=0.02)     # nothing ran
 

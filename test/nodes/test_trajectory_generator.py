@@ -18,12 +18,11 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from robo_teleop.config.paths import config_path
-from robo_teleop.config.robot import load_chain
+from robo_teleop.config.robot import load_chain, load_link_radii
 from robo_teleop.config.scene import load_scene
 from robo_teleop.core.planning.collision import ArmModel, Obstacles, arm_clearance, interpolate_edge
 from robo_teleop.nodes.trajectory_generator import (
     DEFAULT_A_MAX,
-    DEFAULT_LINK_RADII,
     Refused,
     TrajectoryGenerator,
 )
@@ -167,7 +166,7 @@ def test_prm_goes_around_the_default_wall(ros_context, spin):
     rig.send_goal(goal)
     msg = rig.trajectories.wait_for(1, 30.0)[0]
     _, q, _, _ = _check_trajectory(msg, start, goal)
-    arm = ArmModel(CHAIN, DEFAULT_LINK_RADII)
+    arm = ArmModel(CHAIN, load_link_radii('puma560'))
     wall = Obstacles.from_scene(load_scene(config_path('scenes/default.yaml')))
     # the straight joint motion would go through the wall; the published one does not
     direct = interpolate_edge(start, goal, resolution=0.01)

@@ -117,7 +117,7 @@ def _field(mapping: Mapping, key: str, where: str):
     return mapping[key]
 
 
-_ROBOT_KEYS = frozenset(('name', 'joints', 'base', 'tool'))
+_ROBOT_KEYS = frozenset(('name', 'joints', 'base', 'tool', 'collision'))
 _JOINT_KEYS = frozenset(('name', 'type', 'dh', 'limits', 'link', 'home'))
 _DH_KEYS = frozenset(('a', 'd', 'alpha', 'theta_offset'))
 _LIMIT_KEYS = frozenset(('lower', 'upper', 'velocity', 'effort'))
@@ -252,8 +252,9 @@ class SerialChain:
         ``require_limits``, as a robot file is read, they must be given). A
         velocity or effort limit must be > 0. A missing, ill-typed or unknown
         field (a misspelled ``velocty`` would otherwise mean "unlimited")
-        raises ``ValueError`` naming it. A joint's ``home`` is the config
-        layer's (``load_home_q``) and is let through.
+        raises ``ValueError`` naming it. A joint's ``home`` and the robot's
+        ``collision`` block are the config layer's (``load_home_q``, ``load_link_radii``)
+        and are let through.
 
         >>> SerialChain.from_dict({'name': 'x', 'joints': [{'name': 'j1', 'type': 'revolute'}]})
         Traceback (most recent call last):

@@ -20,6 +20,7 @@ from robo_teleop.core.planning.collision import (  # noqa: F401
     in_collision,
     interpolate_edge,
     link_clearances,
+    path_collision_reason,
     segment_box_distance,
     segment_sphere_distance,
 )
@@ -146,6 +147,7 @@ __all__ = [
     'in_collision',
     'interpolate_edge',
     'link_clearances',
+    'path_collision_reason',
     'segment_box_distance',
     'segment_sphere_distance',
     'PLANNERS',

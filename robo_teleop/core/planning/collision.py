@@ -43,6 +43,7 @@ __all__ = [
     'in_collision',
     'interpolate_edge',
     'link_clearances',
+    'path_collision_reason',
     'segment_box_distance',
     'segment_sphere_distance',
 ]
@@ -589,3 +590,38 @@ def edge_is_free(arm: ArmModel, obstacles: Obstacles, qa, qb, *, resolution: flo
     resolution = _check_resolution(resolution)
     margin = _check_margin(margin)
     return bool(_edges_free(arm, obstacles, qa[None], qb[None], resolution, margin)[0])
+
+
+def path_collision_reason(arm: ArmModel, obstacles: Obstacles, positions, *,
+                          resolution: float, margin: float = 0.0) -> str | None:
+    """Why the joint path through ``positions`` (K, n) rad is not clear of the
+    obstacles, or None: the first point, or the first straight edge between two
+    consecutive points (checked every ``resolution`` rad), that comes within
+    ``margin`` m of an obstacle.
+
+    >>> from robo_teleop.config.robot import load_chain
+    >>> from robo_teleop.core.planning.scene import scene_from_dict
+    >>> arm = ArmModel(load_chain('puma560'), [0.05] * 6)
+    >>> obs = Obstacles.from_scene(scene_from_dict({'spheres': [
+    ...     {'radius': 0.05, 'position': [-0.35, -0.15, 0.45]}]}))
+    >>> path_collision_reason(arm, obs, [[0, 1.0, 0, 0, 0, 0], [0, 0.5, 0, 0, 0, 0]],
+    ...                       resolution=0.05) is None
+    True
+    >>> path_collision_reason(arm, obs, [[0, 1.0, 0, 0, 0, 0], [0, 2.0, 0, 0, 0, 0]],
+    ...                       resolution=0.05)
+    'the path between points 0 and 1 meets the scene'
+    """
+    n = arm.chain.n
+    P = as_finite_array(positions, 'positions', (None, n))
+    resolution = _check_resolution(resolution)
+    margin = _check_margin(margin)
+    if obstacles.count == 0 or len(P) == 0:
+        return None
+    hit = np.flatnonzero(_min_clearance(arm, obstacles, P, margin) <= margin)
+    if hit.size:
+        return f'point {int(hit[0])} of {len(P)} meets the scene'
+    blocked = np.flatnonzero(~_edges_free(arm, obstacles, P[:-1], P[1:], resolution, margin))
+    if blocked.size:
+        k = int(blocked[0])
+        return f'the path between points {k} and {k + 1} meets the scene'
+    return None

@@ -18,6 +18,7 @@ from robo_teleop.core.planning.collision import (
     in_collision,
     interpolate_edge,
     link_clearances,
+    path_collision_reason,
     segment_box_distance,
     segment_sphere_distance,
 )
@@ -169,6 +170,25 @@ def test_edge_check_finds_a_collision_between_free_ends():
     path = interpolate_edge(q_a, away, resolution=0.02)
     assert edge_is_free(ARM, obs, q_a, away, resolution=0.02) == (
         not np.any(in_collision(ARM, obs, path)))
+
+
+def test_a_path_is_judged_point_by_point_and_edge_by_edge():
+    q_a = np.radians([-35.0, -30.0, 40.0, 0.0, -30.0, 0.0])
+    q_b = q_a + [1.2, 0, 0, 0, 0, 0]
+    tip = PUMA.fk(0.5 * (q_a + q_b))[:3, 3]
+    obs = Obstacles.from_scene(scene_from_dict({'spheres': [
+        {'radius': 0.05, 'position': tip.tolist()}]}))
+    away = q_a + [0, 0, 0.0, 0, 0.3, 0]
+    assert path_collision_reason(ARM, obs, [q_a, away], resolution=0.02) is None
+    # free ends, the edge between them through the sphere
+    assert path_collision_reason(ARM, obs, [away, q_a, q_b], resolution=0.02) == \
+        'the path between points 1 and 2 meets the scene'
+    assert path_collision_reason(ARM, obs, [q_a, 0.5 * (q_a + q_b)], resolution=0.02) == \
+        'point 1 of 2 meets the scene'
+    assert path_collision_reason(ARM, Obstacles.from_bodies([]), [q_a, q_b],
+                                 resolution=0.02) is None
+    with pytest.raises(ValueError, match='positions'):
+        path_collision_reason(ARM, obs, [[0.0] * 5], resolution=0.02)
 
 
 @settings(max_examples=200, deadline=None)
