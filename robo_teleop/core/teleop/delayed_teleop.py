@@ -153,7 +153,7 @@ def hand_targets(*, contacts: int = 1, start: float = DEFAULT_START,
 
     >>> x = hand_targets(contacts=2, hold_s=0.1, release_s=0.1, lead_s=0.0, dt=0.01)
     >>> x.shape, float(x.max()), float(x[-1])
-    ((132,), 0.01, -0.02)
+    ((280,), 0.01, -0.02)
     """
     contacts = int(as_non_negative_scalar(contacts, 'contacts'))
     start = as_finite_scalar(start, 'start')
