@@ -4,6 +4,12 @@ limits, virtual fixtures and the joint servo.
 from robo_teleop.core.teleop.clutch import (  # noqa: F401
     ClutchedScaling,
 )
+from robo_teleop.core.teleop.delayed_teleop import (  # noqa: F401
+    DelayedTeleopRun,
+    DelayedTeleopSettings,
+    hand_targets,
+    simulate_delayed_teleop,
+)
 from robo_teleop.core.teleop.drive import (  # noqa: F401
     FUTURE_TOLERANCE_S,
     Drive,
@@ -29,6 +35,12 @@ from robo_teleop.core.teleop.link_model import (  # noqa: F401
     MIN_TURN_MEAN_S,
     LinkModel,
     gilbert_elliott_transitions,
+)
+from robo_teleop.core.teleop.passivity import (  # noqa: F401
+    TOUCH_MAX_DAMPING,
+    AdmittancePassivityController,
+    ImpedancePassivityController,
+    PortEnergy,
 )
 from robo_teleop.core.teleop.rate_control import (  # noqa: F401
     centering_force,
@@ -123,4 +135,12 @@ __all__ = [
     'nearest_free_point',
     'slave_to_master_fixtures',
     'slide_proxy',
+    'DelayedTeleopRun',
+    'DelayedTeleopSettings',
+    'hand_targets',
+    'simulate_delayed_teleop',
+    'TOUCH_MAX_DAMPING',
+    'AdmittancePassivityController',
+    'ImpedancePassivityController',
+    'PortEnergy',
 ]

@@ -23,7 +23,8 @@ master, ``mu / k_f`` at the slave. With ``passivity`` False the controllers only
 (their energies show what the channel would have needed), the forces and velocities pass.
 Everything random is the links' seeds, so a run is repeatable.
 
->>> run = simulate(hand_targets(contacts=1, hold_s=2.0), DelayedTeleopSettings(round_trip_s=0.1))
+>>> run = simulate_delayed_teleop(hand_targets(contacts=1, hold_s=2.0),
+...                               DelayedTeleopSettings(round_trip_s=0.1))
 >>> bool(run.energy_observed_master.min() >= -1e-9), run.impact_time_s is not None
 (True, True)
 >>> bool(abs(run.master_force).max() <= 3.3)
@@ -52,7 +53,8 @@ from robo_teleop.core.teleop.passivity import (
     ImpedancePassivityController,
 )
 
-__all__ = ['DelayedTeleopRun', 'DelayedTeleopSettings', 'hand_targets', 'simulate']
+__all__ = ['DelayedTeleopRun', 'DelayedTeleopSettings', 'hand_targets',
+           'simulate_delayed_teleop']
 
 #: The operator's approach: 2 cm before the wall, 1 cm into it, at 5 cm/s.
 DEFAULT_START = -0.02
@@ -189,15 +191,16 @@ class _Channel:
         return self.held
 
 
-def simulate(hand_target, settings: DelayedTeleopSettings | None = None) -> DelayedTeleopRun:
+def simulate_delayed_teleop(hand_target, settings: DelayedTeleopSettings | None = None
+                            ) -> DelayedTeleopRun:
     """Run the teleoperator for ``len(hand_target)`` steps: ``hand_target`` (N,) m, the
     operator's target each step (:func:`hand_targets`), ``settings`` the run's.
 
     Both sites start at rest at ``hand_target[0]`` (the tool at ``mu`` times it), in
     agreement, with empty counters.
 
-    >>> run = simulate(np.full(200, -0.01), DelayedTeleopSettings(round_trip_s=0.0,
-    ...                                                           jitter_s=0.0))
+    >>> run = simulate_delayed_teleop(np.full(200, -0.01),
+    ...                               DelayedTeleopSettings(round_trip_s=0.0, jitter_s=0.0))
     >>> float(run.master_force.max()), float(run.slave_position[-1])
     (0.0, -0.01)
     """
