@@ -566,6 +566,9 @@ def _project_onto_half_spaces(g: np.ndarray, planes: list[tuple[np.ndarray, floa
     """The nearest point to ``g`` with ``n . x >= b`` for every (n, b) in ``planes`` (a
     small QP: the first active set, smallest first, whose KKT point is feasible), or None
     when the planes are too degenerate for one."""
+    if len(planes) == 1:                       # the usual contact, in closed form
+        n, offset = planes[0]
+        return g + max(offset - float(n @ g), 0.0) * n
     A = np.array([n for n, _ in planes])
     b = np.array([offset for _, offset in planes])
     if np.all(A @ g - b >= 0.0):
@@ -676,8 +679,10 @@ def enforce_fixtures(target, fixtures: Sequence[Fixture], *, previous=None,
     lying in a plane, or the later one wins), then a proxy slides from ``previous`` (the
     last enforced target, (3,) m) towards it with :func:`slide_proxy`, the regions grown
     by ``tool_radius`` m so a tool sphere of that radius stays out too (boxes and
-    cylinders grow with square edges: conservative). So the target never enters a region
-    and never jumps across one, however far the request moves in a step. Without
+    cylinders grow with square edges: conservative). Where the proxy slid round an edge,
+    the step is cut where the straight line from ``previous`` would enter a region. So
+    neither the target nor the straight move to it enters a region, however far the
+    request moves in a step. Without
     ``previous`` (the first cycle), or if ``previous`` is inside a region, the start is
     moved out through the nearest surface first. Forbidden regions win over guides. All
     ``fixtures`` must be in ``frame`` (map them first with :func:`master_to_slave_fixtures`).
@@ -710,6 +715,11 @@ def enforce_fixtures(target, fixtures: Sequence[Fixture], *, previous=None,
     start = nearest_free_point(goal if start is None else start, regions)
     motion = slide_proxy(start, goal, regions)
     position = motion.position
+    # The proxy may have slid round an edge, but the tool moves straight to its new target:
+    # cut that straight move short at the first surface it would enter.
+    cut = _first_entry(start, position - start, regions) if np.any(position != start) else None
+    if cut is not None:
+        position = start + cut[0] * (position - start)
     holding += [forbidden[i].name for i in dict.fromkeys(motion.touched)]
     gap = position - target
     penetration = float(np.linalg.norm(gap))
