@@ -10,9 +10,10 @@ to the handle, gives the force on the handle:
     F = max(K d - B u . (v_h - v_p), 0) u,    d = |x_p - x_h|,  u = (x_p - x_h) / d
 
 with ``K``, ``B`` the stiffness and damping of the fixture in contact, ``v_p`` the
-proxy's velocity over the cycle (zero in the cycle contact begins). Its damping acts along the spring only, so sliding on
-a frictionless surface feels no drag, and the force is clipped at zero so a surface
-pushes and never pulls (a withdrawing handle would otherwise be sucked back in).
+proxy's velocity over the cycle (zero in the cycle contact begins). Its damping acts
+along the spring only, so sliding on a frictionless surface feels no drag, and the
+force is clipped at zero so a surface pushes and never pulls (a withdrawing handle
+would otherwise be sucked back in).
 Coulomb friction uses the friction cone at the proxy: while the handle stays inside
 the cone of half-angle ``atan(mu)`` below it, the proxy sticks; outside, it is dragged
 to the cone's edge, so the tangential force is at most ``mu`` times the normal one.
