@@ -11,6 +11,7 @@ from robo_teleop.core.teleop.delayed_teleop import (  # noqa: F401
     simulate_delayed_teleop,
 )
 from robo_teleop.core.teleop.drive import (  # noqa: F401
+    CATCH_UP_STEPS,
     FUTURE_TOLERANCE_S,
     Drive,
     DriveSettings,
@@ -84,6 +85,7 @@ from robo_teleop.core.teleop.virtual_fixtures import (  # noqa: F401
 )
 
 __all__ = [
+    'CATCH_UP_STEPS',
     'FUTURE_TOLERANCE_S',
     'MODES',
     'FEEDBACK',

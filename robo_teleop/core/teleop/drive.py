@@ -50,6 +50,7 @@ from robo_teleop.core.math.validation import as_finite_array, as_finite_scalar
 from robo_teleop.core.params import param_field
 
 __all__ = [
+    'CATCH_UP_STEPS',
     'FUTURE_TOLERANCE_S',
     'Drive',
     'DriveSettings',
@@ -69,6 +70,9 @@ FUTURE_TOLERANCE_S = 0.005
 #: last joint held at 3.5 times its default kd and diverged at 4.5 times (b = 1.75, 2.25).
 KD_BOUND = 1.5
 KP_KD_BOUND = 3.0
+#: A command at most this many steps at the limits away is on the sender's path (late
+#: commands being caught up): the servo gets the sender's velocity, not the set-point's.
+CATCH_UP_STEPS = 10
 
 
 @dataclass
@@ -325,11 +329,13 @@ class Drive:
 
     def follow(self, command, command_velocity, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Move the set-point one step of ``dt`` s towards ``command`` (n,) rad; the new
-        (set-point (n,) rad, its velocity (n,) rad/s) for the servo. A command within
-        one step at the limits is taken exactly, with ``command_velocity`` (n,) rad/s
-        (the sender's, scaled into the joint limits); a farther one is approached at the
-        limits, its speed ramped up from the set-point's over ``stop_time_s``, with the
-        set-point's own velocity."""
+        (set-point (n,) rad, velocity (n,) rad/s) for the servo. A command within one
+        step at the limits is taken exactly; a farther one is approached within the
+        limits. Within :data:`CATCH_UP_STEPS` steps of it (a sender's late commands) the
+        velocity is ``command_velocity`` (n,) rad/s, the sender's, scaled into the joint
+        limits and, while the set-point is limited, the tool speed; farther, it is the
+        set-point's own, and a command so far that a ramp to full speed does not reach it
+        is approached with the speed ramping up over ``stop_time_s``."""
         command = np.asarray(command, dtype=float)
         if dt <= 0.0:
             return self.set_point.copy(), self.velocity.copy()
@@ -347,14 +353,29 @@ class Drive:
             ramp = min(1.0, float(np.linalg.norm(self.velocity)) * dt / size
                        + dt / self.settings.stop_time_s) if size > 0 else 1.0
             new, k = s0 + ramp * full, k * ramp
+            self.velocity = (new - s0) / dt
+            self.set_point = new
+            self._tool = np.asarray(self.tool_position(new), dtype=float)
+            return new.copy(), self.velocity.copy()
         self.velocity = (new - s0) / dt
         self.set_point = new
         self._tool = np.asarray(self.tool_position(new), dtype=float)
-        if k >= 1.0:
-            v = np.asarray(command_velocity, dtype=float)
-            scale = np.max(np.abs(v) / self.max_velocity)
-            return new.copy(), (v / scale if scale > 1.0 else v.copy())
-        return new.copy(), self.velocity.copy()
+        if k * CATCH_UP_STEPS < 1.0:      # approaching: the set-point's own motion
+            return new.copy(), self.velocity.copy()
+        # On the sender's path (taken, or a few late steps behind it): the servo's velocity
+        # feed-forward is the sender's, within the limits. The set-point's own step speed
+        # would not do: catching up a late command it jumps to the limit for one step, and
+        # kd turns that into a torque spike at the effort limit.
+        v = np.asarray(command_velocity, dtype=float)
+        scale = float(np.max(np.abs(v) / self.max_velocity))
+        if scale > 1.0:
+            v = v / scale
+        if k < 1.0 and v.any():
+            moved = float(np.linalg.norm(np.asarray(self.tool_position(new + v * dt),
+                                                    dtype=float) - self._tool))
+            if moved > self.settings.max_tool_speed * dt:
+                v = v * (self.settings.max_tool_speed * dt / moved)
+        return new.copy(), v.copy()
 
     def stop(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One step of ``dt`` s of the controlled stop: the set-point's speed falls, all

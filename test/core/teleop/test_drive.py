@@ -232,3 +232,33 @@ def test_gain_bound_accepts_the_defaults_and_refuses_the_wrist_past_its_stable_k
     assert 'kp of joint 4' in gain_bound_reason(kp, DEFAULT_KD, M, DT)
     with pytest.raises(ValueError):
         gain_bound_reason(DEFAULT_KP, DEFAULT_KD, np.zeros(6), DT)
+
+
+def test_late_commands_are_caught_up_without_a_velocity_spike():
+    # A sender at 0.4 rad/s on joint 1 whose commands come late now and then (2-3 steps
+    # of motion at once): the set-point catches up within the limits, and the velocity the
+    # servo is given stays the sender's (kd turned the set-point's one-step catch-up speed
+    # into torque spikes at the effort limit).
+    drive = make_drive()
+    v = np.array([0.4, 0.2, 0.0, 0.0, 0.0, 0.0])
+    rng = np.random.default_rng(3)
+    command, caught_up = HOME.copy(), 0
+    for i in range(2000):
+        if rng.random() < 0.7:            # this step's command came (with the late ones)
+            command = HOME + v * (i + 1) * DT
+        s, sv = drive.follow(command, v, DT)
+        np.testing.assert_allclose(sv, v, rtol=0, atol=1e-12)
+        caught_up += np.array_equal(s, command)
+    assert caught_up > 1000
+    np.testing.assert_array_equal(drive.follow(command, v, DT)[0], command)
+
+
+def test_the_velocity_is_held_to_the_tool_speed_while_the_set_point_is_limited():
+    drive = make_drive(max_tool_speed=0.05)
+    v = 0.5 * CHAIN.velocity_limit * np.array([1.0, 0, 0, 0, 0, 0])
+    target = HOME.copy()
+    for _ in range(200):
+        target = target + v * DT
+        s, sv = drive.follow(target, v, DT)
+        assert np.linalg.norm(tool(s + sv * DT) - tool(s)) <= 0.05 * DT * (1 + 1e-6)
+    assert not np.array_equal(s, target)      # the tool speed held it back
