@@ -230,6 +230,22 @@ def stamps(rows) -> np.ndarray:
 # ends at the last status of the first run after the kill that still says "away", less
 # what a status and a stream that left together can differ on the recorder's clock.
 STATUS_SKEW_S = 0.02
+EFFORT_SHARE = 0.5       # of the effort limits, the most a re-aligned arm may take
+REALIGN_S = 2.0          # the time after a return judged for a jump
+
+
+def assert_no_slam(got, since: float, what: str) -> None:
+    """For REALIGN_S from ``since`` the slave's measured joint speeds stay within the
+    velocity limits and its efforts under EFFORT_SHARE of the effort limits: the loop
+    resumed without a jump. (Not to the run's end: when the session ends the controller
+    holds its command where it is, and the servo brakes the moving arm hard.)"""
+    from robots import PUMA
+    rows = [m for (ts, m) in got['/slave/joint_states'] if since < ts < since + REALIGN_S]
+    assert len(rows) > 500, f'{what}: {len(rows)} joint states after the return'
+    speed = np.abs([m.velocity for m in rows]).max(axis=0) / PUMA.velocity_limit
+    share = np.abs([m.effort for m in rows]).max(axis=0) / PUMA.effort_limit
+    assert np.all(speed <= 1.0), f'{what}: joint speeds {np.round(speed, 2)} of the limits'
+    assert np.all(share < EFFORT_SHARE), f'{what}: efforts {np.round(share, 2)} of the limits'
 
 
 def away_until(rows, node: str, key: str, away, killed: float) -> float:
@@ -281,8 +297,9 @@ def test_while_the_controller_is_away_the_slave_holds_and_the_master_force_is_ze
     assert effort[(t_m > killed - 2.0) & (t_m < killed)].max() > 0.0, 'no force before'
     zeroed = (t_m > killed + HOLD_S) & (t_m < master_back)
     assert zeroed.sum() > 20 and effort[zeroed].max() == 0.0, effort[zeroed]
-    # and the restarted controller drives the slave again
+    # and the restarted controller drives the slave again, from where the arm is
     assert (stamps(got['/slave/joint_command']) > slave_back + 1.0).sum() > 500
+    assert_no_slam(got, slave_back, 'the restarted controller')
 
 
 def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path):
@@ -291,7 +308,7 @@ def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path)
     assert code == 0, output[-4000:]
     assert 'launch: master_device died (code -9): restarting it (--respawn)' in output
     got = messages(bag, ['/master/pose', '/slave/joint_command', '/master/force_feedback',
-                         '/teleop/status'])
+                         '/teleop/status', '/slave/joint_states'])
     killed, _ = around(stamps(got['/master/pose']), at)
     back = away_until(got['/teleop/status'], 'bilateral_controller', 'hold_reason',
                       lambda v: v.startswith('master input stale'), killed)
@@ -308,6 +325,8 @@ def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path)
                       for _, m in got['/master/force_feedback']])
     zeroed = (t_f > after) & (t_f < back)
     assert zeroed.sum() > 200 and force[zeroed].max() == 0.0, force[zeroed].max()
+    # the restarted master's hand is elsewhere: the controller re-engages from where it is
+    assert_no_slam(got, back, 'the restarted master')
 
 
 def test_respawn_brings_a_killed_slave_back_and_the_session_goes_on(tmp_path):
@@ -337,3 +356,4 @@ def test_respawn_brings_a_killed_slave_back_and_the_session_goes_on(tmp_path):
     assert sum(t > back + 1.0 for t, _ in ctrl) >= 5, 'the controller fell silent'
     realigned = [int(s['realignments']) for t, s in ctrl if t > back and 'realignments' in s]
     assert realigned and max(realigned) >= 1, realigned[-5:]
+    assert_no_slam(got, back, 'the restarted slave')
