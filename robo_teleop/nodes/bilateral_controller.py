@@ -44,9 +44,11 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Joy
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from robo_teleop.config.fixtures import load_fixtures
 from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain, load_link_radii
 from robo_teleop.config.scene import load_scene
@@ -70,10 +72,11 @@ from robo_teleop.ros.cdr import (
 )
 from robo_teleop.ros.conversions import (
     joint_trajectory_to_arrays,
+    make_mapping,
     stamp_to_sec,
 )
 from robo_teleop.ros.params import Param
-from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
+from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'bilateral_controller'
@@ -104,6 +107,8 @@ class BilateralController(TeleopNode):
         Param('scene', 'scenes/default.yaml',
               'obstacles every trajectory is checked against, relative to config/',
               read_only=True),
+        Param('fixtures', '', "virtual fixtures enforced on the tool target, relative to "
+              "config/ ('': none)", read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -115,6 +120,8 @@ class BilateralController(TeleopNode):
             # capsules), against the scene the simulator builds.
             self.arm = ArmModel(self.chain, load_link_radii(config_path(self.param('robot'))))
             self.obstacles = Obstacles.from_scene(load_scene(config_path(self.param('scene'))))
+            if self.param('fixtures'):
+                self.controller.set_fixtures(load_fixtures(self.param('fixtures')))
         except (OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
         self.names = list(self.chain.joint_names)
@@ -133,6 +140,11 @@ class BilateralController(TeleopNode):
         self.cmd_pub = self.create_publisher(JointState, 'slave/joint_command', SENSOR_QOS)
         self.force_pub = self.create_publisher(WrenchStamped, 'master/force_feedback',
                                                SENSOR_QOS)
+        # The clutched scaling, on every change: master_device renders the slave's
+        # fixtures where the hand meets them (latched: a device that starts late gets it).
+        self.mapping_pub = self.create_publisher(Float64MultiArray, 'teleop/mapping',
+                                                 LATCHED_QOS)
+        self._mapping_sent: tuple | None = None
         # The 1 kHz streams come in raw and are read straight from their CDR bytes.
         self._joint_decoder = JointStateDecoder(self.names)
         self.create_subscription(PoseStamped, 'master/pose', self._on_master_pose, SENSOR_QOS,
@@ -417,7 +429,17 @@ class BilateralController(TeleopNode):
             self._stats.add_latency(self.get_clock().now().nanoseconds * 1e-9
                                     - self._master_stamp)
         self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
+        self._publish_mapping()
         self._stats.add_cost(time.perf_counter() - started)
+
+    def _publish_mapping(self) -> None:
+        c = self.controller
+        m = c.mapping
+        engaged = c.engaged and c.mode == 'position' and not m.clutched and not c.estopped
+        key = (m.mu, *m.offset.tolist(), engaged)
+        if key != self._mapping_sent:
+            self.mapping_pub.publish(make_mapping(m.mu, m.offset, engaged))
+            self._mapping_sent = key
 
     # -- status -----------------------------------------------------------------------
     def status_level(self) -> tuple[int, str]:
@@ -453,6 +475,11 @@ class BilateralController(TeleopNode):
                           limited=','.join(r.limited) or 'none',
                           following_error_rad=r.following_error,
                           force_n=float(np.linalg.norm(r.force)))
+        if c.fixtures:
+            e = c.fixture_state
+            values.update(fixtures=len(c.fixtures),
+                          fixture_holding=','.join(e.holding) if e and e.holding else 'none',
+                          fixture_penetration_mm=1e3 * e.penetration if e else 0.0)
         return values
 
     def on_shutdown(self) -> None:
@@ -462,6 +489,8 @@ class BilateralController(TeleopNode):
             self.cmd_pub.publish(self._cmd_enc.encode(
                 stamp, self._last.q, np.zeros(len(self.names)), self._last.effort))
         self.force_pub.publish(self._force_enc.encode(stamp, ZERO3, ZERO3))
+        m = self.controller.mapping
+        self.mapping_pub.publish(make_mapping(m.mu, m.offset, False))
 
 
 def main(args=None) -> int:

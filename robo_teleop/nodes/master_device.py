@@ -14,9 +14,14 @@ now and then runs its driver:
    them into joint angles and rates, handle pose and twist, and publishes
    them, stamped with the node clock at the moment the device was brought to
    and sampled at;
-3. the force feedback becomes ``tau = J^T F`` -> motor currents -> amplifier
-   volts (zero when the watchdog fired), saturated at the device's peak force,
-   written to the amplifiers for the next cycle.
+3. the force feedback (zero when the watchdog fired) plus the force of the
+   virtual fixtures (``fixtures``: god-object rendering,
+   :class:`~robo_teleop.core.device.haptic_rendering.GodObjectRenderer`, here in
+   the loop, never across DDS) becomes ``tau = J^T F`` -> motor currents ->
+   amplifier volts, saturated at the device's peak force, written to the
+   amplifiers for the next cycle. The ``master_base`` fixtures are rendered
+   always; the ``slave_base`` ones through the controller's clutched scaling
+   (``teleop/mapping``) while it maps the hand and its force feedback is fresh.
 
 The operator's clock starts with the node, or, with ``wait_for_subscribers``
 N > 0, once ``master/pose`` has N subscribers (the launch script sets it to the
@@ -31,6 +36,12 @@ Topics (relative names, so remappable):
   ``master/joint_states`` (JointState ``master_joint_1..6``: position rad,
   velocity rad/s, effort = the commanded joint torques N m, zero on the
   passive gimbal): every cycle, best effort.
+- ``master/rendered_wrench`` (WrenchStamped in ``master_base``): the force the
+  amplifier commands make at the handle (feedback and fixtures together, after
+  saturation), with the twist and joint states (``aux_divisor``).
+- ``teleop/mapping`` (Float64MultiArray, latched, subscribed with slave_base
+  fixtures): the controller's scale and clutch offset
+  (:data:`~robo_teleop.ros.conversions.MAPPING_LABELS`).
 - ``master/buttons`` (Joy, reliable): ``buttons = [clutch, button_1, button_2]``
   (1 = pressed), ``axes`` empty; on every change and at ``buttons_rate_hz``.
 - ``master/force_feedback`` (WrenchStamped in ``master_base``, subscribed):
@@ -54,13 +65,17 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, Joy
+from std_msgs.msg import Float64MultiArray
 
 from robo_teleop.config.device import load_device_config
+from robo_teleop.config.fixtures import load_fixtures
 from robo_teleop.config.session import load_session
 from robo_teleop.core.device.device_backend import TouchDriver
 from robo_teleop.core.device.device_world import DeviceWorld
 from robo_teleop.core.device.haptic_device import JOINT_NAMES
+from robo_teleop.core.device.haptic_rendering import CouplingEnergyObserver, GodObjectRenderer
 from robo_teleop.core.math.timing import RollingWindow
+from robo_teleop.core.teleop.virtual_fixtures import slave_to_master_fixtures
 from robo_teleop.operators import (
     JoyOperator,
     KeyboardOperator,
@@ -73,11 +88,12 @@ from robo_teleop.ros.cdr import (
     JointStateEncoder,
     PoseStampedEncoder,
     TwistStampedEncoder,
+    WrenchStampedEncoder,
     decode_wrench_stamped,
 )
-from robo_teleop.ros.conversions import ns_to_stamp
+from robo_teleop.ros.conversions import mapping_to_arrays, ns_to_stamp
 from robo_teleop.ros.params import Param
-from robo_teleop.ros.qos import RELIABLE_QOS, SENSOR_QOS
+from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'master_device'
@@ -87,6 +103,7 @@ STALL_PERIODS = 5            # a period this many times too long: the process wa
 WAIT_PERIOD_S = 0.02         # how often a waiting operator looks for its subscribers
 MAX_CATCH_UP_S = 0.5         # a longer gap means the process was stopped: the world waits
 WATCHDOG_WAITING, WATCHDOG_OK, WATCHDOG_TIMEOUT = 'waiting', 'ok', 'timeout'
+ZERO3 = np.zeros(3)
 
 #: Gamepads: best effort matches every publisher (joy_node's reliable one too), and a
 #: queue keeps a quick press and release from being lost between two callbacks.
@@ -97,7 +114,7 @@ JOY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 FIXED_PARAMETERS = ('rate_hz', 'operator', 'session', 'device', 'replay_bag', 'replay_topic',
                     'loop_session', 'seed', 'sim_max_step_s', 'joy_topic', 'joy_axes',
                     'joy_buttons', 'wait_for_subscribers',
-                    'wait_timeout_s')
+                    'wait_timeout_s', 'fixtures')
 
 
 class MasterDevice(TeleopNode):
@@ -148,6 +165,8 @@ class MasterDevice(TeleopNode):
               'a scripted or replayed session is not played to nobody', '', range=(0, 64)),
         Param('wait_timeout_s', 30.0, 'start the operator anyway after waiting this long for '
               'the subscribers (with a warning)', 's', range=(0.0, 3600.0)),
+        Param('fixtures', '', "virtual fixtures rendered in the device loop, relative to "
+              "config/ ('': none); slave_base ones through the controller's teleop/mapping"),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -156,6 +175,8 @@ class MasterDevice(TeleopNode):
         try:
             self.params = load_device_config(self.param('device'))
             self.operator = self._make_operator()
+            fixtures = (load_fixtures(self.param('fixtures'), device=self.param('device'))
+                        if self.param('fixtures') else ())
         except (OSError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
         atexit.register(self.operator.close)   # a keyboard gives the terminal back
@@ -176,6 +197,19 @@ class MasterDevice(TeleopNode):
         self._volts = np.zeros(3)
         self._effort = np.zeros(6)
         self._cache_parameters()
+
+        # Virtual fixtures, rendered here at the device rate (never across DDS): the
+        # master_base ones always, the slave_base ones where the controller's mapping
+        # puts them while it maps (engaged, not clutched) and its force feedback is fresh.
+        self._fixtures_local = tuple(f for f in fixtures if f.frame == BASE_FRAME)
+        self._fixtures_slave = tuple(f for f in fixtures if f.frame != BASE_FRAME)
+        self._mapping: tuple[float, np.ndarray] | None = None     # (scale, offset)
+        self._mapped: tuple | None = None     # the mapping the renderer's fixtures are from
+        self.renderer = (GodObjectRenderer.from_device(self._fixtures_local, self.params)
+                         if fixtures else None)
+        self.coupling = CouplingEnergyObserver()
+        self._fixture = None                  # the last RenderedForce
+        self._feedback = np.zeros(3)          # the force feedback part of the last command
 
         # loop state and figures
         self._t0 = time.monotonic()
@@ -205,6 +239,12 @@ class MasterDevice(TeleopNode):
         self.twist_pub = self.create_publisher(TwistStamped, 'master/twist', SENSOR_QOS)
         self.joint_pub = self.create_publisher(JointState, 'master/joint_states', SENSOR_QOS)
         self.buttons_pub = self.create_publisher(Joy, 'master/buttons', RELIABLE_QOS)
+        self.rendered_pub = self.create_publisher(WrenchStamped, 'master/rendered_wrench',
+                                                  SENSOR_QOS)
+        self._rendered_enc = WrenchStampedEncoder(BASE_FRAME)
+        if self._fixtures_slave:
+            self.create_subscription(Float64MultiArray, 'teleop/mapping', self._on_mapping,
+                                     LATCHED_QOS)
         # 1 kHz: raw, read straight from the CDR bytes (ros.cdr), and polled: each device
         # tick takes what came since the last (ros.polled).
         self._force_sub = self.create_polled_subscription(WrenchStamped, 'master/force_feedback',
@@ -291,6 +331,28 @@ class MasterDevice(TeleopNode):
         self._force_cmd = force
         self._force_time = time.monotonic()
 
+    def _on_mapping(self, msg: Float64MultiArray) -> None:
+        try:
+            scale, offset, engaged = mapping_to_arrays(msg)
+        except ValueError as exc:
+            self.reject('teleop/mapping', f'{exc}; the slave fixtures are not rendered')
+            self._mapping = None
+            return
+        self._mapping = (scale, offset) if engaged else None
+
+    def _fixtures_now(self) -> None:
+        """Give the renderer the fixtures of this moment's mapping (when it changed)."""
+        mapping = self._mapping if self._watchdog == WATCHDOG_OK else None
+        key = None if mapping is None else (mapping[0], *mapping[1].tolist())
+        if key == self._mapped:
+            return
+        fixtures = self._fixtures_local
+        if mapping is not None:
+            fixtures += slave_to_master_fixtures(self._fixtures_slave, mu=mapping[0],
+                                                 offset=mapping[1])
+        self.renderer.set_fixtures(fixtures)
+        self._mapped = key
+
     def _zero_force(self) -> None:
         self._force_cmd = np.zeros(3)
         self._zero_volts()
@@ -366,11 +428,13 @@ class MasterDevice(TeleopNode):
             self.pose_pub.publish(self._pose_enc.encode_transform(
                 stamp_ns, self.driver.handle_pose(self._q)))
             self._pose_time = now
-        v = self._finish()
+        v = self._finish(dt)
         if self.cycles % self._aux_divisor == 0:
             self.twist_pub.publish(self._twist_enc.encode(stamp_ns, v[:3], v[3:]))
             self.joint_pub.publish(self._joint_enc.encode(stamp_ns, self._q, self._qd,
                                                           self._effort))
+            self.rendered_pub.publish(self._rendered_enc.encode(
+                stamp_ns, self.rendered_force() if self._volts.any() else ZERO3, ZERO3))
         buttons = self.world.buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
@@ -389,13 +453,23 @@ class MasterDevice(TeleopNode):
         self._q, self._qd = driver.update(backend.read_encoder_counts(),
                                           backend.read_pot_adc(), world.t)
 
-    def _finish(self) -> np.ndarray:
+    def _finish(self, dt: float) -> np.ndarray:
         """The rest of the cycle at the sampled state: the amplifier commands for the
-        force feedback (held until the next); the handle's twist (6,)."""
+        force feedback and the fixtures together (held until the next); the handle's
+        twist (6,)."""
         driver, q, qd = self.driver, self._q, self._qd
         v = driver.handle_twist(q, qd)
-        if self._watchdog == WATCHDOG_OK and self._force_cmd.any():
-            self._volts, self._effort[:3] = driver.force_to_commands(q, self._force_cmd)
+        feedback = self._force_cmd if self._watchdog == WATCHDOG_OK else ZERO3
+        force = feedback
+        if self.renderer is not None and dt > 0.0:
+            if self._fixtures_slave:
+                self._fixtures_now()
+            out = self._fixture = self.renderer.step(driver.handle_pose(q)[:3, 3], v[:3], dt=dt)
+            self.coupling.update(out.force, v[:3], dt=dt, stored_energy=out.stored_energy)
+            force = feedback + out.force
+        self._feedback = feedback
+        if force.any():
+            self._volts, self._effort[:3] = driver.force_to_commands(q, force)
             self.backend.write_amplifier_commands(self._volts)
         elif self._volts.any():
             self._zero_volts()
@@ -429,6 +503,17 @@ class MasterDevice(TeleopNode):
             'clutch': bool(world.buttons[0]),
             'cpu_percent': self._cpu_percent,
         }
+        if self.renderer is not None:
+            out = self._fixture
+            values.update({
+                'fixtures': len(self.renderer.fixtures),
+                'fixtures_file': self.param('fixtures'),
+                'fixture_force_n': float(np.linalg.norm(out.force)) if out else 0.0,
+                'fixture_penetration_mm': 1e3 * out.penetration if out else 0.0,
+                'fixture_touching': ','.join(out.touching) if out and out.touching else 'none',
+                'slave_fixtures_mapped': self._mapped is not None,
+                'coupling_energy_j': self.coupling.dissipated_energy,
+            })
         duration = getattr(self.operator, 'duration', None)
         if duration is not None:
             values['session_duration_s'] = duration

@@ -15,6 +15,7 @@ import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Pose, Twist, Wrench
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker
 
@@ -25,7 +26,10 @@ from robo_teleop.core.planning.scene import Box, Scene
 UNIT_QUAT_TOL = 1e-3   # a PoseStamped's quaternion farther than this from unit is refused
 
 __all__ = [
+    'MAPPING_LABELS',
     'contacts_to_marker',
+    'make_mapping',
+    'mapping_to_arrays',
     'scene_to_markers',
     'arrays_to_joint_trajectory',
     'arrays_to_pose',
@@ -293,3 +297,33 @@ def contacts_to_marker(contacts, stamp: Time, frame_id: str, *, m_per_n: float) 
     m.scale.x, m.scale.y, m.scale.z = 0.01, 0.02, 0.02
     m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.8, 0.0, 1.0
     return m
+
+
+# -- the teleop mapping (/teleop/mapping) -----------------------------------------
+#: The fields of /teleop/mapping's Float64MultiArray, in order: the clutched scaling
+#: x_s = scale x_m - offset (offset in slave_base, m), and whether it maps now (1: engaged
+#: in position mode, not clutched; 0: the hand moves no slave target).
+MAPPING_LABELS = ('scale', 'offset_x', 'offset_y', 'offset_z', 'engaged')
+
+
+def make_mapping(scale: float, offset, engaged: bool) -> Float64MultiArray:
+    """The controller's master -> slave mapping as a /teleop/mapping message."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(MAPPING_LABELS),
+                                          size=len(MAPPING_LABELS), stride=len(MAPPING_LABELS))]
+    msg.data = [float(scale), *(float(v) for v in offset), 1.0 if engaged else 0.0]
+    return msg
+
+
+def mapping_to_arrays(msg: Float64MultiArray) -> tuple[float, np.ndarray, bool]:
+    """(scale, offset (3,) m, engaged) from a /teleop/mapping message; ValueError if it
+    is not one (wrong length, labels, a scale <= 0, non-finite values)."""
+    data = np.asarray(msg.data, dtype=float)
+    labels = msg.layout.dim[0].label if msg.layout.dim else ''
+    if data.shape != (len(MAPPING_LABELS),) or labels != ','.join(MAPPING_LABELS):
+        raise ValueError(f'a mapping is {len(MAPPING_LABELS)} values labelled '
+                         f'{",".join(MAPPING_LABELS)!r}, got {data.size} labelled {labels!r}')
+    if not all_finite(data) or data[0] <= 0.0 or data[4] not in (0.0, 1.0):
+        raise ValueError(f'mapping values must be finite, scale > 0 and engaged 0 or 1, '
+                         f'got {data.tolist()}')
+    return float(data[0]), data[1:4].copy(), bool(data[4])

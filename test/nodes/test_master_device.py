@@ -138,6 +138,7 @@ def device(ros_context, spin):
             'joints': Collector(user, JointState, '/master/joint_states', SENSOR_QOS),
             'buttons': Collector(user, Joy, '/master/buttons', RELIABLE_QOS),
             'status': Collector(user, DiagnosticArray, '/teleop/status', RELIABLE_QOS),
+            'rendered': Collector(user, WrenchStamped, '/master/rendered_wrench', SENSOR_QOS),
         }
         spin(node, user)
         assert wait_until(lambda: len(io['pose']) > 0 and len(io['buttons']) > 0, 10.0)
@@ -590,3 +591,91 @@ def test_publish_divisor_sends_every_nth_pose_while_the_device_keeps_its_rate(
     assert n1 - n0 == pytest.approx(cycles / 2, rel=0.15)
     gaps = np.diff([stamp_to_sec(m.header.stamp) for m in list(poses.messages)[-200:]])
     assert np.median(gaps) == pytest.approx(2.0 / RATE_HZ, rel=0.05)
+
+
+# -- virtual fixtures: rendered in the device loop ----------------------------------------
+
+WALL_X = 0.200          # config/fixtures/virtual_wall.yaml: a plane at x = 0.2 m, normal -x
+K_WALL = 400.0
+
+
+def push_session(to_x: float, duration: float, hold: float = 1.5) -> dict:
+    return {'hand': HAND, 'start': HOME.tolist(), 'segments': [
+        {'type': 'hold', 'duration': 0.3},
+        {'type': 'move', 'to': [to_x, float(HOME[1]), float(HOME[2])], 'duration': duration,
+         'profile': 'linear'},
+        {'type': 'hold', 'duration': hold}]}
+
+
+def handle_and_rendered(io, since: float):
+    """(t, handle position (3,), rendered force (3,)) pairs matched by stamp, since ``since``."""
+    poses = {stamp_to_sec(m.header.stamp): position(m) for m in list(io['pose'].messages)}
+    out = []
+    for m in list(io['rendered'].messages):
+        t = stamp_to_sec(m.header.stamp)
+        if t >= since and t in poses:
+            f = m.wrench.force
+            out.append((t, poses[t], np.array([f.x, f.y, f.z])))
+    return out
+
+
+def test_the_virtual_wall_is_felt_along_its_normal_about_f_over_k_deep(device, tmp_path):
+    # The hand (300 N/m) pulls 10 mm behind the wall's face: it rests where the wall's
+    # 400 N/m balance it, about 4.3 mm in, 1.7 N (the motors make 2.6 N along x at home).
+    node, io = device(session=write_session(tmp_path, push_session(WALL_X + 0.010, 1.0)),
+                      fixtures='fixtures/virtual_wall.yaml', seed=1)
+    t0 = time.time()
+    assert wait_until(lambda: node.session_time() > 2.6, 15.0)
+    rows = handle_and_rendered(io, t0)
+    free = [f for _, x, f in rows if x[0] < WALL_X - 0.001]
+    assert len(free) > 200 and max(np.linalg.norm(f) for f in free) < 0.05
+    pushed = [(x, f) for t, x, f in rows if t > t0 + 2.0]
+    assert len(pushed) > 200
+    for x, f in pushed:
+        depth, magnitude = x[0] - WALL_X, float(np.linalg.norm(f))
+        assert 0.0 < depth <= magnitude / K_WALL + 1e-3, (depth, f)
+        assert magnitude > 1.0
+        angle = math.degrees(math.acos(min(1.0, -f[0] / magnitude)))
+        assert angle < 5.0, f'the force is {angle:.1f} deg off the wall normal'
+    status = device_status(io['status'])[0]
+    assert status['fixture_touching'] == 'virtual_wall' and status['fixtures'] == '1'
+    assert float(status['coupling_energy_j']) >= -1e-6
+
+
+def test_a_fast_hard_push_stays_saturated_outward_and_never_pops_through(device, tmp_path):
+    # 0.5 m/s into the wall, then the hand pulls 50 mm behind it: 15 N asked, 3.3 N at most.
+    node, io = device(session=write_session(tmp_path, push_session(WALL_X + 0.050, 0.124)),
+                      fixtures='fixtures/virtual_wall.yaml', seed=2)
+    t0 = time.time()
+    assert wait_until(lambda: node.session_time() > 1.8, 15.0)
+    rows = [(x, f) for t, x, f in handle_and_rendered(io, t0) if x[0] > WALL_X]
+    assert len(rows) > 500
+    for x, f in rows:
+        assert f[0] < 0.0, f'the force reversed at {x[0] - WALL_X:.4f} m in: {f}'
+        assert np.linalg.norm(f) <= PARAMS.peak_force + 1e-6
+    # A 15 N hand overpowers a 3.3 N device and pushes the handle deep: the proxy stays
+    # on the surface (it never pops through), so the force stays saturated and outward.
+    depth = max(x[0] for x, _ in rows) - WALL_X
+    assert depth > PARAMS.peak_force / K_WALL, 'the hand never pushed past the peak force'
+    held = [np.linalg.norm(f) for x, f in rows if x[0] - WALL_X > PARAMS.peak_force / K_WALL]
+    assert held and min(held) > 2.0, min(held)
+    assert node.renderer.proxy[0] <= WALL_X + 1e-9
+
+
+@pytest.mark.parametrize('text, match', [
+    ('fixtures: [{name: w, shape: plane, kind: forbidden, frame: master_base, '
+     'pose: {position: [0.2, 0, 0.13], normal: [-1, 0, 0]}, stiffness: 900.0, damping: 2.0}]',
+     r'stiffness must be in \(0, 400\] N/m'),
+    ('fixtures: [{name: w, shape: torus, kind: forbidden, frame: master_base}]', 'shape'),
+    ('fixtures: [{name: w, shape: plane, kind: forbidden, frame: world, '
+     'pose: {position: [0.2, 0, 0.13], normal: [-1, 0, 0]}, stiffness: 400.0, damping: 2.0}]',
+     'frame'),
+])
+def test_a_bad_fixture_file_stops_the_node_naming_the_field(device, ros_context, tmp_path,
+                                                           text, match):
+    path = tmp_path / 'fixtures.yaml'
+    path.write_text(text)
+    with pytest.raises(StartupError, match=match) as info:
+        MasterDevice(context=ros_context, parameter_overrides=[
+            Parameter('fixtures', value=str(path))])
+    assert str(path) in str(info.value)

@@ -63,6 +63,12 @@ from robo_teleop.core.teleop.safety import (
     singularity_speed_scale,
     trajectory_points_reason,
 )
+from robo_teleop.core.teleop.virtual_fixtures import (
+    Enforcement,
+    Fixture,
+    enforce_fixtures,
+    master_to_slave_fixtures,
+)
 
 __all__ = ['MODES', 'FEEDBACK', 'StepResult', 'TeleopConfig', 'TeleopController']
 
@@ -127,6 +133,11 @@ class TeleopConfig:
     workspace_upper: tuple = param_field((0.9, 0.9, 1.1), 'workspace box upper corner', 'm')
     gravity_feedforward: bool = param_field(
         True, "send g(q) as the command's effort (slave_sim's own compensation off)")
+    # The arm follows its target within a few mm (tracking, the servo's lag): a forbidden
+    # region is kept this much further from the target than its surface.
+    fixture_margin: float = param_field(
+        0.005, "clearance the tool target keeps from the fixtures' forbidden regions", 'm',
+        range=(0.0, 0.05))
     # Not parameters: fixed by the loop's design.
     velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
     rejoin_speed: float = 0.05             # m/s: gap closing after a stale stream
@@ -239,6 +250,13 @@ class TeleopController:
         self._realign_reason = ''
         self.realignments = 0          # how many times the slave jumped and was re-aligned to
         self.last_realign = ''         # and the last one's reason
+        # Virtual fixtures (set_fixtures): in either frame, mapped into slave_base through
+        # the clutched scaling whenever it changes, and enforced on the tool target.
+        self.fixtures: tuple[Fixture, ...] = ()
+        self.fixture_state: Enforcement | None = None   # the last cycle's enforcement
+        self._slave_fixtures: tuple[Fixture, ...] = ()
+        self._fixture_mapping: tuple[float, ...] | None = None
+        self._fixture_previous: np.ndarray | None = None
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float, *, stamp: float | None = None) -> None:
@@ -340,6 +358,34 @@ class TeleopController:
         else:
             self.mapping.mu = ClutchedScaling._check_mu(mu)
         self.config.scale = mu
+
+    def set_fixtures(self, fixtures) -> None:
+        """Enforce ``fixtures`` (:class:`Fixture`, ``master_base`` or ``slave_base``) on
+        the tool target from the next cycle: its straight move never enters a forbidden
+        region grown by ``fixture_margin``, and it is projected onto the guides.
+        ``master_base`` ones are mapped through the current scaling and clutch offset."""
+        fixtures = tuple(fixtures)
+        for i, f in enumerate(fixtures):
+            if not isinstance(f, Fixture):
+                raise ValueError(f'fixtures[{i}] must be a Fixture, got {type(f).__name__}')
+        self.fixtures = fixtures
+        self._fixture_mapping = None
+        self._fixture_previous = None
+        self.fixture_state = None
+
+    def _enforce_fixtures(self, x_des: np.ndarray, limited: list[str]) -> np.ndarray:
+        m = self.mapping
+        key = (m.mu, *m.offset.tolist())
+        if key != self._fixture_mapping:      # a clutch release or a new scale moved them
+            self._slave_fixtures = master_to_slave_fixtures(self.fixtures, mu=m.mu,
+                                                            offset=m.offset)
+            self._fixture_mapping = key
+        e = enforce_fixtures(x_des, self._slave_fixtures, previous=self._fixture_previous,
+                             tool_radius=self.config.fixture_margin)
+        self._fixture_previous, self.fixture_state = e.position, e
+        if e.constrained:
+            limited.append('fixture')
+        return e.position
 
     def set_workspace(self, lower, upper) -> None:
         """Move the workspace box (3,) (3,) m; a crossed box raises and changes nothing."""
@@ -526,6 +572,7 @@ class TeleopController:
         self.x_des = T_cmd[:3, 3].copy()
         self.R_cmd = T_cmd[:3, :3].copy()
         self.rate_centre = x_m.copy()
+        self._fixture_previous = self.x_des.copy()   # from the tool, moved out if inside
         self._rejoining = False
         self._clutch_prev = self.clutch
         if self.clutch:
@@ -564,6 +611,8 @@ class TeleopController:
         x_des, boxed = self.box.clamp(x_des)
         if boxed:
             limited.append('workspace')
+        if self.fixtures:
+            x_des = self._enforce_fixtures(x_des, limited)
         R_des = self._rate_limited_rotation(self.mapping.slave_orientation(R_m), dt)
         T_des = self._T_des                       # a buffer: ik_closest reads it, keeps none of it
         T_des[:3, :3], T_des[:3, 3] = R_des, x_des

@@ -109,7 +109,8 @@ def test_driver_unwraps_many_wraps_of_a_small_counter(moves, initial_raw):
         continuous += unwrap_counts(prev, c.raw, 8)
         prev = c.raw
     assert continuous == c.count - initial_raw
-    assert abs(counts_to_angle(continuous, cycles_per_rev=N) - angle) <= COUNT
+    # within one count, to float rounding (-194 counts from -0.6063 rad: 2.6e-17 over)
+    assert abs(counts_to_angle(continuous, cycles_per_rev=N) - angle) <= COUNT * (1 + 1e-9)
 
 
 def test_counts_to_angle_errata_formula():

@@ -617,3 +617,50 @@ def test_unsafe_settings_are_out_of_the_declared_ranges():
         assert check_value(spec[name], good) is None, name
     for p in spec.values():            # every default inside its own range
         assert check_value(p, p.default) is None, p.name
+
+
+def _box_in_front_of(tool, *, gap=0.02, size=0.04, frame='slave_base'):
+    from robo_teleop.core.teleop.virtual_fixtures import BoxShape, Fixture
+    centre = tool + np.array([gap + size / 2, 0.0, 0.0])
+    return Fixture(shape=BoxShape(centre=centre, size=[size] * 3), kind='forbidden',
+                   frame=frame, stiffness=400.0, damping=2.0, name='block')
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_the_tool_target_never_enters_a_forbidden_box_whatever_the_hand_does(seed):
+    rig = Rig(scale=2.0)
+    rig.step()
+    x0 = rig.tool()
+    box = _box_in_front_of(x0)
+    rig.c.set_fixtures([box])
+    margin = rig.c.config.fixture_margin
+    rng = np.random.default_rng(seed)
+    held = 0
+    for _ in range(8):            # straight hand moves through and around the box
+        start, goal = rig.T_m[:3, 3].copy(), rng.uniform([0.0, -0.02, -0.02], [0.05, 0.02, 0.02])
+        for k in range(150):
+            rig.T_m[:3, 3] = start + (goal - start) * (k + 1) / 150
+            r = rig.step()
+            assert box.shape.signed_distance(rig.c.x_des) >= margin - 1e-9
+            # the tool itself may cut a corner (a joint-space step under the velocity
+            # limits is no straight tool line): within the margin, never inside
+            assert box.shape.signed_distance(rig.tool()) > 0.0
+            held += 'fixture' in r.limited
+    assert held > 0, 'the hand never pushed into the box: the test tests nothing'
+
+
+def test_a_master_base_fixture_is_enforced_where_the_clutched_scaling_puts_it():
+    rig = Rig(scale=2.0)
+    rig.step()
+    x0 = rig.tool()
+    # a wall 1 cm ahead of the hand in master_base: 2 cm ahead of the tool on the slave
+    from robo_teleop.core.teleop.virtual_fixtures import Fixture, PlaneShape
+    wall = Fixture(shape=PlaneShape(point=[0.01, 0.0, 0.0], normal=[-1.0, 0.0, 0.0]),
+                   kind='forbidden', frame='master_base', stiffness=400.0, damping=2.0)
+    rig.c.set_fixtures([wall])
+    for k in range(400):
+        rig.T_m[0, 3] = 0.03 * (k + 1) / 400
+        rig.step()
+    stop = x0[0] + 0.02 - rig.c.config.fixture_margin
+    assert rig.c.x_des[0] == pytest.approx(stop, abs=1e-6)
+    assert rig.c.fixture_state.constrained and rig.c.fixture_state.penetration > 0.03
