@@ -574,7 +574,10 @@ def main(argv=None) -> int:
                                stop=stop)
             result['loss_tool'] = network.tool
             result['loss_set'] = args.loss
-            result['loss_seen'] = network.loss_seen()
+            try:
+                result['loss_seen'] = network.loss_seen()
+            except Unavailable as exc:     # the run's figures stand without the counts
+                result['loss_seen_error'] = str(exc)
     except Unavailable as exc:
         print(f'two_sites: cannot run here: {exc}', file=sys.stderr)
         return 2
@@ -603,13 +606,15 @@ def summary(result: dict) -> str:
                                    f'{result.get("bag_error", "no bag")}'])
     pose, master = bag['rates_hz'].get('/master/pose'), bag.get('master_rate_hz')
     if pose and master:
-        lines.append(f'two_sites: /master/pose arrived at {pose:.0f} Hz of the master\'s '
-                     f'{master:.0f} Hz ({100 * pose / master:.1f} %)')
+        lines.append(f'two_sites: /master/pose arrived at {pose:.0f} Hz, the master\'s loop '
+                     f'ran at {master:.0f} Hz ({100 * pose / master:.1f} %)')
     missed = bag.get('recorder', {})
     if 'received./master/pose' in missed:
         got, lost = missed['received./master/pose'], missed.get('missed./master/pose', 0)
         lines.append(f'two_sites: the recorder missed {lost} of {got + lost} poses '
-                     f'({100 * lost / max(got + lost, 1):.2f} %, sequence gaps)')
+                     f'({100 * lost / max(got + lost, 1):.2f} %, sequence gaps): '
+                     f'{pose or 0:.0f} Hz arrived of {(pose or 0) * (got + lost) / max(got, 1):.0f}'
+                     ' Hz published')
     if 'pose_delay_ms' in bag:
         d = bag['pose_delay_ms']
         lines.append(f'two_sites: /master/pose across the veth, receive minus stamp: p50 '

@@ -89,7 +89,10 @@ def test_bad_loss_and_tool_are_refused_before_anything_is_made():
     assert code.returncode == 2 and '--loss must be 0 to under 1, got 1.5' in code.stderr
 
 
-def test_without_nft_the_loss_falls_back_to_netem_or_says_why(netns, monkeypatch):
+def test_without_nft_the_loss_falls_back_to_netem_or_says_why(monkeypatch):
+    # root and the tools are enough: a loss tool that fails is what is tested
+    if (reason := ts.netns_unavailable_reason(probe=False)) is not None:
+        pytest.skip(f'two sites on network namespaces: {reason}')
     real_which = ts.shutil.which
     monkeypatch.setattr(ts.shutil, 'which',
                         lambda name: None if name == 'nft' else real_which(name))
@@ -131,6 +134,7 @@ def test_the_default_session_teleoperates_across_a_veth_with_5_percent_loss(netn
 
     # The loss rule's own counts: 5 % each way, of enough packets to say so (measured:
     # 4.96 % of 64,721 forward, 4.70 % of 27,080 back).
+    assert 'loss_seen' in result, result.get('loss_seen_error')
     for direction, least in (('forward', 20_000), ('backward', 8_000)):
         seen = result['loss_seen'][direction]
         assert seen['packets'] > least and 0.035 < seen['loss'] < 0.065, (direction, seen)
@@ -139,8 +143,9 @@ def test_the_default_session_teleoperates_across_a_veth_with_5_percent_loss(netn
     figures = ts.bag_figures(bag)
     recorder = figures['recorder']
     # The poses came across, and through the loss: the recorder's sequence gaps are the
-    # packets dropped (measured 4.95 %); none would be lost had they gone around the veth
-    # through shared memory. The rate with margin for a loaded machine (measured 93.7 %).
+    # packets dropped (measured 4.95 %, so 95 % of the published rate arrived); none would
+    # be lost had they gone around the veth through shared memory. Against the master's
+    # own loop rate, stalls of a loaded machine too (measured 88.8 to 94.2 %).
     got, lost = recorder['received./master/pose'], recorder.get('missed./master/pose', 0)
     assert 0.02 < lost / (got + lost) < 0.10, recorder
     assert figures['rates_hz']['/master/pose'] >= 0.80 * figures['master_rate_hz'], figures
