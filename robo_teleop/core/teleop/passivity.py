@@ -19,7 +19,7 @@ monotone counters,
 
     E_in(n)  = E_in(n-1)  + max(-P(n), 0) dt,     E_out(n) = E_out(n-1) + max(P(n), 0) dt
 
-The power network (Ryu & Preusche 2007; Artigas et al. 2010): energy that leaves at one
+The power network (Ryu and Preusche; Artigas, Ryu, Preusche et al.): energy that leaves at one
 port must have entered at the other, so each side observes
 
     E_obs,m(n) = c_m E_in,s(n - T_sm) - E_out,m(n)
