@@ -25,6 +25,10 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
 - latency master -> command at the slave and -> the slave joint state
   computed with it: slave_sim's own run-long figures, likewise
   (``slave_command_latency_*``, ``slave_state_latency_*``);
+- the virtual fixtures, when master_device rendered some: the handle's depth in
+  the ``master_base`` forbidden regions over time, the largest force rendered
+  (/master/rendered_wrench), the slave tool's clearance from the ``slave_base``
+  ones (:func:`fixture_metrics`);
 - why tracking suffered, when it did: the physics steps slave_sim dropped
   behind real time (``slave_dropped_steps``, 1 ms each) and the cycles the
   controller's following-error window held the command for the arm
@@ -108,7 +112,7 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
             raw[topic]['stamp'].append(_stamp(msg.header))
             raw[topic]['q'].append(tuple(msg.position))
             raw[topic]['names'] = list(msg.name)
-        elif topic == '/master/force_feedback':
+        elif topic in ('/master/force_feedback', '/master/rendered_wrench'):
             f = msg.wrench.force
             raw[topic]['t'].append(t)
             raw[topic]['f'].append((f.x, f.y, f.z))
@@ -259,6 +263,7 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
         norm = np.linalg.norm(ff['f'], axis=1)
         m.update(force_feedback_max_n=float(norm.max()),
                  force_feedback_mean_n=float(norm.mean()))
+    m.update(fixture_metrics(series, status.get('master_device', {}), robot=robot))
     if (set_hz := status.get('bilateral_controller', {}).get('rate_set_hz')) is not None:
         m['loop_rate_set_hz'] = float(set_hz)
     set_hz = m.get('loop_rate_set_hz', JUDGED_RATE_HZ)
@@ -289,6 +294,46 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
     m['targets'] = checks
     if not_judged:
         m['targets_not_judged'] = not_judged
+    return m
+
+
+def fixture_metrics(series: dict, device_status: dict[str, str], *,
+                    robot: str = 'puma560') -> dict:
+    """The virtual fixtures of the run (master_device's ``fixtures_file`` on its status):
+    how deep the handle went into the ``master_base`` forbidden regions
+    (``fixture_penetration_max_mm``; the series ``_fixtures`` for the plot), the largest
+    force the device rendered, and how close the slave's tool (FK of the measured joints)
+    came to the ``slave_base`` ones (``fixture_slave_clearance_min_mm``: > 0, never in)."""
+    m: dict = {}
+    rendered = series.get('/master/rendered_wrench')
+    if rendered is not None and len(rendered['t']):
+        m['rendered_force_max_n'] = float(np.linalg.norm(rendered['f'], axis=1).max())
+    name = device_status.get('fixtures_file')
+    if not name:
+        return m
+    from robo_teleop.config.fixtures import load_fixtures
+    try:
+        fixtures = load_fixtures(name)
+    except (OSError, ValueError) as exc:
+        m['fixtures_error'] = str(exc)
+        return m
+    m['fixtures_file'] = name
+    forbidden = [f for f in fixtures if f.kind == 'forbidden']
+    master = [f for f in forbidden if f.frame == 'master_base']
+    mp = series.get('/master/pose')
+    if master and mp is not None and len(mp['t']):
+        depth = np.array([max(0.0, max(-f.shape.signed_distance(p) for f in master))
+                          for p in mp['p']])
+        m['fixture_penetration_max_mm'] = float(depth.max() * 1e3)
+        series['_fixtures'] = {'t': mp['t'], 'depth': depth}
+    slave = [f for f in forbidden if f.frame == 'slave_base']
+    js = series.get('/slave/joint_states')
+    if slave and js is not None and len(js['t']):
+        chain = load_chain(robot)
+        order = [js['names'].index(n) for n in chain.joint_names]
+        tool = chain.fk_batch(js['q'][:, order])[:, :3, 3]
+        m['fixture_slave_clearance_min_mm'] = 1e3 * float(min(
+            f.shape.signed_distance(p) for f in slave for p in tool))
     return m
 
 
@@ -346,6 +391,17 @@ def write_plots(series: dict, out: Path) -> list[Path]:
         ax.set(title='force feedback', xlabel='time [s]', ylabel='N')
         ax.legend(fontsize=8)
         save(fig, 'force_feedback.png')
+    fx, rw = series.get('_fixtures'), series.get('/master/rendered_wrench')
+    if fx is not None:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        ax.plot(fx['t'] - t_base, fx['depth'] * 1e3, label='handle depth in a forbidden '
+                'region [mm]')
+        if rw is not None:
+            ax.plot(rw['t'] - t_base, np.linalg.norm(rw['f'], axis=1),
+                    label='rendered |F| [N]', alpha=0.7)
+        ax.set(title='virtual fixtures: penetration and rendered force', xlabel='time [s]')
+        ax.legend(fontsize=8)
+        save(fig, 'fixtures.png')
     cmd = series.get('/slave/joint_command')
     if cmd is not None and len(cmd['t']) > 10:
         fig, ax = plt.subplots(figsize=(6, 3.5))

@@ -75,6 +75,10 @@ STACKS_WAIT_S = 1.0         # for a node that did not stop to print its stacks
 SESSION_MARGIN_S = 3.0      # a scripted run lasts the session plus this
 STARTUP_TIMEOUT_S = 60.0    # the nodes before master_device have this long to say they are up
 POSE_READERS = ('recorder', 'bilateral_controller')   # who subscribes /master/pose
+ENVIRONMENTS = ('remote', 'virtual')
+#: The nodes of --environment virtual (of those --nodes names): the master site alone.
+VIRTUAL_NODES = ('recorder', 'master_device')
+VIRTUAL_FIXTURES = 'fixtures/virtual_wall.yaml'
 # --loop-rate-hz: no faster than the design's 1 kHz; no slower than 50 Hz, where a pose
 # comes every 20 ms, inside the controller's 50 ms stale-master timeout.
 LOOP_RATE_RANGE_HZ = (50.0, 1000.0)
@@ -169,6 +173,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     link.add_argument('--link-seed', type=int, default=None, metavar='N',
                       help='seed of the loss and the jitter (0 to 2^31-1): the same seed, '
                            'the same link')
+    p.add_argument('--fixtures', default=None, metavar='FILE',
+                   help='virtual fixtures (config/fixtures/...): rendered by master_device, '
+                        'enforced on the slave by bilateral_controller '
+                        '(docs/virtual_fixtures.md)')
+    p.add_argument('--environment', choices=ENVIRONMENTS, default='remote',
+                   help='remote (default): the operator teleoperates the slave; virtual: '
+                        'master_device alone (with the recorder, and live_view with --live) '
+                        f'renders the fixtures, {VIRTUAL_FIXTURES} unless --fixtures says')
     p.add_argument('--live', action='store_true',
                    help='start live_view: the graph over the Foxglove WebSocket protocol '
                         '(config/nodes/live_view.yaml: ws://127.0.0.1:8765)')
@@ -181,6 +193,12 @@ def plan(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
     unknown = [n for n in wanted if n not in NODES]
     if unknown:
         raise LaunchError(f'unknown node(s) {", ".join(unknown)}; known: {", ".join(NODES)}')
+    if args.environment == 'virtual':
+        if link_values(args):
+            raise LaunchError('--environment virtual has no slave site: no --link-* options')
+        wanted = [n for n in wanted if n in VIRTUAL_NODES]
+        if 'master_device' not in wanted:
+            raise LaunchError('--environment virtual needs master_device (in --nodes)')
     if not wanted:
         raise LaunchError('--nodes names no node')
     if link_values(args):
@@ -238,6 +256,17 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     if args.scene is not None:   # the same obstacles for the physics and both checks
         for node in ('slave_sim', 'trajectory_generator', 'bilateral_controller'):
             put(node, 'scene', args.scene)
+    fixtures = args.fixtures
+    if fixtures is None and args.environment == 'virtual':
+        fixtures = VIRTUAL_FIXTURES
+    if fixtures is not None:
+        from robo_teleop.config.fixtures import load_fixtures
+        try:        # checked here: a bad file stops the launch before any node starts
+            load_fixtures(fixtures)
+        except (OSError, ValueError) as exc:
+            raise LaunchError(f'--fixtures: {exc}') from None
+        for node in ('master_device', 'bilateral_controller'):
+            put(node, 'fixtures', fixtures)
     if args.mode is not None:
         put('bilateral_controller', 'mode', args.mode)
     if args.gui:
@@ -770,7 +799,8 @@ def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
                 'slave_command_latency_p99_ms', 'slave_state_latency_p50_ms',
                 'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm',
                 'slave_dropped_steps', 'controller_following_cycles',
-                'force_feedback_max_n'):
+                'force_feedback_max_n', 'rendered_force_max_n', 'fixture_penetration_max_mm',
+                'fixture_slave_clearance_min_mm'):
         if key in metrics:
             print(f'  {key:30s} {metrics[key]:10.3f}', flush=True)
     for key, check in metrics.get('targets', {}).items():

@@ -659,3 +659,35 @@ def test_live_refuses_without_the_node_or_its_params_file(tmp_path, monkeypatch,
     assert lt.main(['--nodes', 'kinematics', '--live']) == 2
     assert '--live: the live_view node is not installed' in capsys.readouterr().err
     assert 'live_view' not in dict(lt.plan(lt.parse_args(['--nodes', 'kinematics'])))
+
+
+def test_environment_virtual_runs_the_master_alone_and_reports_the_wall(tmp_path):
+    # 8 s into the default session the hand moves 25 mm forward of home: 13 mm behind the
+    # virtual wall 12 mm ahead of it (config/fixtures/virtual_wall.yaml), which the device
+    # renders.
+    out = tmp_path / 'o'
+    code, text = run('--environment', 'virtual', '--duration', '12', '--out', str(out),
+                     '--no-status', timeout=90)
+    assert code == 0, text[-4000:]
+    assert 'launch: started recorder, master_device (' in text, text[-3000:]
+    assert 'launch: all nodes stopped cleanly' in text
+    metrics = json.loads((out / 'report' / 'metrics.json').read_text())
+    assert metrics['fixtures_file'] == 'fixtures/virtual_wall.yaml'
+    # the hand pulls 13 mm behind the wall at 300 N/m; the wall holds it a few mm in
+    assert 1.0 < metrics['fixture_penetration_max_mm'] < 10.0, metrics
+    assert 1.0 < metrics['rendered_force_max_n'] <= 3.3 + 1e-6, metrics
+    assert 'fixtures.png' in metrics['plots']
+    assert '/slave/joint_states' not in metrics['message_counts']
+
+
+def test_a_bad_fixture_file_or_a_virtual_run_with_a_link_starts_nothing(tmp_path):
+    bad = tmp_path / 'f.yaml'
+    bad.write_text('fixtures: [{name: w, shape: plane, kind: forbidden, frame: master_base, '
+                   'pose: {position: [0.2, 0, 0.13], normal: [-1, 0, 0]}, '
+                   'stiffness: 5000.0, damping: 2.0}]\n')
+    code, out = run('--nodes', 'kinematics', '--fixtures', str(bad))
+    assert code == 2 and 'started' not in out
+    assert f'--fixtures: {bad}: fixtures[0].stiffness must be in (0, 400] N/m' in out, out
+    code, out = run('--environment', 'virtual', '--link-delay-ms', '50')
+    assert code == 2 and 'started' not in out
+    assert '--environment virtual has no slave site' in out
