@@ -6,9 +6,15 @@ its ``ros2msg`` schema, each topic at most ``max_rate_hz`` per publisher (the ne
 wins; ``ros.live_channels``). Three channels of its own draw the arm for the 3D panel:
 ``/live_view/transforms`` (foxglove.FrameTransforms of the URDF's links, from the core FK
 of ``/slave/joint_states``), ``/live_view/scene`` (the ``scene``'s obstacles) and
-``/live_view/contact_force`` (the force on the tool, ``/slave/wrench``, as an arrow). The
-URDF is ``/robot_description``, forwarded like any topic and sent again to each client
-that subscribes to it. How to open it: docs/live_view.md.
+``/live_view/contact_force`` (the force on the tool, ``/slave/wrench``, as an arrow), and
+``/live_view/fixtures`` (the ``fixtures`` file's virtual fixtures in ``slave_base``: the
+``master_base`` ones through the controller's ``teleop/mapping`` while it maps the hand).
+The URDF is ``/robot_description``, forwarded like any topic and sent again to each
+client that subscribes to it. How to open it: docs/live_view.md.
+
+The SDK's server listens on a loopback port of its own; ``host:port`` is a front
+(``ros.foxglove_compat``) that relays each connection to it, so clients that speak the
+protocol under its old name, ``foxglove.websocket.v1``, connect as well as current ones.
 
 Each client's outbox holds ``client_backlog`` messages; a client that does not read loses
 the oldest, counted on status as ``dropped`` (ros.live_channels says how). Bad clients
@@ -18,6 +24,7 @@ the oldest, counted on status as ``dropped`` (ros.live_channels says how). Bad c
 from __future__ import annotations
 
 import logging
+import math
 import re
 import threading
 import time
@@ -27,21 +34,27 @@ from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
 from foxglove.websocket import ServerListener
 from rclpy.clock import Clock, ClockType
 from rclpy.logging import get_logger
+from std_msgs.msg import Float64MultiArray
 
+from robo_teleop.config.fixtures import load_fixtures
 from robo_teleop.config.paths import config_path
 from robo_teleop.config.robot import load_chain
 from robo_teleop.config.scene import load_scene
 from robo_teleop.ros.base_node import OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.cdr import JointStateDecoder, decode_wrench_stamped, raw_stamp_ns
+from robo_teleop.ros.conversions import mapping_to_arrays
+from robo_teleop.ros.foxglove_compat import SubprotocolFront
 from robo_teleop.ros.graph import is_hidden, message_class
 from robo_teleop.ros.live_channels import (
     ClientWatch,
     ForwardedTopic,
+    fixture_entities,
     force_arrow,
     link_transforms,
     scene_entities,
 )
 from robo_teleop.ros.params import Param
+from robo_teleop.ros.qos import LATCHED_QOS
 from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'live_view'
@@ -50,6 +63,10 @@ JOINT_STATES, WRENCH = '/slave/joint_states', '/slave/wrench'
 TRANSFORMS_TOPIC = '/live_view/transforms'
 SCENE_TOPIC = '/live_view/scene'
 CONTACT_TOPIC = '/live_view/contact_force'
+FIXTURES_TOPIC = '/live_view/fixtures'
+MASTER_FRAME = 'master_base'
+#: Where the SDK's own server listens: the front (host:port) is the way in.
+SDK_HOST = '127.0.0.1'
 SCENE_PERIOD_S = 1.0          # the obstacles again, for clients that came later
 WATCH_PERIOD_S = 0.1          # the clients' connections read from the kernel
 
@@ -114,6 +131,9 @@ class LiveView(TeleopNode):
               read_only=True),
         Param('discovery_period', 0.5, 'how often the graph is polled for new topics', 's',
               range=(0.05, 10.0), read_only=True),
+        Param('fixtures', '', "virtual fixtures drawn, relative to config/ ('': none); "
+              "master_base ones through the controller's teleop/mapping (use the file "
+              'master_device and bilateral_controller have)', read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -131,6 +151,17 @@ class LiveView(TeleopNode):
             self._exclude = re.compile(pattern) if pattern else None
         except re.error as exc:
             raise StartupError(f'exclude_regex is not a valid regex: {exc}') from None
+        try:
+            # Only drawn here: no device limits to check them against (the device does that).
+            fixtures = (load_fixtures(self.param('fixtures'), max_stiffness=math.inf,
+                                      max_damping=math.inf)
+                        if self.param('fixtures') else ())
+        except (OSError, ValueError) as exc:
+            raise StartupError(f'fixtures: {exc}') from None
+        self._fixtures_slave = tuple(f for f in fixtures if f.frame == BASE_FRAME)
+        self._fixtures_master = tuple(f for f in fixtures if f.frame == MASTER_FRAME)
+        self._mapping: tuple[float, tuple[float, ...]] | None = None    # (scale, offset)
+        self._fixture_updates = 0
         self._joints = JointStateDecoder(self._chain.joint_names)
         self.topics: dict[str, ForwardedTopic] = {}
         self._refused: set[str] = set()
@@ -141,6 +172,10 @@ class LiveView(TeleopNode):
         self._transforms = FrameTransformsChannel(TRANSFORMS_TOPIC, context=self._fox)
         self._scene_channel = SceneUpdateChannel(SCENE_TOPIC, context=self._fox)
         self._contact = SceneUpdateChannel(CONTACT_TOPIC, context=self._fox)
+        self._fixtures_channel = SceneUpdateChannel(FIXTURES_TOPIC, context=self._fox)
+        if self._fixtures_master:
+            self.create_subscription(Float64MultiArray, 'teleop/mapping', self._on_mapping,
+                                     LATCHED_QOS)
         backlog = self.param('client_backlog')
         self._watch = ClientWatch(0, backlog)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -149,20 +184,32 @@ class LiveView(TeleopNode):
         self.create_timer(SCENE_PERIOD_S, self._send_scene, clock=steady)
         self.create_timer(WATCH_PERIOD_S, self._watch.poll, clock=steady)
         # Last: nothing after it may fail, or the server would outlive a node that did not start.
-        host = self.param('host')
+        host, port = self.param('host'), self.param('port')
         try:
             self._server = foxglove.start_server(
-                name='robo_teleop live_view', host=host, port=self.param('port'),
+                name='robo_teleop live_view', host=SDK_HOST, port=0,
                 context=self._fox, server_listener=self._listener,
                 message_backlog_size=backlog)
-        except Exception as exc:    # the SDK raises its own errors (port in use, bad host)
+        except Exception as exc:    # the SDK raises its own errors
             self._sdk_log.node = None
-            raise StartupError(f'cannot serve on {host}:{self.param("port")}: {exc}') from None
-        self.port = self._watch.port = self._server.port
+            raise StartupError(f'cannot start the Foxglove server: {exc}') from None
+        try:
+            self._front = SubprotocolFront(
+                host, port, self._server.port,
+                on_reject=lambda reason: self.reject('client', reason),
+                on_info=lambda text: self.get_logger().info(text))
+        except OSError as exc:      # port in use, an address this machine does not have
+            self._server.stop()
+            self._sdk_log.node = None
+            raise StartupError(f'cannot serve on {host}:{port}: {exc}') from None
+        # The SDK's end of each relayed connection is the one whose outbox fills and drops.
+        self._watch.port = self._server.port
+        self.port = self._front.port
         self.url = f'ws://{host}:{self.port}'
         self.get_logger().info(
             f'serving {self.url} (Foxglove WebSocket): every topic at most '
-            f'{self.param("max_rate_hz"):g} Hz, scene {self._scene.name!r}')
+            f'{self.param("max_rate_hz"):g} Hz, scene {self._scene.name!r}, '
+            f'{len(fixtures)} fixture(s)')
         self._discover()
 
     # -- discovery (as the recorder's) ---------------------------------------------------------
@@ -209,6 +256,12 @@ class LiveView(TeleopNode):
         sent = 0
         for topic in self.topics.values():
             chosen = topic.take()
+            # The 3D channels whether or not anyone takes their sources: a 3D panel
+            # subscribes to the transforms, not to the joint states.
+            if chosen and topic.name == JOINT_STATES:
+                self._send_transforms(*chosen[-1])
+            elif chosen and topic.name == WRENCH:
+                self._send_arrow(*chosen[-1])
             if not topic.channel.has_sinks():
                 continue
             if not chosen and topic.latched and topic.latest is not None \
@@ -217,12 +270,10 @@ class LiveView(TeleopNode):
             for data, info in chosen:
                 topic.forward(data, info['received_timestamp'])
             sent += len(chosen)
-            if chosen and topic.name == JOINT_STATES:
-                self._send_transforms(*chosen[-1])
-            elif chosen and topic.name == WRENCH:
-                self._send_arrow(*chosen[-1])
         if self._scene_channel.id() in resend:
             self._send_scene()
+        if self._fixtures_channel.id() in resend:
+            self._send_fixtures()
         self._watch.forwarded(sent)
 
     def _send_transforms(self, data: bytes, info: dict) -> None:
@@ -255,6 +306,36 @@ class LiveView(TeleopNode):
     def _send_scene(self) -> None:
         if self._scene_channel.has_sinks():
             self._scene_channel.log(scene_entities(self._scene, time.time_ns(), WORLD_FRAME))
+        self._send_fixtures()
+
+    # -- fixtures ------------------------------------------------------------------------------
+    def _on_mapping(self, msg: Float64MultiArray) -> None:
+        try:
+            scale, offset, engaged = mapping_to_arrays(msg)
+        except ValueError as exc:
+            self.reject('teleop/mapping', f'{exc}; the master fixtures stay as drawn')
+            return
+        mapping = (scale, tuple(offset.tolist())) if engaged else None
+        if mapping != self._mapping:
+            self._mapping = mapping
+            self._send_fixtures()
+
+    def _send_fixtures(self) -> None:
+        """The fixtures in slave_base: the master's mapped as the controller maps the hand
+        now, deleted while it does not (clutched, rate mode, not engaged)."""
+        if not (self._fixtures_slave or self._fixtures_master) \
+                or not self._fixtures_channel.has_sinks():
+            return
+        shown, hidden = list(self._fixtures_slave), []
+        mapping = self._mapping
+        for f in self._fixtures_master:
+            if mapping is None:
+                hidden.append(f.name)
+            else:
+                shown.append(f.in_frame(BASE_FRAME, mu=mapping[0], offset=mapping[1]))
+        self._fixtures_channel.log(fixture_entities(shown, time.time_ns(), BASE_FRAME,
+                                                    hidden=hidden))
+        self._fixture_updates += 1
 
     # -- status ----------------------------------------------------------------------------------
     def status_values(self) -> dict[str, object]:
@@ -267,7 +348,12 @@ class LiveView(TeleopNode):
             'skipped': sum(t.skipped for t in self.topics.values()),
             'dropped': self._watch.dropped,
             'transforms_sent': self._transforms_sent, 'arrows_sent': self._arrows_sent,
+            'legacy_clients': self._front.translated,
+            'fixtures': len(self._fixtures_slave) + len(self._fixtures_master),
+            'fixture_updates': self._fixture_updates,
         }
+        if self._fixtures_master:
+            values['master_fixtures_mapped'] = self._mapping is not None
         if self._watch.error:
             values['watch_error'] = self._watch.error
         for t in self.topics.values():
@@ -284,6 +370,7 @@ class LiveView(TeleopNode):
     def on_shutdown(self) -> None:
         # The context is still valid here (ros.runner); the SDK's threads stop with the server.
         self._sdk_log.node = None
+        self._front.stop()
         self._server.stop()
         get_logger(f'{NODE_NAME}.server').info(
             f'stopped: {sum(t.forwarded for t in self.topics.values())} messages forwarded, '

@@ -14,8 +14,9 @@
   counted as dropped. The SDK does not tell which connection is which client, so that
   count takes every channel with a subscriber: exact for one client or clients that
   subscribe alike, an upper bound otherwise.
-- :func:`link_transforms`, :func:`scene_entities`, :func:`force_arrow`: the arm, the
-  scene and the contact force as ``foxglove.messages`` for the 3D panel. Link frames are
+- :func:`link_transforms`, :func:`scene_entities`, :func:`fixture_entities`,
+  :func:`force_arrow`: the arm, the scene, the virtual fixtures and the contact force as
+  ``foxglove.messages`` for the 3D panel. Link frames are
   the URDF's (``core.kinematics.urdf``): ``link_i`` is DH frame ``i`` moved back by
   ``link_transform(chain, i - 1)``, from the core FK, no tf2.
 """
@@ -37,9 +38,13 @@ from foxglove.messages import (
     ArrowPrimitive,
     Color,
     CubePrimitive,
+    CylinderPrimitive,
     Duration,
     FrameTransform,
     FrameTransforms,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
     Pose,
     Quaternion,
     SceneEntity,
@@ -56,11 +61,20 @@ from robo_teleop.bag import MESSAGE_ENCODING, SCHEMA_ENCODING, message_definitio
 from robo_teleop.core.kinematics import SerialChain, link_transform
 from robo_teleop.core.math.quaternions import rot_to_quat
 from robo_teleop.core.planning.scene import Box, Scene
+from robo_teleop.core.teleop import (
+    BoxShape,
+    CylinderShape,
+    Fixture,
+    LineShape,
+    PlaneShape,
+    SphereShape,
+)
 from robo_teleop.ros.graph import adapted_qos
 
 __all__ = [
     'ClientWatch',
     'ForwardedTopic',
+    'fixture_entities',
     'force_arrow',
     'link_transforms',
     'scene_entities',
@@ -312,6 +326,86 @@ def scene_entities(scene: Scene, stamp_ns: int, frame_id: str) -> SceneUpdate:
                                     lifetime=Duration(sec=0, nsec=0), frame_locked=True,
                                     **shapes))
     return SceneUpdate(entities=entities)
+
+
+#: Fixtures as drawn: translucent, red for what must not be entered, green for guides.
+FIXTURE_COLOURS = {'forbidden': (1.0, 0.25, 0.2, 0.35), 'guide': (0.2, 0.85, 0.35, 0.6)}
+#: A plane (an unbounded half-space) as a square slab this wide and thick, its face on the
+#: plane and its body on the forbidden side; a line guide as a segment this long each way.
+PLANE_SIDE_M = 1.0
+PLANE_THICKNESS_M = 0.002
+LINE_HALF_LENGTH_M = 0.5
+LINE_THICKNESS_PX = 3.0
+
+
+def _with_z_along(axis) -> np.ndarray:
+    """A rotation whose z axis is the unit vector ``axis``."""
+    z = np.asarray(axis, dtype=float)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _primitive_pose(position, rotation=None) -> Pose:
+    T = np.eye(4)
+    T[:3, 3] = position
+    if rotation is not None:
+        T[:3, :3] = rotation
+    p, q = _pose(T)
+    return Pose(position=p, orientation=q)
+
+
+def fixture_entities(fixtures, stamp_ns: int, frame_id: str, *, hidden=()) -> SceneUpdate:
+    """One entity ``fixture/<name>`` per fixture (their geometry already in ``frame_id``):
+    boxes as cubes, spheres, capped cylinders, planes as a thin square slab
+    (``PLANE_SIDE_M``) on the forbidden side, line guides as a segment; translucent, coloured
+    by kind (``FIXTURE_COLOURS``). ``hidden`` names fixtures to delete instead (the
+    master's while the controller does not map the hand). ValueError for a shape it does
+    not know."""
+    stamp, entities = _timestamp(stamp_ns), []
+    for f in fixtures:
+        if not isinstance(f, Fixture):
+            raise ValueError(f'not a Fixture: {f!r}')
+        colour = Color(**dict(zip('rgba', FIXTURE_COLOURS[f.kind])))
+        shape = f.shape
+        if isinstance(shape, BoxShape):
+            sx, sy, sz = (float(v) for v in shape.size)
+            prims = {'cubes': [CubePrimitive(pose=_primitive_pose(shape.centre, shape.rotation),
+                                             size=Vector3(x=sx, y=sy, z=sz), color=colour)]}
+        elif isinstance(shape, SphereShape):
+            d = 2.0 * float(shape.radius)
+            prims = {'spheres': [SpherePrimitive(pose=_primitive_pose(shape.centre),
+                                                 size=Vector3(x=d, y=d, z=d), color=colour)]}
+        elif isinstance(shape, CylinderShape):
+            d = 2.0 * float(shape.radius)
+            prims = {'cylinders': [CylinderPrimitive(
+                pose=_primitive_pose(shape.centre, shape.rotation),
+                size=Vector3(x=d, y=d, z=float(shape.length)), bottom_scale=1.0, top_scale=1.0,
+                color=colour)]}
+        elif isinstance(shape, PlaneShape):
+            n = np.asarray(shape.normal, dtype=float)
+            centre = np.asarray(shape.point, dtype=float) - 0.5 * PLANE_THICKNESS_M * n
+            prims = {'cubes': [CubePrimitive(pose=_primitive_pose(centre, _with_z_along(n)),
+                                             size=Vector3(x=PLANE_SIDE_M, y=PLANE_SIDE_M,
+                                                          z=PLANE_THICKNESS_M),
+                                             color=colour)]}
+        elif isinstance(shape, LineShape):
+            p, d = np.asarray(shape.point, dtype=float), np.asarray(shape.direction, dtype=float)
+            ends = [p - LINE_HALF_LENGTH_M * d, p + LINE_HALF_LENGTH_M * d]
+            prims = {'lines': [LinePrimitive(
+                type=LinePrimitiveLineType.LineStrip, pose=_primitive_pose(np.zeros(3)),
+                thickness=LINE_THICKNESS_PX, scale_invariant=True,
+                points=[Point3(x=float(a), y=float(b), z=float(c)) for a, b, c in ends],
+                color=colour)]}
+        else:
+            raise ValueError(f'fixture {f.name!r}: no drawing for shape {shape!r}')
+        entities.append(SceneEntity(timestamp=stamp, frame_id=frame_id, id=f'fixture/{f.name}',
+                                    lifetime=Duration(sec=0, nsec=0), frame_locked=True,
+                                    **prims))
+    deletions = [SceneEntityDeletion(timestamp=stamp, type=SceneEntityDeletionType.MatchingId,
+                                     id=f'fixture/{name}') for name in hidden]
+    return SceneUpdate(deletions=deletions, entities=entities)
 
 
 #: The contact arrow: metres per newton (slave_sim's markers use the same), and the least
