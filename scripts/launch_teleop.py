@@ -67,7 +67,8 @@ LINK_PARAMETERS = {'delay_ms': ('--link-delay-ms', 0.0, 2000.0),
 LINK_SEED_RANGE = (0, 2**31 - 1)
 # master_device's topics the link carries, each way: onto the master site's names.
 LINK_SITE_PREFIX = '/master_site'
-LINK_CARRIED = ('master/pose', 'master/buttons', 'master/force_feedback')
+LINK_CARRIED = ('master/pose', 'master/buttons', 'master/port_energy',
+                'master/force_feedback', 'slave/port_energy')
 OPERATORS = ('scripted', 'replay', 'keyboard', 'joy')
 MODES = ('position', 'rate', 'trajectory', 'hold')
 STOP_TIMEOUT_S = 10.0

@@ -31,7 +31,9 @@ def imported_roots(paths) -> set[str]:
                 names |= {a.name.split('.')[0] for a in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names.add(node.module.split('.')[0])
-    return names - set(sys.stdlib_module_names) - {'robo_teleop'}
+    # a script may import another script beside it (scripts/ is on its path)
+    scripts = {p.stem for p in (ROOT / 'scripts').glob('*.py')}
+    return names - set(sys.stdlib_module_names) - {'robo_teleop'} - scripts
 
 
 def declared() -> tuple[set[str], str]:

@@ -41,7 +41,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Float64MultiArray
@@ -65,8 +65,10 @@ from robo_teleop.ros.base_node import ERROR, OK, WARN, StartupError, TeleopNode
 from robo_teleop.ros.cdr import (
     JointStateDecoder,
     JointStateEncoder,
+    Vector3StampedEncoder,
     WrenchStampedEncoder,
     decode_pose_stamped,
+    decode_vector3_stamped,
     decode_wrench_stamped,
     raw_stamp_ns,
 )
@@ -144,6 +146,12 @@ class BilateralController(TeleopNode):
         # fixtures where the hand meets them (latched: a device that starts late gets it).
         self.mapping_pub = self.create_publisher(Float64MultiArray, 'teleop/mapping',
                                                  LATCHED_QOS)
+        # The channel's two ports exchange their E_in (docs/passivity.md): the slave port's
+        # goes back with every force feedback, the master port's comes with the poses.
+        self.energy_pub = self.create_publisher(Vector3Stamped, 'slave/port_energy', SENSOR_QOS)
+        self._energy_enc = Vector3StampedEncoder('master_base')
+        self._energy_sub = self.create_polled_subscription(Vector3Stamped, 'master/port_energy',
+                                                           SENSOR_QOS)
         self._mapping_sent: tuple | None = None
         # The 1 kHz streams come in raw and are read straight from their CDR bytes.
         self._joint_decoder = JointStateDecoder(self.names)
@@ -208,6 +216,8 @@ class BilateralController(TeleopNode):
                 self.controller.set_mode(p.value)
             elif p.name == 'scale':
                 self.controller.set_mu(p.value)
+            elif p.name == 'passivity':
+                self.controller.set_passivity(p.value)
             elif p.name == 'feedback':
                 cfg.feedback = p.value
                 self._subscribe_wrench(p.value == 'force_reflection')
@@ -397,6 +407,11 @@ class BilateralController(TeleopNode):
     def _take_inputs(self) -> None:
         for raw, _ in self._joint_sub.take_all():
             self._on_joint_states(raw)
+        for raw, _ in self._energy_sub.take_all():
+            try:
+                self.controller.update_master_energy(decode_vector3_stamped(raw)[1][0])
+            except ValueError as exc:
+                self.reject('master/port_energy', str(exc))
         if self._wrench_sub is not None:
             for raw, _ in self._wrench_sub.take_all():
                 self._on_wrench(raw)
@@ -429,6 +444,9 @@ class BilateralController(TeleopNode):
             self._stats.add_latency(self.get_clock().now().nanoseconds * 1e-9
                                     - self._master_stamp)
         self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
+        port = self.controller.passivity_port
+        self.energy_pub.publish(self._energy_enc.encode(
+            stamp, (port.energy_in_j, port.energy_out_j, port.energy_observed_j)))
         self._publish_mapping()
         self._stats.add_cost(time.perf_counter() - started)
 
@@ -475,6 +493,13 @@ class BilateralController(TeleopNode):
                           limited=','.join(r.limited) or 'none',
                           following_error_rad=r.following_error,
                           force_n=float(np.linalg.norm(r.force)))
+        port = c.passivity_port
+        values.update(passivity=('on' if port.enabled else
+                                 'off' if c.master_energy_seen or not c.config.passivity
+                                 else "waiting for the master port's energy"),
+                      energy_observed_j=port.energy_observed_j,
+                      energy_dissipated_j=port.energy_dissipated_j,
+                      passivity_drift_mm=1e3 * float(np.linalg.norm(port.drift)))
         if c.fixtures:
             e = c.fixture_state
             values.update(fixtures=len(c.fixtures),

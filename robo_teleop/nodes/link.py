@@ -117,9 +117,9 @@ class Link(TeleopNode):
               range=(0, 2**31 - 1)),
         Param('reorder', False, 'let jitter reorder messages (each its own delay); false: '
               'the delay varies slowly enough that order is kept'),
-        Param('forward_topics', ['/master/pose', '/master/buttons'],
+        Param('forward_topics', ['/master/pose', '/master/buttons', '/master/port_energy'],
               'carried master -> slave: <site_prefix><topic> -> <topic>', read_only=True),
-        Param('backward_topics', ['/master/force_feedback'],
+        Param('backward_topics', ['/master/force_feedback', '/slave/port_energy'],
               'carried slave -> master: <topic> -> <site_prefix><topic>', read_only=True),
         Param('site_prefix', '/master_site', "the master site's namespace for the carried "
               'topics', read_only=True),

@@ -62,7 +62,7 @@ import atexit
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Float64MultiArray
@@ -75,6 +75,7 @@ from robo_teleop.core.device.device_world import DeviceWorld
 from robo_teleop.core.device.haptic_device import JOINT_NAMES
 from robo_teleop.core.device.haptic_rendering import CouplingEnergyObserver, GodObjectRenderer
 from robo_teleop.core.math.timing import RollingWindow
+from robo_teleop.core.teleop.passivity import ImpedancePassivityController
 from robo_teleop.core.teleop.virtual_fixtures import slave_to_master_fixtures
 from robo_teleop.operators import (
     JoyOperator,
@@ -88,7 +89,9 @@ from robo_teleop.ros.cdr import (
     JointStateEncoder,
     PoseStampedEncoder,
     TwistStampedEncoder,
+    Vector3StampedEncoder,
     WrenchStampedEncoder,
+    decode_vector3_stamped,
     decode_wrench_stamped,
 )
 from robo_teleop.ros.conversions import mapping_to_arrays, ns_to_stamp
@@ -167,6 +170,8 @@ class MasterDevice(TeleopNode):
               'the subscribers (with a warning)', 's', range=(0.0, 3600.0)),
         Param('fixtures', '', "virtual fixtures rendered in the device loop, relative to "
               "config/ ('': none); slave_base ones through the controller's teleop/mapping"),
+        Param('passivity', True, 'time-domain passivity of the channel to the slave: the '
+              'force feedback damped by what the slave port has put in (docs/passivity.md)'),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -211,6 +216,14 @@ class MasterDevice(TeleopNode):
         self._fixture = None                  # the last RenderedForce
         self._feedback = np.zeros(3)          # the force feedback part of the last command
 
+        # The channel's master port (docs/passivity.md): the feedback it renders against the
+        # handle's motion, damped by what the slave port put in; until the slave's energy
+        # comes it observes only (a controller without passivity starves nobody).
+        self.passivity = ImpedancePassivityController(max_damping=self.params.max_damping,
+                                                      enabled=False)
+        self._slave_energy_seen = False
+        self._x_previous: np.ndarray | None = None
+
         # loop state and figures
         self._t0 = time.monotonic()
         self._last_cycle: float | None = None
@@ -249,6 +262,11 @@ class MasterDevice(TeleopNode):
         # tick takes what came since the last (ros.polled).
         self._force_sub = self.create_polled_subscription(WrenchStamped, 'master/force_feedback',
                                                           SENSOR_QOS)
+        self._energy_sub = self.create_polled_subscription(Vector3Stamped, 'slave/port_energy',
+                                                           SENSOR_QOS)
+        self.energy_pub = self.create_publisher(Vector3Stamped, 'master/port_energy',
+                                                SENSOR_QOS)
+        self._energy_enc = Vector3StampedEncoder(BASE_FRAME)
         if isinstance(self.operator, JoyOperator):
             self.create_subscription(Joy, self.param('joy_topic'), self._on_joy, JOY_QOS)
         if isinstance(self.operator, KeyboardOperator):
@@ -303,6 +321,8 @@ class MasterDevice(TeleopNode):
         self._cache_parameters()
         op = self.operator
         for p in params:
+            if p.name == 'passivity':
+                self.passivity.enabled = p.value and self._slave_energy_seen
             if isinstance(op, KeyboardOperator) and p.name == 'keyboard_step':
                 op.step = p.value
             elif isinstance(op, KeyboardOperator) and p.name == 'keyboard_speed':
@@ -330,6 +350,17 @@ class MasterDevice(TeleopNode):
             return
         self._force_cmd = force
         self._force_time = time.monotonic()
+
+    def _on_slave_energy(self, raw: bytes) -> None:
+        try:
+            _, energy = decode_vector3_stamped(raw)
+            self.passivity.receive(energy[0])
+        except ValueError as exc:
+            self.reject('slave/port_energy', str(exc))
+            return
+        if not self._slave_energy_seen:
+            self._slave_energy_seen = True
+            self.passivity.enabled = self.param('passivity')
 
     def _on_mapping(self, msg: Float64MultiArray) -> None:
         try:
@@ -396,6 +427,8 @@ class MasterDevice(TeleopNode):
         start = time.perf_counter()
         for raw, _ in self._force_sub.take_all():
             self._on_force(raw)
+        for raw, _ in self._energy_sub.take_all():
+            self._on_slave_energy(raw)
         now = time.monotonic()
         # The simulated device is brought to this moment and sampled at it: the stamp.
         stamp_ns = self.get_clock().now().nanoseconds
@@ -428,6 +461,11 @@ class MasterDevice(TeleopNode):
             self.pose_pub.publish(self._pose_enc.encode_transform(
                 stamp_ns, self.driver.handle_pose(self._q)))
             self._pose_time = now
+            # The port's energies with the pose: E_in is what the slave port may spend (and
+            # E_out, E_obs, for the record).
+            p = self.passivity
+            self.energy_pub.publish(self._energy_enc.encode(
+                stamp_ns, (p.energy_in_j, p.energy_out_j, p.energy_observed_j)))
         v = self._finish(dt)
         if self.cycles % self._aux_divisor == 0:
             self.twist_pub.publish(self._twist_enc.encode(stamp_ns, v[:3], v[3:]))
@@ -459,12 +497,17 @@ class MasterDevice(TeleopNode):
         twist (6,)."""
         driver, q, qd = self.driver, self._q, self._qd
         v = driver.handle_twist(q, qd)
+        x = driver.handle_pose(q)[:3, 3]
         feedback = self._force_cmd if self._watchdog == WATCHDOG_OK else ZERO3
+        if self._x_previous is not None and dt > 0.0:
+            # The port's velocity as the slave's sees it: the motion between two poses.
+            feedback = self.passivity.step(feedback, (x - self._x_previous) / dt, dt)
+        self._x_previous = x
         force = feedback
         if self.renderer is not None and dt > 0.0:
             if self._fixtures_slave:
                 self._fixtures_now()
-            out = self._fixture = self.renderer.step(driver.handle_pose(q)[:3, 3], v[:3], dt=dt)
+            out = self._fixture = self.renderer.step(x, v[:3], dt=dt)
             self.coupling.update(out.force, v[:3], dt=dt, stored_energy=out.stored_energy)
             force = feedback + out.force
         self._feedback = feedback
@@ -514,6 +557,13 @@ class MasterDevice(TeleopNode):
                 'slave_fixtures_mapped': self._mapped is not None,
                 'coupling_energy_j': self.coupling.dissipated_energy,
             })
+        p = self.passivity
+        values.update(passivity=('on' if p.enabled else
+                                 'off' if self._slave_energy_seen or not self.param('passivity')
+                                 else 'waiting for the slave port\'s energy'),
+                      energy_observed_j=p.energy_observed_j,
+                      energy_dissipated_j=p.energy_dissipated_j,
+                      passivity_damping=p.damping)
         duration = getattr(self.operator, 'duration', None)
         if duration is not None:
             values['session_duration_s'] = duration

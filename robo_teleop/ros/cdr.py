@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
@@ -42,8 +42,10 @@ __all__ = [
     'JointStateEncoder',
     'PoseStampedEncoder',
     'TwistStampedEncoder',
+    'Vector3StampedEncoder',
     'WrenchStampedEncoder',
     'decode_pose_stamped',
+    'decode_vector3_stamped',
     'decode_wrench_stamped',
     'encode_clock',
     'encode_diagnostic_status',
@@ -217,6 +219,24 @@ def decode_wrench_stamped(raw: bytes) -> tuple[float, str, np.ndarray, np.ndarra
     return stamp, frame_id, v[:3].copy(), v[3:].copy()
 
 
+def decode_vector3_stamped(raw: bytes) -> tuple[float, np.ndarray]:
+    """Raw geometry_msgs/Vector3Stamped -> (stamp s, vector (3,)); ValueError if malformed
+    or not finite."""
+    if raw[:2] != _CDR_LE:
+        msg = _deserialize(raw, Vector3Stamped)
+        v = np.array([msg.vector.x, msg.vector.y, msg.vector.z])
+        stamp = stamp_to_sec(msg.header.stamp)
+    else:
+        try:
+            stamp, off = _header_end(raw)
+            v, _ = _doubles(raw, _align(off, 8), 3)
+        except _PARSE_ERRORS as exc:
+            raise _malformed('Vector3Stamped', raw, exc) from None
+    if not all_finite(v):
+        raise ValueError(f'vector contains NaN or Inf: {v}')
+    return stamp, v.copy()
+
+
 # -- raw CDR encoders: the 1 kHz publishers ---------------------------------------------
 # Building a message object and letting rclpy convert it costs a 1 kHz publisher
 # more than the rest of its cycle; the 1 kHz publishers hand rclpy the CDR bytes instead
@@ -286,6 +306,20 @@ class TwistStampedEncoder(_VectorStampedEncoder):
 
     def encode(self, stamp_ns: int, linear, angular) -> bytes:
         return self._pack(stamp_ns, *linear, *angular)
+
+
+class Vector3StampedEncoder(_VectorStampedEncoder):
+    """(stamp ns, vector (3,)) -> raw geometry_msgs/Vector3Stamped.
+
+    >>> raw = Vector3StampedEncoder('master_base').encode(2_000_000_000, [1.0, 2.0, 0.0])
+    >>> decode_vector3_stamped(raw)[1]
+    array([1., 2., 0.])
+    """
+
+    count = 3
+
+    def encode(self, stamp_ns: int, vector) -> bytes:
+        return self._pack(stamp_ns, *vector)
 
 
 class WrenchStampedEncoder(_VectorStampedEncoder):

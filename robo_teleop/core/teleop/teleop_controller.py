@@ -56,6 +56,7 @@ from robo_teleop.core.params import param_field
 from robo_teleop.core.planning.multi_axis import JointSpaceTrajectory
 from robo_teleop.core.teleop.clutch import ClutchedScaling
 from robo_teleop.core.teleop.force_feedback import reflected_force
+from robo_teleop.core.teleop.passivity import AdmittancePassivityController
 from robo_teleop.core.teleop.rate_control import centering_force, rate_command
 from robo_teleop.core.teleop.safety import (
     Watchdog,
@@ -138,6 +139,9 @@ class TeleopConfig:
     fixture_margin: float = param_field(
         0.005, "clearance the tool target keeps from the fixtures' forbidden regions", 'm',
         range=(0.0, 0.05))
+    passivity: bool = param_field(
+        True, 'time-domain passivity of the channel to the master (position mode): the '
+        "hand's motion is passed on only as far as the master's energy allows")
     # Not parameters: fixed by the loop's design.
     velocity_filter_hz: float = 50.0       # low-pass on the commanded joint velocity
     rejoin_speed: float = 0.05             # m/s: gap closing after a stale stream
@@ -257,6 +261,14 @@ class TeleopController:
         self._slave_fixtures: tuple[Fixture, ...] = ()
         self._fixture_mapping: tuple[float, ...] | None = None
         self._fixture_previous: np.ndarray | None = None
+        # The channel's slave port (docs/passivity.md): the hand's motion in, the force
+        # feedback out, both in the master's units; energy from master_device's port.
+        # It controls once the master's energy comes (before: observes only), so a master
+        # without passivity is not starved of every joule.
+        self.passivity_port = AdmittancePassivityController(enabled=False)
+        self.master_energy_seen = False
+        self._x_m_previous: np.ndarray | None = None
+        self._force_sent = np.zeros(3)
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float, *, stamp: float | None = None) -> None:
@@ -306,6 +318,7 @@ class TeleopController:
                 self.mapping.press_clutch(x)
             else:
                 self.mapping.release_clutch(x)
+                self.passivity_port.reset_drift()
             self._clutch_prev = pressed
         self.clutch = pressed
 
@@ -358,6 +371,29 @@ class TeleopController:
         else:
             self.mapping.mu = ClutchedScaling._check_mu(mu)
         self.config.scale = mu
+
+    def update_master_energy(self, energy_in_j: float) -> None:
+        """The master port's E_in (J) from master_device's newest packet."""
+        self.passivity_port.receive(energy_in_j)
+        if not self.master_energy_seen:
+            self.master_energy_seen = True
+            self.passivity_port.enabled = self.config.passivity
+
+    def set_passivity(self, on: bool) -> None:
+        """Passivity control on or off (off: the port is still observed)."""
+        self.config.passivity = bool(on)
+        self.passivity_port.enabled = self.config.passivity and self.master_energy_seen
+        self.passivity_port.reset_drift()
+
+    def _passive_master(self, x_m: np.ndarray, dt: float) -> np.ndarray:
+        """The hand's position as the channel passes it on: its motion since the last cycle
+        through the slave port's passivity controller (against the force sent back), less
+        the drift that has left."""
+        pc = self.passivity_port
+        if self._x_m_previous is not None and dt > 0.0:
+            pc.step((x_m - self._x_m_previous) / dt, -self._force_sent, dt)
+        self._x_m_previous = x_m.copy()
+        return x_m - pc.drift if pc.drift.any() else x_m
 
     def set_fixtures(self, fixtures) -> None:
         """Enforce ``fixtures`` (:class:`Fixture`, ``master_base`` or ``slave_base``) on
@@ -515,6 +551,7 @@ class TeleopController:
             effort = gravity_torques(self.chain, q_new)
         else:
             effort = gravity
+        self._force_sent = force
         return StepResult(q=q_new.copy(), qd=self.qd_cmd.copy(), effort=effort, force=force,
                           hold_reason=reason, limited=limited, tracking_error=err,
                           condition=self._condition, following_error=lead,
@@ -573,6 +610,8 @@ class TeleopController:
         self.R_cmd = T_cmd[:3, :3].copy()
         self.rate_centre = x_m.copy()
         self._fixture_previous = self.x_des.copy()   # from the tool, moved out if inside
+        self.passivity_port.reset_drift()
+        self._x_m_previous = None
         self._rejoining = False
         self._clutch_prev = self.clutch
         if self.clutch:
@@ -589,8 +628,9 @@ class TeleopController:
                 self.mapping.press_clutch(x_m)
             elif not self.clutch and self._clutch_prev:
                 self.mapping.release_clutch(x_m)
+                self.passivity_port.reset_drift()     # the offset takes the hand as it is
             self._clutch_prev = self.clutch
-            x_des = self.mapping.slave_target(x_m)
+            x_des = self.mapping.slave_target(self._passive_master(x_m, dt))
         else:   # rate
             v = rate_command(x_m - self.rate_centre, gamma=cfg.rate_gamma,
                              delta=cfg.rate_deadband)
