@@ -76,16 +76,7 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
             ['--link-delay-ms', f'{delay}', '--link-jitter-ms', f'{min(jitter_ms, delay)}',
              '--link-loss', f'{loss}', '--link-burst-ms', f'{burst_ms}',
              '--link-seed', f'{seed}'])
-    params = tmp_path / 'params'
-    params.mkdir(exist_ok=True)
-    extra = []
-    for node in ('master_device', 'bilateral_controller'):
-        base = yaml.safe_load((ROOT / 'config' / 'nodes' / f'{node}.yaml').read_text()) or {}
-        values = base.setdefault(node, {}).setdefault('ros__parameters', {})
-        values['passivity'] = passivity
-        file = params / f'{node}.yaml'
-        file.write_text(yaml.safe_dump(base))
-        extra += ['--params', f'{node}={file}']
+    extra = ['--passivity', 'on' if passivity else 'off']
     done = subprocess.run(
         [sys.executable, str(LAUNCH), '--session', str(contact_session(tmp_path / 's.yaml')),
          '--out', str(out), '--no-status', '--nodes', NODES, *link, *extra],

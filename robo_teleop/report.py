@@ -25,6 +25,10 @@ bag alone, decoded with mcap-ros2-support (:func:`robo_teleop.bag.read_bag`):
 - latency master -> command at the slave and -> the slave joint state
   computed with it: slave_sim's own run-long figures, likewise
   (``slave_command_latency_*``, ``slave_state_latency_*``);
+- the channel's transparency and passivity (:func:`transparency_metrics`): the
+  delays seen each way, the free-space force at the hand's speed, the stiffness
+  transmitted in contact against the environment's, the drift at the end, the
+  ports' energies (``passivity.png``);
 - the virtual fixtures, when master_device rendered some: the handle's depth in
   the ``master_base`` forbidden regions over time, the largest force rendered
   (/master/rendered_wrench), the slave tool's clearance from the ``slave_base``
@@ -112,10 +116,25 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
             raw[topic]['stamp'].append(_stamp(msg.header))
             raw[topic]['q'].append(tuple(msg.position))
             raw[topic]['names'] = list(msg.name)
-        elif topic in ('/master/force_feedback', '/master/rendered_wrench'):
+        elif topic in ('/master/force_feedback', '/master/rendered_wrench',
+                       f'{SITE}/master/force_feedback'):
             f = msg.wrench.force
             raw[topic]['t'].append(t)
+            raw[topic]['stamp'].append(_stamp(msg.header))
             raw[topic]['f'].append((f.x, f.y, f.z))
+        elif topic in ('/master/port_energy', '/slave/port_energy',
+                       f'{SITE}/master/port_energy'):
+            v = msg.vector
+            raw[topic]['t'].append(t)
+            raw[topic]['e'].append((v.x, v.y, v.z))
+        elif topic in (f'{SITE}/master/pose',):
+            p = msg.pose.position
+            raw[topic]['t'].append(t)
+            raw[topic]['stamp'].append(_stamp(msg.header))
+            raw[topic]['p'].append((p.x, p.y, p.z))
+        elif topic == '/teleop/mapping' and len(msg.data) == 5:
+            raw[topic]['t'].append(t)
+            raw[topic]['m'].append(tuple(msg.data))
         elif topic == '/slave/wrench':
             f = msg.wrench.force
             raw[topic]['t'].append(t)
@@ -131,6 +150,7 @@ def load_series(bag: str | Path) -> dict[str, dict[str, np.ndarray]]:
     return series
 
 
+SITE = '/master_site'   # the master site's names behind the link (scripts/launch_teleop.py)
 MATCH_WINDOW_S = 0.02   # a command and a tool sample farther apart than this are not compared
 CONTACT_N = 1.0         # a wrist force above this is contact: no free-space tracking there
 
@@ -264,6 +284,7 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
         m.update(force_feedback_max_n=float(norm.max()),
                  force_feedback_mean_n=float(norm.mean()))
     m.update(fixture_metrics(series, status.get('master_device', {}), robot=robot))
+    m.update(transparency_metrics(series, robot=robot))
     if (set_hz := status.get('bilateral_controller', {}).get('rate_set_hz')) is not None:
         m['loop_rate_set_hz'] = float(set_hz)
     set_hz = m.get('loop_rate_set_hz', JUDGED_RATE_HZ)
@@ -294,6 +315,90 @@ def compute_metrics(series: dict, *, robot: str = 'puma560',
     m['targets'] = checks
     if not_judged:
         m['targets_not_judged'] = not_judged
+    return m
+
+
+def _p50_p99_ms(x: np.ndarray) -> tuple[float, float]:
+    return float(np.percentile(x, 50) * 1e3), float(np.percentile(x, 99) * 1e3)
+
+
+def transparency_metrics(series: dict, *, robot: str = 'puma560') -> dict:
+    """How transparent the channel was (issue 26): the delays seen each way, the force the
+    operator felt in free space and at what hand speed, the stiffness transmitted in
+    contact, the drift left at the end, and each port's least observed energy.
+
+    - ``delay_master_to_slave_ms_p50/_p99``: a pose's arrival on the slave site (the
+      recorder's) minus its stamp; ``delay_slave_to_master_ms_*``: a force feedback's
+      arrival on the master site (with the link, its ``/master_site`` name) minus its stamp;
+    - ``free_space_force_n_mean/_p95`` while the slave touches nothing (wrist < 1 N), at
+      ``free_space_hand_speed_mm_s`` (the hand's mean speed then);
+    - ``transmitted_stiffness_n_per_m``: the slope of the master's force against the
+      hand's position along the contact's direction, in contact; beside it
+      ``environment_stiffness_scaled_n_per_m``, the scene's contact stiffness times the
+      scale (what the hand would feel with a rigid coupling), from the scene on status;
+    - ``position_drift_mm``: the tool against the mapped hand over the last 0.5 s;
+    - ``energy_observed_min_j_master`` / ``_slave``: the least E_obs each port sent.
+    """
+    m: dict = {}
+    for key, topic in (('delay_master_to_slave', '/master/pose'),
+                       ('delay_slave_to_master', f'{SITE}/master/force_feedback'
+                        if f'{SITE}/master/force_feedback' in series
+                        else '/master/force_feedback')):
+        d = series.get(topic)
+        if d is not None and len(d.get('stamp', [])) > 10:
+            m[f'{key}_ms_p50'], m[f'{key}_ms_p99'] = _p50_p99_ms(d['t'] - d['stamp'])
+    for port, topic in (('master', f'{SITE}/master/port_energy'
+                         if f'{SITE}/master/port_energy' in series else '/master/port_energy'),
+                        ('slave', '/slave/port_energy')):
+        e = series.get(topic)
+        if e is not None and len(e['t']):
+            m[f'energy_observed_min_j_{port}'] = float(e['e'][:, 2].min())
+    ff = series.get(f'{SITE}/master/force_feedback', series.get('/master/force_feedback'))
+    mp = series.get(f'{SITE}/master/pose', series.get('/master/pose'))
+    sw = series.get('/slave/wrench')
+    if ff is None or mp is None or len(ff['t']) < 10 or len(mp['t']) < 10:
+        return m
+    k = _nearest(ff['t'], mp['t'])
+    x = mp['p'][k]
+    f = ff['f']
+    contact = np.zeros(len(ff['t']), bool)
+    if sw is not None and len(sw['t']):
+        contact = np.linalg.norm(sw['f'][_nearest(ff['t'], sw['t'])], axis=1) > CONTACT_N
+    free = ~contact
+    if free.sum() > 10:
+        norm = np.linalg.norm(f[free], axis=1)
+        m['free_space_force_n_mean'] = float(norm.mean())
+        m['free_space_force_n_p95'] = float(np.percentile(norm, 95))
+        v = np.linalg.norm(np.diff(mp['p'], axis=0), axis=1) / np.maximum(np.diff(mp['t']),
+                                                                         1e-6)
+        mask = free[np.clip(np.searchsorted(ff['t'], mp['t'][1:]), 0, len(free) - 1)]
+        if mask.any():
+            m['free_space_hand_speed_mm_s'] = float(np.mean(v[mask]) * 1e3)
+    if contact.sum() > 50:
+        fc, xc = f[contact], x[contact]
+        direction = -fc.mean(axis=0)
+        if np.linalg.norm(direction) > 0:
+            direction = direction / np.linalg.norm(direction)
+            depth, push = xc @ direction, -(fc @ direction)
+            if np.ptp(depth) > 1e-4:
+                m['transmitted_stiffness_n_per_m'] = float(np.polyfit(depth, push, 1)[0])
+    status = last_status(series)
+    ctrl = status.get('bilateral_controller', {})
+    stiffness = status.get('slave_sim', {}).get('contact_stiffness')
+    if stiffness is not None and 'scale' in ctrl:
+        m['environment_stiffness_scaled_n_per_m'] = float(stiffness) * float(ctrl['scale'])
+    js, mapping = series.get('/slave/joint_states'), series.get('/teleop/mapping')
+    if js is not None and mapping is not None and len(js['t']) > 100:
+        engaged = [row for row in mapping['m'] if row[4]]
+        if engaged:
+            mu, ox, oy, oz, _ = engaged[-1]
+            chain = load_chain(robot)
+            order = [js['names'].index(n) for n in chain.joint_names]
+            end = js['t'] > js['t'][-1] - 0.5
+            tool = chain.fk_batch(js['q'][end][:, order])[:, :3, 3].mean(axis=0)
+            hand = mp['p'][mp['t'] > mp['t'][-1] - 0.5].mean(axis=0)
+            m['position_drift_mm'] = float(np.linalg.norm(
+                tool - (mu * hand - np.array([ox, oy, oz]))) * 1e3)
     return m
 
 
@@ -391,6 +496,21 @@ def write_plots(series: dict, out: Path) -> list[Path]:
         ax.set(title='force feedback', xlabel='time [s]', ylabel='N')
         ax.legend(fontsize=8)
         save(fig, 'force_feedback.png')
+    energies = [(name, series.get(topic)) for name, topic in (
+        ('master port', f'{SITE}/master/port_energy'), ('master port', '/master/port_energy'),
+        ('slave port', '/slave/port_energy'))]
+    energies = [(n, e) for n, e in energies if e is not None and len(e['t'])]
+    if energies:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        for name, e in dict(energies).items():
+            ax.plot(e['t'] - t_base, e['e'][:, 0] * 1e3, label=f'{name} E_in [mJ]', lw=0.8)
+            ax.plot(e['t'] - t_base, e['e'][:, 1] * 1e3, label=f'{name} E_out [mJ]', lw=0.8)
+            ax.plot(e['t'] - t_base, e['e'][:, 2] * 1e3, label=f'{name} E_obs [mJ]', lw=1.2)
+        ax.axhline(0.0, color='k', lw=0.5)
+        ax.set(title='the channel\'s energy (time-domain passivity)', xlabel='time [s]',
+               ylabel='mJ')
+        ax.legend(fontsize=7, ncol=2)
+        save(fig, 'passivity.png')
     fx, rw = series.get('_fixtures'), series.get('/master/rendered_wrench')
     if fx is not None:
         fig, ax = plt.subplots(figsize=(8, 3.5))

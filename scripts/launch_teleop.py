@@ -174,6 +174,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     link.add_argument('--link-seed', type=int, default=None, metavar='N',
                       help='seed of the loss and the jitter (0 to 2^31-1): the same seed, '
                            'the same link')
+    p.add_argument('--passivity', choices=('on', 'off'), default=None,
+                   help='time-domain passivity of the channel between the sites, on '
+                        'master_device and bilateral_controller (default: their params '
+                        'files: on; docs/passivity.md)')
     p.add_argument('--fixtures', default=None, metavar='FILE',
                    help='virtual fixtures (config/fixtures/...): rendered by master_device, '
                         'enforced on the slave by bilateral_controller '
@@ -257,6 +261,9 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     if args.scene is not None:   # the same obstacles for the physics and both checks
         for node in ('slave_sim', 'trajectory_generator', 'bilateral_controller'):
             put(node, 'scene', args.scene)
+    if args.passivity is not None:
+        for node in ('master_device', 'bilateral_controller'):
+            put(node, 'passivity', 'true' if args.passivity == 'on' else 'false')
     fixtures = args.fixtures
     if fixtures is None and args.environment == 'virtual':
         fixtures = VIRTUAL_FIXTURES
@@ -801,7 +808,11 @@ def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
                 'slave_state_latency_p99_ms', 'tracking_rms_mm', 'tracking_max_mm',
                 'slave_dropped_steps', 'controller_following_cycles',
                 'force_feedback_max_n', 'rendered_force_max_n', 'fixture_penetration_max_mm',
-                'fixture_slave_clearance_min_mm'):
+                'fixture_slave_clearance_min_mm', 'delay_master_to_slave_ms_p50',
+                'delay_slave_to_master_ms_p50', 'free_space_force_n_mean',
+                'free_space_hand_speed_mm_s', 'transmitted_stiffness_n_per_m',
+                'environment_stiffness_scaled_n_per_m', 'position_drift_mm',
+                'energy_observed_min_j_master', 'energy_observed_min_j_slave'):
         if key in metrics:
             print(f'  {key:30s} {metrics[key]:10.3f}', flush=True)
     for key, check in metrics.get('targets', {}).items():

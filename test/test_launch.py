@@ -317,6 +317,13 @@ def test_full_graph_records_a_bag_other_tools_open_and_writes_the_report(tmp_pat
     assert ('run-long figures restarted 1 s into the session: bilateral_controller, '
             'slave_sim') in output
     assert 'controller_periods_over_5ms_per_minute' in metrics['targets']
+    # the channel's transparency and passivity, in every report (docs/passivity.md)
+    assert (report / 'passivity.png').stat().st_size > 5000
+    assert 0.0 < metrics['delay_master_to_slave_ms_p50'] < 20.0, metrics
+    assert 0.0 < metrics['delay_slave_to_master_ms_p50'] < 20.0, metrics
+    assert min(metrics['energy_observed_min_j_master'],
+               metrics['energy_observed_min_j_slave']) >= -1e-6, metrics
+    assert metrics['free_space_force_n_mean'] < 0.5 and metrics['position_drift_mm'] < 5.0
     assert f'report in {report.resolve()}' in output
     # the graph's share of the machine, and what it left
     assert re.search(r'the graph used \d+ % of the \d+ % CPU \(\d+ cores\) over \d+ s of '

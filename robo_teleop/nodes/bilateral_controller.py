@@ -471,7 +471,7 @@ class BilateralController(TeleopNode):
 
     def status_values(self) -> dict[str, object]:
         c, r = self.controller, self._last
-        values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch,
+        values: dict[str, object] = {'mode': c.mode, 'clutch': c.clutch, 'scale': c.mapping.mu,
                                      'engaged': c.engaged,
                                      'enabled': c.enabled, 'estop': c.estopped,
                                      'held_cycles': self._held_cycles,

@@ -221,6 +221,9 @@ class SlaveSim(TeleopNode):
         self._state_enc = JointStateEncoder(self.joint_names)
         self._wrench_enc = WrenchStampedEncoder(TOOL_LINK)
         self._scene_markers = scene_to_markers(scene, WORLD_FRAME)
+        # The stiffest surface: what a rigid coupling would let the operator feel (the report).
+        self._contact_stiffness = max((b.contact.stiffness for b in scene.bodies()),
+                                      default=0.0)
 
         # 1 kHz: raw, read straight from the CDR bytes (ros.conversions fast path), and
         # polled: each physics tick takes what came since the last (ros.polled), which
@@ -509,6 +512,7 @@ class SlaveSim(TeleopNode):
             'gravity_compensation': self.gravity_compensation,
             'contact_force_n': float(np.linalg.norm(contact)),
             'wrist_force_n': float(np.linalg.norm(force)),
+            'contact_stiffness': self._contact_stiffness,
         } | {f'{name}_latency_ms_p{q}': 1e3 * value
              for name, h in (('command', self._command_latency),
                              ('state', self._state_latency)) if h.count
