@@ -291,6 +291,7 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     machine = args.machine = machine_plan(args, wanted)
     if machine.aux_divisor is not None:
         put('master_device', 'aux_divisor', machine.aux_divisor)
+        put('bilateral_controller', 'energy_divisor', machine.aux_divisor)
         put('slave_sim', 'wrench_divisor', machine.aux_divisor)
         put('kinematics', 'ee_pose_divisor', machine.aux_divisor)
     if machine.exchange_rate_hz is not None:
@@ -372,8 +373,10 @@ def exchange_parameters(rate_hz: float, aux_divisor: int | None
             ('slave_sim', 'command_interpolation_s', 1.0 / rate_hz),
             ('master_device', 'aux_divisor', aux),
             ('slave_sim', 'wrench_divisor', aux),
-            # kinematics counts the joint states it receives, which come every n steps
-            ('kinematics', 'ee_pose_divisor', max(1, round(aux / n)))]
+            # kinematics counts the joint states it receives, which come every n steps, and
+            # the controller its cycles, at the exchange rate
+            ('kinematics', 'ee_pose_divisor', max(1, round(aux / n))),
+            ('bilateral_controller', 'energy_divisor', max(1, round(aux / n)))]
 
 
 class MachinePlan(NamedTuple):

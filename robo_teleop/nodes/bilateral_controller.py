@@ -104,6 +104,9 @@ class BilateralController(TeleopNode):
         Param('rate_hz', 1000.0, 'control loop rate', 'Hz', range=(10.0, 2000.0)),
         *CONFIG_PARAMS,
         Param('clutch_button', 0, 'index of the clutch in /master/buttons', '', range=(0, 31)),
+        Param('energy_divisor', 1, 'publish slave/port_energy every Nth cycle (a held E_in '
+              'only errs on the safe side; the launch sets it with the aux streams)', '',
+              range=(1, 1000)),
         Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
               read_only=True),
         Param('scene', 'scenes/default.yaml',
@@ -152,6 +155,8 @@ class BilateralController(TeleopNode):
         self._energy_enc = Vector3StampedEncoder('master_base')
         self._energy_sub = self.create_polled_subscription(Vector3Stamped, 'master/port_energy',
                                                            SENSOR_QOS)
+        self._energy_cycles = 0
+        self._energy_divisor = self.param('energy_divisor')
         self._mapping_sent: tuple | None = None
         # The 1 kHz streams come in raw and are read straight from their CDR bytes.
         self._joint_decoder = JointStateDecoder(self.names)
@@ -218,6 +223,8 @@ class BilateralController(TeleopNode):
                 self.controller.set_mu(p.value)
             elif p.name == 'passivity':
                 self.controller.set_passivity(p.value)
+            elif p.name == 'energy_divisor':
+                self._energy_divisor = p.value
             elif p.name == 'feedback':
                 cfg.feedback = p.value
                 self._subscribe_wrench(p.value == 'force_reflection')
@@ -444,9 +451,12 @@ class BilateralController(TeleopNode):
             self._stats.add_latency(self.get_clock().now().nanoseconds * 1e-9
                                     - self._master_stamp)
         self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
-        port = self.controller.passivity_port
-        self.energy_pub.publish(self._energy_enc.encode(
-            stamp, (port.energy_in_j, port.energy_out_j, port.energy_observed_j)))
+        self._energy_cycles += 1
+        if self._energy_cycles >= self._energy_divisor:
+            self._energy_cycles = 0
+            port = self.controller.passivity_port
+            self.energy_pub.publish(self._energy_enc.encode(
+                stamp, (port.energy_in_j, port.energy_out_j, port.energy_observed_j)))
         self._publish_mapping()
         self._stats.add_cost(time.perf_counter() - started)
 

@@ -160,9 +160,9 @@ class MasterDevice(TeleopNode):
         Param('publish_divisor', 1, 'publish master/pose every Nth device cycle (1: every '
               'cycle; the exchange rate of a loop slower than the device, whose servo and '
               'force rendering stay at rate_hz)', '', range=(1, 1000)),
-        Param('aux_divisor', 1, 'publish master/twist and master/joint_states every Nth '
-              'cycle (1: every cycle, the design rate; the controller reads neither)', '',
-              range=(1, 1000)),
+        Param('aux_divisor', 1, 'publish master/twist, master/joint_states, '
+              'master/rendered_wrench and master/port_energy every Nth cycle (1: every cycle, '
+              'the design rate)', '', range=(1, 1000)),
         Param('wait_for_subscribers', 0, 'the operator\'s clock starts once master/pose has '
               'this many subscribers (the hand holds at its start until then; 0: at once), so '
               'a scripted or replayed session is not played to nobody', '', range=(0, 64)),
@@ -461,11 +461,6 @@ class MasterDevice(TeleopNode):
             self.pose_pub.publish(self._pose_enc.encode_transform(
                 stamp_ns, self.driver.handle_pose(self._q)))
             self._pose_time = now
-            # The port's energies with the pose: E_in is what the slave port may spend (and
-            # E_out, E_obs, for the record).
-            p = self.passivity
-            self.energy_pub.publish(self._energy_enc.encode(
-                stamp_ns, (p.energy_in_j, p.energy_out_j, p.energy_observed_j)))
         v = self._finish(dt)
         if self.cycles % self._aux_divisor == 0:
             self.twist_pub.publish(self._twist_enc.encode(stamp_ns, v[:3], v[3:]))
@@ -473,6 +468,12 @@ class MasterDevice(TeleopNode):
                                                           self._effort))
             self.rendered_pub.publish(self._rendered_enc.encode(
                 stamp_ns, self.rendered_force() if self._volts.any() else ZERO3, ZERO3))
+            # The port's energies: E_in is what the slave port may spend (E_out and E_obs for
+            # the record). At the aux rate: a held E_in only errs on the safe side, and two
+            # more 1 kHz streams would cost the small machine its headroom.
+            p = self.passivity
+            self.energy_pub.publish(self._energy_enc.encode(
+                stamp_ns, (p.energy_in_j, p.energy_out_j, p.energy_observed_j)))
         buttons = self.world.buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
