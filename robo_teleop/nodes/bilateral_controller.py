@@ -88,6 +88,8 @@ WATCH_PERIOD_S = 0.005       # how soon a silent master hands the cycle to the l
 DRIVE_ESTOP = '/slave_sim/estop'
 DRIVE_RELEASE = '/slave_sim/release'
 
+#: A port's E_in is sent once it has grown this much (J) since last sent (docs/passivity.md).
+ENERGY_QUANTUM_J = 1e-5
 #: Largest joint step (rad) between the collision checks of a received trajectory: the
 #: planner's default check_resolution.
 TRAJECTORY_CHECK_RESOLUTION = 0.02
@@ -104,8 +106,8 @@ class BilateralController(TeleopNode):
         Param('rate_hz', 1000.0, 'control loop rate', 'Hz', range=(10.0, 2000.0)),
         *CONFIG_PARAMS,
         Param('clutch_button', 0, 'index of the clutch in /master/buttons', '', range=(0, 31)),
-        Param('energy_divisor', 1, 'publish slave/port_energy every Nth cycle (a held E_in '
-              'only errs on the safe side; the launch sets it with the aux streams)', '',
+        Param('energy_divisor', 1, 'publish slave/port_energy at least every Nth cycle, and '
+              'whenever its E_in grew by 10 uJ (the launch sets it with the aux streams)', '',
               range=(1, 1000)),
         Param('robot', 'robots/puma560.yaml', 'robot DH table, relative to config/',
               read_only=True),
@@ -156,6 +158,7 @@ class BilateralController(TeleopNode):
         self._energy_sub = self.create_polled_subscription(Vector3Stamped, 'master/port_energy',
                                                            SENSOR_QOS)
         self._energy_cycles = 0
+        self._energy_sent = 0.0
         self._energy_divisor = self.param('energy_divisor')
         self._mapping_sent: tuple | None = None
         # The 1 kHz streams come in raw and are read straight from their CDR bytes.
@@ -451,10 +454,14 @@ class BilateralController(TeleopNode):
             self._stats.add_latency(self.get_clock().now().nanoseconds * 1e-9
                                     - self._master_stamp)
         self.force_pub.publish(self._force_enc.encode(stamp, result.force, ZERO3))
+        # E_in once it has grown by ENERGY_QUANTUM_J, and every energy_divisor-th cycle
+        # (master_device's reason: a lag in energy, not in time).
         self._energy_cycles += 1
-        if self._energy_cycles >= self._energy_divisor:
+        port = self.controller.passivity_port
+        if (port.energy_in_j - self._energy_sent >= ENERGY_QUANTUM_J
+                or self._energy_cycles >= self._energy_divisor):
             self._energy_cycles = 0
-            port = self.controller.passivity_port
+            self._energy_sent = port.energy_in_j
             self.energy_pub.publish(self._energy_enc.encode(
                 stamp, (port.energy_in_j, port.energy_out_j, port.energy_observed_j)))
         self._publish_mapping()

@@ -107,6 +107,8 @@ WAIT_PERIOD_S = 0.02         # how often a waiting operator looks for its subscr
 MAX_CATCH_UP_S = 0.5         # a longer gap means the process was stopped: the world waits
 WATCHDOG_WAITING, WATCHDOG_OK, WATCHDOG_TIMEOUT = 'waiting', 'ok', 'timeout'
 ZERO3 = np.zeros(3)
+#: A port's E_in is sent once it has grown this much (J) since last sent (docs/passivity.md).
+ENERGY_QUANTUM_J = 1e-5
 
 #: Gamepads: best effort matches every publisher (joy_node's reliable one too), and a
 #: queue keeps a quick press and release from being lost between two callbacks.
@@ -160,9 +162,9 @@ class MasterDevice(TeleopNode):
         Param('publish_divisor', 1, 'publish master/pose every Nth device cycle (1: every '
               'cycle; the exchange rate of a loop slower than the device, whose servo and '
               'force rendering stay at rate_hz)', '', range=(1, 1000)),
-        Param('aux_divisor', 1, 'publish master/twist, master/joint_states, '
-              'master/rendered_wrench and master/port_energy every Nth cycle (1: every cycle, '
-              'the design rate)', '', range=(1, 1000)),
+        Param('aux_divisor', 1, 'publish master/twist, master/joint_states and '
+              'master/rendered_wrench every Nth cycle (1: every cycle, the design rate), and '
+              'master/port_energy at least that often', '', range=(1, 1000)),
         Param('wait_for_subscribers', 0, 'the operator\'s clock starts once master/pose has '
               'this many subscribers (the hand holds at its start until then; 0: at once), so '
               'a scripted or replayed session is not played to nobody', '', range=(0, 64)),
@@ -222,6 +224,7 @@ class MasterDevice(TeleopNode):
         self.passivity = ImpedancePassivityController(max_damping=self.params.max_damping,
                                                       enabled=False)
         self._slave_energy_seen = False
+        self._energy_sent = 0.0               # the E_in last sent
         self._x_previous: np.ndarray | None = None
 
         # loop state and figures
@@ -468,12 +471,16 @@ class MasterDevice(TeleopNode):
                                                           self._effort))
             self.rendered_pub.publish(self._rendered_enc.encode(
                 stamp_ns, self.rendered_force() if self._volts.any() else ZERO3, ZERO3))
-            # The port's energies: E_in is what the slave port may spend (E_out and E_obs for
-            # the record). At the aux rate: a held E_in only errs on the safe side, and two
-            # more 1 kHz streams would cost the small machine its headroom.
-            p = self.passivity
+        # The port's energies: E_in is what the slave port may spend (E_out and E_obs for the
+        # record). Sent when E_in has grown by ENERGY_QUANTUM_J, and with the aux streams: a
+        # held E_in only errs on the safe side, and held for time (not energy) its lag
+        # would make the far side dissipate what the channel never made.
+        p = self.passivity
+        if (p.energy_in_j - self._energy_sent >= ENERGY_QUANTUM_J
+                or self.cycles % self._aux_divisor == 0):
             self.energy_pub.publish(self._energy_enc.encode(
                 stamp_ns, (p.energy_in_j, p.energy_out_j, p.energy_observed_j)))
+            self._energy_sent = p.energy_in_j
         buttons = self.world.buttons
         if buttons != self._buttons_sent or now - self._buttons_time >= self._buttons_period:
             b = self._buttons_msg
