@@ -40,9 +40,6 @@ NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
 STOP_ORDER = tuple(reversed(NODES))
 OPERATOR_STARTS = 'subscribers on master/pose: the operator starts'
 KILL_AFTER_S = 6.0
-# The watchdogs (config defaults): slave_sim's command_timeout_s, master_device's
-# force_timeout_s, the controller's master_timeout_s; and what a loaded 2-core machine
-# adds before a node notices (a scheduling delay, a 100 Hz stream's period).
 # Every other node is safe within HOLD_S of a death (issue 25): the arm at rest on its
 # last set-point with gravity compensation, the master's force zero. The watchdogs that
 # make it (slave_sim's command_timeout_s, master_device's force_timeout_s, the
