@@ -45,7 +45,7 @@ def test_with_passivity_wall_contact_stays_passive_under_delay_and_loss(tmp_path
     assert got['force_max_n'] <= load_device_config().peak_force + 1e-6, got
     # Open (issue 26): the exact-deficit controllers keep the channel passive but the
     # contact chatters (the master's force cut and restored as the handle moves) and the
-    # slave may drift: measured 1.7-3.2 N peak-to-peak a second after impact, 0.2-9 mm.
+    # slave may drift: measured 1.6-3.3 N peak-to-peak a second after impact, 0.2-17 mm.
     if got['settled_ptp_n'] >= SETTLED_PTP_N or got['drift_m'] >= DRIFT_MAX_M:
         pytest.xfail(f"open: settled peak-to-peak {got['settled_ptp_n']:.2f} N (bound "
                      f"{SETTLED_PTP_N} N), drift {got['drift_m'] * 1e3:.1f} mm (bound "
