@@ -180,7 +180,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'files: on; docs/passivity.md)')
     p.add_argument('--fixtures', default=None, metavar='FILE',
                    help='virtual fixtures (config/fixtures/...): rendered by master_device, '
-                        'enforced on the slave by bilateral_controller '
+                        'enforced on the slave by bilateral_controller, drawn by live_view '
                         '(docs/virtual_fixtures.md)')
     p.add_argument('--environment', choices=ENVIRONMENTS, default='remote',
                    help='remote (default): the operator teleoperates the slave; virtual: '
@@ -273,7 +273,7 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
             load_fixtures(fixtures)
         except (OSError, ValueError) as exc:
             raise LaunchError(f'--fixtures: {exc}') from None
-        for node in ('master_device', 'bilateral_controller'):
+        for node in ('master_device', 'bilateral_controller', 'live_view'):
             put(node, 'fixtures', fixtures)
     if args.mode is not None:
         put('bilateral_controller', 'mode', args.mode)

@@ -698,3 +698,12 @@ def test_a_bad_fixture_file_or_a_virtual_run_with_a_link_starts_nothing(tmp_path
     code, out = run('--environment', 'virtual', '--link-delay-ms', '50')
     assert code == 2 and 'started' not in out
     assert '--environment virtual has no slave site' in out
+
+
+def test_fixtures_go_to_every_node_that_uses_them():
+    lt = launch_module()
+    args = lt.parse_args(['--fixtures', 'fixtures/virtual_wall.yaml', '--live'])
+    commands = dict(lt.plan(args))
+    for node in ('master_device', 'bilateral_controller', 'live_view'):
+        assert 'fixtures:=fixtures/virtual_wall.yaml' in commands[node], (node, commands[node])
+    assert not any('fixtures:=' in a for a in commands['slave_sim'])
