@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
@@ -61,6 +61,11 @@ def site(ros_context, spin):
         'pose': node.create_publisher(PoseStamped, f'{PREFIX}/master/pose', SENSOR_QOS),
         'buttons': node.create_publisher(Joy, f'{PREFIX}/master/buttons', RELIABLE_QOS),
         'force': node.create_publisher(WrenchStamped, '/master/force_feedback', SENSOR_QOS),
+        # the passivity ports' energies ride the link too: the link learns their type from
+        # a publisher (the nodes' own ones in the graph)
+        'master_energy': node.create_publisher(Vector3Stamped, f'{PREFIX}/master/port_energy',
+                                               SENSOR_QOS),
+        'slave_energy': node.create_publisher(Vector3Stamped, '/slave/port_energy', SENSOR_QOS),
         'pose_out': Stamped(node, PoseStamped, '/master/pose', DEEP_SENSOR_QOS),
         'buttons_out': Stamped(node, Joy, '/master/buttons', RELIABLE_QOS),
         'force_out': Stamped(node, WrenchStamped, f'{PREFIX}/master/force_feedback',
