@@ -33,8 +33,8 @@ DRIFT_MAX_M = 0.005
 CONTACTS = 10
 
 
-def contact_session(path: Path) -> Path:
-    """The operator: forward, clutch back, then CONTACTS pushes into the wall."""
+def contact_session(path: Path, contacts: int = CONTACTS) -> Path:
+    """The operator: forward, clutch back, then ``contacts`` pushes into the wall."""
     home = load_device_config().home_position
     tool = PUMA.fk(load_home_q('puma560'))[:3, 3]
     x0 = float(home[0])
@@ -54,7 +54,7 @@ def contact_session(path: Path) -> Path:
                 {'type': 'clutch', 'action': 'press'}, hold(0.2), move(back, 0.8), hold(0.2),
                 {'type': 'clutch', 'action': 'release'}, hold(0.5), move(clear, 0.6), hold(0.5),
                 move(press, 0.4), hold(2.0), move(clear, 0.4), hold(0.3)]
-    for _ in range(CONTACTS - 1):
+    for _ in range(contacts - 1):
         segments += [move(press, 0.2), hold(0.2), move(clear, 0.2), hold(0.2)]
     segments += [move(x0 - 0.01, 0.5), hold(2.0)]
     path.write_text(yaml.safe_dump({
@@ -66,7 +66,7 @@ def contact_session(path: Path) -> Path:
 
 def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
                  jitter_ms: float = 20.0, loss: float = 0.05, burst_ms: float = 50.0,
-                 seed: int = 3) -> dict:
+                 seed: int = 3, contacts: int = CONTACTS) -> dict:
     """Run the contact session over the link; the figures the tests judge."""
     from robo_teleop.bag import read_bag
     from robo_teleop.ros.conversions import mapping_to_arrays
@@ -78,7 +78,8 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
              '--link-seed', f'{seed}'])
     extra = ['--passivity', 'on' if passivity else 'off']
     done = subprocess.run(
-        [sys.executable, str(LAUNCH), '--session', str(contact_session(tmp_path / 's.yaml')),
+        [sys.executable, str(LAUNCH), '--session',
+         str(contact_session(tmp_path / 's.yaml', contacts)),
          '--out', str(out), '--no-status', '--nodes', NODES, *link, *extra],
         cwd=ROOT, capture_output=True, text=True, timeout=240)
     if done.returncode != 0:

@@ -603,25 +603,18 @@ def test_a_run_over_the_link_adds_its_delay_and_the_controller_keeps_running(tmp
         return {**{t: np.array(d) for t, d in delays.items()},
                 'holds': [why for t, why in holds if first < t < last]}
 
-    figures = {}
-    for name, extra in (('direct', ()), ('link', ('--link-delay-ms', '25',
-                                                  '--link-loss', '0.05'))):
-        out = tmp_path / name
-        code, output = run('--session', str(session), '--out', str(out), '--no-status',
-                           '--params', f'recorder={recorder_params(tmp_path)}', *extra,
-                           timeout=180)
-        assert code == 0, failure_context(output)
-        figures[name] = (pose_delays(out / 'bag'), summary_status(output, 'bilateral_controller'),
-                         output)
-    direct, _, _ = figures['direct']
-    carried, ctrl, output = figures['link']
-    assert set(direct) == {'/master/pose', 'holds'}
-    # both sides of the link in the bag: the master site's poses and the carried ones
+    out = tmp_path / 'link'
+    code, output = run('--session', str(session), '--out', str(out), '--no-status',
+                       '--params', f'recorder={recorder_params(tmp_path)}',
+                       '--link-delay-ms', '25', '--link-loss', '0.05', timeout=180)
+    assert code == 0, failure_context(output)
+    carried, ctrl = pose_delays(out / 'bag'), summary_status(output, 'bilateral_controller')
+    # both sides of the link in the bag: the master site's poses (as they are, no link
+    # between them and the recorder) and the carried ones
     assert set(carried) == {'/master/pose', '/master_site/master/pose', 'holds'}
-    added = np.median(carried['/master/pose']) - np.median(direct['/master/pose'])
+    added = np.median(carried['/master/pose']) - np.median(carried['/master_site/master/pose'])
     assert 22.0 < added < 30.0, f'the link added {added:.1f} ms, not 25'
-    site = np.median(carried['/master_site/master/pose']) - np.median(direct['/master/pose'])
-    assert abs(site) < 3.0, f'the master site itself is {site:.1f} ms late'
+    assert np.median(carried['/master_site/master/pose']) < 3.0, 'the master site is late'
     # the link's own figures (the bag misses the carried poses of the first moments,
     # before the recorder has found the link's publisher)
     link = summary_status(output, 'link')

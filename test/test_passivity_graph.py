@@ -53,6 +53,7 @@ def test_with_passivity_wall_contact_stays_passive_under_delay_and_loss(tmp_path
 
 
 def test_without_passivity_the_delayed_channel_makes_energy(tmp_path):
-    got = run_contacts(tmp_path, round_trip_ms=ROUND_TRIP_MS, passivity=False)
+    # (three contacts show it: the observer falls below zero at the first)
+    got = run_contacts(tmp_path, round_trip_ms=ROUND_TRIP_MS, passivity=False, contacts=3)
     print(f'passivity off, {ROUND_TRIP_MS:g} ms round trip: {got}')
     assert got['energy_min_j'] < -1e-3, got      # the observer sees the channel active
