@@ -666,7 +666,7 @@ def test_environment_virtual_runs_the_master_alone_and_reports_the_wall(tmp_path
     # virtual wall 12 mm ahead of it (config/fixtures/virtual_wall.yaml), which the device
     # renders.
     out = tmp_path / 'o'
-    code, text = run('--environment', 'virtual', '--duration', '12', '--out', str(out),
+    code, text = run('--environment', 'virtual', '--duration', '10', '--out', str(out),
                      '--no-status', timeout=90)
     assert code == 0, text[-4000:]
     assert 'launch: started recorder, master_device (' in text, text[-3000:]

@@ -8,7 +8,7 @@ import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 from ros_harness import Collector, has_status_from, status_of, wait_until
 from sensor_msgs.msg import JointState
@@ -28,10 +28,12 @@ GROUPS = {
         ('bilateral_controller', '/master/pose', PoseStamped, 'master/pose'),
         ('bilateral_controller', '/slave/joint_states', JointState, 'slave/joint_states'),
         ('trajectory_generator', '/slave/joint_states', JointState, None),  # read on a goal
+        ('bilateral_controller', '/master/port_energy', Vector3Stamped, 'master/port_energy'),
     ),
     'drive_and_device': (
         ('slave_sim', '/slave/joint_command', JointState, 'joint_command'),
         ('master_device', '/master/force_feedback', WrenchStamped, 'master/force_feedback'),
+        ('master_device', '/slave/port_energy', Vector3Stamped, 'slave/port_energy'),
     ),
 }
 

@@ -109,8 +109,9 @@ def test_without_nft_the_loss_falls_back_to_netem_or_says_why(monkeypatch):
 
 def test_the_default_session_teleoperates_across_a_veth_with_5_percent_loss(netns, tmp_path):
     out = tmp_path / 'run'
+    # the default session to the end of its wall push (20 s of its 24)
     proc = subprocess.Popen([sys.executable, str(TWO_SITES), '--loss', '0.05', '--out', str(out),
-                             '--no-status'], cwd=ROOT, stdout=subprocess.PIPE,
+                             '--no-status', '--duration', '21'], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
         try:
