@@ -511,8 +511,7 @@ class BilateralController(TeleopNode):
                           following_error_rad=r.following_error,
                           force_n=float(np.linalg.norm(r.force)))
         port = c.passivity_port
-        values.update(passivity=('on' if port.enabled else
-                                 'off' if c.master_energy_seen or not c.config.passivity
+        values.update(passivity=('on' if port.controlling else 'off' if not port.enabled
                                  else "waiting for the master port's energy"),
                       energy_observed_j=port.energy_observed_j,
                       energy_dissipated_j=port.energy_dissipated_j,

@@ -137,20 +137,30 @@ class PortEnergy:
 class _PortController:
     """What both sides share: the local counters, the far side's E_in, the bookkeeping."""
 
-    def __init__(self, power_scale: float, enabled: bool) -> None:
+    def __init__(self, power_scale: float, enabled: bool, wait_for_remote: bool) -> None:
         self.power_scale = as_positive_scalar(power_scale, 'power_scale')
-        if not isinstance(enabled, bool):
-            raise ValueError(f'enabled must be a bool, got {enabled!r}')
+        for name, flag in (('enabled', enabled), ('wait_for_remote', wait_for_remote)):
+            if not isinstance(flag, bool):
+                raise ValueError(f'{name} must be a bool, got {flag!r}')
         self.enabled = enabled
         self.port = PortEnergy()
         self.remote_energy_in_j = 0.0
         self.energy_dissipated_j = 0.0
+        # A far side that never sends (no passivity there) must not starve this one.
+        self.remote_heard = not wait_for_remote
+
+    @property
+    def controlling(self) -> bool:
+        """Whether :meth:`step` controls: ``enabled``, and (with ``wait_for_remote``) the far
+        side's energy has come at least once; otherwise the port is observed only."""
+        return self.enabled and self.remote_heard
 
     def receive(self, remote_energy_in_j: float) -> None:
         """The far side's ``E_in`` (J, in its units) from its newest packet. A value below
         the one held (an older packet overtaking, a restarted peer) is ignored: the
         counter only grows, and keeping the larger one is what that packet implied."""
         e = as_non_negative_scalar(remote_energy_in_j, 'remote_energy_in_j')
+        self.remote_heard = True
         # A restarted peer counts from zero again: its joules are credited once it passes
         # the held value, so none is credited twice.
         if e > self.remote_energy_in_j:
@@ -184,7 +194,8 @@ class ImpedancePassivityController(_PortController):
     ``max_damping`` N s/m bounds the damper (:attr:`damping`, the last step's alpha); a
     deficit beyond it is cut off the force along the velocity (:attr:`force_cut`, N,
     the last step's), never reversing it. ``power_scale`` turns the slave's joules into
-    the master's (``k_f / mu``); ``enabled`` False observes only (the force passes).
+    the master's (``k_f / mu``); ``enabled`` False observes only (the force passes), and
+    so does ``wait_for_remote`` until the slave's first :meth:`receive`.
 
     >>> pc = ImpedancePassivityController(max_damping=4.0)
     >>> pc.receive(0.0005)
@@ -195,9 +206,9 @@ class ImpedancePassivityController(_PortController):
     """
 
     def __init__(self, *, max_damping: float = TOUCH_MAX_DAMPING, power_scale: float = 1.0,
-                 enabled: bool = True) -> None:
+                 enabled: bool = True, wait_for_remote: bool = False) -> None:
         max_damping = as_non_negative_scalar(max_damping, 'max_damping')
-        super().__init__(power_scale, enabled)
+        super().__init__(power_scale, enabled, wait_for_remote)
         self.max_damping = max_damping
         self.damping = 0.0
         self.force_cut = 0.0
@@ -210,7 +221,7 @@ class ImpedancePassivityController(_PortController):
         self.damping = self.force_cut = 0.0
         excess = power * dt - self._surplus()
         speed_sq = float(velocity @ velocity)
-        if self.enabled and excess > 0.0 and speed_sq > _NEGLIGIBLE_SQUARE:
+        if self.controlling and excess > 0.0 and speed_sq > _NEGLIGIBLE_SQUARE:
             alpha = excess / (speed_sq * dt)
             self.damping = min(alpha, self.max_damping)
             # Beyond the damper the device is asked for less force, never for a push.
@@ -232,7 +243,8 @@ class AdmittancePassivityController(_PortController):
     force and the commanded velocity (a stiff servo: the tool moves as commanded).
     :attr:`drift` (3,) m is where the mapping puts the tool minus where it was commanded;
     ``drift_gain`` (1/s) and ``max_drift_speed`` (m/s) feed it back. ``power_scale`` turns
-    the master's joules into the slave's (``mu / k_f``); ``enabled`` False observes only.
+    the master's joules into the slave's (``mu / k_f``); ``enabled`` False observes only, and
+    so does ``wait_for_remote`` until the master's first :meth:`receive`.
 
     >>> pc = AdmittancePassivityController(drift_gain=0.0)
     >>> pc.receive(0.001)                             # the master put 1 mJ in
@@ -244,10 +256,10 @@ class AdmittancePassivityController(_PortController):
 
     def __init__(self, *, drift_gain: float = DEFAULT_DRIFT_GAIN,
                  max_drift_speed: float = DEFAULT_MAX_DRIFT_SPEED, power_scale: float = 1.0,
-                 enabled: bool = True) -> None:
+                 enabled: bool = True, wait_for_remote: bool = False) -> None:
         drift_gain = as_non_negative_scalar(drift_gain, 'drift_gain')
         max_drift_speed = as_non_negative_scalar(max_drift_speed, 'max_drift_speed')
-        super().__init__(power_scale, enabled)
+        super().__init__(power_scale, enabled, wait_for_remote)
         self.drift_gain = drift_gain
         self.max_drift_speed = max_drift_speed
         self.drift = np.zeros(3)
@@ -258,7 +270,7 @@ class AdmittancePassivityController(_PortController):
         force = as_finite_vector(force, 'force', 3)
         dt = _dt(dt)
         command = velocity
-        if self.enabled and self.drift_gain > 0.0:
+        if self.controlling and self.drift_gain > 0.0:
             correction = self.drift_gain * self.drift
             speed = float(math.sqrt(correction @ correction))
             if speed > self.max_drift_speed:
@@ -268,13 +280,13 @@ class AdmittancePassivityController(_PortController):
         self.beta = 0.0
         excess = power * dt - self._surplus()
         force_sq = float(force @ force)
-        if self.enabled and excess > 0.0 and force_sq > _NEGLIGIBLE_SQUARE:
+        if self.controlling and excess > 0.0 and force_sq > _NEGLIGIBLE_SQUARE:
             self.beta = excess / (force_sq * dt)
             command = command - self.beta * force
             power = float(force @ command)
             self.energy_dissipated_j += excess
         self.port._add(power, dt)
-        if self.enabled:
+        if self.controlling:
             self.drift = self.drift + (velocity - command) * dt
         return command
 

@@ -265,8 +265,8 @@ class TeleopController:
         # feedback out, both in the master's units; energy from master_device's port.
         # It controls once the master's energy comes (before: observes only), so a master
         # without passivity is not starved of every joule.
-        self.passivity_port = AdmittancePassivityController(enabled=False)
-        self.master_energy_seen = False
+        self.passivity_port = AdmittancePassivityController(enabled=self.config.passivity,
+                                                            wait_for_remote=True)
         self._x_m_previous: np.ndarray | None = None
         self._force_sent = np.zeros(3)
 
@@ -375,14 +375,10 @@ class TeleopController:
     def update_master_energy(self, energy_in_j: float) -> None:
         """The master port's E_in (J) from master_device's newest packet."""
         self.passivity_port.receive(energy_in_j)
-        if not self.master_energy_seen:
-            self.master_energy_seen = True
-            self.passivity_port.enabled = self.config.passivity
 
     def set_passivity(self, on: bool) -> None:
         """Passivity control on or off (off: the port is still observed)."""
-        self.config.passivity = bool(on)
-        self.passivity_port.enabled = self.config.passivity and self.master_energy_seen
+        self.passivity_port.enabled = self.config.passivity = bool(on)
         self.passivity_port.reset_drift()
 
     def _passive_master(self, x_m: np.ndarray, dt: float) -> np.ndarray:

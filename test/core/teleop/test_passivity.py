@@ -161,3 +161,23 @@ def test_bad_settings_are_refused(kwargs, message):
         ImpedancePassivityController(**kwargs)
     with pytest.raises(ValueError, match='drift_gain must be >= 0'):
         AdmittancePassivityController(drift_gain=-1.0)
+
+
+def test_waiting_for_the_far_side_observes_only_until_its_first_packet():
+    # A far side without passivity never sends: waiting, the port passes what it is given.
+    master = ImpedancePassivityController(wait_for_remote=True)
+    slave = AdmittancePassivityController(wait_for_remote=True, drift_gain=0.0)
+    assert not master.controlling and not slave.controlling
+    np.testing.assert_array_equal(master.step([2.0, 0, 0], [0.5, 0, 0], 0.001), [2.0, 0, 0])
+    np.testing.assert_array_equal(slave.step([0.1, 0, 0], [20.0, 0, 0], 0.001), [0.1, 0, 0])
+    assert master.energy_observed_j < 0.0            # observed all the same
+    master.receive(0.0)
+    slave.receive(0.0)
+    assert master.controlling and slave.controlling
+    assert master.step([2.0, 0, 0], [0.5, 0, 0], 0.001)[0] < 2.0
+    assert slave.step([0.1, 0, 0], [20.0, 0, 0], 0.001)[0] < 0.1
+    off = ImpedancePassivityController(enabled=False, wait_for_remote=True)
+    off.receive(0.0)
+    assert not off.controlling
+    with pytest.raises(ValueError, match='wait_for_remote must be a bool'):
+        ImpedancePassivityController(wait_for_remote='yes')
