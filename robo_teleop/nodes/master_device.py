@@ -221,9 +221,9 @@ class MasterDevice(TeleopNode):
         # The channel's master port (docs/passivity.md): the feedback it renders against the
         # handle's motion, damped by what the slave port put in; until the slave's energy
         # comes it observes only (a controller without passivity starves nobody).
-        self.passivity = ImpedancePassivityController(max_damping=self.params.max_damping,
-                                                      enabled=False)
-        self._slave_energy_seen = False
+        self.passivity = ImpedancePassivityController(
+            max_damping=self.params.max_damping, enabled=self.param('passivity'),
+            wait_for_remote=True)
         self._energy_sent = 0.0               # the E_in last sent
         self._x_previous: np.ndarray | None = None
 
@@ -325,7 +325,7 @@ class MasterDevice(TeleopNode):
         op = self.operator
         for p in params:
             if p.name == 'passivity':
-                self.passivity.enabled = p.value and self._slave_energy_seen
+                self.passivity.enabled = p.value
             if isinstance(op, KeyboardOperator) and p.name == 'keyboard_step':
                 op.step = p.value
             elif isinstance(op, KeyboardOperator) and p.name == 'keyboard_speed':
@@ -360,10 +360,6 @@ class MasterDevice(TeleopNode):
             self.passivity.receive(energy[0])
         except ValueError as exc:
             self.reject('slave/port_energy', str(exc))
-            return
-        if not self._slave_energy_seen:
-            self._slave_energy_seen = True
-            self.passivity.enabled = self.param('passivity')
 
     def _on_mapping(self, msg: Float64MultiArray) -> None:
         try:
@@ -458,13 +454,13 @@ class MasterDevice(TeleopNode):
 
         # The pose goes out as soon as it is known: the loop waits on it, not on the rest.
         self._sample(dt)
+        pose = self.driver.handle_pose(self._q)
         # Every publish_divisor-th cycle, by time: after a late cycle the next pose goes at
         # once rather than up to a divisor later.
         if now - self._pose_time >= self._publish_gap_s:
-            self.pose_pub.publish(self._pose_enc.encode_transform(
-                stamp_ns, self.driver.handle_pose(self._q)))
+            self.pose_pub.publish(self._pose_enc.encode_transform(stamp_ns, pose))
             self._pose_time = now
-        v = self._finish(dt)
+        v = self._finish(dt, pose[:3, 3])
         if self.cycles % self._aux_divisor == 0:
             self.twist_pub.publish(self._twist_enc.encode(stamp_ns, v[:3], v[3:]))
             self.joint_pub.publish(self._joint_enc.encode(stamp_ns, self._q, self._qd,
@@ -499,13 +495,12 @@ class MasterDevice(TeleopNode):
         self._q, self._qd = driver.update(backend.read_encoder_counts(),
                                           backend.read_pot_adc(), world.t)
 
-    def _finish(self, dt: float) -> np.ndarray:
-        """The rest of the cycle at the sampled state: the amplifier commands for the
-        force feedback and the fixtures together (held until the next); the handle's
-        twist (6,)."""
+    def _finish(self, dt: float, x: np.ndarray) -> np.ndarray:
+        """The rest of the cycle at the sampled state (the handle at ``x`` (3,) m): the
+        amplifier commands for the force feedback and the fixtures together (held until
+        the next); the handle's twist (6,)."""
         driver, q, qd = self.driver, self._q, self._qd
         v = driver.handle_twist(q, qd)
-        x = driver.handle_pose(q)[:3, 3]
         feedback = self._force_cmd if self._watchdog == WATCHDOG_OK else ZERO3
         if self._x_previous is not None and dt > 0.0:
             # The port's velocity as the slave's sees it: the motion between two poses.
@@ -566,9 +561,8 @@ class MasterDevice(TeleopNode):
                 'coupling_energy_j': self.coupling.dissipated_energy,
             })
         p = self.passivity
-        values.update(passivity=('on' if p.enabled else
-                                 'off' if self._slave_energy_seen or not self.param('passivity')
-                                 else 'waiting for the slave port\'s energy'),
+        values.update(passivity=('on' if p.controlling else 'off' if not p.enabled
+                                 else "waiting for the slave port's energy"),
                       energy_observed_j=p.energy_observed_j,
                       energy_dissipated_j=p.energy_dissipated_j,
                       passivity_damping=p.damping)
