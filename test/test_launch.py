@@ -222,15 +222,20 @@ def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
 
     code, out = run('--nodes', 'kinematics', '--aux-divisor', '0')
     assert code == 2 and '--aux-divisor must be 1 to 1000, got 0' in out
+    # The exchange pinned at 1 kHz: left to the launch, a busy moment's FK timing picks
+    # 500 Hz and kinematics' divisor with it
     code, out = run('--nodes', 'recorder,slave_sim,kinematics', '--aux-divisor', '10',
-                    '--duration', '8', '--out', str(tmp_path / 'o'), '--no-status')
+                    '--exchange-rate-hz', '1000', '--duration', '8', '--out', str(tmp_path / 'o'), '--no-status')
     assert code == 0, out[-3000:]
     with Reader(tmp_path / 'o' / 'bag') as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     states = counts['/slave/joint_states']
     assert states > 2000
-    # slave_sim publishes its wrench with every 10th joint state
-    assert 0.05 * states < counts['/slave/wrench'] < 0.15 * states, counts
+    # slave_sim publishes its wrench every 10th physics step. Its own step count is the
+    # reference: a starved recorder (a CI VM took 3,559 of ~7,500 joint states) drops
+    # the 1 kHz stream more than the thinned one, so the bag's ratio is not.
+    steps = int(summary_status(out, 'slave_sim')['physics_steps'])
+    assert 0.04 * steps < counts['/slave/wrench'] <= steps / 10 + 1, (steps, counts)
     # kinematics its pose with every 10th joint state it received: a starved kinematics
     # (a VM 5x slower) took 35-45 % of them, so its own count is the reference
     received = int(summary_status(out, 'kinematics')['joint_states_received'])
