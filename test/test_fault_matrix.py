@@ -321,7 +321,8 @@ def test_while_the_master_is_away_the_controller_holds_with_zero_force(tmp_path)
     force = np.array([np.linalg.norm([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z])
                       for _, m in got['/master/force_feedback']])
     zeroed = (t_f > after) & (t_f < back)
-    assert zeroed.sum() > 200 and force[zeroed].max() == 0.0, force[zeroed].max()
+    # > 50 as for the commands: the window can be 0.15 s at a 500 Hz exchange
+    assert zeroed.sum() > 50 and force[zeroed].max() == 0.0, (zeroed.sum(), force[zeroed])
     # the restarted master's hand is elsewhere: the controller re-engages from where it is
     assert_no_slam(got, back, 'the restarted master')
 

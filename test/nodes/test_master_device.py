@@ -310,11 +310,14 @@ def test_the_operator_waits_for_the_pose_subscribers(device, ros_context, tmp_pa
 
 def test_the_operator_starts_anyway_after_the_wait_timeout(device, tmp_path):
     path = write_session(tmp_path, PATH_SESSION)
+    t0 = time.monotonic()
     node, io = device(session=path, wait_for_subscribers=5, wait_timeout_s=0.5)
     assert wait_until(lambda: node.session_time() > 0.0, 5.0)
-    # Its world time when the session started: after the 0.5 s timeout, long before the
-    # 5 s the subscribers were awaited (the world time now also counts the test's delays).
-    assert 0.45 <= node.world.session_start < 3.0
+    # The wait is timed on the wall clock, so that is where it is judged: the world's
+    # clock counts device cycles, and a VM that stalls the first ones (0.28 s on CI)
+    # starts the session at a world time under the timeout.
+    assert 0.45 <= time.monotonic() - t0 < 3.0
+    assert node.world.session_start < 3.0
 
 
 def test_malformed_session_names_the_field_and_entry(device, ros_context, tmp_path):
