@@ -573,6 +573,10 @@ def main(argv=None) -> int:
                                domain_id=domain, options=options, status=not args.no_status,
                                stop=stop)
             result['loss_tool'] = network.tool
+            # the rate both sites' loops exchange at (the machine's plan, or the user's)
+            result['exchange_rate_hz'] = (
+                float(options[options.index('--exchange-rate-hz') + 1])
+                if '--exchange-rate-hz' in options else launch_teleop.DEVICE_RATE_HZ)
             result['loss_set'] = args.loss
             try:
                 result['loss_seen'] = network.loss_seen()

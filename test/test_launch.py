@@ -225,7 +225,8 @@ def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
     # The exchange pinned at 1 kHz: left to the launch, a busy moment's FK timing picks
     # 500 Hz and kinematics' divisor with it
     code, out = run('--nodes', 'recorder,slave_sim,kinematics', '--aux-divisor', '10',
-                    '--exchange-rate-hz', '1000', '--duration', '8', '--out', str(tmp_path / 'o'), '--no-status')
+                    '--exchange-rate-hz', '1000', '--duration', '8',
+                    '--out', str(tmp_path / 'o'), '--no-status')
     assert code == 0, out[-3000:]
     with Reader(tmp_path / 'o' / 'bag') as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}

@@ -149,14 +149,18 @@ def test_the_default_session_teleoperates_across_a_veth_with_5_percent_loss(netn
     # own loop rate, stalls of a loaded machine too (measured 88.8 to 94.2 %).
     got, lost = recorder['received./master/pose'], recorder.get('missed./master/pose', 0)
     assert 0.02 < lost / (got + lost) < 0.10, recorder
-    assert figures['rates_hz']['/master/pose'] >= 0.80 * figures['master_rate_hz'], figures
+    # The master publishes its pose at the exchange rate, which a slow or busy machine's
+    # plan makes 500 Hz: the rates are judged against it
+    exchange = result['exchange_rate_hz'] / 1000.0
+    assert figures['rates_hz']['/master/pose'] >= 0.80 * exchange * figures['master_rate_hz'], \
+        (exchange, figures)
     # the delay across (receive minus the master's stamp, one clock; measured p50 0.17 ms)
     assert 0.0 < figures['pose_delay_ms']['p50'] < 2.0, figures['pose_delay_ms']
     # The slave site's own streams complete: no gaps, no stall over the controller's
     # 50 ms hold (measured 1000 Hz and 917 Hz, the longest gap 6 ms).
     for topic, rate in (('/slave/joint_states', 950.0), ('/slave/joint_command', 800.0)):
         assert recorder.get(f'missed.{topic}', 0) == 0, recorder
-        assert figures['rates_hz'][topic] >= rate, (topic, figures['rates_hz'])
+        assert figures['rates_hz'][topic] >= rate * exchange, (topic, figures['rates_hz'])
         assert figures['max_gap_ms'][topic] < 50.0, (topic, figures['max_gap_ms'])
     assert recorder['dropped'] == 0, recorder
     # closed cleanly, and other tools open it whole
