@@ -471,8 +471,13 @@ def main() -> int:
                     help="the user probe with the graph's Fast DDS profile "
                          "(config/fastdds_profile.xml); default: the user's own environment")
     ap.add_argument('--live', action='store_true',
-                    help='run live_view beside the graph with a viewer subscribed to every '
-                         'channel (benchmarks/live_client.py), as a user watching in Foxglove')
+                    help='run live_view beside the graph with a viewer (benchmarks/'
+                         'live_client.py), as a user watching in Foxglove')
+    ap.add_argument('--live-channels', choices=('layout', 'all'), default='layout',
+                    help="what the viewer subscribes to: the shipped layout's panels "
+                         '(config/foxglove_layout.json) or every channel')
+    ap.add_argument('--live-scheduling', choices=('idle', 'normal'), default='idle',
+                    help="live_view's scheduling parameter")
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
@@ -510,7 +515,8 @@ def main() -> int:
     live_port = None
     if args.live:
         live_port = free_port()
-        commands['live_view'] = node('live_view', '-p', f'port:={live_port}')
+        commands['live_view'] = node('live_view', '-p', f'port:={live_port}',
+                                     '-p', f'scheduling:={args.live_scheduling}')
     procs = {}
     for name, cmd in commands.items():
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
@@ -542,7 +548,8 @@ def main() -> int:
     viewer = None
     if live_port is not None:
         viewer = subprocess.Popen([sys.executable, str(ROOT / 'benchmarks' / 'live_client.py'),
-                                   str(live_port)], cwd=ROOT, env=user_env,
+                                   str(live_port), '--channels', args.live_channels],
+                                  cwd=ROOT, env=user_env,
                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         if viewer.stdout.readline().strip() != 'connected':
             raise SystemExit('the live viewer did not connect')
@@ -650,7 +657,8 @@ def main() -> int:
         'graph_cpu_share_percent': graph_cpu / psutil.cpu_count(),
         'machine_cpu': machine,
         'user_probe': probe_result,
-        'live_view': {'cpu_percent': cpu.get('live_view'), 'viewer': viewer_line}
+        'live_view': {'cpu_percent': cpu.get('live_view'), 'viewer': viewer_line,
+                      'channels': args.live_channels, 'scheduling': args.live_scheduling}
         if args.live else None,
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',

@@ -1,25 +1,49 @@
-"""A Foxglove viewer for the loop bench: connects to live_view, subscribes to every
-channel it advertises (as the 3D panel and plots of a layout would), reads until told.
+"""A Foxglove viewer for the loop bench: connects to live_view, subscribes to the channels
+the shipped layout's panels show (``config/foxglove_layout.json``: the 3D panel and the
+plots; ``--channels all``: every channel it advertises), reads until told.
 
-    .venv/bin/python benchmarks/live_client.py PORT     # 'stop' on stdin ends it
+    .venv/bin/python benchmarks/live_client.py PORT [--channels layout|all]
+    # 'stop' on stdin ends it
 
 Prints ``connected`` once subscribed, then at the end one line: messages and bytes
 received, and the channels it subscribed to.
 """
 from __future__ import annotations
 
+import argparse
 import asyncio
 import json
 import sys
 import time
+from pathlib import Path
 
 import websockets
 
 SUBPROTOCOLS = ['foxglove.sdk.v1', 'foxglove.websocket.v1']
 CONNECT_TIMEOUT_S = 30.0
+LAYOUT = Path(__file__).resolve().parents[1] / 'config' / 'foxglove_layout.json'
 
 
-async def view(port: int) -> None:
+def layout_topics(path: Path = LAYOUT) -> set[str]:
+    """Every topic name the layout's panels name (a string, key or value, that starts
+    with '/'; names no channel has, such as a node's, match nothing)."""
+    found: set[str] = set()
+
+    def walk(value) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(k)         # the 3D panel's topics are the keys of its "topics"
+                walk(v)
+        elif isinstance(value, list):
+            for v in value:
+                walk(v)
+        elif isinstance(value, str) and value.startswith('/'):
+            found.add(value.split('.', 1)[0])      # a plot's path: /topic.field...
+    walk(json.loads(path.read_text()))
+    return found
+
+
+async def view(port: int, wanted: set[str] | None) -> None:
     deadline = time.monotonic() + CONNECT_TIMEOUT_S
     while True:
         try:
@@ -42,7 +66,10 @@ async def view(port: int) -> None:
         if isinstance(frame, str):
             msg = json.loads(frame)
             if msg.get('op') == 'advertise':
-                new = [c['id'] for c in msg['channels'] if c['id'] not in subscribed]
+                new = [c['id'] for c in msg['channels'] if c['id'] not in subscribed
+                       and (wanted is None or c['topic'] in wanted)]
+                if not new:
+                    continue
                 subscribed.update(new)
                 await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
                     {'id': cid, 'channelId': cid} for cid in new]}))
@@ -58,4 +85,8 @@ async def view(port: int) -> None:
 
 
 if __name__ == '__main__':
-    asyncio.run(view(int(sys.argv[1])))
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('port', type=int)
+    ap.add_argument('--channels', choices=('layout', 'all'), default='layout')
+    args = ap.parse_args()
+    asyncio.run(view(args.port, layout_topics() if args.channels == 'layout' else None))

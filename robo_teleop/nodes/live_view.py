@@ -3,7 +3,8 @@
 Every topic of the graph (hidden ones and ``exclude_regex`` aside) is a channel, found
 every ``discovery_period`` as the recorder finds them: the raw CDR as it arrived, with
 its ``ros2msg`` schema, each topic at most ``max_rate_hz`` per publisher (the newest
-wins; ``ros.live_channels``). Three channels of its own draw the arm for the 3D panel:
+wins; ``ros.live_channels``), subscribed only while a client watches it or what is drawn
+from it (latched topics always). Three channels of its own draw the arm for the 3D panel:
 ``/live_view/transforms`` (foxglove.FrameTransforms of the URDF's links, from the core FK
 of ``/slave/joint_states``), ``/live_view/scene`` (the ``scene``'s obstacles) and
 ``/live_view/contact_force`` (the force on the tool, ``/slave/wrench``, as an arrow), and
@@ -15,6 +16,9 @@ client that subscribes to it. How to open it: docs/live_view.md.
 The SDK's server listens on a loopback port of its own; ``host:port`` is a front
 (``ros.foxglove_compat``) that relays each connection to it, so clients that speak the
 protocol under its old name, ``foxglove.websocket.v1``, connect as well as current ones.
+
+The process runs under SCHED_IDLE (``scheduling``): on a machine the loop fills, the
+view waits for the CPU, not the loop for the view.
 
 Each client's outbox holds ``client_backlog`` messages; a client that does not read loses
 the oldest, counted on status as ``dropped`` (ros.live_channels says how). Bad clients
@@ -56,6 +60,7 @@ from robo_teleop.ros.live_channels import (
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import LATCHED_QOS
 from robo_teleop.ros.runner import run_node
+from robo_teleop.ros.scheduling import set_idle_scheduling
 
 NODE_NAME = 'live_view'
 WORLD_FRAME, BASE_FRAME, TOOL_FRAME = 'world', 'slave_base', 'slave_ee'
@@ -69,6 +74,7 @@ MASTER_FRAME = 'master_base'
 SDK_HOST = '127.0.0.1'
 SCENE_PERIOD_S = 1.0          # the obstacles again, for clients that came later
 WATCH_PERIOD_S = 0.1          # the clients' connections read from the kernel
+UNWATCHED_HOLD_S = 2.0        # a topic's subscription outlives its last watcher this long
 
 
 class _Listener(ServerListener):
@@ -134,6 +140,9 @@ class LiveView(TeleopNode):
         Param('fixtures', '', "virtual fixtures drawn, relative to config/ ('': none); "
               "master_base ones through the controller's teleop/mapping (use the file "
               'master_device and bilateral_controller have)', read_only=True),
+        Param('scheduling', 'idle', "the process's scheduling when run by its executable: "
+              "'idle' (SCHED_IDLE: only CPU time no other process wants, so a viewer never "
+              "delays the loop) or 'normal'", choices=('idle', 'normal'), read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -212,6 +221,12 @@ class LiveView(TeleopNode):
             f'{len(fixtures)} fixture(s)')
         self._discover()
 
+    def take_process_scheduling(self) -> None:
+        super().take_process_scheduling()
+        if self.param('scheduling') == 'idle' and not self.param('realtime_priority'):
+            # Its threads run by now (DDS's, the SDK's, the front's); later ones inherit it.
+            set_idle_scheduling()
+
     # -- discovery (as the recorder's) ---------------------------------------------------------
     def _selected(self, topic: str) -> bool:
         return not is_hidden(topic) and not (self._exclude and self._exclude.fullmatch(topic))
@@ -245,16 +260,23 @@ class LiveView(TeleopNode):
         joined, topic.publishers = count > topic.publishers, count
         if not joined:
             return
-        qos = [i.qos_profile for i in self.get_publishers_info_by_topic(topic.name)]
-        if topic.wants(qos):
-            self.destroy_polled_subscription(topic.subscription)
-            topic.subscribe(self, message_class(topic.type_name), qos)
+        topic.publishers_changed(
+            self, [i.qos_profile for i in self.get_publishers_info_by_topic(topic.name)])
 
     # -- forwarding, at max_rate_hz ------------------------------------------------------------
+    def _watched(self, topic: ForwardedTopic) -> bool:
+        if topic.name == JOINT_STATES and self._transforms.has_sinks():
+            return True
+        if topic.name == WRENCH and self._contact.has_sinks():
+            return True
+        return topic.channel.has_sinks()
+
     def _forward(self) -> None:
         resend = self._listener.take()
         sent = 0
+        now = time.monotonic()
         for topic in self.topics.values():
+            topic.watch(self, self._watched(topic), now, hold_s=UNWATCHED_HOLD_S)
             chosen = topic.take()
             # The 3D channels whether or not anyone takes their sources: a 3D panel
             # subscribes to the transforms, not to the joint states.
@@ -343,6 +365,7 @@ class LiveView(TeleopNode):
         values: dict[str, object] = {
             'url': self.url, 'clients': self._watch.clients,
             'stalled_clients': self._watch.stalled, 'topics': len(self.topics),
+            'subscribed': sum(t.subscription is not None for t in self.topics.values()),
             'received': sum(t.received for t in self.topics.values()),
             'forwarded': forwarded,
             'skipped': sum(t.skipped for t in self.topics.values()),

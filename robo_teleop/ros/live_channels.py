@@ -5,7 +5,9 @@
   polled raw subscription (``ros.polled``) and throttled: at each forwarding tick the
   newest message of each publisher goes out, the rest is counted as ``skipped``. A
   best-effort stream is taken with keep-last 1, so a 1 kHz topic costs DDS's receive and
-  30 takes a second, nothing per message in Python.
+  30 takes a second, nothing per message in Python. A topic no client watches is not
+  subscribed at all (a latched one aside, kept for the clients to come): an unread
+  reader would still cost each of its 1 kHz publishers a delivery per message.
 - :class:`ClientWatch`: the Foxglove SDK bounds each client's outbox
   (``message_backlog_size``) and drops the oldest message when it is full, but does not
   say so. The watch reads the kernel's state of each client's TCP connection (send queue,
@@ -97,7 +99,10 @@ class ForwardedTopic:
     name: str
     type_name: str
     channel: foxglove.Channel
-    subscription: object = None
+    msg_type: type | None = None
+    subscription: object = None     # None while no client watches it
+    publisher_qos: list = field(default_factory=list)
+    unwatched_since: float | None = None
     publishers: int = 0
     reliable: bool = True
     latched: bool = False
@@ -111,24 +116,57 @@ class ForwardedTopic:
     @classmethod
     def open(cls, node, name: str, type_name: str, msg_type, publisher_qos: list,
              context: foxglove.Context) -> ForwardedTopic:
-        """Subscribe ``node`` to ``name`` (QoS matching its publishers) and advertise it.
+        """Advertise ``name`` and, if it is latched, subscribe ``node`` to it (QoS
+        matching its publishers; the others when watched, :meth:`watch`).
         ValueError if the type's ``.msg`` files are not installed."""
         schema = foxglove.Schema(name=type_name, encoding=SCHEMA_ENCODING,
                                  data=message_definition(type_name).encode())
         channel = foxglove.Channel(name, schema=schema, message_encoding=MESSAGE_ENCODING,
                                    context=context)
-        topic = cls(name, type_name, channel, publishers=len(publisher_qos))
-        topic.subscribe(node, msg_type, publisher_qos)
+        topic = cls(name, type_name, channel, msg_type, publishers=len(publisher_qos))
+        topic.publishers_changed(node, publisher_qos)
+        if topic.latched:
+            topic.subscribe(node)
         return topic
 
-    def subscribe(self, node, msg_type, publisher_qos: list) -> None:
+    def publishers_changed(self, node, publisher_qos: list) -> None:
+        """Take the publishers' QoS; a subscription that no longer matches them all is
+        made again (as the recorder's: a weaker reader matches every writer)."""
+        resubscribe = self.subscription is not None and self.wants(publisher_qos)
+        self.publisher_qos = list(publisher_qos)
         probe = adapted_qos(publisher_qos, 1)
         self.reliable = probe.reliability == ReliabilityPolicy.RELIABLE
         self.latched = probe.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        if resubscribe:
+            self.unsubscribe(node)
+            self.subscribe(node)
+
+    def subscribe(self, node) -> None:
         # Best effort: the streams, newest wins, keep last 1. Reliable: a few per publisher.
-        qos = adapted_qos(publisher_qos, RELIABLE_DEPTH if self.reliable else 1)
-        self.subscription = node.create_polled_subscription(msg_type, self.name, qos,
+        qos = adapted_qos(self.publisher_qos, RELIABLE_DEPTH if self.reliable else 1)
+        self.subscription = node.create_polled_subscription(self.msg_type, self.name, qos,
                                                             raw=True)
+
+    def unsubscribe(self, node) -> None:
+        if self.subscription is not None:
+            node.destroy_polled_subscription(self.subscription)
+        self.subscription = None
+        self.last_sequence = 0      # the gap while unsubscribed is not a skip
+
+    def watch(self, node, watched: bool, now: float, *, hold_s: float) -> None:
+        """Subscribe while ``watched`` (a client takes the channel, or what is drawn from
+        it); unsubscribe ``hold_s`` after the last watcher left (a layout switching
+        panels re-subscribes at once). A latched topic stays subscribed."""
+        if watched or self.latched:
+            self.unwatched_since = None
+            if self.subscription is None:
+                self.subscribe(node)
+        elif self.subscription is not None:
+            if self.unwatched_since is None:
+                self.unwatched_since = now
+            elif now - self.unwatched_since >= hold_s:
+                self.unsubscribe(node)
+                self.unwatched_since = None
 
     def wants(self, publisher_qos: list) -> bool:
         """Whether a publisher that joined needs a weaker subscription (as the recorder)."""
@@ -139,6 +177,8 @@ class ForwardedTopic:
     def take(self) -> list[tuple[bytes, dict]]:
         """This tick's messages to forward: the newest one per publisher (of what DDS
         queued since the last tick), oldest first; the others are counted as skipped."""
+        if self.subscription is None:
+            return []
         taken = self.subscription.take_all()
         if not taken:
             return []
@@ -169,7 +209,7 @@ class ForwardedTopic:
         self.forwarded += 1
 
     def close(self, node) -> None:
-        node.destroy_polled_subscription(self.subscription)
+        self.unsubscribe(node)
         self.channel.close()
 
 

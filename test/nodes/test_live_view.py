@@ -30,6 +30,7 @@ from robo_teleop.config.paths import config_dir
 from robo_teleop.config.robot import load_chain
 from robo_teleop.core.math.quaternions import quat_to_rot
 from robo_teleop.core.teleop import BoxShape, Fixture, LineShape, PlaneShape
+from robo_teleop.nodes import live_view
 from robo_teleop.ros.conversions import make_mapping
 from robo_teleop.ros.graph import message_class
 from robo_teleop.ros.live_channels import (
@@ -360,6 +361,43 @@ def test_bad_clients_are_answered_and_the_node_goes_on(node_process, status, ros
     assert wait_until(lambda: int(live_view_status(status).get('rejected.client', 0)) >= 1,
                       5.0), live_view_status(status)
     pub_node.destroy_node()
+    proc.stop_cleanly()
+
+
+def test_only_watched_topics_are_subscribed_and_the_view_runs_idle(node_process, status,
+                                                                  ros_context, spin):
+    proc, port = start_live_view(node_process, status)
+    feed = Node('live_view_lazy_feed', context=ros_context)
+    stream = feed.create_publisher(String, '/live_view_test/stream', RELIABLE_QOS)
+    latched = feed.create_publisher(String, '/live_view_test/latched', LATCHED_QOS)
+    latched.publish(String(data='kept for later clients'))
+    feed.create_timer(0.02, lambda: stream.publish(String(data='tick')))
+    spin(feed)
+
+    async def session() -> Client:
+        client = await Client.connect(port)
+        await client.wait_for_topics(['/live_view_test/stream', '/live_view_test/latched'],
+                                     timeout=10.0)
+        await client.read_for(1.0)
+        # advertised, and nobody watches the stream: no reader on it, only on the latched
+        unwatched = stream.get_subscription_count(), latched.get_subscription_count()
+        await client.subscribe('/live_view_test/stream')
+        await client.read_for(1.5)
+        watched = stream.get_subscription_count()
+        await client.ws.send(json.dumps({'op': 'unsubscribe', 'subscriptionIds': [1]}))
+        await client.read_for(live_view.UNWATCHED_HOLD_S + 1.5)
+        left = stream.get_subscription_count()
+        await client.ws.close()
+        return client, unwatched, watched, left
+
+    client, unwatched, watched, left = asyncio.run(session())
+    assert unwatched == (0, 1), unwatched
+    assert watched == 1 and len(client.messages.get('/live_view_test/stream', [])) >= 5
+    assert left == 0, 'the subscription outlived its watcher'
+    values = live_view_status(status)
+    # SCHED_IDLE: a viewer takes only the CPU no process of the graph wants
+    assert values['scheduling'] == 'idle', values
+    feed.destroy_node()
     proc.stop_cleanly()
 
 
