@@ -48,6 +48,8 @@ from robo_teleop.core.teleop.link_model import LinkModel
 from robo_teleop.core.teleop.passivity import (
     DEFAULT_DRIFT_GAIN,
     DEFAULT_MAX_DRIFT_SPEED,
+    DEFAULT_REMOTE_RESERVE_J,
+    DEFAULT_RESERVE_J,
     TOUCH_MAX_DAMPING,
     AdmittancePassivityController,
     ImpedancePassivityController,
@@ -88,13 +90,16 @@ class DelayedTeleopSettings:
     max_slave_speed: float = 0.5            # m/s
     drift_gain: float = DEFAULT_DRIFT_GAIN          # 1/s
     max_drift_speed: float = DEFAULT_MAX_DRIFT_SPEED  # m/s
+    absorb_drift: bool = True
+    reserve_j: float = DEFAULT_RESERVE_J            # J, master units
+    remote_reserve_j: float = DEFAULT_REMOTE_RESERVE_J  # J, master units
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == 'passivity':
+            if f.name in ('passivity', 'absorb_drift'):
                 if not isinstance(value, bool):
-                    raise ValueError(f'passivity must be a bool, got {value!r}')
+                    raise ValueError(f'{f.name} must be a bool, got {value!r}')
             elif f.name == 'seed':
                 if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                     raise ValueError(f'seed must be an int >= 0, got {value!r}')
@@ -214,12 +219,16 @@ def simulate_delayed_teleop(hand_target, settings: DelayedTeleopSettings | None 
     forward = _Channel(LinkModel(one_way, jitter, s.loss, s.burst_s, seed=2 * s.seed),
                        (float(target[0]), 0.0))
     backward = _Channel(LinkModel(one_way, jitter, s.loss, s.burst_s, seed=2 * s.seed + 1),
-                        (0.0, 0.0))
+                        (0.0, 0.0, 0.0))
     master_pc = ImpedancePassivityController(max_damping=s.max_damping,
-                                             power_scale=k_f / mu, enabled=s.passivity)
+                                             power_scale=k_f / mu, enabled=s.passivity,
+                                             reserve_j=s.reserve_j,
+                                             remote_reserve_j=s.remote_reserve_j,
+                                             force_limit=s.force_limit)
     slave_pc = AdmittancePassivityController(drift_gain=s.drift_gain,
                                              max_drift_speed=s.max_drift_speed,
-                                             power_scale=mu / k_f, enabled=s.passivity)
+                                             power_scale=mu / k_f, enabled=s.passivity,
+                                             absorb_drift=s.absorb_drift)
     out = {name: np.empty(n) for name in (
         'master_position', 'master_velocity', 'master_force', 'feedback_force',
         'slave_position', 'contact_force', 'drift', 'energy_observed_master',
@@ -232,8 +241,8 @@ def simulate_delayed_teleop(hand_target, settings: DelayedTeleopSettings | None 
     for k in range(n):
         t = k * dt
         # -- master site: render the newest feedback, move, send.
-        feedback, slave_energy_in = backward.deliver(t)
-        master_pc.receive(slave_energy_in)
+        feedback, slave_energy_in, slave_energy_out = backward.deliver(t)
+        master_pc.receive(slave_energy_in, slave_energy_out)
         force_vector[0], motion_vector[0] = feedback, v_m
         rendered = float(master_pc.step(force_vector, motion_vector, dt)[0])
         forward.send(t, (x_m, master_pc.energy_in_j))
@@ -253,7 +262,7 @@ def simulate_delayed_teleop(hand_target, settings: DelayedTeleopSettings | None 
         force_vector[0], motion_vector[0] = contact, step / dt
         velocity = float(slave_pc.step(motion_vector, force_vector, dt)[0])
         feedback = min(max(-k_f * contact, -s.force_limit), s.force_limit)
-        backward.send(t, (feedback, slave_pc.energy_in_j))
+        backward.send(t, (feedback, slave_pc.energy_in_j, slave_pc.energy_out_j))
         out['slave_position'][k], out['contact_force'][k] = x_s, contact
         x_s += velocity * dt
         out['drift'][k] = x_nominal - x_s

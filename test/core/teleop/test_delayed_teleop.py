@@ -1,5 +1,6 @@
 """The issue's contact tests on the pure delayed teleoperator: a stiff wall through a lossy,
-jittered link at round trips 0 to 500 ms, with the time-domain passivity on and off."""
+jittered link at round trips 0 to 500 ms, with the time-domain passivity on and off, and
+the checks shown able to fail (passivity off, the bare exact law, no drift recovery)."""
 from __future__ import annotations
 
 import functools
@@ -30,20 +31,27 @@ HOLD_END_S = LEAD_S + 0.6 + HOLD_S
 OSCILLATING_N = 1.0     # peak-to-peak over the hold's last second: sustained oscillation
 
 
+# The bare exact law of the issue's first version: no reserve, no harvest, no absorption.
+BARE = (('reserve_j', 0.0), ('remote_reserve_j', 0.0), ('absorb_drift', False))
+# The transmitted stiffness (N/m, against 300) each round trip keeps at least, seeds 0-2:
+# a guard on the transparency the laws bought (docs/passivity.md, "The sweep").
+STIFFNESS_FLOOR = {0.0: 250.0, 0.05: 200.0, 0.1: 130.0, 0.25: 60.0, 0.5: 50.0}
+STIFFNESS_WINDOW_S = 0.5
+
+
 @functools.cache
-def contact(round_trip_s: float, passivity: bool, seed: int = 0):
+def contact(round_trip_s: float, passivity: bool, seed: int = 0, law: tuple = ()):
     return simulate_delayed_teleop(
         hand_targets(contacts=1, hold_s=HOLD_S, release_s=0.5, lead_s=LEAD_S),
         DelayedTeleopSettings(round_trip_s=round_trip_s, passivity=passivity, seed=seed,
-                              **CHANNEL))
+                              **CHANNEL, **dict(law)))
 
 
 @functools.cache
-def ten_contacts(round_trip_s: float, drift_gain: float | None = None):
-    extra = {} if drift_gain is None else {'drift_gain': drift_gain}
+def ten_contacts(round_trip_s: float, law: tuple = ()):
     return simulate_delayed_teleop(
         hand_targets(contacts=10, hold_s=1.5, release_s=1.0, lead_s=LEAD_S),
-        DelayedTeleopSettings(round_trip_s=round_trip_s, **CHANNEL, **extra))
+        DelayedTeleopSettings(round_trip_s=round_trip_s, **CHANNEL, **dict(law)))
 
 
 @pytest.mark.parametrize('round_trip_s', ROUND_TRIPS)
@@ -61,16 +69,7 @@ def test_with_passivity_the_master_force_stays_within_the_device_peak(round_trip
     assert np.abs(contact(round_trip_s, True, seed).master_force).max() <= PEAK_FORCE_N
 
 
-# The exact controller cuts the force whenever the handle moves back with no credit: at
-# short round trips the slave penetrates, the delayed force overshoots the hand's and the
-# handle, stuck, chatters between the force and none (docs/passivity.md, "Limits").
-CHATTERS = {0.0, 0.05, 0.1}
-
-
-@pytest.mark.parametrize('round_trip_s', [
-    pytest.param(rt, marks=pytest.mark.xfail(
-        strict=True, reason='open: the exact cut chatters in a stuck contact'))
-    if rt in CHATTERS else rt for rt in ROUND_TRIPS])
+@pytest.mark.parametrize('round_trip_s', ROUND_TRIPS)
 def test_with_passivity_the_master_force_settles_a_second_after_impact(round_trip_s):
     worst = 0.0
     for seed in SEEDS:
@@ -78,6 +77,24 @@ def test_with_passivity_the_master_force_settles_a_second_after_impact(round_tri
         worst = max(worst, run.peak_to_peak(run.master_force,
                                             run.impact_time_s + SETTLE_AFTER_S, HOLD_END_S))
     assert worst < SETTLED_PEAK_TO_PEAK_N
+
+
+def test_the_bare_exact_cut_chatters_so_the_settle_check_can_fail():
+    # The exact cut alone switches the force off at every reversal of a stuck handle.
+    run = contact(0.0, True, 0, BARE)
+    assert run.peak_to_peak(run.master_force, run.impact_time_s + SETTLE_AFTER_S,
+                            HOLD_END_S) > 10 * SETTLED_PEAK_TO_PEAK_N
+    assert run.energy_observed_master.min() >= ENERGY_FLOOR_J
+
+
+@pytest.mark.parametrize('round_trip_s', ROUND_TRIPS)
+def test_with_passivity_the_wall_is_still_felt(round_trip_s):
+    for seed in SEEDS:
+        run = contact(round_trip_s, True, seed)
+        held = run.window(HOLD_END_S - STIFFNESS_WINDOW_S, HOLD_END_S)
+        stiffness = np.mean(-run.master_force[held]) / np.mean(run.master_position[held])
+        assert stiffness > STIFFNESS_FLOOR[round_trip_s]
+        assert stiffness < 1.1 * run.settings.force_gain * run.settings.wall_stiffness
 
 
 @pytest.mark.parametrize('round_trip_s', ROUND_TRIPS)
@@ -89,8 +106,9 @@ def test_with_passivity_the_drift_after_ten_contacts_is_small(round_trip_s):
 
 
 @pytest.mark.parametrize('round_trip_s', (0.1, 0.5))
-def test_without_drift_feedback_the_drift_check_fails(round_trip_s):
-    assert abs(ten_contacts(round_trip_s, drift_gain=0.0).drift[-1]) > DRIFT_LIMIT_M
+def test_without_drift_feedback_and_absorption_the_drift_check_fails(round_trip_s):
+    run = ten_contacts(round_trip_s, (('drift_gain', 0.0), ('absorb_drift', False)))
+    assert abs(run.drift[-1]) > DRIFT_LIMIT_M
 
 
 @pytest.mark.parametrize('round_trip_s', UNSTABLE_ROUND_TRIPS)
@@ -120,6 +138,8 @@ def test_a_run_is_repeatable_and_the_seed_matters():
     ({'loss': 1.5}, 'loss must be within'),
     ({'seed': -1}, 'seed must be an int'),
     ({'passivity': 'yes'}, 'passivity must be a bool'),
+    ({'absorb_drift': 1}, 'absorb_drift must be a bool'),
+    ({'reserve_j': -1e-3}, 'reserve_j must be >= 0'),
     ({'wall_stiffness': 0.0}, 'wall_stiffness must be > 0'),
 ])
 def test_bad_settings_are_refused(kwargs, message):

@@ -40,21 +40,40 @@ def remote_counter(increments):
     return true, held
 
 
-@settings(max_examples=200)
-@given(steps, st.floats(0.0, 10.0), st.floats(0.05, 20.0))
+reserve = st.sampled_from([0.0, 1e-4, 3e-3])
+
+
+@settings(max_examples=300)
+@given(steps, st.floats(0.0, 10.0), st.floats(0.05, 20.0), reserve, reserve,
+       st.sampled_from([float('inf'), 3.3]), st.booleans())
 def test_impedance_controller_keeps_the_observer_non_negative_at_every_step(
-        sequence, max_damping, power_scale):
-    pc = ImpedancePassivityController(max_damping=max_damping, power_scale=power_scale)
+        sequence, max_damping, power_scale, reserve_j, remote_reserve_j, force_limit,
+        tell_remote_out):
+    pc = ImpedancePassivityController(max_damping=max_damping, power_scale=power_scale,
+                                      reserve_j=reserve_j, remote_reserve_j=remote_reserve_j,
+                                      force_limit=force_limit)
     true, held = remote_counter([(inc, arrives) for _, _, inc, arrives in sequence])
-    for (force, velocity, _, _), e_true, e_held in zip(sequence, true, held):
-        pc.receive(e_held)
+    sent = kept = 0.0
+    for k, ((force, velocity, _, _), e_true, e_held) in enumerate(zip(sequence, true, held)):
+        # the far side's E_out, when told: any growing value (it only steers the harvest)
+        pc.receive(e_held, 1e-4 * k if tell_remote_out else None)
         rendered = pc.step(force, velocity, DT)
         assert pc.energy_observed_j >= -TOL
         # conservative: against the far side's true counter too, loss or no loss
-        assert power_scale * e_true - pc.energy_out_j >= -TOL
-        assert np.linalg.norm(rendered) <= np.linalg.norm(force) + 1e-9   # never more
-        assert 0.0 <= pc.damping <= max_damping
-        np.testing.assert_allclose(rendered - force,
+        assert power_scale * e_true - pc.energy_out_j + pc.energy_kept_j >= -TOL
+        # what is sent only grows, and never counts what was kept
+        assert pc.energy_in_j >= sent - TOL
+        sent = pc.energy_in_j
+        assert pc.energy_in_j + pc.energy_kept_j == pytest.approx(pc.port.energy_in_j)
+        # kept only grows, and only up to a full reserve: what is kept was the hand's
+        assert pc.energy_kept_j >= kept
+        if pc.energy_kept_j > kept:
+            assert pc.energy_observed_j <= reserve_j + TOL
+        kept = pc.energy_kept_j
+        assert np.linalg.norm(rendered) <= max(np.linalg.norm(force), force_limit) + 1e-9
+        assert 0.0 <= pc.damping <= max_damping + 1e-12
+        assert 0.0 <= pc.force_scale <= 1.0
+        np.testing.assert_allclose(rendered - pc.force_scale * force,
                                    -(pc.damping + pc.force_cut / max(
                                        np.linalg.norm(velocity), 1e-300)) * velocity,
                                    atol=1e-9)
@@ -85,7 +104,7 @@ def test_the_impedance_controller_passes_the_force_while_there_is_surplus():
 
 
 def test_the_damper_is_bounded_and_the_rest_is_cut_off_the_force():
-    pc = ImpedancePassivityController(max_damping=4.0)
+    pc = ImpedancePassivityController(max_damping=4.0, reserve_j=0.0)
     rendered = pc.step([-2.0, 0.0, 0.0], [-0.01, 0.0, 0.0], DT)   # nothing received
     assert pc.damping == 4.0                      # alpha would be 200 N s/m
     assert pc.force_cut == pytest.approx(2.0 - 4.0 * 0.01)
@@ -94,20 +113,20 @@ def test_the_damper_is_bounded_and_the_rest_is_cut_off_the_force():
 
 
 def test_the_impedance_controller_never_touches_force_across_the_motion():
-    pc = ImpedancePassivityController()
+    pc = ImpedancePassivityController(reserve_j=0.0)
     rendered = pc.step([-1.0, 3.0, 0.0], [-0.1, 0.0, 0.0], DT)
     np.testing.assert_allclose(rendered, [0.0, 3.0, 0.0], atol=1e-15)
 
 
-def test_power_entering_is_never_cut():
-    master, slave = ImpedancePassivityController(), AdmittancePassivityController()
+def test_power_entering_is_never_cut_by_the_bare_law():
+    master, slave = ImpedancePassivityController(reserve_j=0.0), AdmittancePassivityController()
     np.testing.assert_array_equal(master.step([-1.0, 0, 0], [0.2, 0, 0], DT), [-1.0, 0, 0])
     np.testing.assert_array_equal(slave.step([-0.2, 0, 0], [5.0, 0, 0], DT), [-0.2, 0, 0])
     assert master.energy_in_j == pytest.approx(2e-4) and slave.energy_in_j == pytest.approx(1e-3)
 
 
 def test_a_lost_packet_holds_the_credit_and_an_older_one_does_not_lower_it():
-    pc = ImpedancePassivityController()
+    pc = ImpedancePassivityController(reserve_j=0.0)
     pc.receive(0.002)
     pc.receive(0.001)                 # an older packet, late
     assert pc.remote_energy_in_j == 0.002
@@ -127,6 +146,63 @@ def test_the_admittance_controller_cuts_along_the_force_and_recovers_the_drift_i
     assert abs(pc.drift[0]) < 0.01 * np.exp(-2.0 * 2.0) * 1.01
 
 
+def test_the_force_fades_with_the_credit_and_the_harvest_refills_it():
+    pc = ImpedancePassivityController(reserve_j=0.002, remote_reserve_j=0.0)
+    pc.receive(0.001)                                  # half the reserve
+    rendered = pc.step([-2.0, 0, 0], [0.0, 0, 0], DT)  # held still: the force is halved
+    np.testing.assert_allclose(rendered, [-1.0, 0, 0])
+    assert pc.force_scale == pytest.approx(0.5)
+    for _ in range(2000):                              # 2 s of free motion at 5 cm/s
+        rendered = pc.step(np.zeros(3), [0.05, 0, 0], DT)
+    # full: the damper fades out near the brim, the hand's work against it kept, none sent
+    assert pc.energy_observed_j == pytest.approx(0.002)
+    assert pc.harvest_damping < 1e-6 and abs(rendered[0]) < 1e-7
+    assert pc.energy_kept_j == pytest.approx(0.001) and pc.energy_in_j == 0.0
+    assert pc.step([-2.0, 0, 0], [0.0, 0, 0], DT)[0] == pytest.approx(-2.0)
+
+
+def test_the_master_harvests_for_the_slave_while_its_surplus_is_low():
+    pc = ImpedancePassivityController(reserve_j=0.0, remote_reserve_j=0.001)
+    pc.step(np.zeros(3), [0.05, 0, 0], DT)             # the slave's E_out not told yet
+    assert pc.harvest_damping == 0.0
+    pc.receive(0.0, 0.0)
+    for _ in range(3000):
+        pc.step(np.zeros(3), [0.05, 0, 0], DT)
+    # sent on (nothing kept), up to the far side's reserve, then the damper is off
+    assert pc.energy_kept_j == 0.0
+    assert 0.0009 < pc.energy_in_j <= 0.001 + 1e-9 and pc.harvest_damping < 0.4
+    pc.receive(0.0, 0.0015)                            # the slave spent it: harvest again
+    assert pc.step(np.zeros(3), [0.05, 0, 0], DT)[0] == pytest.approx(-4.0 * 0.05)
+
+
+def test_the_harvest_keeps_the_rendered_force_within_the_device_peak():
+    pc = ImpedancePassivityController(force_limit=3.3, reserve_j=0.001)
+    pc.receive(0.00075)                    # 3/4 of the reserve: the damper at 2 N s/m
+    rendered = pc.step([0.0, 4.0, 0.0], [-1.0, 0.0, 0.0], DT)
+    # 3 N of feedback across the motion and 2 N of damper would be 3.6 N: held at 3.3
+    assert np.linalg.norm(rendered) == pytest.approx(3.3)
+    assert rendered[1] == pytest.approx(3.0) and 0.0 < pc.harvest_damping < 2.0
+    pc = ImpedancePassivityController(force_limit=3.3, reserve_j=0.003)
+    pc.receive(0.002)                                  # a force beyond the limit: no damper
+    rendered = pc.step([6.0, 0, 0], [-0.5, 0, 0], DT)  # faded to 4 N, still beyond 3.3
+    assert pc.harvest_damping == 0.0 and rendered[0] == pytest.approx(4.0)
+
+
+def test_the_drift_is_absorbed_when_the_mapping_comes_back_at_no_cost():
+    pc = AdmittancePassivityController(drift_gain=0.0, absorb_drift=True)
+    pc.drift = np.array([0.002, 0.0, 0.0])             # the tool 2 mm short of the mapping
+    out = pc.step([-1.0, 0.5, 0.0], [5.0, 0, 0], DT)   # the mapping backs 1 mm, slides 0.5
+    np.testing.assert_allclose(out, [0.0, 0.5, 0.0], atol=1e-15)   # the tool only slides
+    np.testing.assert_allclose(pc.drift, [0.001, 0.0, 0.0], atol=1e-15)
+    assert pc.energy_in_j == 0.0 and pc.energy_out_j == 0.0
+    out = pc.step([-2.0, 0, 0], [5.0, 0, 0], DT)       # 2 mm back: 1 absorbed, 1 moved
+    np.testing.assert_allclose(out, [-1.0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(pc.drift, 0.0, atol=1e-15)
+    off = AdmittancePassivityController(drift_gain=0.0, absorb_drift=False)
+    off.drift = np.array([0.002, 0.0, 0.0])
+    np.testing.assert_array_equal(off.step([-1.0, 0, 0], [5.0, 0, 0], DT), [-1.0, 0, 0])
+
+
 def test_observing_only_lets_the_energy_go_negative():
     pc = ImpedancePassivityController(enabled=False)
     force = np.array([-1.0, 0.0, 0.0])
@@ -140,6 +216,7 @@ def test_observing_only_lets_the_energy_go_negative():
     (lambda pc: pc.step([0, 0, 0], [0, 0, 0], 0.0), 'dt must be > 0'),
     (lambda pc: pc.receive(-1.0), 'remote_energy_in_j must be >= 0'),
     (lambda pc: pc.receive(float('inf')), 'remote_energy_in_j must be finite'),
+    (lambda pc: pc.receive(1.0, -1.0), 'remote_energy_out_j must be >= 0'),
 ])
 def test_bad_input_is_refused_and_changes_nothing(call, message):
     pc = ImpedancePassivityController()
@@ -155,12 +232,26 @@ def test_bad_input_is_refused_and_changes_nothing(call, message):
     ({'max_damping': -1.0}, 'max_damping must be >= 0'),
     ({'power_scale': 0.0}, 'power_scale must be > 0'),
     ({'enabled': 1}, 'enabled must be a bool'),
+    ({'reserve_j': -1e-3}, 'reserve_j must be >= 0'),
+    ({'remote_reserve_j': float('nan')}, 'remote_reserve_j must be finite'),
+    ({'force_limit': 0.0}, 'force_limit must be a number > 0'),
 ])
 def test_bad_settings_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ImpedancePassivityController(**kwargs)
     with pytest.raises(ValueError, match='drift_gain must be >= 0'):
         AdmittancePassivityController(drift_gain=-1.0)
+    with pytest.raises(ValueError, match='absorb_drift must be a bool'):
+        AdmittancePassivityController(absorb_drift=1)
+
+
+def test_the_defaults_are_the_bare_exact_law_the_nodes_use():
+    master, slave = ImpedancePassivityController(), AdmittancePassivityController()
+    assert (master.reserve_j, master.remote_reserve_j, master.force_limit) == (0.0, 0.0, np.inf)
+    assert not slave.absorb_drift
+    master.receive(0.0, 0.0)
+    np.testing.assert_array_equal(master.step([-1.0, 0, 0], [0.1, 0, 0], DT), [-1.0, 0, 0])
+    assert master.harvest_damping == 0.0 and master.energy_in_j == pytest.approx(1e-4)
 
 
 def test_waiting_for_the_far_side_observes_only_until_its_first_packet():
