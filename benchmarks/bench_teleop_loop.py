@@ -476,8 +476,6 @@ def main() -> int:
     ap.add_argument('--live-channels', choices=('layout', 'all'), default='layout',
                     help="what the viewer subscribes to: the shipped layout's panels "
                          '(config/foxglove_layout.json) or every channel')
-    ap.add_argument('--live-scheduling', choices=('idle', 'normal'), default='idle',
-                    help="live_view's scheduling parameter")
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
@@ -515,8 +513,7 @@ def main() -> int:
     live_port = None
     if args.live:
         live_port = free_port()
-        commands['live_view'] = node('live_view', '-p', f'port:={live_port}',
-                                     '-p', f'scheduling:={args.live_scheduling}')
+        commands['live_view'] = node('live_view', '-p', f'port:={live_port}')
     procs = {}
     for name, cmd in commands.items():
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
@@ -658,7 +655,7 @@ def main() -> int:
         'machine_cpu': machine,
         'user_probe': probe_result,
         'live_view': {'cpu_percent': cpu.get('live_view'), 'viewer': viewer_line,
-                      'channels': args.live_channels, 'scheduling': args.live_scheduling}
+                      'channels': args.live_channels}
         if args.live else None,
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',

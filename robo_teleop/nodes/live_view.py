@@ -17,9 +17,6 @@ The SDK's server listens on a loopback port of its own; ``host:port`` is a front
 (``ros.foxglove_compat``) that relays each connection to it, so clients that speak the
 protocol under its old name, ``foxglove.websocket.v1``, connect as well as current ones.
 
-The process runs under SCHED_IDLE (``scheduling``): on a machine the loop fills, the
-view waits for the CPU, not the loop for the view.
-
 Each client's outbox holds ``client_backlog`` messages; a client that does not read loses
 the oldest, counted on status as ``dropped`` (ros.live_channels says how). Bad clients
 (malformed JSON, unknown channel ids) are answered by the SDK, logged here and counted as
@@ -60,7 +57,6 @@ from robo_teleop.ros.live_channels import (
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import LATCHED_QOS
 from robo_teleop.ros.runner import run_node
-from robo_teleop.ros.scheduling import set_idle_scheduling
 
 NODE_NAME = 'live_view'
 WORLD_FRAME, BASE_FRAME, TOOL_FRAME = 'world', 'slave_base', 'slave_ee'
@@ -140,9 +136,6 @@ class LiveView(TeleopNode):
         Param('fixtures', '', "virtual fixtures drawn, relative to config/ ('': none); "
               "master_base ones through the controller's teleop/mapping (use the file "
               'master_device and bilateral_controller have)', read_only=True),
-        Param('scheduling', 'idle', "the process's scheduling when run by its executable: "
-              "'idle' (SCHED_IDLE: only CPU time no other process wants, so a viewer never "
-              "delays the loop) or 'normal'", choices=('idle', 'normal'), read_only=True),
     )
 
     def __init__(self, **node_kwargs) -> None:
@@ -220,12 +213,6 @@ class LiveView(TeleopNode):
             f'{self.param("max_rate_hz"):g} Hz, scene {self._scene.name!r}, '
             f'{len(fixtures)} fixture(s)')
         self._discover()
-
-    def take_process_scheduling(self) -> None:
-        super().take_process_scheduling()
-        if self.param('scheduling') == 'idle' and not self.param('realtime_priority'):
-            # Its threads run by now (DDS's, the SDK's, the front's); later ones inherit it.
-            set_idle_scheduling()
 
     # -- discovery (as the recorder's) ---------------------------------------------------------
     def _selected(self, topic: str) -> bool:

@@ -88,21 +88,6 @@ def process_threads() -> list[int]:
     return [pid] + [t for t in tids if t != pid]
 
 
-def set_idle_scheduling() -> int:
-    """Put every thread of this process under SCHED_IDLE (threads it starts later inherit
-    it): the process runs only on CPU time no other process of the machine wants, so it
-    never delays one that is ready, at the cost of its own latency. Needs no privilege.
-    The number of threads set."""
-    count = 0
-    for tid in process_threads():
-        try:
-            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-        except ProcessLookupError:      # a thread that ended meanwhile
-            continue
-        count += 1
-    return count
-
-
 def check_priority(priority) -> str | None:
     """Why ``priority`` is not a realtime_priority (an int in 0..98), or None."""
     if isinstance(priority, bool) or not isinstance(priority, int):

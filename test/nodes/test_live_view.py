@@ -364,8 +364,7 @@ def test_bad_clients_are_answered_and_the_node_goes_on(node_process, status, ros
     proc.stop_cleanly()
 
 
-def test_only_watched_topics_are_subscribed_and_the_view_runs_idle(node_process, status,
-                                                                  ros_context, spin):
+def test_only_watched_topics_are_subscribed(node_process, status, ros_context, spin):
     proc, port = start_live_view(node_process, status)
     feed = Node('live_view_lazy_feed', context=ros_context)
     stream = feed.create_publisher(String, '/live_view_test/stream', RELIABLE_QOS)
@@ -394,9 +393,7 @@ def test_only_watched_topics_are_subscribed_and_the_view_runs_idle(node_process,
     assert unwatched == (0, 1), unwatched
     assert watched == 1 and len(client.messages.get('/live_view_test/stream', [])) >= 5
     assert left == 0, 'the subscription outlived its watcher'
-    values = live_view_status(status)
-    # SCHED_IDLE: a viewer takes only the CPU no process of the graph wants
-    assert values['scheduling'] == 'idle', values
+    assert int(live_view_status(status)['subscribed']) >= 1     # the latched one
     feed.destroy_node()
     proc.stop_cleanly()
 
