@@ -473,9 +473,10 @@ def main() -> int:
     ap.add_argument('--live', action='store_true',
                     help='run live_view beside the graph with a viewer (benchmarks/'
                          'live_client.py), as a user watching in Foxglove')
-    ap.add_argument('--live-channels', choices=('layout', 'all'), default='layout',
+    ap.add_argument('--live-channels', default='layout',
                     help="what the viewer subscribes to: the shipped layout's panels "
-                         '(config/foxglove_layout.json) or every channel')
+                         "(config/foxglove_layout.json, 'layout'), every channel ('all') "
+                         'or the topics named, separated by commas')
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')

@@ -2,7 +2,7 @@
 the shipped layout's panels show (``config/foxglove_layout.json``: the 3D panel and the
 plots; ``--channels all``: every channel it advertises), reads until told.
 
-    .venv/bin/python benchmarks/live_client.py PORT [--channels layout|all]
+    .venv/bin/python benchmarks/live_client.py PORT [--channels layout|all|/a,/b]
     # 'stop' on stdin ends it
 
 Prints ``connected`` once subscribed, then at the end one line: messages and bytes
@@ -87,6 +87,9 @@ async def view(port: int, wanted: set[str] | None) -> None:
 if __name__ == '__main__':
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('port', type=int)
-    ap.add_argument('--channels', choices=('layout', 'all'), default='layout')
+    ap.add_argument('--channels', default='layout',
+                    help="'layout', 'all' or topics separated by commas")
     args = ap.parse_args()
-    asyncio.run(view(args.port, layout_topics() if args.channels == 'layout' else None))
+    wanted = {'layout': layout_topics(), 'all': None}.get(
+        args.channels, set(args.channels.split(',')))
+    asyncio.run(view(args.port, wanted))
