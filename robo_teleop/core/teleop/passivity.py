@@ -45,7 +45,7 @@ smoother laws before it:
   while this side's credit is below ``reserve_j`` or the far side's known surplus is
   below ``remote_reserve_j``: the hand's work against it is kept here (up to the
   reserve) or sent on with ``E_in``, so the delayed channel has energy to spend before the
-  force arrives (the two-layer, tank-and-harvest idea of Franken et al. 2011). Last,
+  force arrives (the two-layer, tank-and-harvest idea of Franken et al.). Last,
   ``F' = F - alpha v`` with ``alpha = (F . v dt - E_obs) / (|v|^2 dt)`` when positive;
   ``alpha`` renders as a damper up to ``max_damping``; beyond, it is taken off the
   force's component along ``v``, never reversing it, so ``|F'| <= |F| + b |v|``;
@@ -238,7 +238,7 @@ class ImpedancePassivityController(_PortController):
     - ``reserve_j`` (J): below this credit the force is scaled by ``E_obs / reserve_j``
       (:attr:`force_scale`), and the harvesting damper fills the credit back up to it
       from the hand's work (:attr:`energy_kept_j`, never from the feedback's work: the
-      slave needs that). 0 (the default, the law the nodes use today): neither.
+      slave needs that). 0 (the default, the bare law the nodes run): neither.
     - ``remote_reserve_j`` (J, this side's units): while the far side's surplus as known
       here (what was sent less ``E_out`` of the far side over ``power_scale``; needs the
       far side's ``E_out`` in :meth:`receive`) is below it, the damper harvests for it
@@ -377,7 +377,7 @@ class AdmittancePassivityController(_PortController):
     command (3,) m/s; integrate it into the tool target. The port is observed with that
     force and the commanded velocity (a stiff servo: the tool moves as commanded).
     :attr:`drift` (3,) m is where the mapping puts the tool minus where it was commanded;
-    with ``absorb_drift`` (default False, as the nodes use it today) a motion of the
+    with ``absorb_drift`` (default False, as the nodes run it) a motion of the
     mapping back toward the tool is taken off the drift first (the tool waits, at no
     cost); ``drift_gain`` (1/s) and ``max_drift_speed`` (m/s) feed the rest back.
     ``power_scale`` turns the master's joules into the slave's (``mu / k_f``); ``enabled``
