@@ -6,17 +6,19 @@ steps of ``dt`` (1 ms, both sites at 1 kHz). Position-force architecture, as the
 - the master site: a handle of mass ``hand_mass`` (device and hand) held by the operator,
   a spring-damper pulling it toward a target, ``F_h = k_h (x_target - x_m) - b_h v_m``;
   the device renders the force feedback of the newest backward packet through the
-  :class:`ImpedancePassivityController`; the handle moves by semi-implicit Euler; every
-  step it sends ``x_m`` and its port's ``E_in``;
+  :class:`ImpedancePassivityController` (fading the force with its credit, harvesting
+  the hand's work into its reserve and the slave's, the exact cut last); the handle moves
+  by semi-implicit Euler; every step it sends ``x_m`` and the ``E_in`` it passes on;
 - the forward link (:class:`LinkModel`): ``round_trip_s / 2`` each way, the jitter (capped
   at the one-way delay: a delay cannot be negative), the loss and its bursts; a lost
   packet leaves the far side holding the last one it got;
 - the slave site: the tool target ``mu x_m`` of the newest forward packet, approached at
   most at ``max_slave_speed`` (the controller's velocity limits); its step is the
-  velocity the :class:`AdmittancePassivityController` cuts and drift-corrects; a stiff
-  servo puts the tool where commanded; the wall pushes back with ``k_w`` times the
-  penetration; every step it sends the force feedback ``saturate(-k_f F_env)`` (the
-  device's peak ``force_limit``) and its port's ``E_in``.
+  velocity the :class:`AdmittancePassivityController` cuts, drift-absorbs and
+  drift-corrects; a stiff servo puts the tool where commanded; the wall pushes back with
+  ``k_w`` times the penetration; every step it sends the force feedback
+  ``saturate(-k_f F_env)`` (the device's peak ``force_limit``) and its port's ``E_in``
+  and ``E_out``.
 
 The passivity controllers' power scales follow from the mapping: ``k_f / mu`` at the
 master, ``mu / k_f`` at the slave. With ``passivity`` False the controllers only observe
@@ -69,7 +71,9 @@ class DelayedTeleopSettings:
     """The run's settings (SI). Defaults: a Touch-class master (3.3 N peak, 4 N s/m), a
     hand holding the stylus (300 N/m, 4 N s/m; with the handle 0.2 kg), a 3000 N/m wall
     felt as 300 N/m (``force_gain`` 0.1, ``scale`` 1), the issue's channel (100 ms round
-    trip, +-20 ms jitter, 5 % loss in 50 ms bursts)."""
+    trip, +-20 ms jitter, 5 % loss in 50 ms bursts), the full passivity laws
+    (``reserve_j`` and ``remote_reserve_j`` 3 mJ in the master's units, ``absorb_drift``;
+    0, 0 and False: the bare exact law, docs/passivity.md)."""
 
     round_trip_s: float = 0.1
     jitter_s: float = 0.02
