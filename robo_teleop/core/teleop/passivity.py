@@ -276,9 +276,9 @@ class ImpedancePassivityController(_PortController):
                  reserve_j: float = 0.0, remote_reserve_j: float = 0.0,
                  force_limit: float = math.inf) -> None:
         max_damping = as_non_negative_scalar(max_damping, 'max_damping')
-        if not (isinstance(force_limit, (int, float)) and not isinstance(force_limit, bool)
-                and force_limit > 0.0):
-            raise ValueError(f'force_limit must be a number > 0 (inf: none), got {force_limit!r}')
+        # inf is the documented "no limit"; anything else is a force, finite and > 0.
+        if not (isinstance(force_limit, float) and force_limit == math.inf):
+            force_limit = as_positive_scalar(force_limit, 'force_limit')
         self.force_limit = float(force_limit)
         reserve_j = as_non_negative_scalar(reserve_j, 'reserve_j')
         remote_reserve_j = as_non_negative_scalar(remote_reserve_j, 'remote_reserve_j')

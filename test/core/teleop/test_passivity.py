@@ -234,7 +234,8 @@ def test_bad_input_is_refused_and_changes_nothing(call, message):
     ({'enabled': 1}, 'enabled must be a bool'),
     ({'reserve_j': -1e-3}, 'reserve_j must be >= 0'),
     ({'remote_reserve_j': float('nan')}, 'remote_reserve_j must be finite'),
-    ({'force_limit': 0.0}, 'force_limit must be a number > 0'),
+    ({'force_limit': 0.0}, 'force_limit must be > 0'),
+    ({'force_limit': float('nan')}, 'force_limit must be finite'),
 ])
 def test_bad_settings_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
