@@ -48,7 +48,8 @@ smoother laws before it:
   force arrives (the two-layer, tank-and-harvest idea of Franken et al.). Last,
   ``F' = F - alpha v`` with ``alpha = (F . v dt - E_obs) / (|v|^2 dt)`` when positive;
   ``alpha`` renders as a damper up to ``max_damping``; beyond, it is taken off the
-  force's component along ``v``, never reversing it, so ``|F'| <= |F| + b |v|``;
+  force's component along ``v``, never reversing it; the damper is held within
+  ``force_limit`` (the device's peak), so ``|F'| <= max(|F|, force_limit)``;
 - :class:`AdmittancePassivityController` (slave): ``v' = v - beta F`` with
   ``beta = (F . v dt - E_obs) / (|F|^2 dt)`` (m/(N s)) when positive: the commanded velocity
   loses exactly its component along the force that would push more energy into the
@@ -422,8 +423,8 @@ class AdmittancePassivityController(_PortController):
             if size > 0.0:
                 toward = -float(velocity @ drift) / size      # m/s, closing the drift
                 if toward > 0.0:
-                    # The mapping moves back toward the tool: the tool waits until it
-                    # is there (no motion, no energy), at most the drift's length.
+                    # The mapping moves back toward the tool: along the drift the tool
+                    # waits until the mapping is there (no motion, no energy).
                     command = velocity + (min(toward, size / dt) / size) * drift
                     drift = drift + (velocity - command) * dt
         if self.controlling and self.drift_gain > 0.0:
