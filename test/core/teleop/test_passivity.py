@@ -80,19 +80,24 @@ def test_impedance_controller_keeps_the_observer_non_negative_at_every_step(
 
 
 @settings(max_examples=200)
-@given(steps, st.floats(0.05, 20.0), st.floats(0.0, 5.0))
+@given(steps, st.floats(0.05, 20.0), st.floats(0.0, 5.0), st.booleans())
 def test_admittance_controller_keeps_the_observer_non_negative_at_every_step(
-        sequence, power_scale, drift_gain):
-    pc = AdmittancePassivityController(power_scale=power_scale, drift_gain=drift_gain)
+        sequence, power_scale, drift_gain, absorb_drift):
+    pc = AdmittancePassivityController(power_scale=power_scale, drift_gain=drift_gain,
+                                       absorb_drift=absorb_drift)
     true, held = remote_counter([(inc, arrives) for _, _, inc, arrives in sequence])
     commanded = sent = np.zeros(3)
     for (force, velocity, _, _), e_true, e_held in zip(sequence, true, held):
         pc.receive(e_held)
+        before = np.linalg.norm(pc.drift)
         out = pc.step(velocity, force, DT)
         commanded, sent = commanded + velocity * DT, sent + out * DT
         assert pc.energy_observed_j >= -TOL
         assert power_scale * e_true - pc.energy_out_j >= -TOL
         np.testing.assert_allclose(pc.drift, commanded - sent, atol=1e-9)
+        if absorb_drift and drift_gain == 0.0 and pc.beta == 0.0:
+            # absorption alone never lengthens the drift, it only takes motion off it
+            assert np.linalg.norm(pc.drift) <= before + 1e-12
 
 
 def test_the_impedance_controller_passes_the_force_while_there_is_surplus():
