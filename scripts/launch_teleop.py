@@ -154,6 +154,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'below, where the budgets would leave the user less than a core')
     p.add_argument('--no-status', action='store_true',
                    help='no live status line (the summary at the end stays)')
+    p.add_argument('--no-report', action='store_true',
+                   help='write the bag but not the report (its figures and plots take '
+                        'a couple of seconds after the run)')
     p.add_argument('--respawn', action='store_true',
                    help=f'restart a node that dies with the same command (at most '
                         f'{RESPAWN_LIMIT} times in {RESPAWN_WINDOW_S:g} s, then the run stops); '
@@ -476,7 +479,7 @@ def default_duration(args: argparse.Namespace) -> float | None:
 
 def prepare_out(out: Path) -> None:
     try:
-        (out / 'report').mkdir(parents=True, exist_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
         probe = out / '.write-test'
         probe.write_text('')
         probe.unlink()
@@ -801,6 +804,7 @@ def write_report(out: Path, *, aux_divisor: int | None = None) -> None:
         print(f'launch: no bag in {bag}: no report', flush=True)
         return
     from robo_teleop.report import write_report as report
+    (out / 'report').mkdir(exist_ok=True)
     metrics = report(bag, out / 'report')
     print('launch: report:', flush=True)
     for key in ('duration_s', 'loop_rate_hz', 'loop_period_p99_ms', 'loop_period_max_ms',
@@ -968,11 +972,14 @@ def main(argv=None) -> int:
         print(f'launch: the VM\'s host took {sum(steal_ms):.0f} ms of CPU during the run '
               f'(steal: {", ".join(f"cpu{i} {v:.0f}" for i, v in enumerate(steal_ms))})',
               flush=True)
-    if args.out is not None:
+    if args.out is not None and not args.no_report:
         try:
             write_report(args.out, aux_divisor=aux_divisor)
         except Exception as exc:   # a report failure must not hide the run's outcome
             print(f'launch: report failed: {exc!r}', flush=True)
+    elif args.out is not None:
+        print(f'launch: bag in {(args.out / "bag").resolve()} (no report: --no-report)',
+              flush=True)
     for node, code in failed:
         print(f'launch: {node} died unexpectedly with exit code {code}', flush=True)
     if graph.restarts:

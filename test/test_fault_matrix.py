@@ -39,7 +39,7 @@ NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
          'bilateral_controller', 'master_device')
 STOP_ORDER = tuple(reversed(NODES))
 OPERATOR_STARTS = 'subscribers on master/pose: the operator starts'
-KILL_AFTER_S = 6.0
+KILL_AFTER_S = 3.5   # the hand on its second move
 # Every other node is safe within HOLD_S of a death (issue 25): the arm at rest on its
 # last set-point with gravity compensation, the master's force zero. The watchdogs that
 # make it (slave_sim's command_timeout_s, master_device's force_timeout_s, the
@@ -47,7 +47,7 @@ KILL_AFTER_S = 6.0
 HOLD_S = 0.1
 # A --respawn run ends this long after the operator started: the node is back some 2 s
 # after the kill, and the rest of the run shows the session going on.
-RESPAWN_RUN = ('--duration', '11')
+RESPAWN_RUN = ('--duration', '8.5')
 
 # 1 s still, then the hand keeps moving for 12 s: at the kill the slave is on its way.
 SESSION = """
@@ -148,6 +148,7 @@ def kill_during_session(tmp_path: Path, victim: str, *extra: str
     and the kill's time (the system clock's, as the bag's receive times)."""
     out = tmp_path / 'o'
     run = Run('--session', str(session_file(tmp_path)), '--out', str(out), '--no-status',
+              '--no-report',
               *extra)
     run.wait_for(OPERATOR_STARTS, timeout=90.0)
     time.sleep(KILL_AFTER_S)

@@ -89,7 +89,7 @@ def test_random_paths_through_a_forbidden_box_never_bring_the_tool_in_and_are_fe
     out = tmp_path / 'o'
     done = subprocess.run(
         [sys.executable, str(LAUNCH), '--session', str(session), '--fixtures', str(fixtures),
-         '--scene', 'scenes/empty.yaml', '--out', str(out), '--no-status',
+         '--scene', 'scenes/empty.yaml', '--out', str(out), '--no-status', '--no-report',
          '--nodes', 'recorder,slave_sim,bilateral_controller,master_device'],
         cwd=ROOT, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]

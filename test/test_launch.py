@@ -100,7 +100,10 @@ def test_runs_for_duration_and_exits_zero(tmp_path):
     code, out = run('--nodes', FAST_NODES, '--duration', '3', '--out', str(tmp_path / 'o'))
     assert code == 0, out
     assert 'launch: all nodes stopped cleanly' in out
-    assert (tmp_path / 'o' / 'report').is_dir()
+    # no recorder among the nodes, so no bag, and the report says so rather than leave
+    # an empty folder
+    assert f"no bag in {tmp_path / 'o' / 'bag'}: no report" in out
+    assert (tmp_path / 'o').is_dir() and not (tmp_path / 'o' / 'report').exists()
     assert 'Traceback' not in out
 
 
@@ -226,8 +229,9 @@ def test_aux_divisor_thins_the_streams_the_loop_does_not_read(tmp_path):
     # 500 Hz and kinematics' divisor with it
     code, out = run('--nodes', 'recorder,slave_sim,kinematics', '--aux-divisor', '10',
                     '--exchange-rate-hz', '1000', '--duration', '8',
-                    '--out', str(tmp_path / 'o'), '--no-status')
+                    '--out', str(tmp_path / 'o'), '--no-status', '--no-report')
     assert code == 0, out[-3000:]
+    assert 'no report: --no-report' in out and not (tmp_path / 'o' / 'report').exists()
     with Reader(tmp_path / 'o' / 'bag') as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     states = counts['/slave/joint_states']
@@ -342,7 +346,7 @@ def test_sigint_mid_run_leaves_a_complete_bag(tmp_path):
     from robo_teleop.bag import has_footer
 
     proc = launch('--nodes', 'recorder,slave_sim,kinematics', '--out', str(tmp_path / 'o'),
-                  '--no-status')
+                  '--no-status', '--no-report')
     time.sleep(8.0)
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
@@ -516,7 +520,7 @@ def test_respawn_restarts_a_dead_node_and_a_recorder_into_a_new_bag(tmp_path):
 
     out = tmp_path / 'o'
     proc = launch('--nodes', 'recorder,slave_sim,kinematics', '--respawn', '--out', str(out),
-                  '--duration', '16', '--no-status')
+                  '--duration', '16', '--no-status', '--no-report')
     time.sleep(7.0)
     kill_child(proc, 'kinematics')
     time.sleep(2.0)
@@ -611,7 +615,7 @@ def test_a_run_over_the_link_adds_its_delay_and_the_controller_keeps_running(tmp
 
     out = tmp_path / 'link'
     code, output = run('--session', str(session), '--out', str(out), '--no-status',
-                       '--params', f'recorder={recorder_params(tmp_path)}',
+                       '--no-report', '--params', f'recorder={recorder_params(tmp_path)}',
                        '--link-delay-ms', '25', '--link-loss', '0.05', timeout=180)
     assert code == 0, failure_context(output)
     carried, ctrl = pose_delays(out / 'bag'), summary_status(output, 'bilateral_controller')

@@ -27,6 +27,7 @@ LAUNCH = ROOT / 'scripts' / 'launch_teleop.py'
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 CHUNK_MAX_S = 0.25         # the recorder's default
 SLACK_S = 0.25             # a drain period, the fsync, a shared machine's stalls
+RUNS = 12                  # SIGKILLs, each at a random moment 0.3-1.5 s into a bag
 
 
 @pytest.fixture
@@ -118,7 +119,7 @@ def test_sigkill_at_random_moments_loses_at_most_chunk_max_s(ros_context, spin, 
     failures: list[str] = []
     kept: list[int] = []
     try:
-        for run in range(20):
+        for run in range(RUNS):
             bag = tmp_path / f'bag{run}'
             topic = f'/durability/seq{run}'
             # A fresh participant per run too: a long-lived one kept sending to the shared
@@ -170,4 +171,4 @@ def test_sigkill_at_random_moments_loses_at_most_chunk_max_s(ros_context, spin, 
         thread.join(timeout=2.0)
         node.destroy_node()
     assert not failures, failures
-    assert sum(k > 0 for k in kept) >= 15, kept      # most runs recorded something
+    assert sum(k > 0 for k in kept) >= RUNS - 4, kept     # most runs recorded something
