@@ -38,6 +38,8 @@ from robo_teleop.core.teleop.link_model import (  # noqa: F401
     gilbert_elliott_transitions,
 )
 from robo_teleop.core.teleop.passivity import (  # noqa: F401
+    DEFAULT_REMOTE_RESERVE_J,
+    DEFAULT_RESERVE_J,
     TOUCH_MAX_DAMPING,
     AdmittancePassivityController,
     ImpedancePassivityController,
@@ -141,6 +143,8 @@ __all__ = [
     'DelayedTeleopSettings',
     'hand_targets',
     'simulate_delayed_teleop',
+    'DEFAULT_REMOTE_RESERVE_J',
+    'DEFAULT_RESERVE_J',
     'TOUCH_MAX_DAMPING',
     'AdmittancePassivityController',
     'ImpedancePassivityController',
