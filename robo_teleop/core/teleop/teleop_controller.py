@@ -265,10 +265,17 @@ class TeleopController:
         # feedback out, both in the master's units; energy from master_device's port.
         # It controls once the master's energy comes (before: observes only), so a master
         # without passivity is not starved of every joule.
+        # A mapping that comes back toward a lagging tool is absorbed first (the tool
+        # waits, at no cost), drift feedback takes the rest.
         self.passivity_port = AdmittancePassivityController(enabled=self.config.passivity,
-                                                            wait_for_remote=True)
+                                                            wait_for_remote=True,
+                                                            absorb_drift=True)
         self._x_m_previous: np.ndarray | None = None
         self._force_sent = np.zeros(3)
+        # The PD couples the tool to the hand as the channel passes it on (x_m - drift),
+        # with the drift's rate low-passed like master_v: see _passive_master.
+        self._x_passive: np.ndarray | None = None
+        self._drift_rate = np.zeros(3)
 
     # -- inputs -----------------------------------------------------------------
     def update_master(self, T, v, now: float, *, stamp: float | None = None) -> None:
@@ -318,7 +325,7 @@ class TeleopController:
                 self.mapping.press_clutch(x)
             else:
                 self.mapping.release_clutch(x)
-                self.passivity_port.reset_drift()
+                self._reset_drift()
             self._clutch_prev = pressed
         self.clutch = pressed
 
@@ -379,17 +386,31 @@ class TeleopController:
     def set_passivity(self, on: bool) -> None:
         """Passivity control on or off (off: the port is still observed)."""
         self.passivity_port.enabled = self.config.passivity = bool(on)
+        self._reset_drift()
+
+    def _reset_drift(self) -> None:
         self.passivity_port.reset_drift()
+        self._drift_rate = np.zeros(3)
+        self._x_passive = None
 
     def _passive_master(self, x_m: np.ndarray, dt: float) -> np.ndarray:
         """The hand's position as the channel passes it on: its motion since the last cycle
         through the slave port's passivity controller (against the force sent back), less
         the drift that has left."""
         pc = self.passivity_port
+        drift = pc.drift
         if self._x_m_previous is not None and dt > 0.0:
             pc.step((x_m - self._x_m_previous) / dt, -self._force_sent, dt)
+            alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.config.master_velocity_filter_hz))
+            self._drift_rate = self._drift_rate + alpha * ((pc.drift - drift) / dt
+                                                           - self._drift_rate)
         self._x_m_previous = x_m.copy()
-        return x_m - pc.drift if pc.drift.any() else x_m
+        # The slave port's force must be the slave side's answer to this position alone:
+        # a PD against the raw hand would turn the drift into a spring force the port never
+        # paid for (held on the hand after the contact, and the drift never fed back, since
+        # its return would then work against that spring).
+        self._x_passive = x_m - pc.drift if pc.drift.any() else x_m
+        return self._x_passive
 
     def set_fixtures(self, fixtures) -> None:
         """Enforce ``fixtures`` (:class:`Fixture`, ``master_base`` or ``slave_base``) on
@@ -606,7 +627,7 @@ class TeleopController:
         self.R_cmd = T_cmd[:3, :3].copy()
         self.rate_centre = x_m.copy()
         self._fixture_previous = self.x_des.copy()   # from the tool, moved out if inside
-        self.passivity_port.reset_drift()
+        self._reset_drift()
         self._x_m_previous = None
         self._rejoining = False
         self._clutch_prev = self.clutch
@@ -624,7 +645,7 @@ class TeleopController:
                 self.mapping.press_clutch(x_m)
             elif not self.clutch and self._clutch_prev:
                 self.mapping.release_clutch(x_m)
-                self.passivity_port.reset_drift()     # the offset takes the hand as it is
+                self._reset_drift()     # the offset takes the hand as it is
             self._clutch_prev = self.clutch
             x_des = self.mapping.slave_target(self._passive_master(x_m, dt))
         else:   # rate
@@ -656,7 +677,10 @@ class TeleopController:
         if not result.success:
             return self.q_cmd, f'unreachable target: {result.reason}', np.zeros(3)
         self.x_des, self.R_cmd = x_des, R_des
-        force = np.zeros(3) if self._rejoining else self._master_force(x_m)
+        # Position mode: against the hand as passed on (the slave port's position).
+        x_f = (self._x_passive if self.mode == 'position' and self._x_passive is not None
+               else x_m)
+        force = np.zeros(3) if self._rejoining else self._master_force(x_f)
         return result.q, '', force
 
     def _rate_limited_rotation(self, R_target: np.ndarray, dt: float) -> np.ndarray:
@@ -686,8 +710,9 @@ class TeleopController:
         v_s = self._J_slave[:3] @ self.slave_qd
         # force_feedback.bilateral_pd_force, inlined for the hot path
         x_m_des = self.mapping.master_target(self._T_slave[:3, 3])
+        # the hand's velocity as the slave port passes it on (the drift's rate taken off)
         return (-cfg.kp_force * (x_m - x_m_des)
-                - cfg.kd_force * (self.master_v - v_s / self.mapping.mu))
+                - cfg.kd_force * (self.master_v - self._drift_rate - v_s / self.mapping.mu))
 
     def _trajectory_target(self, now: float) -> tuple[np.ndarray, str]:
         if self.trajectory is None:
