@@ -75,7 +75,11 @@ from robo_teleop.core.device.device_world import DeviceWorld
 from robo_teleop.core.device.haptic_device import JOINT_NAMES
 from robo_teleop.core.device.haptic_rendering import CouplingEnergyObserver, GodObjectRenderer
 from robo_teleop.core.math.timing import RollingWindow
-from robo_teleop.core.teleop.passivity import ImpedancePassivityController
+from robo_teleop.core.teleop.passivity import (
+    DEFAULT_REMOTE_RESERVE_J,
+    DEFAULT_RESERVE_J,
+    ImpedancePassivityController,
+)
 from robo_teleop.core.teleop.virtual_fixtures import slave_to_master_fixtures
 from robo_teleop.operators import (
     JoyOperator,
@@ -219,11 +223,14 @@ class MasterDevice(TeleopNode):
         self._feedback = np.zeros(3)          # the force feedback part of the last command
 
         # The channel's master port (docs/passivity.md): the feedback it renders against the
-        # handle's motion, damped by what the slave port put in; until the slave's energy
-        # comes it observes only (a controller without passivity starves nobody).
+        # handle's motion, faded with its credit and damped by what the slave port put in,
+        # a harvesting damper (within the device's damping and peak force) filling the two
+        # reserves; until the slave's energy comes it observes only (a controller without
+        # passivity starves nobody).
         self.passivity = ImpedancePassivityController(
             max_damping=self.params.max_damping, enabled=self.param('passivity'),
-            wait_for_remote=True)
+            wait_for_remote=True, reserve_j=DEFAULT_RESERVE_J,
+            remote_reserve_j=DEFAULT_REMOTE_RESERVE_J, force_limit=self.params.peak_force)
         self._energy_sent = 0.0               # the E_in last sent
         self._x_previous: np.ndarray | None = None
 
@@ -357,7 +364,8 @@ class MasterDevice(TeleopNode):
     def _on_slave_energy(self, raw: bytes) -> None:
         try:
             _, energy = decode_vector3_stamped(raw)
-            self.passivity.receive(energy[0])
+            # E_in to spend; E_out says how much of the slave's reserve is left
+            self.passivity.receive(energy[0], energy[1])
         except ValueError as exc:
             self.reject('slave/port_energy', str(exc))
 
@@ -565,7 +573,9 @@ class MasterDevice(TeleopNode):
                                  else "waiting for the slave port's energy"),
                       energy_observed_j=p.energy_observed_j,
                       energy_dissipated_j=p.energy_dissipated_j,
-                      passivity_damping=p.damping)
+                      passivity_damping=p.damping, passivity_force_scale=p.force_scale,
+                      passivity_harvest_damping=p.harvest_damping,
+                      energy_kept_j=p.energy_kept_j)
         duration = getattr(self.operator, 'duration', None)
         if duration is not None:
             values['session_duration_s'] = duration
