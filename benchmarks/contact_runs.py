@@ -31,6 +31,19 @@ SETTLE_WINDOW_S = 0.8          # judged over this long (the hand holds still)
 SETTLED_PTP_N = 0.1
 DRIFT_MAX_M = 0.005
 CONTACTS = 10
+# The tool's contact force (N, /slave/wrench) that makes an impact, and below which a
+# contact has ended: the slave's own measure, whatever the master feels (its settled
+# force is near 0.5 N, where a threshold on it counted noise as contacts and found the
+# first impact a second late).
+IMPACT_N = 2.0
+RELEASED_N = 0.5
+# Over the link the nodes' watchdogs (master_device's force_timeout_s, the controller's
+# master_timeout_s: 50 ms for a local graph) must outlast the link's outages, or every
+# loss burst zeroes the force (a 0.5 N step no passivity law can smooth): the issue's
+# 50 ms bursts with +-20 ms jitter left gaps of 100-230 ms at the far side (0.2 s: the
+# controller's most; the gaps beyond it are rare, after the first contact). The held
+# packet is what the passivity layer is built for (a held E_in is conservative).
+LINK_WATCHDOG_S = 0.2
 
 
 def contact_session(path: Path, contacts: int = CONTACTS) -> Path:
@@ -77,6 +90,15 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
              '--link-loss', f'{loss}', '--link-burst-ms', f'{burst_ms}',
              '--link-seed', f'{seed}'])
     extra = ['--passivity', 'on' if passivity else 'off']
+    if link:
+        for node, name in (('master_device', 'force_timeout_s'),
+                           ('bilateral_controller', 'master_timeout_s')):
+            file = tmp_path / f'{node}.yaml'
+            base = yaml.safe_load((ROOT / 'config' / 'nodes' / f'{node}.yaml').read_text())
+            base[node]['ros__parameters'] = {**(base[node]['ros__parameters'] or {}),
+                                             name: LINK_WATCHDOG_S}
+            file.write_text(yaml.safe_dump(base))
+            extra += ['--params', f'{node}={file}']
     done = subprocess.run(
         [sys.executable, str(LAUNCH), '--session',
          str(contact_session(tmp_path / 's.yaml', contacts)),
@@ -86,7 +108,7 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
         raise RuntimeError(f'the launch exited {done.returncode}:\n{done.stdout[-4000:]}'
                            f'{done.stderr[-2000:]}')
     prefix = SITE if link else ''
-    energy, force, poses, tool, mappings, clutch = [], [], [], [], [], []
+    energy, force, poses, tool, mappings, clutch, contact = [], [], [], [], [], [], []
     for topic, msg, t_ns in read_bag(out / 'bag'):
         t = t_ns * 1e-9
         if topic == f'{prefix}/master/port_energy':
@@ -101,17 +123,29 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
             tool.append((t, PUMA.fk_fast(np.array(msg.position))[:3, 3]))
         elif topic == '/teleop/mapping':
             mappings.append(mapping_to_arrays(msg))
+        elif topic == '/slave/wrench':
+            f = msg.wrench.force
+            contact.append((t, float(np.linalg.norm([f.x, f.y, f.z]))))
         elif topic == f'{prefix}/master/buttons':
             clutch.append((t, bool(msg.buttons[0])))
     t_f = np.array([t for t, _ in force])
     f = np.array([v for _, v in force])
     magnitude = np.linalg.norm(f, axis=1)
-    # the first impact: the first force over 0.5 N once the clutch is released (the
-    # reposition is the session's only clutch; free space from there to the wall)
+    # the first impact: the tool's contact force over IMPACT_N once the clutch is
+    # released (the reposition is the session's only clutch; free space from there on)
     clutch.sort()
     release = next(t for (t, now), (_, before) in zip(clutch[1:], clutch) if before and not now)
-    after = t_f > release
-    impact = float(t_f[after][np.argmax(magnitude[after] > 0.5)])
+    t_c = np.array([t for t, _ in contact])
+    f_c = np.array([v for _, v in contact])
+    after = t_c > release
+    impact = float(t_c[after][np.argmax(f_c[after] > IMPACT_N)])
+    # contacts: over IMPACT_N after having been under RELEASED_N (a hysteresis)
+    contacts_n, touching = 0, False
+    for v in f_c[after]:
+        if not touching and v > IMPACT_N:
+            contacts_n, touching = contacts_n + 1, True
+        elif touching and v < RELEASED_N:
+            touching = False
     window = (t_f > impact + SETTLE_AFTER_S) & (t_f < impact + SETTLE_AFTER_S + SETTLE_WINDOW_S)
     mu, offset, _ = [m for m in mappings if m[2]][-1]
     # free space at the end: the tool against the mapped hand, once both came to rest
@@ -125,7 +159,9 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
         'settled_force_n': float(np.mean(magnitude[window])) if window.sum() else 0.0,
         'settle_samples': int(window.sum()),
         'drift_m': float(np.linalg.norm(end_tool - (mu * end_hand - offset))),
-        'contacts_n': int(np.sum(np.diff((magnitude > 0.5).astype(int)) == 1)),
+        'contacts_n': contacts_n,
+        # the master's force crossing 0.5 N upward: 10 without chatter, if it settles above
+        'master_crossings_n': int(np.sum(np.diff((magnitude > 0.5).astype(int)) == 1)),
     }
 
 
