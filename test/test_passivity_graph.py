@@ -3,14 +3,15 @@
 The scripted operator reaches the default scene's wall with one clutch reposition (as the
 default session does), then makes ten contacts with it (the first held 2 s), with the link
 between the sites at 100 ms round trip, +-20 ms jitter each way, 5 % loss in 50 ms bursts
-(``benchmarks/contact_runs.py``). From the bag (the master site's own records, which the
-link never drops):
+(``benchmarks/contact_runs.py``; the nodes' watchdogs outlast the link's outages there).
+From the bag (the master site's own records, which the link never drops), the issue's
+bounds:
 
 - with passivity on, the master port's observed energy (master_device's E_obs, sent with
-  every pose) never below -1e-6 J and the master's force within the device's 3.3 N; one
-  second after the first impact its peak-to-peak under 0.1 N and, after the ten contacts
-  in free space, the slave within 5 mm of where the mapping puts the hand are the issue's
-  bounds too, not met yet (the test says so, with the figures);
+  every pose) never below -1e-6 J, the master's force within the device's 3.3 N, its
+  peak-to-peak under 0.1 N one second after the first impact (the tool's contact force
+  over 2 N), and, after the ten contacts in free space, the slave within 5 mm of where
+  the mapping puts the hand;
 - with passivity off the same observer goes below zero: the delayed channel makes energy
   (the check can fail).
 
@@ -20,8 +21,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-
-import pytest
 
 from robo_teleop.config.device import load_device_config
 
@@ -43,13 +42,8 @@ def test_with_passivity_wall_contact_stays_passive_under_delay_and_loss(tmp_path
     assert got['contacts_n'] >= CONTACTS, got
     assert got['energy_min_j'] >= ENERGY_FLOOR_J, got
     assert got['force_max_n'] <= load_device_config().peak_force + 1e-6, got
-    # Open (issue 26): the exact-deficit controllers keep the channel passive but the
-    # contact chatters (the master's force cut and restored as the handle moves) and the
-    # slave may drift: measured 1.6-3.3 N peak-to-peak a second after impact, 0.2-17 mm.
-    if got['settled_ptp_n'] >= SETTLED_PTP_N or got['drift_m'] >= DRIFT_MAX_M:
-        pytest.xfail(f"open: settled peak-to-peak {got['settled_ptp_n']:.2f} N (bound "
-                     f"{SETTLED_PTP_N} N), drift {got['drift_m'] * 1e3:.1f} mm (bound "
-                     f'{DRIFT_MAX_M * 1e3:g} mm)')
+    assert got['settled_ptp_n'] < SETTLED_PTP_N, got
+    assert got['drift_m'] < DRIFT_MAX_M, got
 
 
 def test_without_passivity_the_delayed_channel_makes_energy(tmp_path):
