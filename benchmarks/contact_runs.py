@@ -2,9 +2,11 @@
 
 :func:`run_contacts` runs the scripted contact session (:func:`contact_session`: one
 clutch reposition to the default scene's wall, then ten contacts) through the launch
-script with the link between the sites, and reads the figures back from the bag: the
-master port's observed energy, the master's force, its peak-to-peak a second after the
-first impact, and the drift after the contacts.
+script with the link between the sites (the nodes' watchdogs then set to outlast its
+outages: :data:`LINK_WATCHDOG_S`), and reads the figures back from the bag: the master
+port's observed energy, the master's force, its peak-to-peak a second after the first
+impact (the tool's contact force over :data:`IMPACT_N`), the drift after the contacts and
+the contacts the tool made.
 """
 from __future__ import annotations
 
