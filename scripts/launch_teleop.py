@@ -310,6 +310,14 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
     link = link_values(args)
     for name, value in link.items():
         put('link', name, value)
+    if link and (float(link['loss']) > 0.0 or float(link['jitter_ms']) > 0.0):
+        # The watchdogs on what crosses the link outlast its outages (a node's own params
+        # file aside): at the local graph's 50 ms, every loss burst would zero the force
+        # for its length, a step no passivity law smooths; a held packet is conservative.
+        own = {item.split('=', 1)[0] for item in args.params}
+        for node, name in LINK_WATCHDOGS:
+            if node not in own:
+                put(node, name, LINK_WATCHDOG_S)
     if link and 'master_device' in extra:
         # master_device on the master site's names of the topics the link carries; the
         # link writes the graph's names on the slave side (docs/link.md).
@@ -326,6 +334,14 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         for node in wanted:
             put(node, 'use_sim_time', 'true')
     return extra
+
+
+#: The watchdogs on the streams the link carries, and their timeout (s) over a link with
+#: loss or jitter: the issue's 50 ms bursts with +-20 ms jitter left gaps of 100-230 ms
+#: at the far side (docs/passivity.md); 0.2 s is the controller's most.
+LINK_WATCHDOGS = (('master_device', 'force_timeout_s'),
+                  ('bilateral_controller', 'master_timeout_s'))
+LINK_WATCHDOG_S = 0.2
 
 
 def link_values(args: argparse.Namespace) -> dict[str, object]:

@@ -578,6 +578,17 @@ def test_link_flags_start_the_link_and_put_the_master_on_its_site():
     for node in ('bilateral_controller', 'slave_sim', 'recorder'):
         assert '-r' not in commands[node], commands[node]
     assert 'link' not in dict(lt.plan(lt.parse_args([])))
+    # a constant delay keeps the local watchdogs; loss or jitter gives those on what the link
+    # carries its outages, unless the node's own params file says otherwise
+    assert 'force_timeout_s:=0.2' not in master
+    lossy = dict(lt.plan(lt.parse_args(['--link-delay-ms', '50', '--link-loss', '0.05'])))
+    assert 'force_timeout_s:=0.2' in lossy['master_device']
+    assert 'master_timeout_s:=0.2' in lossy['bilateral_controller']
+    mine = f"master_device={ROOT / 'config/nodes/master_device.yaml'}"
+    own = dict(lt.plan(lt.parse_args(['--link-delay-ms', '50', '--link-jitter-ms', '20',
+                                      '--params', mine])))
+    assert 'force_timeout_s:=0.2' not in own['master_device']
+    assert 'master_timeout_s:=0.2' in own['bilateral_controller']
     for args, said in ((['--link-loss', '1.5'], '--link-loss must be 0 to 1, got 1.5'),
                        (['--link-delay-ms', '-1'], '--link-delay-ms must be 0 to 2000'),
                        (['--link-burst-ms', 'nan'], '--link-burst-ms must be 0 to 10000'),
