@@ -45,7 +45,7 @@ KILL_AFTER_S = 3.5
 # one move ends and the next begins. Killed at a move's peak speed (3.5 s) the controller
 # left the slave moving 4.2-5.3 mrad at 0.13-0.16 rad/s past 0.1 s (the drive's 50 ms
 # timeout, then the servo's braking from ~0.5 rad/s): the 100 ms holds for the slow part
-# of a motion, not yet for its fastest (docs/performance.md, Faults).
+# of a motion, not yet for its fastest (docs/performance.md, the faults row).
 RESPAWN_KILL_AFTER_S = 6.0
 # Every other node is safe within HOLD_S of a death (issue 25): the arm at rest on its
 # last set-point with gravity compensation, the master's force zero. The watchdogs that
