@@ -370,7 +370,7 @@ def test_only_watched_topics_are_subscribed(node_process, status, ros_context, s
     stream = feed.create_publisher(String, '/live_view_test/stream', RELIABLE_QOS)
     latched = feed.create_publisher(String, '/live_view_test/latched', LATCHED_QOS)
     latched.publish(String(data='kept for later clients'))
-    feed.create_timer(0.02, lambda: stream.publish(String(data='tick')))
+    ticks = feed.create_timer(0.02, lambda: stream.publish(String(data='tick')))
     spin(feed)
 
     async def session() -> Client:
@@ -394,7 +394,9 @@ def test_only_watched_topics_are_subscribed(node_process, status, ros_context, s
     assert watched == 1 and len(client.messages.get('/live_view_test/stream', [])) >= 5
     assert left == 0, 'the subscription outlived its watcher'
     assert int(live_view_status(status)['subscribed']) >= 1     # the latched one
-    feed.destroy_node()
+    # The spinner still runs the feed: its timer stops here, the node goes with the
+    # spinner and the context (destroyed now, a tick under way would publish on it).
+    ticks.cancel()
     proc.stop_cleanly()
 
 
