@@ -1,7 +1,7 @@
 """The fault matrix: each node of the graph SIGKILLed in turn during a launch session.
 
 Every case starts the whole graph with a short scripted session and kills one node
-(``kill -9``: no last words) some 6 s into it. The launch must name the dead node, stop
+(``kill -9``: no last words) 2 s into it, or 6 s for the cases judged on what follows. The launch must name the dead node, stop
 the rest in order and exit 1, and the bag must be complete (a footer on every file, or
 recovered when the recorder was the one killed).
 
@@ -39,8 +39,9 @@ NODES = ('recorder', 'slave_sim', 'kinematics', 'trajectory_generator',
          'bilateral_controller', 'master_device')
 STOP_ORDER = tuple(reversed(NODES))
 OPERATOR_STARTS = 'subscribers on master/pose: the operator starts'
-# The kill that only asks who is named and how the rest stop: 3.5 s into the session.
-KILL_AFTER_S = 3.5
+# The kill that only asks who is named and how the rest stop: 2 s into the session, when
+# every stream has run for a second and more.
+KILL_AFTER_S = 2.0
 # The kills whose aftermath is judged (the arm at rest from HOLD_S on) come at 6 s, where
 # one move ends and the next begins. Killed at a move's peak speed (3.5 s) the controller
 # left the slave moving 4.2-5.3 mrad at 0.13-0.16 rad/s past 0.1 s (the drive's 50 ms

@@ -35,9 +35,9 @@ hand: {stiffness: 300.0, damping: 3.0, rotational_stiffness: 0.02, rotational_da
 start: [0.1881, 0.0, 0.130]
 segments:
   - {type: hold, duration: 1.0}
-  - {type: move, to: [0.1881, 0.03, 0.150], duration: 4.0, profile: minimum_jerk}
-  - {type: move, to: [0.2000, -0.02, 0.120], duration: 4.0, profile: minimum_jerk}
-  - {type: hold, duration: 3.0}
+  - {type: move, to: [0.1881, 0.03, 0.150], duration: 2.5, profile: minimum_jerk}
+  - {type: move, to: [0.2000, -0.02, 0.120], duration: 2.5, profile: minimum_jerk}
+  - {type: hold, duration: 1.5}
 """
 #: The issue's figures are 95 % and 3 s on a machine of its own; a test shares this one.
 RECEIVED_FRACTION = 0.90

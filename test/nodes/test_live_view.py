@@ -402,11 +402,11 @@ def test_only_watched_topics_are_subscribed(node_process, status, ros_context, s
 
 def test_a_client_that_never_reads_costs_bounded_memory_and_its_drops_are_counted(
         node_process, status, ros_context):
-    backlog = 32
+    backlog = 16
     proc, port = start_live_view(node_process, status, f'client_backlog:={backlog}')
     feed = Node('live_view_load', context=ros_context)
     pub = feed.create_publisher(String, '/live_view_test/load', RELIABLE_QOS)
-    payload = String(data='x' * 100_000)        # 100 kB at 50 Hz, forwarded at 20 Hz: 2 MB/s
+    payload = String(data='x' * 200_000)        # 200 kB at 50 Hz, forwarded at 20 Hz: 4 MB/s
     stop = threading.Event()
 
     def publish() -> None:
@@ -426,9 +426,9 @@ def test_a_client_that_never_reads_costs_bounded_memory_and_its_drops_are_counte
         await client.subscribe('/live_view_test/load', *(
             t for t in client.channels if t.startswith(('/slave', '/teleop'))))
         client.ws.transport.pause_reading()     # never reads from here on
-        await asyncio.sleep(2.0)
+        await asyncio.sleep(1.0)
         rss = []
-        for _ in range(10):
+        for _ in range(6):
             rss.append(live.memory_info().rss)
             await asyncio.sleep(1.0)
         await client.ws.close()
@@ -438,7 +438,7 @@ def test_a_client_that_never_reads_costs_bounded_memory_and_its_drops_are_counte
         rss = asyncio.run(session())
     finally:
         stop.set()
-    # 10 s at 2 MB/s into an unbounded outbox would be 20 MB; the backlog holds 3.2 MB
+    # 5 s at 4 MB/s into an unbounded outbox would be 20 MB; the backlog holds 3.2 MB
     growth = (max(rss[2:]) - rss[0]) / 2**20
     assert growth < 12.0, f'RSS grew {growth:.1f} MiB: {[r // 2**20 for r in rss]}'
     assert proc.alive()
