@@ -1,9 +1,9 @@
 """The fault matrix: each node of the graph SIGKILLed in turn during a launch session.
 
 Every case starts the whole graph with a short scripted session and kills one node
-(``kill -9``: no last words) 2 s into it, or 6 s for the cases judged on what follows. The launch must name the dead node, stop
-the rest in order and exit 1, and the bag must be complete (a footer on every file, or
-recovered when the recorder was the one killed).
+(``kill -9``: no last words) 2 s into it, or 6 s for the cases judged on what follows.
+The launch must name the dead node, stop the rest in order and exit 1, and the bag must
+be complete (a footer on every file, or recovered when the recorder was the one killed).
 
 Until the launch reacts every other node is safe on its own. The launch reacts within
 0.1 s, before a 50 ms watchdog can be seen at work, so these cases run with

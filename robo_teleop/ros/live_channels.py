@@ -88,6 +88,8 @@ RELIABLE_DEPTH = 10
 STALL_S = 0.5
 #: ... and "full" means at least this much waiting in the kernel for the client.
 STALL_MIN_QUEUE_B = 16 * 1024
+#: How often the process's connections are listed (new clients are seen this late).
+SCAN_PERIOD_S = 1.0
 _TCP_INFO_LEN = 232
 _BYTES_ACKED_OFFSET = 120    # struct tcp_info: tcpi_bytes_acked (u64), Linux >= 4.1
 
@@ -217,6 +219,8 @@ class ForwardedTopic:
 
 @dataclass
 class _Connection:
+    fd: int = -1
+    family: int = socket.AF_INET
     acked: int = -1
     queued: int = 0
     since: float = 0.0          # when it last made progress
@@ -227,18 +231,35 @@ class _Connection:
 
 @dataclass
 class ClientWatch:
-    """The clients' TCP connections to the server on ``port``, from the kernel."""
+    """The clients' TCP connections to the server on ``port``, from the kernel.
+
+    Listing the process's connections reads every TCP socket of the machine and every
+    descriptor of the process (DDS has many): that is done once per ``SCAN_PERIOD_S``;
+    between, each known connection is read through its own descriptor (a few syscalls)."""
 
     port: int
     backlog: int
     connections: dict[tuple, _Connection] = field(default_factory=dict)
     dropped_closed: int = 0     # drops of connections since closed
     error: str = ''
+    scanned: float = -math.inf  # when the connections were last listed
 
     def poll(self, now: float | None = None) -> None:
-        """Read every connection's send queue and acknowledged bytes (cheap: a few syscalls
-        per client)."""
+        """Read every connection's send queue and acknowledged bytes; list the
+        connections again when ``SCAN_PERIOD_S`` has passed or one of them closed."""
         now = time.monotonic() if now is None else now
+        if now - self.scanned >= SCAN_PERIOD_S:
+            self._scan(now)
+            return
+        for key, conn in list(self.connections.items()):
+            state = _socket_state(conn.fd, conn.family, peer=key)
+            if state is None:       # closed (its descriptor may be another socket's now)
+                self._scan(now)
+                return
+            self._update(conn, state, now)
+
+    def _scan(self, now: float) -> None:
+        self.scanned = now
         seen = set()
         try:
             conns = psutil.Process().net_connections('tcp')
@@ -249,20 +270,25 @@ class ClientWatch:
             if c.status != psutil.CONN_ESTABLISHED or not c.raddr or c.laddr.port != self.port:
                 continue
             key = (c.raddr.ip, c.raddr.port)
-            state = _socket_state(c.fd, c.family)
+            state = _socket_state(c.fd, c.family, peer=key)
             if state is None:
                 continue
             seen.add(key)
-            acked, queued = state
             conn = self.connections.setdefault(key, _Connection(since=now))
-            if acked != conn.acked or queued < STALL_MIN_QUEUE_B:
-                conn.since, conn.stalled = now, False
-                conn.owed = 0
-            elif now - conn.since >= STALL_S:
-                conn.stalled = True
-            conn.acked, conn.queued = acked, queued
+            conn.fd, conn.family = c.fd, c.family
+            self._update(conn, state, now)
         for key in set(self.connections) - seen:
             self.dropped_closed += self.connections.pop(key).dropped
+
+    @staticmethod
+    def _update(conn: _Connection, state: tuple[int, int], now: float) -> None:
+        acked, queued = state
+        if acked != conn.acked or queued < STALL_MIN_QUEUE_B:
+            conn.since, conn.stalled = now, False
+            conn.owed = 0
+        elif now - conn.since >= STALL_S:
+            conn.stalled = True
+        conn.acked, conn.queued = acked, queued
 
     def forwarded(self, count: int) -> None:
         """``count`` messages went out on channels with subscribers: a stalled connection's
@@ -290,12 +316,15 @@ class ClientWatch:
         return self.dropped_closed + sum(c.dropped for c in self.connections.values())
 
 
-def _socket_state(fd: int, family) -> tuple[int, int] | None:
-    """(bytes acknowledged, bytes in the send queue) of this process's socket ``fd``."""
+def _socket_state(fd: int, family, *, peer: tuple) -> tuple[int, int] | None:
+    """(bytes acknowledged, bytes in the send queue) of this process's socket ``fd``, if
+    it is still the connection to ``peer`` (ip, port)."""
     if fd is None or fd < 0:
         return None
     try:
         with socket.socket(family, socket.SOCK_STREAM, fileno=os.dup(fd)) as sock:
+            if sock.getpeername()[:2] != peer:
+                return None
             info = sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, _TCP_INFO_LEN)
             queued = struct.unpack('i', fcntl.ioctl(sock.fileno(), termios.TIOCOUTQ,
                                                     b'\0' * 4))[0]
@@ -319,25 +348,49 @@ def _pose(T: np.ndarray) -> tuple[Vector3, Quaternion]:
     return Vector3(x=px, y=py, z=pz), Quaternion(x=x, y=y, z=z, w=w)
 
 
+def _link_offsets_inverse(chain: SerialChain) -> np.ndarray:
+    """(n, 4, 4): ``link_transform(chain, i)^-1``, fixed per chain: made once."""
+    key = (tuple(chain.a), tuple(chain.alpha), tuple(chain.d), tuple(chain.theta_offset))
+    found = _OFFSETS_INVERSE.get(key)
+    if found is None:
+        found = _OFFSETS_INVERSE[key] = np.stack(
+            [_rigid_inverse(link_transform(chain, i)[None])[0] for i in range(chain.n)])
+    return found
+
+
+_OFFSETS_INVERSE: dict[tuple, np.ndarray] = {}
+
+
+def _rigid_inverse(T: np.ndarray) -> np.ndarray:
+    """(k, 4, 4) rigid transforms inverted, ``[[R^T, -R^T p], [0, 1]]``."""
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(T[:, :3, :3], 1, 2)
+    out[:, :3, :3] = Rt
+    out[:, :3, 3] = -np.einsum('kij,kj->ki', Rt, T[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out
+
+
 def link_transforms(chain: SerialChain, q, stamp_ns: int, *, world: str, base: str,
                     tool: str) -> FrameTransforms:
     """The URDF's frames at joint values ``q``: ``world`` -> ``base`` (identity: slave_base
     is DH frame 0, docs/design.md), ``base`` -> ``link_1`` -> ... -> ``link_n`` ->
     ``tool``, each in its URDF parent, as robot_state_publisher would send them."""
     frames = chain.fk_all(q, include_tool=True)         # DH 0..n, then the tool, in base
-    poses = [frames[i + 1] @ np.linalg.inv(link_transform(chain, i)) for i in range(chain.n)]
+    links = frames[1:chain.n + 1] @ _link_offsets_inverse(chain)
+    parents = np.concatenate([np.eye(4)[None], links])
+    children = np.concatenate([links, frames[-1][None]])
+    relative = _rigid_inverse(parents) @ children
     stamp = _timestamp(stamp_ns)
     out = [FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=base,
                           translation=Vector3(x=0.0, y=0.0, z=0.0),
                           rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))]
-    parent_name, parent_T = base, np.eye(4)
-    for i, T in enumerate([*poses, frames[-1]]):
-        child = f'link_{i + 1}' if i < chain.n else tool
-        translation, rotation = _pose(np.linalg.inv(parent_T) @ T)
-        out.append(FrameTransform(timestamp=stamp, parent_frame_id=parent_name,
+    names = [base, *(f'link_{i + 1}' for i in range(chain.n)), tool]
+    for parent, child, T in zip(names[:-1], names[1:], relative):
+        translation, rotation = _pose(T)
+        out.append(FrameTransform(timestamp=stamp, parent_frame_id=parent,
                                   child_frame_id=child, translation=translation,
                                   rotation=rotation))
-        parent_name, parent_T = child, T
     return FrameTransforms(transforms=out)
 
 
