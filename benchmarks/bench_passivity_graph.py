@@ -8,8 +8,9 @@ reposition to the default scene's wall, then ten contacts), the link at that rou
 (jitter each way, loss in bursts; no link at 0 ms without loss), from the bag: the master
 port's least observed energy (J; below zero the channel made energy), the master's largest
 force, its peak-to-peak and mean one second after the first impact, the drift after the
-contacts, the contacts the tool made (its contact force over 2 N) and how often the
-master's force rose through 0.5 N (chatter shows there; 10 if it settles above 0.5 N).
+contacts, the contacts the tool made (its contact force over 2 N), how often the
+master's force rose through 0.5 N (chatter shows there; 10 if it settles above 0.5 N) and
+the joint commands the drive refused as too old (0: it followed every one).
 The pure model of the same question is bench_passivity_sweep.py.
 """
 from __future__ import annotations
@@ -34,7 +35,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     rows = []
     print(f'{"RTT ms":>7} {"TDPA":>4} {"E_obs min J":>12} {"F max N":>8} {"settled p-p N":>13} '
-          f'{"settled F N":>11} {"drift mm":>8} {"contacts":>8} {"F>0.5 N":>7}', flush=True)
+          f'{"settled F N":>11} {"drift mm":>8} {"contacts":>8} {"F>0.5 N":>7} '
+          f'{"refused":>7}', flush=True)
     for rtt in (float(x) for x in args.round_trips.split(',')):
         for on in (True, False):
             with tempfile.TemporaryDirectory() as tmp:
@@ -45,7 +47,8 @@ def main(argv=None) -> int:
             print(f'{rtt:7.0f} {"on" if on else "off":>4} {got["energy_min_j"]:12.2e} '
                   f'{got["force_max_n"]:8.2f} {got["settled_ptp_n"]:13.2f} '
                   f'{got["settled_force_n"]:11.2f} {got["drift_m"] * 1e3:8.1f} '
-                  f'{got["contacts_n"]:8d} {got["master_crossings_n"]:7d}', flush=True)
+                  f'{got["contacts_n"]:8d} {got["master_crossings_n"]:7d} '
+                  f'{got["commands_refused_n"]:7d}', flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + '\n')
     return 0

@@ -3,7 +3,8 @@
 :func:`run_contacts` runs the scripted contact session (:func:`contact_session`: one
 clutch reposition to the default scene's wall, then ten contacts) through the launch
 script with the link between the sites (the nodes' watchdogs then set to outlast its
-outages: :data:`LINK_WATCHDOG_S`), and reads the figures back from the bag: the master
+outages: :data:`LINK_WATCHDOG_S`; the drive's command age to allow its delay:
+:func:`link_command_age_s`), and reads the figures back from the bag: the master
 port's observed energy, the master's force, its peak-to-peak a second after the first
 impact (the tool's contact force over :data:`IMPACT_N`), the drift after the contacts and
 the contacts the tool made.
@@ -19,6 +20,7 @@ import yaml
 
 from robo_teleop.config.device import load_device_config
 from robo_teleop.config.robot import load_chain, load_home_q
+from robo_teleop.core.teleop.drive import DriveSettings
 
 PUMA = load_chain('puma560')
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,6 +48,25 @@ RELEASED_N = 0.5
 # controller's most; the gaps beyond it are rare, after the first contact). The held
 # packet is what the passivity layer is built for (a held E_in is conservative).
 LINK_WATCHDOG_S = 0.2
+# The drive refuses a joint command stamped longer ago than its command_max_age_s (50 ms,
+# for the slave site's own exchange), and the controller stamps each command with the
+# master pose it was computed from: behind the link that stamp is already the link's
+# delay old. At 125 ms each way it refused nine commands in ten and the arm held between
+# the few the controller's own timer sent (3 of the 10 contacts at 250 ms round trip, the
+# PD stretched behind a held arm; at 100 ms about half were refused). Over the link the
+# drive allows the link's worst one-way delay on top of its own 50 ms.
+LOCAL_COMMAND_AGE_S = DriveSettings().command_max_age_s
+
+
+def link_command_age_s(round_trip_ms: float, jitter_ms: float) -> float:
+    """slave_sim's ``command_max_age_s`` (s) behind a link of ``round_trip_ms`` with
+    ``jitter_ms`` each way: the oldest a master stamp arrives, plus the local allowance.
+
+    >>> round(link_command_age_s(250.0, 20.0), 3)
+    0.195
+    """
+    delay_ms = round_trip_ms / 2.0
+    return (delay_ms + min(jitter_ms, delay_ms)) * 1e-3 + LOCAL_COMMAND_AGE_S
 
 
 def contact_session(path: Path, contacts: int = CONTACTS) -> Path:
@@ -93,12 +114,15 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
              '--link-seed', f'{seed}'])
     extra = ['--passivity', 'on' if passivity else 'off']
     if link:
-        for node, name in (('master_device', 'force_timeout_s'),
-                           ('bilateral_controller', 'master_timeout_s')):
+        for node, name, value in (
+                ('master_device', 'force_timeout_s', LINK_WATCHDOG_S),
+                ('bilateral_controller', 'master_timeout_s', LINK_WATCHDOG_S),
+                ('slave_sim', 'command_max_age_s', link_command_age_s(round_trip_ms,
+                                                                      jitter_ms))):
             file = tmp_path / f'{node}.yaml'
             base = yaml.safe_load((ROOT / 'config' / 'nodes' / f'{node}.yaml').read_text())
             base[node]['ros__parameters'] = {**(base[node]['ros__parameters'] or {}),
-                                             name: LINK_WATCHDOG_S}
+                                             name: value}
             file.write_text(yaml.safe_dump(base))
             extra += ['--params', f'{node}={file}']
     done = subprocess.run(
@@ -111,6 +135,7 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
                            f'{done.stderr[-2000:]}')
     prefix = SITE if link else ''
     energy, force, poses, tool, mappings, clutch, contact = [], [], [], [], [], [], []
+    refused = 0
     for topic, msg, t_ns in read_bag(out / 'bag'):
         t = t_ns * 1e-9
         if topic == f'{prefix}/master/port_energy':
@@ -130,6 +155,11 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
             contact.append((t, float(np.linalg.norm([f.x, f.y, f.z]))))
         elif topic == f'{prefix}/master/buttons':
             clutch.append((t, bool(msg.buttons[0])))
+        elif topic == '/teleop/status':
+            for status in msg.status:
+                if status.name == '/slave_sim':
+                    values = {kv.key: kv.value for kv in status.values}
+                    refused = int(values.get('rejected.joint_command', refused))
     t_f = np.array([t for t, _ in force])
     f = np.array([v for _, v in force])
     magnitude = np.linalg.norm(f, axis=1)
@@ -150,8 +180,10 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
             touching = False
     window = (t_f > impact + SETTLE_AFTER_S) & (t_f < impact + SETTLE_AFTER_S + SETTLE_WINDOW_S)
     mu, offset, _ = [m for m in mappings if m[2]][-1]
-    # free space at the end: the tool against the mapped hand, once both came to rest
-    t_end = tool[-1][0]
+    # free space at the end: the tool against the mapped hand, once both came to rest (up
+    # to the earlier of their last samples: the master site may stop first, its last
+    # pose then older than the window behind the tool's)
+    t_end = min(tool[-1][0], poses[-1][0])
     end_tool = np.mean([p for t, p in tool if t_end - 1.0 < t < t_end - 0.2], axis=0)
     end_hand = np.mean([p for t, p in poses if t_end - 1.0 < t < t_end - 0.2], axis=0)
     return {
@@ -164,6 +196,9 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
         'contacts_n': contacts_n,
         # the master's force crossing 0.5 N upward: 10 without chatter, if it settles above
         'master_crossings_n': int(np.sum(np.diff((magnitude > 0.5).astype(int)) == 1)),
+        # joint commands the drive refused (slave_sim's last status): 0 unless the link's
+        # delay outgrows the drive's command age
+        'commands_refused_n': refused,
     }
 
 
