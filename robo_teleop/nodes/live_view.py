@@ -6,7 +6,8 @@ its ``ros2msg`` schema, each topic at most ``max_rate_hz`` per publisher (the ne
 wins; ``ros.live_channels``), subscribed only while a client watches it or what is drawn
 from it (latched topics always). Three channels of its own draw the arm for the 3D panel:
 ``/live_view/transforms`` (foxglove.FrameTransforms of the URDF's links, from the core FK
-of ``/slave/joint_states``), ``/live_view/scene`` (the ``scene``'s obstacles) and
+of ``/slave/joint_states_throttle``, slave_sim's thinned joint states, so the view reads
+no 1 kHz stream), ``/live_view/scene`` (the ``scene``'s obstacles) and
 ``/live_view/contact_force`` (the force on the tool, ``/slave/wrench``, as an arrow), and
 ``/live_view/fixtures`` (the ``fixtures`` file's virtual fixtures in ``slave_base``: the
 ``master_base`` ones through the controller's ``teleop/mapping`` while it maps the hand).
@@ -60,7 +61,8 @@ from robo_teleop.ros.runner import run_node
 
 NODE_NAME = 'live_view'
 WORLD_FRAME, BASE_FRAME, TOOL_FRAME = 'world', 'slave_base', 'slave_ee'
-JOINT_STATES, WRENCH = '/slave/joint_states', '/slave/wrench'
+# The arm is drawn from slave_sim's thinned joint states: the view reads no 1 kHz stream.
+JOINT_STATES, WRENCH = '/slave/joint_states_throttle', '/slave/wrench'
 TRANSFORMS_TOPIC = '/live_view/transforms'
 SCENE_TOPIC = '/live_view/scene'
 CONTACT_TOPIC = '/live_view/contact_force'

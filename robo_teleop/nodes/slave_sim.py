@@ -147,6 +147,9 @@ class SlaveSim(TeleopNode):
         Param('state_divisor', 1, 'publish slave/joint_states every Nth physics step (1: '
               'every step; the exchange rate of a graph whose loop runs slower than the '
               'physics)', '', range=(1, 1000)),
+        Param('throttle_divisor', 10, 'publish slave/joint_states_throttle every Nth physics '
+              'step: the joint states for viewers (live_view draws the arm from it), so none '
+              'of them reads the 1 kHz stream', '', range=(1, 1000)),
         Param('command_interpolation_s', 0.0, "between commands the servo's set-point moves "
               "along the command's velocity for up to this long (0: held until the next)",
               's', range=(0.0, 0.1)),
@@ -209,6 +212,8 @@ class SlaveSim(TeleopNode):
         self._rtf_mark = (time.monotonic(), self.sim.steps)
 
         self._state_pub = self.create_publisher(JointState, 'slave/joint_states', SENSOR_QOS)
+        self._throttle_pub = self.create_publisher(JointState, 'slave/joint_states_throttle',
+                                                   SENSOR_QOS)
         self._wrench_pub = self.create_publisher(WrenchStamped, 'slave/wrench', SENSOR_QOS)
         self._clock_pub = (self.create_publisher(ClockMsg, 'clock', SENSOR_QOS)
                            if self.use_sim_time else None)
@@ -236,6 +241,7 @@ class SlaveSim(TeleopNode):
         self.create_service(Trigger, '~/release', self._on_release)
         self._wrench_divisor = self.param('wrench_divisor')
         self._state_divisor = self.param('state_divisor')
+        self._throttle_divisor = self.param('throttle_divisor')
         self.servo.set_interpolation(self.param('command_interpolation_s'))
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # Physics runs on the steady clock: with use_sim_time the node's own
@@ -300,6 +306,8 @@ class SlaveSim(TeleopNode):
                 self._wrench_divisor = p.value
             elif p.name == 'state_divisor':
                 self._state_divisor = p.value
+            elif p.name == 'throttle_divisor':
+                self._throttle_divisor = p.value
             elif p.name == 'command_interpolation_s':
                 self.servo.set_interpolation(p.value)
             elif p.name == 'gravity_compensation':
@@ -468,9 +476,13 @@ class SlaveSim(TeleopNode):
             self._clock_pub.publish(encode_clock(stamp_ns))
         steps = self.sim.steps
         published = steps % self._state_divisor == 0
-        if published:
-            self._state_pub.publish(
-                self._state_enc.encode(stamp_ns, self.q_measured, self.sim.qdot, self.tau))
+        throttled = steps % self._throttle_divisor == 0
+        if published or throttled:
+            state = self._state_enc.encode(stamp_ns, self.q_measured, self.sim.qdot, self.tau)
+            if published:
+                self._state_pub.publish(state)
+            if throttled:
+                self._throttle_pub.publish(state)
         if steps % self._wrench_divisor == 0:
             force, torque = self.sim.tool_wrench()
             self._wrench_pub.publish(self._wrench_enc.encode(stamp_ns, force, torque))

@@ -247,15 +247,16 @@ def test_forwards_the_graph_throttled_as_cdr_and_the_arm_as_its_fk(node_process,
     assert wait_until(lambda: has_status_from(status, 'slave_sim'), 20.0)
     proc, port = start_live_view(node_process, status)
     chain = load_chain('puma560')
-    graph = ['/slave/joint_states', '/slave/wrench', '/robot_description', '/teleop/status',
-             '/visualization/markers']
+    graph = ['/slave/joint_states', '/slave/joint_states_throttle', '/slave/wrench',
+             '/robot_description', '/teleop/status', '/visualization/markers']
     ours = ['/live_view/transforms', '/live_view/scene', '/live_view/contact_force']
 
     async def session() -> Client:
         client = await Client.connect(port)
         await client.wait_for_topics(graph + ours, timeout=10.0)
-        await client.subscribe('/slave/joint_states', '/live_view/transforms',
-                               '/robot_description', '/live_view/scene', '/teleop/status')
+        await client.subscribe('/slave/joint_states', '/slave/joint_states_throttle',
+                               '/live_view/transforms', '/robot_description',
+                               '/live_view/scene', '/teleop/status')
         await client.read_for(0.5)          # the subscription settles
         client.settled = time.monotonic()
         await client.read_for(4.0)
@@ -277,8 +278,9 @@ def test_forwards_the_graph_throttled_as_cdr_and_the_arm_as_its_fk(node_process,
     assert span > 3.0, len(states)
     assert (len(states) - 1) / span <= MAX_RATE_HZ * 1.1, (len(states), span)
     assert len(states) >= 0.5 * MAX_RATE_HZ * span    # and not starved either
-    by_stamp = {}
-    for _, _, data in client.messages['/slave/joint_states']:
+    by_stamp = {}      # the arm is drawn from the thinned joint states
+    for _, _, data in (*client.messages['/slave/joint_states'],
+                       *client.messages['/slave/joint_states_throttle']):
         msg = deserialize_message(data, JointState)
         assert list(msg.name) == list(chain.joint_names)
         assert all(math.isfinite(v) for v in (*msg.position, *msg.velocity, *msg.effort))

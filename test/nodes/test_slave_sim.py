@@ -135,16 +135,22 @@ def test_joint_states_arrive_at_95_percent_of_the_rate_over_5_s(ros_context, spi
 
 def test_state_divisor_publishes_every_nth_physics_step(ros_context, spin, node_process):
     # The exchange of a loop slower than the physics: the physics and the servo stay at
-    # rate_hz, the joint states go out every 2nd step, stamped 2 steps apart.
+    # rate_hz, the joint states go out every 2nd step, stamped 2 steps apart; the
+    # viewers' thinned copy every 5th, each one of those steps' joint state.
     probe = Probe(ros_context)
     states = Collector(probe.node, JointState, '/slave/joint_states', DEEP_SENSOR_QOS)
+    thinned = Collector(probe.node, JointState, '/slave/joint_states_throttle',
+                        DEEP_SENSOR_QOS)
     spin(probe.node)
-    proc = node_process('slave_sim', '--ros-args', '-p', 'state_divisor:=2')
+    proc = node_process('slave_sim', '--ros-args', '-p', 'state_divisor:=2',
+                        '-p', 'throttle_divisor:=5')
     states.wait_for(100, 20.0)
+    thinned.wait_for(10, 20.0)
     v0, _ = probe.slave_status(after=time.monotonic())
     states.clear()
+    thinned.clear()
     time.sleep(3.0)
-    msgs = list(states.messages)
+    msgs, few = list(states.messages), list(thinned.messages)
     v1, _ = probe.slave_status(after=time.monotonic())
     proc.stop_cleanly()
     steps = int(v1['physics_steps']) - int(v0['physics_steps'])
@@ -152,6 +158,14 @@ def test_state_divisor_publishes_every_nth_physics_step(ros_context, spin, node_
     assert len(msgs) == pytest.approx(steps / 2, rel=0.1)
     gaps = np.diff([stamp_to_sec(m.header.stamp) for m in msgs])
     assert np.median(gaps) == pytest.approx(2.0 / RATE_HZ, rel=0.01)
+    assert len(few) == pytest.approx(steps / 5, rel=0.1)
+    gaps = np.diff([stamp_to_sec(m.header.stamp) for m in few])
+    assert np.median(gaps) == pytest.approx(5.0 / RATE_HZ, rel=0.01)
+    # every 10th step is in both, the same message
+    by_stamp = {stamp_to_sec(m.header.stamp): list(m.position) for m in msgs}
+    shared = [m for m in few if stamp_to_sec(m.header.stamp) in by_stamp]
+    assert len(shared) > 0.4 * len(few)
+    assert all(list(m.position) == by_stamp[stamp_to_sec(m.header.stamp)] for m in shared)
 
 
 # -- the servo: a real arm, not a puppet ---------------------------------------------------
