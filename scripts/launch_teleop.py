@@ -314,10 +314,21 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         # The watchdogs on what crosses the link outlast its outages (a node's own params
         # file aside): at the local graph's 50 ms, every loss burst would zero the force
         # for its length, a step no passivity law smooths; a held packet is conservative.
-        own = {item.split('=', 1)[0] for item in args.params}
+        own = own_params(args)
         for node, name in LINK_WATCHDOGS:
             if node not in own:
                 put(node, name, LINK_WATCHDOG_S)
+    if link and float(link['delay_ms']) > 0.0 and 'slave_sim' not in own_params(args):
+        # Each command carries the stamp of the master pose it answers, which crossed the
+        # link: the drive's freshness check allows for the delay (else it refuses the
+        # commands and the arm holds between the few the controller's own timer sends).
+        age = link_command_age_s(float(link['delay_ms']), float(link['jitter_ms']))
+        if age > MAX_COMMAND_AGE_S:
+            raise LaunchError(f'a link of {float(link["delay_ms"]):g} ms +- '
+                              f'{float(link["jitter_ms"]):g} ms '
+                              f'brings commands {age:g} s old: over the drive\'s most '
+                              f'command_max_age_s ({MAX_COMMAND_AGE_S:g} s)')
+        put('slave_sim', 'command_max_age_s', round(age, 6))
     if link and 'master_device' in extra:
         # master_device on the master site's names of the topics the link carries; the
         # link writes the graph's names on the slave side (docs/link.md).
@@ -342,6 +353,24 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
 LINK_WATCHDOGS = (('master_device', 'force_timeout_s'),
                   ('bilateral_controller', 'master_timeout_s'))
 LINK_WATCHDOG_S = 0.2
+#: The drive's allowance for a command's age on its own site (its default), and its most.
+LOCAL_COMMAND_AGE_S = 0.05
+MAX_COMMAND_AGE_S = 1.0
+
+
+def own_params(args: argparse.Namespace) -> set[str]:
+    """The nodes given their own params file (``--params node=file``)."""
+    return {item.split('=', 1)[0] for item in args.params}
+
+
+def link_command_age_s(delay_ms: float, jitter_ms: float) -> float:
+    """slave_sim's ``command_max_age_s`` (s) behind a link of ``delay_ms`` +- ``jitter_ms``
+    one way: the oldest a master stamp arrives, plus the drive's local allowance.
+
+    >>> round(link_command_age_s(125.0, 20.0), 3)
+    0.195
+    """
+    return (delay_ms + jitter_ms) * 1e-3 + LOCAL_COMMAND_AGE_S
 
 
 def link_values(args: argparse.Namespace) -> dict[str, object]:

@@ -589,7 +589,18 @@ def test_link_flags_start_the_link_and_put_the_master_on_its_site():
                                       '--params', mine])))
     assert 'force_timeout_s:=0.2' not in own['master_device']
     assert 'master_timeout_s:=0.2' in own['bilateral_controller']
+    # the drive takes commands as old as the link makes them (their stamps are the master's)
+    assert 'command_max_age_s:=0.05' not in commands['slave_sim']
+    assert 'command_max_age_s:=0.1' in commands['slave_sim']              # 50 ms one way
+    assert 'command_max_age_s:=0.12' in own['slave_sim']                   # +- 20 ms
+    assert 'command_max_age_s' not in ' '.join(dict(lt.plan(lt.parse_args(
+        ['--link-loss', '0.05'])))['slave_sim'])                          # no delay: local
+    theirs = f"slave_sim={ROOT / 'config/nodes/slave_sim.yaml'}"
+    assert 'command_max_age_s' not in ' '.join(dict(lt.plan(lt.parse_args(
+        ['--link-delay-ms', '50', '--params', theirs])))['slave_sim'])
     for args, said in ((['--link-loss', '1.5'], '--link-loss must be 0 to 1, got 1.5'),
+                       (['--link-delay-ms', '1000'], 'brings commands 1.05 s old: over the '
+                        "drive's most command_max_age_s (1 s)"),
                        (['--link-delay-ms', '-1'], '--link-delay-ms must be 0 to 2000'),
                        (['--link-burst-ms', 'nan'], '--link-burst-ms must be 0 to 10000'),
                        (['--link-seed', '-3'], '--link-seed must be 0 to 2147483647'),
