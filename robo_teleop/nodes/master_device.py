@@ -225,12 +225,15 @@ class MasterDevice(TeleopNode):
         # The channel's master port (docs/passivity.md): the feedback it renders against the
         # handle's motion, faded with its credit and damped by what the slave port put in,
         # a harvesting damper (within the device's damping and peak force) filling the two
-        # reserves; until the slave's energy comes it observes only (a controller without
-        # passivity starves nobody).
+        # reserves, and the credit beyond its own reserve relayed to the slave's (the
+        # joules the slave put in and the hand never took back: drift recovery at rest);
+        # until the slave's energy comes it observes only (a controller without passivity
+        # starves nobody).
         self.passivity = ImpedancePassivityController(
             max_damping=self.params.max_damping, enabled=self.param('passivity'),
             wait_for_remote=True, reserve_j=DEFAULT_RESERVE_J,
-            remote_reserve_j=DEFAULT_REMOTE_RESERVE_J, force_limit=self.params.peak_force)
+            remote_reserve_j=DEFAULT_REMOTE_RESERVE_J, force_limit=self.params.peak_force,
+            relay_surplus=True)
         self._energy_sent = 0.0               # the E_in last sent
         self._x_previous: np.ndarray | None = None
 
@@ -575,7 +578,7 @@ class MasterDevice(TeleopNode):
                       energy_dissipated_j=p.energy_dissipated_j,
                       passivity_damping=p.damping, passivity_force_scale=p.force_scale,
                       passivity_harvest_damping=p.harvest_damping,
-                      energy_kept_j=p.energy_kept_j)
+                      energy_kept_j=p.energy_kept_j, energy_relayed_j=p.energy_relayed_j)
         duration = getattr(self.operator, 'duration', None)
         if duration is not None:
             values['session_duration_s'] = duration

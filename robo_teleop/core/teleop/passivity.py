@@ -207,10 +207,15 @@ class _PortController:
         return 0.0
 
     @property
+    def energy_relayed_j(self) -> float:
+        """J of this side's credit passed on to the far side (0 but at the master)."""
+        return 0.0
+
+    @property
     def energy_in_j(self) -> float:
         """J this port has put into the channel for the far side: the port's ``E_in`` less
-        what it kept. Send it with every packet."""
-        return self.port.energy_in_j - self.energy_kept_j
+        what it kept, plus the credit it relayed. Send it with every packet."""
+        return self.port.energy_in_j - self.energy_kept_j + self.energy_relayed_j
 
     @property
     def energy_out_j(self) -> float:
@@ -219,10 +224,10 @@ class _PortController:
 
     @property
     def energy_observed_j(self) -> float:
-        """``E_obs = c E_in,remote - E_out + E_kept`` (J): >= 0 while the controller is
-        enabled."""
+        """``E_obs = c E_in,remote - E_out + E_kept - E_relayed`` (J): >= 0 while the
+        controller is enabled."""
         return (self.power_scale * self.remote_energy_in_j - self.port.energy_out_j
-                + self.energy_kept_j)
+                + self.energy_kept_j - self.energy_relayed_j)
 
     def _surplus(self) -> float:
         return max(self.energy_observed_j, 0.0)
@@ -275,7 +280,7 @@ class ImpedancePassivityController(_PortController):
     def __init__(self, *, max_damping: float = TOUCH_MAX_DAMPING, power_scale: float = 1.0,
                  enabled: bool = True, wait_for_remote: bool = False,
                  reserve_j: float = 0.0, remote_reserve_j: float = 0.0,
-                 force_limit: float = math.inf) -> None:
+                 force_limit: float = math.inf, relay_surplus: bool = False) -> None:
         max_damping = as_non_negative_scalar(max_damping, 'max_damping')
         # inf is the documented "no limit"; anything else is a force, finite and > 0.
         if not (isinstance(force_limit, float) and force_limit == math.inf):
@@ -283,10 +288,14 @@ class ImpedancePassivityController(_PortController):
         self.force_limit = float(force_limit)
         reserve_j = as_non_negative_scalar(reserve_j, 'reserve_j')
         remote_reserve_j = as_non_negative_scalar(remote_reserve_j, 'remote_reserve_j')
+        if not isinstance(relay_surplus, bool):
+            raise ValueError(f'relay_surplus must be a bool, got {relay_surplus!r}')
         super().__init__(power_scale, enabled, wait_for_remote)
         self.max_damping = max_damping
         self.reserve_j = reserve_j
         self.remote_reserve_j = remote_reserve_j
+        self.relay_surplus = relay_surplus
+        self._relayed = 0.0
         self.damping = 0.0
         self.force_cut = 0.0
         self.force_scale = 1.0
@@ -298,13 +307,39 @@ class ImpedancePassivityController(_PortController):
         """J of the hand's work against the harvesting damper kept in the reserve."""
         return self._kept
 
+    @property
+    def energy_relayed_j(self) -> float:
+        """J of this side's credit beyond its reserve passed on to the far side's reserve
+        (``relay_surplus``): sent with :attr:`energy_in_j`, taken off the observer."""
+        return self._relayed
+
+    def _remote_surplus(self) -> float | None:
+        """The far side's surplus as known here (J, this side's units; None without its
+        ``E_out``): all that was sent less what left there, an overestimate while the
+        newest joules are on their way."""
+        if self.remote_energy_out_j is None:
+            return None
+        return self.energy_in_j - self.power_scale * self.remote_energy_out_j
+
+    def _relay(self) -> None:
+        """Pass the credit beyond this side's reserve on to the far side, up to what its
+        reserve lacks (energy reflection: the joules the far side put in and this side did
+        not spend go back to where the delayed channel needs them, at no drag on the hand).
+        """
+        remote = self._remote_surplus()
+        if remote is None or self.remote_reserve_j <= 0.0:
+            return
+        amount = min(self.remote_reserve_j - remote, self.energy_observed_j - self.reserve_j)
+        if amount > 0.0:
+            self._relayed += amount
+
     def _harvest(self, surplus: float) -> float:
         """The harvesting damper (N s/m): full below half of a reserve, none when full."""
         shortfall = 0.0
         if self.reserve_j > 0.0:
             shortfall = (self.reserve_j - surplus) / self.reserve_j
-        if self.remote_reserve_j > 0.0 and self.remote_energy_out_j is not None:
-            remote = self.energy_in_j - self.power_scale * self.remote_energy_out_j
+        remote = self._remote_surplus()
+        if self.remote_reserve_j > 0.0 and remote is not None:
             shortfall = max(shortfall, (self.remote_reserve_j - remote) / self.remote_reserve_j)
         # From full at half a reserve to none at a full one: no switching at the brim.
         return self.max_damping * min(max(2.0 * shortfall, 0.0), 1.0)
@@ -366,6 +401,8 @@ class ImpedancePassivityController(_PortController):
             harvested = min(self.harvest_damping * speed_sq, -power) * dt
             room = self.reserve_j - self._surplus()
             self._kept += min(harvested, max(room, 0.0))
+        if self.relay_surplus:
+            self._relay()
         return force
 
 

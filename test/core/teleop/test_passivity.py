@@ -43,33 +43,42 @@ def remote_counter(increments):
 reserve = st.sampled_from([0.0, 1e-4, 3e-3])
 
 
-@settings(max_examples=300)
+@settings(max_examples=400)
 @given(steps, st.floats(0.0, 10.0), st.floats(0.05, 20.0), reserve, reserve,
-       st.sampled_from([float('inf'), 3.3]), st.booleans())
+       st.sampled_from([float('inf'), 3.3]), st.booleans(), st.booleans())
 def test_impedance_controller_keeps_the_observer_non_negative_at_every_step(
         sequence, max_damping, power_scale, reserve_j, remote_reserve_j, force_limit,
-        tell_remote_out):
+        tell_remote_out, relay_surplus):
     pc = ImpedancePassivityController(max_damping=max_damping, power_scale=power_scale,
                                       reserve_j=reserve_j, remote_reserve_j=remote_reserve_j,
-                                      force_limit=force_limit)
+                                      force_limit=force_limit, relay_surplus=relay_surplus)
     true, held = remote_counter([(inc, arrives) for _, _, inc, arrives in sequence])
-    sent = kept = 0.0
+    sent = kept = relayed = 0.0
     for k, ((force, velocity, _, _), e_true, e_held) in enumerate(zip(sequence, true, held)):
-        # the far side's E_out, when told: any growing value (it only steers the harvest)
+        # the far side's E_out, when told: any growing value (it only steers the harvest
+        # and the relay)
         pc.receive(e_held, 1e-4 * k if tell_remote_out else None)
         rendered = pc.step(force, velocity, DT)
         assert pc.energy_observed_j >= -TOL
         # conservative: against the far side's true counter too, loss or no loss
-        assert power_scale * e_true - pc.energy_out_j + pc.energy_kept_j >= -TOL
-        # what is sent only grows, and never counts what was kept
+        assert (power_scale * e_true - pc.energy_out_j + pc.energy_kept_j
+                - pc.energy_relayed_j >= -TOL)
+        # what is sent only grows, never counts what was kept, and counts what was relayed
+        # once: taken off this side's observer
         assert pc.energy_in_j >= sent - TOL
         sent = pc.energy_in_j
-        assert pc.energy_in_j + pc.energy_kept_j == pytest.approx(pc.port.energy_in_j)
+        assert pc.energy_in_j + pc.energy_kept_j - pc.energy_relayed_j == pytest.approx(
+            pc.port.energy_in_j)
         # kept only grows, and only up to a full reserve: what is kept was the hand's
         assert pc.energy_kept_j >= kept
         if pc.energy_kept_j > kept:
             assert pc.energy_observed_j <= reserve_j + TOL
         kept = pc.energy_kept_j
+        # relayed only grows, only what is beyond this side's reserve
+        assert pc.energy_relayed_j >= relayed
+        if pc.energy_relayed_j > relayed:
+            assert relay_surplus and pc.energy_observed_j >= reserve_j - TOL
+        relayed = pc.energy_relayed_j
         assert np.linalg.norm(rendered) <= max(np.linalg.norm(force), force_limit) + 1e-9
         assert 0.0 <= pc.damping <= max_damping + 1e-12
         assert 0.0 <= pc.force_scale <= 1.0
@@ -180,6 +189,34 @@ def test_the_master_harvests_for_the_slave_while_its_surplus_is_low():
     assert pc.step(np.zeros(3), [0.05, 0, 0], DT)[0] == pytest.approx(-4.0 * 0.05)
 
 
+def test_the_master_relays_its_credit_beyond_its_reserve_to_the_slave_at_no_drag():
+    pc = ImpedancePassivityController(reserve_j=0.001, remote_reserve_j=0.002,
+                                      relay_surplus=True)
+    pc.receive(0.005)                                  # 5 mJ of credit, the slave's E_out
+    pc.step(np.zeros(3), np.zeros(3), DT)              # not told: nothing relayed
+    assert pc.energy_relayed_j == 0.0 and pc.energy_observed_j == pytest.approx(0.005)
+    pc.receive(0.005, 0.0)
+    rendered = pc.step([-1.0, 0, 0], np.zeros(3), DT)  # the hand still: nothing harvested
+    # what the slave's reserve lacks, sent on, taken off this side's credit
+    assert pc.energy_relayed_j == pytest.approx(0.002)
+    assert pc.energy_in_j == pytest.approx(0.002)
+    assert pc.energy_observed_j == pytest.approx(0.003)
+    np.testing.assert_array_equal(rendered, [-1.0, 0, 0])      # the force is untouched
+    pc.step(np.zeros(3), np.zeros(3), DT)              # the slave's reserve is full
+    assert pc.energy_relayed_j == pytest.approx(0.002)
+    pc.receive(0.005, 0.004)                           # it spent 4 mJ: 2 more go, not 4
+    pc.step(np.zeros(3), np.zeros(3), DT)
+    assert pc.energy_relayed_j == pytest.approx(0.004)
+    assert pc.energy_observed_j == pytest.approx(0.001)       # this side keeps its reserve
+    pc.receive(0.005, 0.01)
+    pc.step(np.zeros(3), np.zeros(3), DT)
+    assert pc.energy_relayed_j == pytest.approx(0.004)
+    off = ImpedancePassivityController(reserve_j=0.001, remote_reserve_j=0.002)
+    off.receive(0.005, 0.0)
+    off.step(np.zeros(3), np.zeros(3), DT)
+    assert off.energy_relayed_j == 0.0 and off.energy_in_j == 0.0
+
+
 def test_the_harvest_keeps_the_rendered_force_within_the_device_peak():
     pc = ImpedancePassivityController(force_limit=3.3, reserve_j=0.001)
     pc.receive(0.00075)                    # 3/4 of the reserve: the damper at 2 N s/m
@@ -241,6 +278,7 @@ def test_bad_input_is_refused_and_changes_nothing(call, message):
     ({'remote_reserve_j': float('nan')}, 'remote_reserve_j must be finite'),
     ({'force_limit': 0.0}, 'force_limit must be > 0'),
     ({'force_limit': float('nan')}, 'force_limit must be finite'),
+    ({'relay_surplus': 1}, 'relay_surplus must be a bool'),
 ])
 def test_bad_settings_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -254,6 +292,7 @@ def test_bad_settings_are_refused(kwargs, message):
 def test_the_defaults_are_the_bare_exact_law_the_nodes_use():
     master, slave = ImpedancePassivityController(), AdmittancePassivityController()
     assert (master.reserve_j, master.remote_reserve_j, master.force_limit) == (0.0, 0.0, np.inf)
+    assert not master.relay_surplus
     assert not slave.absorb_drift
     master.receive(0.0, 0.0)
     np.testing.assert_array_equal(master.step([-1.0, 0, 0], [0.1, 0, 0], DT), [-1.0, 0, 0])
