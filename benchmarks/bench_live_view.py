@@ -13,7 +13,8 @@ either. Printed per run: the controller's own rate, its latency p99 (master stam
 command sent), its period p99, the graph's CPU and live_view's. Then, per figure, the
 median of each side, the run-to-run spread (the largest max - min of the two sides)
 and the difference of the medians: the view costs the loop nothing measurable when the
-difference is within the spread. Options after ``--`` go to every run of the bench.
+difference is within the spread. Options after ``--`` go to every run of the bench
+(``-- --live-never-read``: a viewer that stops reading once subscribed, a stalled client).
 """
 from __future__ import annotations
 

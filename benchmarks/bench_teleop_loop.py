@@ -477,6 +477,8 @@ def main() -> int:
                     help="what the viewer subscribes to: the shipped layout's panels "
                          "(config/foxglove_layout.json, 'layout'), every channel ('all') "
                          'or the topics named, separated by commas')
+    ap.add_argument('--live-never-read', action='store_true',
+                    help='the viewer stops reading once subscribed (a stalled client)')
     ap.add_argument('--json', type=Path, default=None)
     ap.add_argument('--keep-bag', type=Path, default=None, metavar='DIR',
                     help='record into DIR (a new folder) and keep it; default: a temporary one')
@@ -546,7 +548,8 @@ def main() -> int:
     viewer = None
     if live_port is not None:
         viewer = subprocess.Popen([sys.executable, str(ROOT / 'benchmarks' / 'live_client.py'),
-                                   str(live_port), '--channels', args.live_channels],
+                                   str(live_port), '--channels', args.live_channels,
+                                   *(['--never-read'] if args.live_never_read else [])],
                                   cwd=ROOT, env=user_env,
                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         if viewer.stdout.readline().strip() != 'connected':
@@ -656,7 +659,8 @@ def main() -> int:
         'machine_cpu': machine,
         'user_probe': probe_result,
         'live_view': {'cpu_percent': cpu.get('live_view'), 'viewer': viewer_line,
-                      'channels': args.live_channels}
+                      'channels': args.live_channels,
+                      'never_read': args.live_never_read}
         if args.live else None,
         'loop': {k: metrics.get(k) for k in (
             'loop_rate_hz', 'loop_period_p50_ms', 'loop_period_p99_ms', 'loop_period_max_ms',

@@ -3,10 +3,12 @@ the shipped layout's panels show (``config/foxglove_layout.json``: the 3D panel 
 plots; ``--channels all``: every channel it advertises), reads until told.
 
     .venv/bin/python benchmarks/live_client.py PORT [--channels layout|all|/a,/b]
+                                               [--never-read]
     # 'stop' on stdin ends it
 
 Prints ``connected`` once subscribed, then at the end one line: messages and bytes
-received, and the channels it subscribed to.
+received, and the channels it subscribed to. ``--never-read``: once subscribed it stops
+reading its socket (a stalled client: the server's outbox for it fills and drops).
 """
 from __future__ import annotations
 
@@ -43,7 +45,7 @@ def layout_topics(path: Path = LAYOUT) -> set[str]:
     return found
 
 
-async def view(port: int, wanted: set[str] | None) -> None:
+async def view(port: int, wanted: set[str] | None, *, never_read: bool = False) -> None:
     deadline = time.monotonic() + CONNECT_TIMEOUT_S
     while True:
         try:
@@ -76,6 +78,10 @@ async def view(port: int, wanted: set[str] | None) -> None:
                 if not said:
                     print('connected', flush=True)
                     said = True
+                if never_read:
+                    ws.transport.pause_reading()
+                    await stop
+                    break
         else:
             messages += 1
             nbytes += len(frame)
@@ -89,7 +95,9 @@ if __name__ == '__main__':
     ap.add_argument('port', type=int)
     ap.add_argument('--channels', default='layout',
                     help="'layout', 'all' or topics separated by commas")
+    ap.add_argument('--never-read', action='store_true',
+                    help='stop reading once subscribed (a stalled client)')
     args = ap.parse_args()
     wanted = {'layout': layout_topics(), 'all': None}.get(
         args.channels, set(args.channels.split(',')))
-    asyncio.run(view(args.port, wanted))
+    asyncio.run(view(args.port, wanted, never_read=args.never_read))
