@@ -470,7 +470,7 @@ def test_replaying_a_run_reproduces_the_slave_path(tmp_path):
     assert 'controller_rate_hz_min' not in metrics['targets']
     assert ('targets not judged, for an exchange of 500 Hz or more; this one was set to '
             '250 Hz: controller_latency_p50_ms, ') in out
-    code, out = run(*args, '--replay-bag', str(tmp_path / 'a' / 'bag'), '--duration', '9',
+    code, out = run(*args, '--replay-bag', str(tmp_path / 'a' / 'bag'), '--duration', '6',
                     '--out', str(tmp_path / 'b'), timeout=120)
     assert code == 0, out[-3000:]
     t_a, x_a, stalls_a = tool_path(tmp_path / 'a' / 'bag')
