@@ -434,6 +434,9 @@ def test_a_slave_that_stops_is_waited_for_not_run_away_from(ros_context, spin, n
     op.commands.clear()
     time.sleep(0.6)
     commands = [np.array(m.position) for m in list(op.commands.messages)]
+    # The status while the arm still stands: the newest at 10 Hz (a starved test process
+    # may not have taken the newest yet, or the one it has may be from a stalled cycle)
+    wait_until(lambda: 'following' in op.controller_status().get('limited', ''), 1.0)
     status = op.controller_status()
     slave['follows'] = True
     assert len(commands) > 50, 'the controller sent nothing while the arm stood'
