@@ -102,6 +102,7 @@ from robo_teleop.ros.conversions import mapping_to_arrays, ns_to_stamp
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
+from robo_teleop.ros.sole_sender import SoleSender
 
 NODE_NAME = 'master_device'
 BASE_FRAME = 'master_base'
@@ -275,6 +276,7 @@ class MasterDevice(TeleopNode):
         # tick takes what came since the last (ros.polled).
         self._force_sub = self.create_polled_subscription(WrenchStamped, 'master/force_feedback',
                                                           SENSOR_QOS)
+        self._force_sender = SoleSender()
         self._energy_sub = self.create_polled_subscription(Vector3Stamped, 'slave/port_energy',
                                                            SENSOR_QOS)
         self.energy_pub = self.create_publisher(Vector3Stamped, 'master/port_energy',
@@ -348,7 +350,16 @@ class MasterDevice(TeleopNode):
                 op.speed = p.value
 
     # -- inputs ---------------------------------------------------------------------------
-    def _on_force(self, raw: bytes) -> None:
+    def _on_force(self, raw: bytes, info: dict) -> None:
+        if not self._force_sender.heard(info.get('publication_sequence_number'),
+                                        time.monotonic()):
+            # Two controllers on this domain: neither drives the operator's hand (the
+            # watchdog then says so) until one has gone quiet.
+            self._zero_force()
+            if self._force_sender.refused == 1:
+                self.get_logger().error('two publishers send master/force_feedback (another '
+                                        'graph on this ROS domain?): force zeroed, refused')
+            return
         try:
             _, frame, force, _ = decode_wrench_stamped(raw)
             if frame not in ('', BASE_FRAME):
@@ -435,8 +446,8 @@ class MasterDevice(TeleopNode):
         # The force feedback first: it drives the amplifiers only from this cycle's
         # _finish on, and taking it after the stamp would put it on the loop's latency.
         start = time.perf_counter()
-        for raw, _ in self._force_sub.take_all():
-            self._on_force(raw)
+        for raw, info in self._force_sub.take_all():
+            self._on_force(raw, info)
         for raw, _ in self._energy_sub.take_all():
             self._on_slave_energy(raw)
         now = time.monotonic()
@@ -553,6 +564,8 @@ class MasterDevice(TeleopNode):
             'stalls': self.stalls,
             'stalled_s': self.stalled_s,
             'watchdog': self._watchdog,
+            'force_rival': self._force_sender.rival,
+            'force_refused': self._force_sender.refused,
             'force_command_n': float(np.linalg.norm(self._force_cmd)),
             'force_rendered_n': float(np.linalg.norm(self.rendered_force())),
             'hand_force_n': float(np.linalg.norm(world.hand_force)),
