@@ -525,8 +525,11 @@ class MasterDevice(TeleopNode):
         v = driver.handle_twist(q, qd)
         feedback = self._force_cmd if self._watchdog == WATCHDOG_OK else ZERO3
         if self._x_previous is not None and dt > 0.0:
-            # The port's velocity as the slave's sees it: the motion between two poses.
-            feedback = self.passivity.step(feedback, (x - self._x_previous) / dt, dt)
+            # The port's velocity as the slave's sees it: the motion between two poses; the
+            # harvesting damper on the driver's low-passed one (each encoder tick of a
+            # handle held still would be a click of the damper).
+            feedback = self.passivity.step(feedback, (x - self._x_previous) / dt, dt,
+                                           damping_velocity=v[:3])
         self._x_previous = x
         force = feedback
         if self.renderer is not None and dt > 0.0:

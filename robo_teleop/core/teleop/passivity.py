@@ -237,9 +237,13 @@ class ImpedancePassivityController(_PortController):
     """The master side's passivity controller: a fading force, a harvesting damper and an
     exact cut.
 
-    ``step(force, velocity, dt)``: ``force`` (3,) N the channel asks the device to render
-    (feedback, already saturated to the device's peak), ``velocity`` (3,) m/s of the
-    handle, ``dt`` s -> the force to render (3,) N. Observes the port with that force.
+    ``step(force, velocity, dt, damping_velocity=None)``: ``force`` (3,) N the channel asks
+    the device to render (feedback, already saturated to the device's peak), ``velocity``
+    (3,) m/s of the handle (the port's: its motion over the step), ``dt`` s -> the force to
+    render (3,) N. Observes the port with that force and velocity. ``damping_velocity``
+    (3,) m/s, if given, is what the harvesting damper acts on (the driver's low-passed
+    velocity: the port's, from quantised positions, spikes at each encoder tick); only
+    the hand's work against it is kept, and the exact cut still acts on ``velocity``.
 
     - ``reserve_j`` (J): below this credit the force is scaled by ``E_obs / reserve_j``
       (:attr:`force_scale`), and the harvesting damper fills the credit back up to it
@@ -358,10 +362,12 @@ class ImpedancePassivityController(_PortController):
         root = (along + math.sqrt(along * along + speed_sq * slack)) / speed_sq
         return min(b, root)
 
-    def step(self, force, velocity, dt: float) -> np.ndarray:
+    def step(self, force, velocity, dt: float, damping_velocity=None) -> np.ndarray:
         force = as_finite_vector(force, 'force', 3)
         velocity = as_finite_vector(velocity, 'velocity', 3)
         dt = _dt(dt)
+        v_damp = (velocity if damping_velocity is None
+                  else as_finite_vector(damping_velocity, 'damping_velocity', 3))
         self.damping = self.force_cut = self.harvest_damping = 0.0
         self.force_scale = 1.0
         speed_sq = float(velocity @ velocity)
@@ -375,10 +381,14 @@ class ImpedancePassivityController(_PortController):
             self.force_scale = surplus / self.reserve_j
             force = force * self.force_scale
         b = self._harvest(surplus)
-        if b > 0.0 and speed_sq > _NEGLIGIBLE_SQUARE:
-            b = self._within_limit(force, velocity, speed_sq, b)
+        damp_sq = float(v_damp @ v_damp)
+        if b > 0.0 and damp_sq > _NEGLIGIBLE_SQUARE:
+            # On the smoothed velocity, if given: on the port's own, differenced from two
+            # quantised poses, each encoder tick of a handle held still is a velocity
+            # spike, and the damper turned it into a click (80 mN per 0.02 mm tick).
+            b = self._within_limit(force, v_damp, damp_sq, b)
             self.harvest_damping = b
-            force = force - b * velocity
+            force = force - b * v_damp
         else:
             b = 0.0
         power = float(force @ velocity)
@@ -398,7 +408,8 @@ class ImpedancePassivityController(_PortController):
         if power < 0.0 and self.harvest_damping > 0.0 and self.reserve_j > 0.0:
             # Keep of the hand's work against the harvest what the reserve lacks; the
             # work against the feedback goes on to the slave.
-            harvested = min(self.harvest_damping * speed_sq, -power) * dt
+            harvested = min(max(self.harvest_damping * float(v_damp @ velocity), 0.0),
+                            -power) * dt
             room = self.reserve_j - self._surplus()
             self._kept += min(harvested, max(room, 0.0))
         if self.relay_surplus:

@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robo_teleop.core.teleop.passivity import (
+    TOUCH_MAX_DAMPING,
     AdmittancePassivityController,
     ImpedancePassivityController,
     PortEnergy,
@@ -86,6 +87,42 @@ def test_impedance_controller_keeps_the_observer_non_negative_at_every_step(
                                    -(pc.damping + pc.force_cut / max(
                                        np.linalg.norm(velocity), 1e-300)) * velocity,
                                    atol=1e-9)
+
+
+@settings(max_examples=300)
+@given(st.lists(st.tuples(vector, vector, vector, st.floats(0.0, 2e-3), st.booleans()),
+                min_size=1, max_size=60), reserve, reserve, st.booleans())
+def test_a_damper_on_a_smoothed_velocity_keeps_the_guarantees(sequence, reserve_j,
+                                                              remote_reserve_j, relay):
+    # The harvest on another velocity than the port's (the driver's low-passed one) may
+    # even push the hand: the exact cut on the port's own velocity still holds E_obs.
+    pc = ImpedancePassivityController(reserve_j=reserve_j, remote_reserve_j=remote_reserve_j,
+                                      force_limit=3.3, relay_surplus=relay)
+    true, held = remote_counter([(inc, arrives) for *_, inc, arrives in sequence])
+    kept = 0.0
+    for k, ((force, velocity, smoothed, _, _), e_held) in enumerate(zip(sequence, held)):
+        pc.receive(e_held, 1e-4 * k)
+        before = pc.port.energy_in_j
+        rendered = pc.step(force, velocity, DT, damping_velocity=smoothed)
+        assert pc.energy_observed_j >= -TOL
+        # kept only from what entered this step
+        assert pc.energy_kept_j - kept <= pc.port.energy_in_j - before + TOL
+        kept = pc.energy_kept_j
+        assert np.linalg.norm(rendered) <= max(np.linalg.norm(force), 3.3) + 1e-9
+        assert 0.0 <= pc.damping <= TOUCH_MAX_DAMPING + 1e-12
+
+
+def test_the_harvest_on_the_smoothed_velocity_ignores_an_encoder_tick():
+    pc = ImpedancePassivityController(reserve_j=0.003, remote_reserve_j=0.003)
+    pc.receive(0.003, 0.0)
+    tick = np.array([0.02, 0.0, 0.0])                  # 0.02 mm in 1 ms: a tick, held still
+    raw = pc.step([-0.5, 0, 0], tick, DT)
+    assert raw[0] == pytest.approx(-0.5 - 4.0 * 0.02)  # the damper's click: 80 mN
+    pc = ImpedancePassivityController(reserve_j=0.003, remote_reserve_j=0.003)
+    pc.receive(0.003, 0.0)
+    smooth = pc.step([-0.5, 0, 0], tick, DT, damping_velocity=[0.0025, 0, 0])
+    assert smooth[0] == pytest.approx(-0.5 - 4.0 * 0.0025)
+    assert pc.energy_observed_j >= 0.0
 
 
 @settings(max_examples=200)
