@@ -11,7 +11,8 @@ bounds:
   every pose) never below -1e-6 J, the master's force within the device's 3.3 N, its
   peak-to-peak under 0.1 N one second after the first impact (the tool's contact force
   over 2 N), and, after the ten contacts in free space, the slave within 5 mm of where
-  the mapping puts the hand;
+  the mapping puts the hand; and the drive refused none of the controller's commands (they
+  carry the master's stamp, the link's delay old: the drive is given that delay too);
 - with passivity off the same observer goes below zero: the delayed channel makes energy
   (the check can fail).
 
@@ -44,6 +45,7 @@ def test_with_passivity_wall_contact_stays_passive_under_delay_and_loss(tmp_path
     assert got['force_max_n'] <= load_device_config().peak_force + 1e-6, got
     assert got['settled_ptp_n'] < SETTLED_PTP_N, got
     assert got['drift_m'] < DRIFT_MAX_M, got
+    assert got['commands_refused_n'] == 0, got
 
 
 def test_without_passivity_the_delayed_channel_makes_energy(tmp_path):
