@@ -80,7 +80,6 @@ from robo_teleop.ros.conversions import (
 from robo_teleop.ros.params import Param
 from robo_teleop.ros.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from robo_teleop.ros.runner import run_node
-from robo_teleop.ros.sole_sender import SoleSender
 
 NODE_NAME = 'bilateral_controller'
 STATS_WINDOW = 1000          # cycles kept for the rate, jitter and latency figures
@@ -164,7 +163,6 @@ class BilateralController(TeleopNode):
         self._mapping_sent: tuple | None = None
         # The 1 kHz streams come in raw and are read straight from their CDR bytes.
         self._joint_decoder = JointStateDecoder(self.names)
-        self._pose_sender = SoleSender()
         self.create_subscription(PoseStamped, 'master/pose', self._on_master_pose, SENSOR_QOS,
                                  raw=True)
         self.create_subscription(Joy, 'master/buttons', self._on_buttons, RELIABLE_QOS)
@@ -251,20 +249,13 @@ class BilateralController(TeleopNode):
             self.destroy_polled_subscription(self._wrench_sub)
             self._wrench_sub = None
 
-    def _on_master_pose(self, raw: bytes, info: dict) -> None:
-        now = time.monotonic()
-        if not self._pose_sender.heard(info.get('publication_sequence_number'), now):
-            # Two masters on this domain: neither drives the arm (the stale-master hold
-            # takes over, force zero) until one has gone quiet.
-            if self._pose_sender.refused == 1:
-                self.get_logger().error('two publishers send master/pose (another graph on '
-                                        'this ROS domain?): their poses are refused, holding')
-            return
+    def _on_master_pose(self, raw: bytes) -> None:
         try:
             stamp, position, quat = decode_pose_stamped(raw)
         except ValueError as exc:
             self.reject('master/pose', str(exc))
             return
+        now = time.monotonic()
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = quat_to_rot(quat), position
         self._master_stamp = stamp
@@ -507,9 +498,7 @@ class BilateralController(TeleopNode):
                                      'realignments': c.realignments,
                                      'last_realign': c.last_realign or 'none',
                                      'slave_lost': c.slave_lost,
-                                     'drive_estop': self._drive_estop,
-                                     'master_rival': self._pose_sender.rival,
-                                     'master_refused': self._pose_sender.refused}
+                                     'drive_estop': self._drive_estop}
         # How long since the last master pose arrived (what the stale-input watchdog reads):
         # the status's stamp minus it is when that pose was received.
         if (age := c.master_watchdog.age(time.monotonic())) < float('inf'):

@@ -1,14 +1,16 @@
 """Whether a stream that must have one sender has two: from the DDS sequence numbers.
 
-The operator's pose drives the arm and the controller's force drives the operator's hand:
-each must come from one node. A second graph on the same ROS domain (someone else's
-session, a test left running) would interleave its stream with ours, and DDS would deliver
-both. Jazzy's message info carries no publisher id, but each publisher numbers what it
-sends: one sender's numbers only rise (a gap is a loss), a sender that restarts begins
-again once, and two senders interleaved fall back again and again. So a fall-back is a
-new sender; ``RIVAL_FALLBACKS`` of them within ``RIVAL_WINDOW_S`` are two at once, and the
-stream is refused until none has come for that long. A dead publisher DDS still lists
-(its lease not yet expired) sends nothing and is no rival.
+The controller's force drives the operator's hand: it must come from one node. A second
+graph on the same ROS domain (someone else's session, a test left running) would interleave
+its force with ours, and DDS would deliver both; master_device refuses it (slave_sim, for
+its part, holds on a second commander of the arm). Counting the publishers would not do:
+a killed node's publisher can stay listed for seconds after its respawn came (seen with
+master_device's pose). Jazzy's message info carries no publisher id, but each publisher
+numbers what it sends: one sender's numbers only rise (a gap is a loss), a sender that
+restarts begins again once, and two senders interleaved fall back again and again. So a
+fall-back is a new sender; ``RIVAL_FALLBACKS`` of them within ``RIVAL_WINDOW_S`` are two
+at once, and the stream is refused until none has come for that long. A dead publisher DDS
+still lists (its lease not yet expired) sends nothing and is no rival.
 """
 from __future__ import annotations
 

@@ -454,6 +454,28 @@ def test_bad_force_commands_are_rejected_and_zero_the_force(device, tmp_path):
     assert node.rejections['master/force_feedback'] == len(bad)
 
 
+def test_a_second_controller_on_the_domain_is_refused_and_the_force_zeroed(
+        device, tmp_path, ros_context):
+    # Another graph's controller on this domain: its force interleaves with ours, and
+    # neither may drive the operator's hand until the other has gone quiet.
+    node, io = device(session=write_session(tmp_path, HOLD_SESSION), force_timeout_s=10.0)
+    other = Node('other_graphs_controller', context=ros_context)
+    rival = other.create_publisher(WrenchStamped, '/master/force_feedback', SENSOR_QOS)
+    with ForceStream(io['force'], (2.0, 0.0, 0.0), period=0.002):
+        assert wait_until(lambda: np.any(node._volts != 0.0), 5.0)    # ours alone: felt
+        with ForceStream(rival, (0.0, 3.0, 0.0), period=0.002):
+            assert wait_until(lambda: node._force_sender.rival, 5.0)
+            time.sleep(0.05)
+            io['joints'].clear()
+            assert all(not any(m.effort) for m in io['joints'].wait_for(50, 5.0))
+            assert wait_until(lambda: device_status(io['status'])[0].get('force_rival')
+                              == 'True', 5.0)
+        # the other goes quiet: after the window ours is felt again
+        assert wait_until(lambda: np.any(node._volts != 0.0), 5.0)
+        assert not node._force_sender.rival and node._force_sender.refused > 50
+    other.destroy_node()
+
+
 def test_fixed_parameters_are_refused_at_run_time(device, tmp_path):
     node, _ = device(session=write_session(tmp_path, HOLD_SESSION))
     result: SetParametersResult = node.set_parameters([Parameter('operator', value='joy')])[0]
