@@ -48,7 +48,10 @@ Topics (relative names, so remappable):
   the force part is rendered (the Touch renders 3-DOF force; the torque is
   ignored). NaN/Inf, a frame other than ``master_base``, or a force above
   ``max_force_n`` is rejected and the force zeroed. No command for
-  ``force_timeout_s`` -> zero force (the watchdog; on /teleop/status).
+  ``force_timeout_s`` -> zero force (the watchdog; on /teleop/status). Two
+  publishers interleaving it (another graph's controller on this domain) ->
+  refused and the force zeroed until one has been quiet 0.5 s
+  (``ros.sole_sender``; status ``force_rival``, ``force_refused``).
 - ``joy`` (Joy, subscribed with ``operator: joy``).
 
 Keyboard bindings (``operator: keyboard``, the node must run in a terminal):
