@@ -49,7 +49,11 @@ smoother laws before it:
   ``F' = F - alpha v`` with ``alpha = (F . v dt - E_obs) / (|v|^2 dt)`` when positive;
   ``alpha`` renders as a damper up to ``max_damping``; beyond, it is taken off the
   force's component along ``v``, never reversing it; the damper is held within
-  ``force_limit`` (the device's peak), so ``|F'| <= max(|F|, force_limit)``;
+  ``force_limit`` (the device's peak), so ``|F'| <= max(|F|, force_limit)``. The harvest
+  may act on a smoothed velocity (``damping_velocity``: the port's own, from quantised
+  positions, spikes at each encoder tick); with ``relay_surplus`` the credit beyond
+  ``reserve_j`` is last passed on to the slave, up to what its reserve lacks (energy
+  reflection: sent with ``E_in``, taken off this observer);
 - :class:`AdmittancePassivityController` (slave): ``v' = v - beta F`` with
   ``beta = (F . v dt - E_obs) / (|F|^2 dt)`` (m/(N s)) when positive: the commanded velocity
   loses exactly its component along the force that would push more energy into the
@@ -65,9 +69,10 @@ The constructors' defaults are the bare exact law (no reserve, no harvest, no ab
 what the nodes run until they opt in; the test bed (:mod:`.delayed_teleop`) runs the full
 laws with :data:`DEFAULT_RESERVE_J`, :data:`DEFAULT_REMOTE_RESERVE_J` and drift absorption.
 What the master keeps is subtracted from what it sends: :attr:`energy_in_j` is the port's
-``E_in`` less :attr:`energy_kept_j`, and its observer counts the kept joules
-(``E_obs,m = c_m E_in,s - E_out,m + E_kept``), so no joule is credited twice and
-``E_obs,m + E_obs,s >= 0`` still bounds the two-port's energy.
+``E_in`` less :attr:`energy_kept_j` (plus what it relayed, :attr:`energy_relayed_j`), and
+its observer counts the kept joules and not the relayed ones (``E_obs,m = c_m E_in,s -
+E_out,m + E_kept - E_relayed``), so no joule is credited twice and ``E_obs,m + E_obs,s >=
+0`` still bounds the two-port's energy.
 
 The dissipated energy of each controller is counted too (:attr:`energy_dissipated_j`).
 
