@@ -2,10 +2,9 @@
 
 :func:`run_contacts` runs the scripted contact session (:func:`contact_session`: one
 clutch reposition to the default scene's wall, then ten contacts) through the launch
-script with the link between the sites (the nodes' watchdogs then set to outlast its
-outages: :data:`LINK_WATCHDOG_S`; the drive's command age to allow its delay:
-:func:`link_command_age_s`), and reads the figures back from the bag: the master
-port's observed energy, the master's force, its peak-to-peak a second after the first
+script with the link between the sites (the launch then sets the nodes' watchdogs to
+outlast its outages and the drive's command age to allow its delay), and reads the
+figures back from the bag: the master port's observed energy, the master's force, its peak-to-peak a second after the first
 impact (the tool's contact force over :data:`IMPACT_N`), the drift after the contacts and
 the contacts the tool made.
 """
@@ -20,7 +19,6 @@ import yaml
 
 from robo_teleop.config.device import load_device_config
 from robo_teleop.config.robot import load_chain, load_home_q
-from robo_teleop.core.teleop.drive import DriveSettings
 
 PUMA = load_chain('puma560')
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,32 +39,10 @@ CONTACTS = 10
 # first impact a second late).
 IMPACT_N = 2.0
 RELEASED_N = 0.5
-# Over the link the nodes' watchdogs (master_device's force_timeout_s, the controller's
-# master_timeout_s: 50 ms for a local graph) must outlast the link's outages, or every
-# loss burst zeroes the force (a 0.5 N step no passivity law can smooth): the issue's
-# 50 ms bursts with +-20 ms jitter left gaps of 100-230 ms at the far side (0.2 s: the
-# controller's most; the gaps beyond it are rare, after the first contact). The held
-# packet is what the passivity layer is built for (a held E_in is conservative).
-LINK_WATCHDOG_S = 0.2
-# The drive refuses a joint command stamped longer ago than its command_max_age_s (50 ms,
-# for the slave site's own exchange), and the controller stamps each command with the
-# master pose it was computed from: behind the link that stamp is already the link's
-# delay old. At 125 ms each way it refused nine commands in ten and the arm held between
-# the few the controller's own timer sent (3 of the 10 contacts at 250 ms round trip, the
-# PD stretched behind a held arm; at 100 ms about half were refused). Over the link the
-# drive allows the link's worst one-way delay on top of its own 50 ms.
-LOCAL_COMMAND_AGE_S = DriveSettings().command_max_age_s
-
-
-def link_command_age_s(round_trip_ms: float, jitter_ms: float) -> float:
-    """slave_sim's ``command_max_age_s`` (s) behind a link of ``round_trip_ms`` with
-    ``jitter_ms`` each way: the oldest a master stamp arrives, plus the local allowance.
-
-    >>> round(link_command_age_s(250.0, 20.0), 3)
-    0.195
-    """
-    delay_ms = round_trip_ms / 2.0
-    return (delay_ms + min(jitter_ms, delay_ms)) * 1e-3 + LOCAL_COMMAND_AGE_S
+# Over the link the launch sets what the link's outages and delay ask of the nodes
+# (scripts/launch_teleop.py, docs/launch.md): master_device's force_timeout_s and the
+# controller's master_timeout_s outlast its loss bursts (0.2 s), and slave_sim's
+# command_max_age_s allows its delay (each command carries its master pose's stamp).
 
 
 def contact_session(path: Path, contacts: int = CONTACTS) -> Path:
@@ -113,18 +89,6 @@ def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
              '--link-loss', f'{loss}', '--link-burst-ms', f'{burst_ms}',
              '--link-seed', f'{seed}'])
     extra = ['--passivity', 'on' if passivity else 'off']
-    if link:
-        for node, name, value in (
-                ('master_device', 'force_timeout_s', LINK_WATCHDOG_S),
-                ('bilateral_controller', 'master_timeout_s', LINK_WATCHDOG_S),
-                ('slave_sim', 'command_max_age_s', link_command_age_s(round_trip_ms,
-                                                                      jitter_ms))):
-            file = tmp_path / f'{node}.yaml'
-            base = yaml.safe_load((ROOT / 'config' / 'nodes' / f'{node}.yaml').read_text())
-            base[node]['ros__parameters'] = {**(base[node]['ros__parameters'] or {}),
-                                             name: value}
-            file.write_text(yaml.safe_dump(base))
-            extra += ['--params', f'{node}={file}']
     done = subprocess.run(
         [sys.executable, str(LAUNCH), '--session',
          str(contact_session(tmp_path / 's.yaml', contacts)),
