@@ -4,9 +4,9 @@
 clutch reposition to the default scene's wall, then ten contacts) through the launch
 script with the link between the sites (the launch then sets the nodes' watchdogs to
 outlast its outages and the drive's command age to allow its delay), and reads the
-figures back from the bag: the master port's observed energy, the master's force, its peak-to-peak a second after the first
-impact (the tool's contact force over :data:`IMPACT_N`), the drift after the contacts and
-the contacts the tool made.
+figures back from the bag: the master port's observed energy, the master's force, its
+peak-to-peak a second after the first impact (the tool's contact force over
+:data:`IMPACT_N`), the drift after the contacts and the contacts the tool made.
 """
 from __future__ import annotations
 
