@@ -33,6 +33,10 @@ SETTLE_WINDOW_S = 0.8          # judged over this long (the hand holds still)
 SETTLED_PTP_N = 0.1
 DRIFT_MAX_M = 0.005
 CONTACTS = 10
+# The session pushes once more than the contacts judged: over the issue's link (50 ms loss
+# bursts, +-20 ms jitter) a gap now and then outlasts the controller's 0.2 s watchdog (215 ms
+# in one CI run), and the hold and re-engagement that follow swallow that push.
+PUSHES = CONTACTS + 1
 # The tool's contact force (N, /slave/wrench) that makes an impact, and below which a
 # contact has ended: the slave's own measure, whatever the master feels (its settled
 # force is near 0.5 N, where a threshold on it counted noise as contacts and found the
@@ -45,7 +49,7 @@ RELEASED_N = 0.5
 # command_max_age_s allows its delay (each command carries its master pose's stamp).
 
 
-def contact_session(path: Path, contacts: int = CONTACTS) -> Path:
+def contact_session(path: Path, contacts: int = PUSHES) -> Path:
     """The operator: forward, clutch back, then ``contacts`` pushes into the wall."""
     home = load_device_config().home_position
     tool = PUMA.fk(load_home_q('puma560'))[:3, 3]
@@ -78,7 +82,7 @@ def contact_session(path: Path, contacts: int = CONTACTS) -> Path:
 
 def run_contacts(tmp_path: Path, *, round_trip_ms: float, passivity: bool,
                  jitter_ms: float = 20.0, loss: float = 0.05, burst_ms: float = 50.0,
-                 seed: int = 3, contacts: int = CONTACTS) -> dict:
+                 seed: int = 3, contacts: int = PUSHES) -> dict:
     """Run the contact session over the link; the figures the tests judge."""
     from robo_teleop.bag import read_bag
     from robo_teleop.ros.conversions import mapping_to_arrays

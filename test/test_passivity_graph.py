@@ -1,7 +1,8 @@
 """Time-domain passivity over the link, the whole graph (issue 26): wall contact under delay.
 
 The scripted operator reaches the default scene's wall with one clutch reposition (as the
-default session does), then makes ten contacts with it (the first held 2 s), with the link
+default session does), then pushes into it eleven times (the first held 2 s; ten contacts
+are judged, as a link outage beyond the 0.2 s watchdog can swallow one push), with the link
 between the sites at 100 ms round trip, +-20 ms jitter each way, 5 % loss in 50 ms bursts
 (``benchmarks/contact_runs.py``; the nodes' watchdogs outlast the link's outages there).
 From the bag (the master site's own records, which the link never drops), the issue's
