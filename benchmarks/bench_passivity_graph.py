@@ -4,8 +4,9 @@
         [--loss 0.05] [--jitter-ms 20] [--burst-ms 50] [--json FILE]
 
 Each row is one launch run of the contact session (benchmarks/contact_runs.py: a clutch
-reposition to the default scene's wall, then ten contacts), the link at that round trip
-(jitter each way, loss in bursts; no link at 0 ms without loss), from the bag: the master
+reposition to the default scene's wall, then eleven pushes for ten contacts), the link at
+that round trip (jitter each way, loss in bursts; no link at 0 ms without loss), from the
+bag: the master
 port's least observed energy (J; below zero the channel made energy), the master's largest
 force, its peak-to-peak and mean one second after the first impact, the drift after the
 contacts, the contacts the tool made (its contact force over 2 N), how often the
