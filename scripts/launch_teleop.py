@@ -44,6 +44,8 @@ from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))      # the project's modules, run from a checkout too
+from robo_teleop.core.params import params_of  # noqa: E402
+from robo_teleop.core.teleop.drive import DriveSettings  # noqa: E402
 from robo_teleop.report import RUN_LONG_NODES, SETTLE_S  # noqa: E402  (the report's)
 from robo_teleop.ros.scheduling import steal_ms_since, steal_s_per_cpu  # noqa: E402
 
@@ -308,17 +310,17 @@ def overrides(args: argparse.Namespace, wanted: list[str]) -> dict[str, list[str
         put('master_device', 'rate_hz', args.loop_rate_hz)
         put('bilateral_controller', 'rate_hz', args.loop_rate_hz)
     link = link_values(args)
+    own = own_params(args)
     for name, value in link.items():
         put('link', name, value)
     if link and (float(link['loss']) > 0.0 or float(link['jitter_ms']) > 0.0):
         # The watchdogs on what crosses the link outlast its outages (a node's own params
         # file aside): at the local graph's 50 ms, every loss burst would zero the force
         # for its length, a step no passivity law smooths; a held packet is conservative.
-        own = own_params(args)
         for node, name in LINK_WATCHDOGS:
             if node not in own:
                 put(node, name, LINK_WATCHDOG_S)
-    if link and float(link['delay_ms']) > 0.0 and 'slave_sim' not in own_params(args):
+    if link and float(link['delay_ms']) > 0.0 and 'slave_sim' not in own:
         # Each command carries the stamp of the master pose it answers, which crossed the
         # link: the drive's freshness check allows for the delay (else it refuses the
         # commands and the arm holds between the few the controller's own timer sends).
@@ -354,8 +356,8 @@ LINK_WATCHDOGS = (('master_device', 'force_timeout_s'),
                   ('bilateral_controller', 'master_timeout_s'))
 LINK_WATCHDOG_S = 0.2
 #: The drive's allowance for a command's age on its own site (its default), and its most.
-LOCAL_COMMAND_AGE_S = 0.05
-MAX_COMMAND_AGE_S = 1.0
+(_COMMAND_AGE,) = params_of(DriveSettings, names=['command_max_age_s'])
+LOCAL_COMMAND_AGE_S, MAX_COMMAND_AGE_S = _COMMAND_AGE.default, _COMMAND_AGE.range[1]
 
 
 def own_params(args: argparse.Namespace) -> set[str]:

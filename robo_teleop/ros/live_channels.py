@@ -62,6 +62,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from robo_teleop.bag import MESSAGE_ENCODING, SCHEMA_ENCODING, message_definition
 from robo_teleop.core.kinematics import SerialChain, link_transform
 from robo_teleop.core.math.quaternions import rot_to_quat
+from robo_teleop.core.math.transforms import transform_inverse
 from robo_teleop.core.planning.scene import Box, Scene
 from robo_teleop.core.teleop import (
     BoxShape,
@@ -354,7 +355,7 @@ def _link_offsets_inverse(chain: SerialChain) -> np.ndarray:
     found = _OFFSETS_INVERSE.get(key)
     if found is None:
         found = _OFFSETS_INVERSE[key] = np.stack(
-            [_rigid_inverse(link_transform(chain, i)[None])[0] for i in range(chain.n)])
+            [transform_inverse(link_transform(chain, i)) for i in range(chain.n)])
     return found
 
 
